@@ -1,0 +1,68 @@
+"""Timing helpers and the machine/version record every benchmark JSON carries."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import subprocess
+import time
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+
+__all__ = ["environment_record", "median_seconds"]
+
+
+def median_seconds(func: Callable[[], object], repeats: int, warmup: int = 2, setup: Callable[[], object] | None = None) -> float:
+    """Median wall time of `func()` over `repeats` runs after `warmup` untimed runs; `setup()` runs untimed
+    before each call.
+
+    Raises:
+        ValueError: if repeats < 1.
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats: must be >= 1, got {repeats}")
+    for _ in range(warmup):
+        if setup is not None:
+            setup()
+        func()
+    times = []
+    for _ in range(repeats):
+        if setup is not None:
+            setup()
+        start = time.perf_counter()
+        func()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def _git_commit() -> str | None:
+    root = Path(__file__).resolve().parents[3]
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def environment_record() -> dict[str, object]:
+    """Machine, versions and commit for a benchmark JSON."""
+    versions = {}
+    for name in ("reefmap", "numpy", "numba", "scipy", "octomap-python"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return {
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(),
+            "python": platform.python_version(),
+        },
+        "versions": versions,
+        "commit": _git_commit(),
+    }

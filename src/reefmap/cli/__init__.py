@@ -1,0 +1,77 @@
+"""The `reefmap` command."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+from reefmap import __version__
+from reefmap.config import ConfigError
+
+__all__ = ["main"]
+
+logger = logging.getLogger("reefmap")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="reefmap",
+        description=(
+            "Close-proximity underwater terrain mapping from one camera: coarse range classes per pixel, "
+            "a probabilistic elevation map with confidence bounds, and the simulator that scores it."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"reefmap {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    demo = sub.add_parser(
+        "demo",
+        help="map a built-in scene end to end and score it",
+        description=(
+            "Fly a simulated vehicle along a transect over an analytic reef-like terrain, map it from perfect "
+            "point measurements with pose uncertainty, fuse, score against the truth, and write map.npz, "
+            "metrics.json, the resolved config and a figure."
+        ),
+    )
+    demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
+    demo.add_argument("--config", help="YAML map config (MapConfig fields); default: the built-in defaults")
+    demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    demo.add_argument("--frames", type=int, default=120, help="number of camera frames (default 120)")
+    demo.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    bench = sub.add_parser(
+        "bench",
+        help="measure speed (medians of repeated runs) and write JSON",
+        description="Benchmarks of DESIGN §9: medians over repeated runs, peers measured in the same process.",
+    )
+    bench.add_argument("--json", dest="json_path", help="write the results to this JSON file")
+    bench.add_argument("--only", choices=["mapping"], action="append", help="run only these groups")
+    bench.add_argument("--repeats", type=int, default=30, help="timed repetitions per figure (default 30)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `reefmap` console script; returns the exit status."""
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        if args.command == "demo":
+            from reefmap.cli.demo import run_demo
+
+            run_demo(args.out, config_path=args.config, seed=args.seed, frames=args.frames, progress=not args.no_progress)
+        elif args.command == "bench":
+            from reefmap.cli.bench import run_bench_command
+
+            run_bench_command(args.json_path, groups=args.only, repeats=args.repeats)
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"reefmap {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"reefmap {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0

@@ -1,0 +1,5 @@
+import sys
+
+from reefmap.cli import main
+
+sys.exit(main())

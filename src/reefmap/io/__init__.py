@@ -1,0 +1,1 @@
+"""Adapters to files: YAML configs, map archives (more formats in later issues)."""

@@ -1,0 +1,19 @@
+"""Probabilistic robot-centric elevation mapping (DESIGN §6)."""
+
+from reefmap.mapping.config import MapConfig
+from reefmap.mapping.elevation_map import BASIC_LAYERS, FUSED_LAYERS, RAW_LAYERS, ElevationMap, UpdateStats
+from reefmap.mapping.grid import BufferRegion, GridMap
+from reefmap.mapping.mapper import ElevationMapper, FrameStats
+
+__all__ = [
+    "BASIC_LAYERS",
+    "FUSED_LAYERS",
+    "RAW_LAYERS",
+    "BufferRegion",
+    "ElevationMap",
+    "ElevationMapper",
+    "FrameStats",
+    "GridMap",
+    "MapConfig",
+    "UpdateStats",
+]

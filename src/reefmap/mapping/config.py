@@ -1,0 +1,93 @@
+"""Configuration of the elevation map (DESIGN §6)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["MapConfig"]
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """Parameters of the probabilistic elevation map. Defaults follow ETH's elevation_mapping except where
+    coarse monocular ranges need otherwise (the variance limits; see `max_variance_m2`).
+    """
+
+    length_m: tuple[float, float] = (5.0, 5.0)
+    """Window size (x, y) in metres; rounded to whole cells."""
+
+    resolution_m: float = 0.02
+    """Cell edge length in metres."""
+
+    min_variance_m2: float = 9e-6
+    """Lower clamp of cell and measurement height variances, m^2 (elevation_mapping: 9e-6, i.e. 3 mm).
+    Also keeps zero-variance measurements from producing 0/0 in the Kalman update."""
+
+    max_variance_m2: float = 4.0
+    """Cells whose height variance exceeds this become unknown, m^2. elevation_mapping uses 1e-2 for
+    lidar/depth cameras; coarse range classes give height variances up to ~2.25 m^2 (free/near split
+    along a vertical ray), which must still be accepted, so the limit is 4 m^2 (sigma = 2 m): a cell whose
+    2-sigma band is +-4 m says nothing useful within a 5 m window and is better marked unknown."""
+
+    mahalanobis_threshold: float = 2.5
+    """Gate |z - h| / sigma_h beyond which a measurement is not fused with the cell (elevation_mapping)."""
+
+    multi_height_noise_m2: float = 9e-7
+    """Variance added to a cell when an outlier from a later scan disagrees with it, m^2 (elevation_mapping)."""
+
+    min_horizontal_variance_m2: float | None = None
+    """Horizontal variance given to a freshly updated cell, m^2; None means (resolution_m / 2)^2."""
+
+    fusion_min_weight: float = 2.0 * 1.1920929e-07
+    """Floor of a neighbour's probability-mass weight in fusion (elevation_mapping: 2 float epsilon)."""
+
+    fusion_ellipse_factor: float = 2.486
+    """Std multiplier of the fusion ellipse: sqrt(chi2_2(0.9545)) = 2.486 for the 2-sigma 2-D region."""
+
+    fusion_lower_quantile: float = 0.01
+    """Quantile of (h_i - 2 sigma_i) over the ellipse taken as the lower bound."""
+
+    fusion_upper_quantile: float = 0.99
+    """Quantile of (h_i + 2 sigma_i) over the ellipse taken as the upper bound."""
+
+    fusion_bound_sigmas: float = 2.0
+    """Per-cell half-width of the bound distribution in standard deviations (h_i -+ k sigma_i)."""
+
+    def __post_init__(self) -> None:
+        if len(self.length_m) != 2 or not all(math.isfinite(v) and v > 0 for v in self.length_m):
+            raise ValueError(f"length_m: expected two positive lengths, got {self.length_m}")
+        positive = {
+            "resolution_m": self.resolution_m,
+            "min_variance_m2": self.min_variance_m2,
+            "max_variance_m2": self.max_variance_m2,
+            "mahalanobis_threshold": self.mahalanobis_threshold,
+            "fusion_ellipse_factor": self.fusion_ellipse_factor,
+            "fusion_min_weight": self.fusion_min_weight,
+        }
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: must be a positive finite number, got {value}")
+        if self.max_variance_m2 <= self.min_variance_m2:
+            raise ValueError(
+                f"max_variance_m2 ({self.max_variance_m2}) must exceed min_variance_m2 ({self.min_variance_m2})"
+            )
+        if not (math.isfinite(self.multi_height_noise_m2) and self.multi_height_noise_m2 >= 0):
+            raise ValueError(f"multi_height_noise_m2: must be >= 0, got {self.multi_height_noise_m2}")
+        if self.min_horizontal_variance_m2 is not None and not (
+            math.isfinite(self.min_horizontal_variance_m2) and self.min_horizontal_variance_m2 > 0
+        ):
+            raise ValueError(f"min_horizontal_variance_m2: must be > 0, got {self.min_horizontal_variance_m2}")
+        if not 0.0 <= self.fusion_lower_quantile <= self.fusion_upper_quantile <= 1.0:
+            raise ValueError("fusion quantiles: need 0 <= fusion_lower_quantile <= fusion_upper_quantile <= 1")
+        if not (math.isfinite(self.fusion_bound_sigmas) and self.fusion_bound_sigmas >= 0):
+            raise ValueError(f"fusion_bound_sigmas: must be >= 0, got {self.fusion_bound_sigmas}")
+        if min(self.length_m) < self.resolution_m:
+            raise ValueError(f"length_m {self.length_m} is smaller than one cell of {self.resolution_m} m")
+
+    @property
+    def resolved_min_horizontal_variance_m2(self) -> float:
+        """The horizontal variance of a freshly updated cell, m^2."""
+        if self.min_horizontal_variance_m2 is not None:
+            return self.min_horizontal_variance_m2
+        return (self.resolution_m / 2.0) ** 2

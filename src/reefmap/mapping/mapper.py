@@ -1,0 +1,99 @@
+"""`ElevationMapper`: the per-frame driver of the map (motion update -> move window -> measurement update)."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from reefmap.geometry.transform import PoseWithCovariance
+from reefmap.mapping.config import MapConfig
+from reefmap.mapping.elevation_map import ElevationMap, UpdateStats, validate_measurements
+from reefmap.mapping.grid import GridMap
+from reefmap.mapping.motion import covariance_increase
+
+__all__ = ["ElevationMapper", "FrameStats"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FrameStats:
+    """What one frame did to the map."""
+
+    stamp_ns: int
+    update: UpdateStats
+    cleared_cells: int
+    invalidated_by_motion: int
+
+
+class ElevationMapper:
+    """Keeps an `ElevationMap` centred on the robot and feeds it frame by frame.
+
+    Per frame: the growth of the (x, y, z, yaw) pose covariance since the previous frame goes into the
+    cells (robot-centric motion update), the window is recentred on the robot, then the frame's height
+    measurements are fused. Every input is checked before anything changes, so a bad frame raises and leaves
+    the map exactly as it was.
+
+    Args:
+        config: map parameters (default `MapConfig()`).
+    """
+
+    def __init__(self, config: MapConfig | None = None) -> None:
+        self.config = config or MapConfig()
+        self.map = ElevationMap(config=self.config)
+        self._last_stamp_ns: int | None = None
+        self._last_covariance: np.ndarray | None = None
+        self.frames = 0
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        """Stamp of the last accepted frame, nanoseconds."""
+        return self._last_stamp_ns
+
+    def process(
+        self, stamp_ns: int, map_from_base: PoseWithCovariance, points_map: ArrayLike, var_m2: ArrayLike
+    ) -> FrameStats:
+        """Integrate one frame.
+
+        Args:
+            stamp_ns: frame time, integer nanoseconds, strictly increasing.
+            map_from_base: robot pose in the map frame with its 6x6 covariance (x, y, z, roll, pitch, yaw).
+            points_map: (N, 3) height measurements, metres, map frame.
+            var_m2: (N,) their height variances, m^2.
+
+        Returns:
+            `FrameStats` of the frame.
+
+        Raises:
+            ValueError: a stamp that is not an integer or not after the previous one, a pose that is not a
+                `PoseWithCovariance`, or bad measurements; the map is left unchanged.
+        """
+        if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, int | np.integer):
+            raise ValueError(f"stamp_ns: expected integer nanoseconds, got {stamp_ns!r}")
+        stamp_ns = int(stamp_ns)
+        if self._last_stamp_ns is not None and stamp_ns <= self._last_stamp_ns:
+            raise ValueError(f"stamp_ns: {stamp_ns} is not after the previous frame's {self._last_stamp_ns}")
+        if not isinstance(map_from_base, PoseWithCovariance):
+            raise ValueError(f"map_from_base: expected a PoseWithCovariance, got {type(map_from_base).__name__}")
+        points, var = validate_measurements(points_map, var_m2)
+        previous = self._last_covariance if self._last_covariance is not None else map_from_base.covariance
+        increase = covariance_increase(previous, map_from_base.covariance)
+        robot_xy = map_from_base.transform.translation_m[:2]
+
+        # Everything is validated: from here on nothing raises on user input.
+        invalidated = self.map.apply_motion(robot_xy, increase)
+        cleared = self.map.move(robot_xy)
+        update = self.map.add(points, var, stamp_s=stamp_ns * 1e-9)
+        self._last_stamp_ns = stamp_ns
+        self._last_covariance = np.array(map_from_base.covariance)
+        self.frames += 1
+        stats = FrameStats(stamp_ns, update, sum(r.size[0] * r.size[1] for r in cleared), invalidated)
+        logger.debug("frame %d: %s", self.frames, stats)
+        return stats
+
+    def fused(self) -> GridMap:
+        """The fused map now (see `ElevationMap.fused`)."""
+        return self.map.fused()

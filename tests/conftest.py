@@ -1,0 +1,20 @@
+import numpy as np
+import pytest
+from hypothesis import settings
+
+settings.register_profile("ci", max_examples=60, deadline=None)
+settings.load_profile("ci")
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+def random_rotation(rng: np.random.Generator, max_angle_rad: float = np.pi):
+    """A random rotation from axis-angle (never from a random 3x3 matrix)."""
+    from reefmap.geometry.rotations import matrix_from_axis_angle
+
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    return matrix_from_axis_angle(axis * rng.uniform(0, max_angle_rad))
