@@ -17,7 +17,9 @@ def _points(rng, n=200):
 def test_project_matches_opencv(rng):
     points = _points(rng)
     ours = DISTORTED.project(points)
-    theirs, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), DISTORTED.intrinsic_matrix, np.array(DISTORTED.distortion))
+    theirs, _ = cv2.projectPoints(
+        points, np.zeros(3), np.zeros(3), DISTORTED.intrinsic_matrix, np.array(DISTORTED.distortion)
+    )
     np.testing.assert_allclose(ours, theirs.reshape(-1, 2), atol=1e-9)
 
 
@@ -26,7 +28,10 @@ def test_undistort_matches_opencv_iterated(rng):
     ours = DISTORTED.undistort_normalized(pixels)
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
     theirs = cv2.undistortPoints(
-        pixels.reshape(-1, 1, 2), DISTORTED.intrinsic_matrix, np.array(DISTORTED.distortion), criteria=criteria
+        pixels.reshape(-1, 1, 2),
+        DISTORTED.intrinsic_matrix,
+        np.array(DISTORTED.distortion),
+        criteria=criteria,
     ).reshape(-1, 2)
     np.testing.assert_allclose(ours, theirs, atol=1e-8)
 

@@ -104,7 +104,7 @@ def test_inverse_twice_is_identity_on_covariance(rng):
 
 
 def test_pose_rejects_bad_covariance_and_gimbal_lock():
-    with pytest.raises(ValueError, match="PoseWithCovariance.covariance"):
+    with pytest.raises(ValueError, match=r"PoseWithCovariance\.covariance"):
         PoseWithCovariance(Transform(), np.full((6, 6), np.inf))
     locked = Transform.from_ypr(0.0, np.pi / 2, 0.0, [0, 0, 0])
     with pytest.raises(ValueError, match="90 deg"):

@@ -14,7 +14,9 @@ from pathlib import Path
 __all__ = ["environment_record", "median_seconds"]
 
 
-def median_seconds(func: Callable[[], object], repeats: int, warmup: int = 2, setup: Callable[[], object] | None = None) -> float:
+def median_seconds(
+    func: Callable[[], object], repeats: int, warmup: int = 2, setup: Callable[[], object] | None = None
+) -> float:
     """Median wall time of `func()` over `repeats` runs after `warmup` untimed runs; `setup()` runs untimed
     before each call.
 
@@ -41,7 +43,11 @@ def _git_commit() -> str | None:
     root = Path(__file__).resolve().parents[3]
     try:
         out = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
         )
     except (OSError, subprocess.SubprocessError):
         return None

@@ -63,7 +63,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "demo":
             from reefmap.cli.demo import run_demo
 
-            run_demo(args.out, config_path=args.config, seed=args.seed, frames=args.frames, progress=not args.no_progress)
+            run_demo(
+                args.out,
+                config_path=args.config,
+                seed=args.seed,
+                frames=args.frames,
+                progress=not args.no_progress,
+            )
         elif args.command == "bench":
             from reefmap.cli.bench import run_bench_command
 

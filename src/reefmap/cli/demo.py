@@ -74,7 +74,7 @@ def run_demo(
     if frames < 2:
         raise ValueError(f"--frames: need at least 2, got {frames}")
     out = Path(out_dir)
-    config = load_config(MapConfig, config_path) if config_path else replace(MapConfig(), length_m=(8.0, 5.0))
+    config = load_config(MapConfig, config_path) if config_path else replace(MapConfig(), length_m=(12.0, 5.0))
     save_config(config, out / "config.yaml")
     rng = np.random.default_rng(seed)
     terrain = demo_terrain()
@@ -90,13 +90,18 @@ def run_demo(
         pose = PoseWithCovariance(map_from_base, POSE_COV_BASE + POSE_COV_RATE * t)
         map_from_sensor = map_from_base @ mount
         points_true = perfect_measurements(
-            terrain, map_from_sensor, rng, POINTS_PER_FRAME, min_distance_m=FOOTPRINT_M[0],
-            max_distance_m=FOOTPRINT_M[1], half_fov_rad=HALF_FOV_RAD,
+            terrain,
+            map_from_sensor,
+            rng,
+            POINTS_PER_FRAME,
+            min_distance_m=FOOTPRINT_M[0],
+            max_distance_m=FOOTPRINT_M[1],
+            half_fov_rad=HALF_FOV_RAD,
         )
         points_sensor = map_from_sensor.inverse().apply(points_true)
         range_var = (RANGE_STD_FRACTION * np.linalg.norm(points_sensor, axis=1)) ** 2
         points_map, var_h = height_measurements(points_sensor, range_var, pose, mount)
-        mapper.process(int(round(t * 1e9)), pose, points_map, var_h)
+        mapper.process(round(t * 1e9), pose, points_map, var_h)
         trajectory.append(map_from_base.translation_m[:2])
         sensor_poses.append(map_from_sensor)
     mapping_s = time.perf_counter() - started
@@ -118,14 +123,20 @@ def run_demo(
     save_map_npz(
         {"raw": mapper.map.grid, "fused": fused},
         out / "map.npz",
-        metadata={"frame": "map (x forward, y left, z up)", "last_stamp_ns": mapper.last_stamp_ns,
-                  "config": config_to_dict(config)},
+        metadata={
+            "frame": "map (x forward, y left, z up)",
+            "last_stamp_ns": mapper.last_stamp_ns,
+            "config": config_to_dict(config),
+        },
     )
     write_atomic(out / "metrics.json", lambda h: h.write(json.dumps(metrics, indent=2).encode()))
     from reefmap.viz.map_figures import plot_map_overview
 
     plot_map_overview(
-        fused, truth, out / "map_overview.png", title=f"reefmap demo: {frames} frames, analytic reef",
+        fused,
+        truth,
+        out / "map_overview.png",
+        title=f"reefmap demo: {frames} frames, analytic reef",
         trajectory_xy_m=np.array(trajectory),
     )
     _print_summary(metrics, out)

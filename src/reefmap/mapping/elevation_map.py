@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reefmap.mapping.config import MapConfig
-from reefmap.mapping.fusion import fuse_unwrapped
+from reefmap.mapping.fusion import fuse_layers
 from reefmap.mapping.grid import BufferRegion, GridMap
 from reefmap.mapping.motion import motion_increments
 from reefmap.mapping.update import UPDATE_COUNTERS, add_points
@@ -98,7 +98,11 @@ class ElevationMap:
             overrides["resolution_m"] = float(resolution_m)
         self.config: MapConfig = replace(config, **overrides) if overrides else config
         self.grid = GridMap(
-            self.config.length_m, self.config.resolution_m, position_m, layers=RAW_LAYERS, basic_layers=BASIC_LAYERS
+            self.config.length_m,
+            self.config.resolution_m,
+            position_m,
+            layers=RAW_LAYERS,
+            basic_layers=BASIC_LAYERS,
         )
         self._cell_scan = np.full(self.grid.size, -1, dtype=np.int64)
         self._scan_id = 0
@@ -154,7 +158,9 @@ class ElevationMap:
             cfg.multi_height_noise_m2,
             cfg.resolved_min_horizontal_variance_m2,
         )
-        stats = UpdateStats(len(points), int(np.count_nonzero(~inside)), **dict(zip(UPDATE_COUNTERS, map(int, counts))))
+        stats = UpdateStats(
+            len(points), int(np.count_nonzero(~inside)), **dict(zip(UPDATE_COUNTERS, map(int, counts), strict=True))
+        )
         logger.debug("add: %s", stats)
         return stats
 
@@ -220,13 +226,14 @@ class ElevationMap:
         """
         g = self.grid
         cfg = self.config
-        elevation, lower, upper = fuse_unwrapped(
-            g.unwrapped("elevation"),
-            g.unwrapped("variance"),
-            g.unwrapped("horizontal_variance_x"),
-            g.unwrapped("horizontal_variance_y"),
-            g.unwrapped("horizontal_variance_xy"),
+        elevation, lower, upper = fuse_layers(
+            g["elevation"],
+            g["variance"],
+            g["horizontal_variance_x"],
+            g["horizontal_variance_y"],
+            g["horizontal_variance_xy"],
             g.resolution_m,
+            start_index=g.start_index,
             ellipse_factor=cfg.fusion_ellipse_factor,
             min_weight=cfg.fusion_min_weight,
             bound_sigmas=cfg.fusion_bound_sigmas,
@@ -235,8 +242,8 @@ class ElevationMap:
             min_horizontal_variance_m2=cfg.resolved_min_horizontal_variance_m2,
         )
         out = g.empty_like(FUSED_LAYERS, basic_layers=("elevation",))
-        shift = g.start_index
-        for name, data in (("elevation", elevation), ("lower_bound", lower), ("upper_bound", upper)):
-            out[name][...] = np.roll(data, shift=shift, axis=(0, 1))
+        out["elevation"][...] = elevation
+        out["lower_bound"][...] = lower
+        out["upper_bound"][...] = upper
         out["variance"][...] = g["variance"]
         return out

@@ -13,9 +13,10 @@ For every valid cell with horizontal covariance C (2x2, metres^2):
   the bounds are widened, where needed, to contain the elevation (elevation_mapping's CDF drops the
   smallest value's weight, so with few neighbours the 1 % quantile could otherwise exceed the mean).
 
-`weighted_quantile` is elevation_mapping's weighted empirical CDF; the numba kernel finds the same quantile
-by partial selection (it walks up from the minimum or down from the maximum, merging equal values), which is
-O(n k) for the k values below the quantile instead of a sort per cell.
+`weighted_quantile` is elevation_mapping's weighted empirical CDF. The numba kernel finds the same quantile
+without sorting: while gathering a cell's neighbours it keeps the two most extreme distinct values (with
+merged weights), which settle the 1 % / 99 % quantile in nearly every cell; otherwise it walks up from the
+minimum or down from the maximum, merging equal values (O(n k) for the k values beyond the quantile).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["cell_mass_1d", "ellipse_stencil", "fuse_unwrapped", "weighted_quantile"]
+__all__ = ["cell_mass_1d", "ellipse_stencil", "fuse_layers", "weighted_quantile"]
 
 _SQRT2 = math.sqrt(2.0)
 # Eigenvalue floor: keeps a degenerate (zero-width) ellipse axis from dividing by zero.
@@ -85,6 +86,65 @@ def cell_mass_1d(offset_m: float, std_m: float, resolution_m: float) -> float:
 
 
 @numba.njit(cache=True)
+def _ellipse_axes(
+    var_x: float, var_y: float, cov_xy: float, resolution_m: float, factor: float
+) -> tuple[float, float, float, float, float, float]:
+    """(cos a, sin a, s1, s2, semi-axis 1, semi-axis 2) of a horizontal covariance's fusion ellipse."""
+    half_tr = 0.5 * (var_x + var_y)
+    disc = math.sqrt(max(0.25 * (var_x - var_y) ** 2 + cov_xy * cov_xy, 0.0))
+    l1 = max(half_tr + disc, _MIN_EIGENVALUE)
+    l2 = max(half_tr - disc, _MIN_EIGENVALUE)
+    angle = 0.5 * math.atan2(2.0 * cov_xy, var_x - var_y)
+    s1 = math.sqrt(l1)
+    s2 = math.sqrt(l2)
+    return math.cos(angle), math.sin(angle), s1, s2, factor * s1 + 0.5 * resolution_m, factor * s2 + 0.5 * resolution_m
+
+
+@numba.njit(cache=True)
+def _stencil_extent(
+    var_x: float, var_y: float, cov_xy: float, resolution_m: float, factor: float, max_rows: int, max_cols: int
+) -> tuple[int, int]:
+    """Half extent (rows, cols) of the cell block that bounds the ellipse."""
+    ca, sa, _, _, a1, a2 = _ellipse_axes(var_x, var_y, cov_xy, resolution_m, factor)
+    ext_x = math.sqrt((a1 * ca) ** 2 + (a2 * sa) ** 2)
+    ext_y = math.sqrt((a1 * sa) ** 2 + (a2 * ca) ** 2)
+    return min(int(ext_x / resolution_m) + 1, max_rows), min(int(ext_y / resolution_m) + 1, max_cols)
+
+
+@numba.njit(cache=True)
+def _stencil_into(
+    var_x: float,
+    var_y: float,
+    cov_xy: float,
+    resolution_m: float,
+    factor: float,
+    min_weight: float,
+    max_rows: int,
+    max_cols: int,
+    d_row: NDArray[np.int64],
+    d_col: NDArray[np.int64],
+    weight: NDArray[np.float64],
+) -> int:
+    """Fill the stencil arrays (capacity >= the bounding block) and return the number of cells."""
+    ca, sa, s1, s2, a1, a2 = _ellipse_axes(var_x, var_y, cov_xy, resolution_m, factor)
+    n_row, n_col = _stencil_extent(var_x, var_y, cov_xy, resolution_m, factor, max_rows, max_cols)
+    count = 0
+    for di in range(-n_row, n_row + 1):
+        dx = -di * resolution_m
+        for dj in range(-n_col, n_col + 1):
+            dy = -dj * resolution_m
+            u = ca * dx + sa * dy
+            v = -sa * dx + ca * dy
+            if (u / a1) ** 2 + (v / a2) ** 2 <= 1.0:
+                w = cell_mass_1d(abs(u), s1, resolution_m) * cell_mass_1d(abs(v), s2, resolution_m)
+                d_row[count] = di
+                d_col[count] = dj
+                weight[count] = max(w, min_weight)
+                count += 1
+    return count
+
+
+@numba.njit(cache=True)
 def ellipse_stencil(
     var_x: float,
     var_y: float,
@@ -107,38 +167,14 @@ def ellipse_stencil(
     Returns:
         (row offsets (K,), col offsets (K,), weights (K,)); row offset +1 is one cell toward -x.
     """
-    half_tr = 0.5 * (var_x + var_y)
-    disc = math.sqrt(max(0.25 * (var_x - var_y) ** 2 + cov_xy * cov_xy, 0.0))
-    l1 = max(half_tr + disc, _MIN_EIGENVALUE)
-    l2 = max(half_tr - disc, _MIN_EIGENVALUE)
-    angle = 0.5 * math.atan2(2.0 * cov_xy, var_x - var_y)
-    ca = math.cos(angle)
-    sa = math.sin(angle)
-    s1 = math.sqrt(l1)
-    s2 = math.sqrt(l2)
-    a1 = factor * s1 + 0.5 * resolution_m
-    a2 = factor * s2 + 0.5 * resolution_m
-    ext_x = math.sqrt((a1 * ca) ** 2 + (a2 * sa) ** 2)
-    ext_y = math.sqrt((a1 * sa) ** 2 + (a2 * ca) ** 2)
-    n_row = min(int(ext_x / resolution_m) + 1, max_rows)
-    n_col = min(int(ext_y / resolution_m) + 1, max_cols)
+    n_row, n_col = _stencil_extent(var_x, var_y, cov_xy, resolution_m, factor, max_rows, max_cols)
     capacity = (2 * n_row + 1) * (2 * n_col + 1)
     d_row = np.empty(capacity, dtype=np.int64)
     d_col = np.empty(capacity, dtype=np.int64)
     weight = np.empty(capacity, dtype=np.float64)
-    count = 0
-    for di in range(-n_row, n_row + 1):
-        dx = -di * resolution_m
-        for dj in range(-n_col, n_col + 1):
-            dy = -dj * resolution_m
-            u = ca * dx + sa * dy
-            v = -sa * dx + ca * dy
-            if (u / a1) ** 2 + (v / a2) ** 2 <= 1.0:
-                w = cell_mass_1d(abs(u), s1, resolution_m) * cell_mass_1d(abs(v), s2, resolution_m)
-                d_row[count] = di
-                d_col[count] = dj
-                weight[count] = max(w, min_weight)
-                count += 1
+    count = _stencil_into(
+        var_x, var_y, cov_xy, resolution_m, factor, min_weight, max_rows, max_cols, d_row, d_col, weight
+    )
     return d_row[:count], d_col[:count], weight[:count]
 
 
@@ -207,6 +243,8 @@ def _fuse_kernel(
     hvar_x: NDArray[np.float64],
     hvar_y: NDArray[np.float64],
     hvar_xy: NDArray[np.float64],
+    start_row: int,
+    start_col: int,
     resolution_m: float,
     factor: float,
     min_weight: float,
@@ -219,19 +257,64 @@ def _fuse_kernel(
     out_upper: NDArray[np.float64],
 ) -> None:
     rows, cols = elevation.shape
+    # Buffer index of each unwrapped (map-ordered) index.
+    row_of = (np.arange(rows) + start_row) % rows
+    col_of = (np.arange(cols) + start_col) % cols
+
+    # 1. How far any ellipse reaches (a square on the major semi-axis, no trigonometry).
+    row_reach = np.zeros(rows, dtype=np.int64)
     for i in numba.prange(rows):
+        largest = 0.0
+        for j in range(cols):
+            if math.isfinite(elevation[i, j]) and math.isfinite(variance[i, j]):
+                vx = hvar_x[i, j] if math.isfinite(hvar_x[i, j]) else min_hvar
+                vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
+                vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
+                largest = max(largest, 0.5 * (vx + vy) + math.sqrt(max(0.25 * (vx - vy) ** 2 + vxy * vxy, 0.0)))
+        reach = factor * math.sqrt(max(largest, _MIN_EIGENVALUE)) + 0.5 * resolution_m
+        row_reach[i] = min(int(reach / resolution_m) + 2, max(rows, cols))
+    pad = row_reach.max()
+    width = cols + 2 * pad
+    capacity = (2 * pad + 1) * (2 * pad + 1)
+
+    # 2. Map-ordered copies with a NaN border of `pad` cells: neighbour lookups need neither bounds checks nor
+    #    ring-buffer arithmetic. `low` is NaN exactly where a cell is invalid.
+    size = (rows + 2 * pad) * width
+    low = np.full(size, math.nan)
+    high = np.full(size, math.nan)
+    height = np.full(size, math.nan)
+    for ui in numba.prange(rows):
+        i = row_of[ui]
+        for uj in range(cols):
+            j = col_of[uj]
+            h = elevation[i, j]
+            var = variance[i, j]
+            if math.isfinite(h) and math.isfinite(var):
+                sigma = math.sqrt(max(var, 0.0))
+                flat = (ui + pad) * width + uj + pad
+                low[flat] = h - bound_sigmas * sigma
+                high[flat] = h + bound_sigmas * sigma
+                height[flat] = h
+
+    # 3. Per cell: gather the ellipse, weighted mean, quantiles.
+    for ui in numba.prange(rows):
+        i = row_of[ui]
+        d_row = np.empty(capacity, dtype=np.int64)
+        d_col = np.empty(capacity, dtype=np.int64)
+        offset = np.empty(capacity, dtype=np.int64)
+        weight = np.empty(capacity, dtype=np.float64)
+        buf_lo = np.empty(capacity, dtype=np.float64)
+        buf_hi = np.empty(capacity, dtype=np.float64)
+        buf_w = np.empty(capacity, dtype=np.float64)
         # Neighbouring cells mostly share one horizontal covariance: the stencil is rebuilt only on change.
         last_x = math.nan
         last_y = math.nan
         last_xy = math.nan
-        d_row, d_col, weight = ellipse_stencil(min_hvar, min_hvar, 0.0, resolution_m, factor, min_weight, 1, 1)
-        buf_h = np.empty(0, dtype=np.float64)
-        buf_lo = np.empty(0, dtype=np.float64)
-        buf_hi = np.empty(0, dtype=np.float64)
-        buf_w = np.empty(0, dtype=np.float64)
-        for j in range(cols):
-            h0 = elevation[i, j]
-            if not (math.isfinite(h0) and math.isfinite(variance[i, j])):
+        count = 0
+        for uj in range(cols):
+            j = col_of[uj]
+            base = (ui + pad) * width + uj + pad
+            if math.isnan(low[base]):
                 out_elevation[i, j] = math.nan
                 out_lower[i, j] = math.nan
                 out_upper[i, j] = math.nan
@@ -240,41 +323,74 @@ def _fuse_kernel(
             vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
             vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
             if vx != last_x or vy != last_y or vxy != last_xy:
-                d_row, d_col, weight = ellipse_stencil(vx, vy, vxy, resolution_m, factor, min_weight, rows, cols)
+                count = _stencil_into(vx, vy, vxy, resolution_m, factor, min_weight, pad, pad, d_row, d_col, weight)
+                for k in range(count):
+                    offset[k] = d_row[k] * width + d_col[k]
                 last_x, last_y, last_xy = vx, vy, vxy
-                if buf_h.shape[0] < d_row.shape[0]:
-                    buf_h = np.empty(d_row.shape[0], dtype=np.float64)
-                    buf_lo = np.empty(d_row.shape[0], dtype=np.float64)
-                    buf_hi = np.empty(d_row.shape[0], dtype=np.float64)
-                    buf_w = np.empty(d_row.shape[0], dtype=np.float64)
             n = 0
             sum_w = 0.0
             sum_wh = 0.0
-            for k in range(d_row.shape[0]):
-                ii = i + d_row[k]
-                jj = j + d_col[k]
-                if ii < 0 or ii >= rows or jj < 0 or jj >= cols:
+            lo1 = math.inf
+            hmin = math.inf
+            hi1 = -math.inf
+            for k in range(count):
+                flat = base + offset[k]
+                lo = low[flat]
+                if math.isnan(lo):
                     continue
-                h = elevation[ii, jj]
-                var = variance[ii, jj]
-                if not (math.isfinite(h) and math.isfinite(var)):
-                    continue
-                sigma = math.sqrt(max(var, 0.0))
+                hi = high[flat]
                 w = weight[k]
-                buf_h[n] = h
-                buf_lo[n] = h - bound_sigmas * sigma
-                buf_hi[n] = h + bound_sigmas * sigma
+                buf_lo[n] = lo
+                buf_hi[n] = hi
                 buf_w[n] = w
                 sum_w += w
-                sum_wh += w * h
+                sum_wh += w * height[flat]
+                lo1 = min(lo1, lo)
+                hmin = min(hmin, hi)
+                hi1 = max(hi1, hi)
                 n += 1
+            # Merged weights of the extremes and the next distinct values: enough for the 1 % / 99 %
+            # quantiles in nearly every cell; otherwise the general selection.
+            lo1_w = 0.0
+            hmin_w = 0.0
+            hi1_w = 0.0
+            lo2 = math.inf
+            hi2 = -math.inf
+            for k in range(n):
+                lo = buf_lo[k]
+                hi = buf_hi[k]
+                w = buf_w[k]
+                lo1_w += w if lo == lo1 else 0.0
+                hmin_w += w if hi == hmin else 0.0
+                hi1_w += w if hi == hi1 else 0.0
+                lo2 = min(lo2, lo if lo > lo1 else math.inf)
+                hi2 = max(hi2, hi if hi < hi1 else -math.inf)
             mean = sum_wh / sum_w
+            if lo2 == math.inf or q_lower <= 0.0:
+                lower = lo1
+            else:
+                lo2_w = 0.0
+                for k in range(n):
+                    lo2_w += buf_w[k] if buf_lo[k] == lo2 else 0.0
+                p = lo2_w / (sum_w - lo1_w)
+                if p >= q_lower:
+                    lower = lo1 + q_lower / p * (lo2 - lo1)
+                else:
+                    lower = _quantile_select(buf_lo, buf_w, n, q_lower)
+            if hi2 == -math.inf or q_upper >= 1.0:
+                upper = hi1
+            else:
+                p = (sum_w - hi1_w - hmin_w) / (sum_w - hmin_w)
+                if p <= q_upper:
+                    upper = hi2 + (q_upper - p) / (1.0 - p) * (hi1 - hi2)
+                else:
+                    upper = _quantile_select(buf_hi, buf_w, n, q_upper)
             out_elevation[i, j] = mean
-            out_lower[i, j] = min(_quantile_select(buf_lo, buf_w, n, q_lower), mean)
-            out_upper[i, j] = max(_quantile_select(buf_hi, buf_w, n, q_upper), mean)
+            out_lower[i, j] = min(lower, mean)
+            out_upper[i, j] = max(upper, mean)
 
 
-def fuse_unwrapped(
+def fuse_layers(
     elevation: NDArray[np.float64],
     variance: NDArray[np.float64],
     hvar_x: NDArray[np.float64],
@@ -282,6 +398,7 @@ def fuse_unwrapped(
     hvar_xy: NDArray[np.float64],
     resolution_m: float,
     *,
+    start_index: tuple[int, int] = (0, 0),
     ellipse_factor: float = 2.486,
     min_weight: float = 2.0 * 1.1920929e-07,
     bound_sigmas: float = 2.0,
@@ -289,17 +406,19 @@ def fuse_unwrapped(
     upper_quantile: float = 0.99,
     min_horizontal_variance_m2: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Fuse unwrapped layers (row 0 at +x, column 0 at +y; no circular offset).
+    """Fuse raw layers held in circular buffers (grid_map layout).
 
     Args:
-        elevation, variance, hvar_x, hvar_y, hvar_xy: (rows, cols) float64; metres and m^2.
+        elevation, variance, hvar_x, hvar_y, hvar_xy: (rows, cols) float64 buffers; metres and m^2.
         resolution_m: cell edge, metres.
+        start_index: buffer index of the +x/+y corner cell; (0, 0) for plain (unwrapped) arrays.
         ellipse_factor, min_weight, bound_sigmas, lower_quantile, upper_quantile: see `MapConfig`.
         min_horizontal_variance_m2: used where a valid cell's horizontal variance is missing;
             default (resolution / 2)^2.
 
     Returns:
-        (elevation, lower_bound, upper_bound), each (rows, cols) float64 metres; NaN where the cell is invalid.
+        (elevation, lower_bound, upper_bound), each (rows, cols) float64 metres in the same buffer layout;
+        NaN where the cell is invalid.
 
     Raises:
         ValueError: if the layers differ in shape or are not 2-D.
@@ -307,11 +426,13 @@ def fuse_unwrapped(
     layers = [np.ascontiguousarray(a, dtype=np.float64) for a in (elevation, variance, hvar_x, hvar_y, hvar_xy)]
     shape = layers[0].shape
     if len(shape) != 2 or any(a.shape != shape for a in layers):
-        raise ValueError(f"fuse_unwrapped: layers must share one 2-D shape, got {[a.shape for a in layers]}")
+        raise ValueError(f"fuse_layers: layers must share one 2-D shape, got {[a.shape for a in layers]}")
     min_hvar = (0.5 * resolution_m) ** 2 if min_horizontal_variance_m2 is None else min_horizontal_variance_m2
     out = [np.empty(shape) for _ in range(3)]
     _fuse_kernel(
         *layers,
+        int(start_index[0]) % shape[0],
+        int(start_index[1]) % shape[1],
         float(resolution_m),
         float(ellipse_factor),
         float(min_weight),

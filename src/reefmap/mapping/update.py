@@ -23,7 +23,15 @@ from numpy.typing import NDArray
 
 __all__ = ["UPDATE_COUNTERS", "add_points"]
 
-UPDATE_COUNTERS = ("new", "fused", "replaced_higher", "dropped_lower", "multi_height", "invalidated", "too_uncertain")
+UPDATE_COUNTERS = (
+    "new",
+    "fused",
+    "replaced_higher",
+    "dropped_lower",
+    "multi_height",
+    "invalidated",
+    "too_uncertain",
+)
 
 
 @numba.njit(cache=True)

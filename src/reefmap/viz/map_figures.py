@@ -8,12 +8,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from numpy.typing import NDArray
 
-from reefmap.io.atomic import atomic_path  # noqa: E402
-from reefmap.mapping.grid import GridMap  # noqa: E402
+from reefmap.io.atomic import atomic_path
+from reefmap.mapping.grid import GridMap
 
 __all__ = ["plot_map_overview"]
 

@@ -1,0 +1,65 @@
+from dataclasses import dataclass
+
+import pytest
+
+from reefmap.config import ConfigError, config_from_dict, config_to_dict
+from reefmap.io.config import load_config, save_config
+from reefmap.mapping.config import MapConfig
+
+
+def test_defaults_and_round_trip(tmp_path):
+    cfg = config_from_dict(MapConfig, {"resolution_m": 0.05, "length_m": [4, 3]})
+    assert cfg.resolution_m == 0.05 and cfg.length_m == (4.0, 3.0)
+    assert cfg.resolved_min_horizontal_variance_m2 == pytest.approx(0.025**2)
+    path = save_config(cfg, tmp_path / "map.yaml")
+    assert load_config(MapConfig, path) == cfg
+    assert config_to_dict(cfg)["length_m"] == [4.0, 3.0]
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ({"resolutoin_m": 0.1}, "unknown key.*resolutoin_m"),
+        ({"resolution_m": "fine"}, "MapConfig.resolution_m: expected a number"),
+        ({"resolution_m": -1.0}, "resolution_m"),
+        ({"length_m": [1, 2, 3]}, "expected 2 values"),
+        ({"max_variance_m2": 1e-7}, "must exceed"),
+        ({"mahalanobis_threshold": True}, "expected a number"),
+        ({"fusion_lower_quantile": 0.9, "fusion_upper_quantile": 0.1}, "quantiles"),
+    ],
+)
+def test_bad_values_are_named(data, match):
+    with pytest.raises(ConfigError, match=match):
+        config_from_dict(MapConfig, data)
+
+
+def test_yaml_errors_name_the_file(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(MapConfig, tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("resolution_m: [unclosed\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: invalid YAML"):
+        load_config(MapConfig, bad)
+    unknown = tmp_path / "unknown.yaml"
+    unknown.write_text("colour: red\n")
+    with pytest.raises(ConfigError, match=r"unknown\.yaml: .*unknown key"):
+        load_config(MapConfig, unknown)
+    with pytest.raises(ConfigError, match="top level"):
+        config_from_dict(MapConfig, [1, 2])
+
+
+def test_nested_and_optional_fields():
+    @dataclass(frozen=True)
+    class Inner:
+        value: float = 1.0
+
+    @dataclass(frozen=True)
+    class Outer:
+        inner: Inner = Inner()
+        name: str | None = None
+        flags: tuple[bool, ...] = ()
+
+    out = config_from_dict(Outer, {"inner": {"value": 2}, "flags": [True, False]})
+    assert out == Outer(Inner(2.0), None, (True, False))
+    with pytest.raises(ConfigError, match=r"Outer.inner: unknown key"):
+        config_from_dict(Outer, {"inner": {"nope": 1}})
