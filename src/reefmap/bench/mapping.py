@@ -2,6 +2,8 @@
 
 - map_update_hz: one frame of 2,000 points (a camera's footprint ahead of the robot) into a 250 x 250
   map at 2 cm that already holds data, through `ElevationMap.add`.
+- mapper_frame_hz: the same frame through `ElevationMapper.process`: motion update of every cell (the pose
+  covariance grows each frame), window move, then the measurement update.
 - fuse_hz_std_*: `ElevationMap.fused()` of a fully observed 250 x 250 map whose horizontal std is 1 or 2 cm
   in every cell.
 - octomap_insert_ratio: our update time / OctoMap's `insertPointCloud` of the same 2,000 points with the
@@ -16,9 +18,10 @@ import math
 import numpy as np
 
 from reefmap.bench.timing import median_seconds
-from reefmap.geometry.transform import Transform
+from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.elevation_map import ElevationMap
+from reefmap.mapping.mapper import ElevationMapper
 from reefmap.sim.analytic import SineTerrain, perfect_measurements
 
 __all__ = ["run_mapping_bench"]
@@ -57,6 +60,18 @@ def run_mapping_bench(repeats: int = 30) -> dict[str, float]:
     emap = _filled_map(0.01, rng)
     update_s = median_seconds(lambda: emap.add(points, var), repeats=max(repeats, 50))
     results: dict[str, float] = {"map_update_hz": 1.0 / update_s}
+    mapper = ElevationMapper(MapConfig())
+    frame = {"k": 0}
+    cov_rate = np.diag([1e-6, 1e-6, 1e-7, 0.0, 0.0, 1e-7])
+
+    def mapper_frame() -> None:
+        frame["k"] += 1
+        k = frame["k"]
+        # 1 cm per frame forward: the window moves every other frame.
+        pose = PoseWithCovariance(Transform.from_ypr(0.0, 0.0, 0.0, [0.01 * k, 0.0, 1.0]), cov_rate * k)
+        mapper.process(k * 100_000_000, pose, points + [0.01 * k, 0.0, 0.0], var)
+
+    results["mapper_frame_hz"] = 1.0 / median_seconds(mapper_frame, repeats=max(repeats, 50))
     for std_cm in (1, 2):
         fmap = _filled_map(std_cm / 100.0, rng)
         fuse_s = median_seconds(fmap.fused, repeats=repeats)
