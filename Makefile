@@ -14,6 +14,12 @@ $(VENV)/.installed-base: pyproject.toml requirements.txt
 	touch $@
 
 $(VENV)/.installed-dev: $(VENV)/.installed-base
+	@# open3d-cpu (the ray-casting peer in tests and benchmarks) needs Debian's libusb-1.0-0 to import.
+	@if ! ldconfig -p | grep -q libusb-1.0; then \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+			apt-get update -qq && apt-get install -y -qq libusb-1.0-0; \
+		else echo "note: install libusb-1.0-0 for open3d (sudo apt-get install libusb-1.0-0)"; fi; \
+	fi
 	$(PIP) install -q -c requirements.txt -e ".[dev]"
 	touch $@
 

@@ -42,6 +42,28 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--frames", type=int, default=120, help="number of camera frames (default 120)")
     demo.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
+    simulate = sub.add_parser(
+        "simulate",
+        help="render scenario or training datasets with the underwater simulator",
+        description="The underwater simulator: ray-traced terrain, water optics, vehicle motion (docs/dataset.md).",
+    )
+    sim_sub = simulate.add_subparsers(dest="what", required=True, metavar="WHAT")
+    scen = sim_sub.add_parser("scenario", help="one seeded scenario (sim1, sim2, reef) as a dataset folder")
+    scen.add_argument("name", help="sim1, sim2 or reef")
+    ds = sim_sub.add_parser("dataset", help="diverse training images over many terrains (resumable)")
+    ds.add_argument("--images", type=int, required=True, help="number of images")
+    ds.add_argument("--workers", type=int, default=2, help="processes (default 2: both cores)")
+    ds.add_argument("--preview", action="store_true", help="write preview.png, a contact sheet with label overlays")
+    for p in (scen, ds):
+        p.add_argument("--out", required=True, help="output dataset folder")
+        p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+        p.add_argument("--config", help="YAML simulator config (SimConfig fields)")
+        p.add_argument("--water", help="Jerlov water type (I, IA, IB, II, III, 1C, 3C, 5C, 7C, 9C)")
+        p.add_argument("--terrain", help="your heightmap (.npz or GeoTIFF) in place of the generated terrain")
+        p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    scen.add_argument("--frames", type=int, help="only the first N frames")
+    scen.add_argument("--stereo", action="store_true", help="also render the right image of the stereo pair")
+
     bench = sub.add_parser(
         "bench",
         help="measure speed (medians of repeated runs) and write JSON",
@@ -70,6 +92,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                 frames=args.frames,
                 progress=not args.no_progress,
             )
+        elif args.command == "simulate":
+            from reefmap.cli import simulate
+
+            common = {
+                "seed": args.seed,
+                "config_path": args.config,
+                "water": args.water,
+                "terrain_path": args.terrain,
+                "progress": not args.no_progress,
+            }
+            if args.what == "scenario":
+                simulate.run_simulate_scenario(args.name, args.out, frames=args.frames, stereo=args.stereo, **common)
+            else:
+                simulate.run_simulate_dataset(
+                    args.out, images=args.images, workers=args.workers, preview=args.preview, **common
+                )
         elif args.command == "bench":
             from reefmap.cli.bench import run_bench_command
 

@@ -21,7 +21,7 @@ from scipy.ndimage import uniform_filter, uniform_filter1d
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.sim.render import GeometryImage
-from reefmap.sim.water import JERLOV_TYPES, RANGE_TABLE_M, water_optics
+from reefmap.sim.water import JERLOV_TYPES, RANGE_TABLE_M, WaterOptics, water_optics
 
 __all__ = ["FishSpec", "OpticsConfig", "form_image", "random_fish"]
 
@@ -196,14 +196,15 @@ def _render_fish(
         inside &= t > 0
         if not inside.any():
             continue
-        local = (o + t[..., None] * d) * axes  # hit point in the body frame (unscaled)
+        d_in = d[inside]
+        local = (o + t[inside][:, None] * d_in) * axes  # hit points in the body frame (unscaled)
         normal = local / axes**2
         normal /= np.linalg.norm(normal, axis=-1, keepdims=True) + 1e-12
-        shade = 0.55 + 0.45 * np.clip(-normal[..., 1], 0, 1)  # lit from above (body y points down in sensor)
-        stripes = 1.0 + 0.15 * np.sin(local[..., 0] / axes[0] * 9.0)
-        colour = np.asarray(f.colour, dtype=np.float32) * (shade * stripes)[..., None]
+        shade = 0.55 + 0.45 * np.clip(-normal[:, 1], 0, 1)  # lit from above (body y points down in sensor)
+        stripes = 1.0 + 0.15 * np.sin(local[:, 0] / axes[0] * 9.0)
+        colour = np.asarray(f.colour, dtype=np.float32) * (shade * stripes)[:, None]
         sub = image[v0:v1, u0:u1]
-        sub[inside] = radiance_at(colour[inside], t[inside] * np.linalg.norm(d[inside] * axes, axis=-1))
+        sub[inside] = radiance_at(colour, t[inside] * np.linalg.norm(d_in * axes, axis=-1))
         mask[v0:v1, u0:u1] |= inside
     return mask
 
@@ -313,6 +314,7 @@ def form_image(
     *,
     time_s: float = 0.0,
     fish: list[FishSpec] | None = None,
+    water: WaterOptics | None = None,
 ) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
     """The 8-bit sRGB image a camera sees of the rendered geometry.
 
@@ -323,11 +325,12 @@ def form_image(
         rng: random generator for snow, noise (seeded by the caller: same seed, same bytes).
         time_s: time for the caustics' motion.
         fish: fish to draw (default: `random_fish` with up to `cfg.max_fish` if `cfg.fish`).
+        water: coefficients to use instead of those of `cfg.water_type` (e.g. clear water in tests).
 
     Returns:
         ((H, W, 3) uint8 image, (H, W) bool mask of fish pixels).
     """
-    water = water_optics(cfg.water_type)
+    water = water if water is not None else water_optics(cfg.water_type)
     hit = geometry.hit
     z = geometry.range_m
     points = geometry.points_map

@@ -206,9 +206,10 @@ def _cast_one(
     if dz < 0.0:
         if oz > h_max:
             t0 = (oz - h_max) / -dz
-        t1 = min(t1, (oz - h_min) / -dz)
+        # a hair past the lowest vertex, so that a flat terrain (h_min == h_max) is not clipped away
+        t1 = min(t1, (oz - h_min) / -dz * (1.0 + 1e-9) + 1e-9)
     elif dz > 0.0:
-        t1 = min(t1, (h_max - oz) / dz)
+        t1 = min(t1, (h_max - oz) / dz * (1.0 + 1e-9) + 1e-9)
     t0, t1 = _clip_axis(gx0, gdx, nx - 1, t0, t1)
     t0, t1 = _clip_axis(gy0, gdy, ny - 1, t0, t1)
     if t1 <= t0:

@@ -265,9 +265,10 @@ def _bommies(x, y, res, rng, count=None, keep_clear_y=None):
     for _ in range(count):
         cx = rng.uniform(x.min(), x.max())
         cy = rng.uniform(y.min(), y.max())
-        if keep_clear_y is not None and abs(cy) < keep_clear_y:
-            cy = math.copysign(keep_clear_y + abs(rng.normal(0, 0.5)), cy if cy != 0 else 1.0)
         radius = rng.uniform(0.3, 1.4)
+        if keep_clear_y is not None and abs(cy) < keep_clear_y + radius:
+            # keep the band |y| < keep_clear_y free (a path for the vehicle)
+            cy = math.copysign(keep_clear_y + radius + abs(rng.normal(0, 0.5)), cy if cy != 0 else 1.0)
         height = rng.uniform(0.25, 1.6) * radius
         squash = rng.uniform(0.7, 1.3)
         material = str(rng.choice(materials))

@@ -1,0 +1,229 @@
+"""`reefmap simulate scenario|dataset`: write dataset folders (docs/dataset.md)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import multiprocessing
+import os
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from reefmap import __version__
+from reefmap.config import config_to_dict
+from reefmap.io.atomic import write_atomic
+from reefmap.io.config import load_config, save_config
+from reefmap.io.dataset import DatasetWriter
+from reefmap.io.terrain_file import load_terrain
+from reefmap.ranging.bins import RangeBins, labels_from_range
+from reefmap.sim.config import SimConfig
+from reefmap.sim.dataset_plan import FRAMES_PER_TERRAIN, frame_config, frame_pose, plan_frame, terrain_extent
+from reefmap.sim.frames import CoverageAccumulator, frame_rng, simulate_scenario
+from reefmap.sim.optics import form_image
+from reefmap.sim.render import TerrainRenderer
+from reefmap.sim.scenarios import make_scenario
+from reefmap.sim.terrain import Terrain, make_terrain
+
+logger = logging.getLogger(__name__)
+
+
+def resolve_config(config_path: str | None, water: str | None) -> SimConfig:
+    """The simulator config from a YAML file (or defaults), with `--water` applied.
+
+    Raises:
+        ConfigError / ValueError: bad file or values.
+    """
+    cfg = load_config(SimConfig, config_path) if config_path else SimConfig()
+    if water is not None:
+        cfg = replace(cfg, optics=replace(cfg.optics, water_type=water))
+    return cfg
+
+
+def _metadata(cfg: SimConfig, **extra) -> dict:
+    return {
+        "reefmap_version": __version__,
+        "image_size": [cfg.camera.width_px, cfg.camera.height_px],
+        "range_bins": asdict(RangeBins()),
+        "base_from_sensor": cfg.camera.base_from_sensor().matrix.tolist(),
+        "water_type": cfg.optics.water_type,
+        **extra,
+    }
+
+
+def run_simulate_scenario(
+    name: str,
+    out: str,
+    *,
+    seed: int,
+    config_path: str | None,
+    water: str | None,
+    terrain_path: str | None,
+    frames: int | None,
+    stereo: bool,
+    progress: bool,
+) -> dict:
+    """Simulate a scenario into a dataset folder; returns a summary.
+
+    Raises:
+        ValueError / ConfigError: bad scenario, config, terrain or frame count. OSError: not writable.
+    """
+    cfg = resolve_config(config_path, water)
+    terrain = load_terrain(terrain_path) if terrain_path else None
+    scenario = make_scenario(
+        name, seed, altitude_m=cfg.altitude_m, speed_m_s=cfg.speed_m_s, frame_rate_hz=cfg.frame_rate_hz, terrain=terrain
+    )
+    count = len(scenario.path) if frames is None else frames
+    if not 1 <= count <= len(scenario.path):
+        raise ValueError(f"--frames: must be in [1, {len(scenario.path)}], got {count}")
+    root = Path(out)
+    writer = DatasetWriter(
+        root, cfg.camera.camera(), _metadata(cfg, scenario=name, seed=seed, stereo=stereo, terrain_file=terrain_path)
+    )
+    save_config(cfg, root / "config.yaml")
+    renderer = TerrainRenderer(scenario.terrain, cfg.max_range_m)
+    coverage = CoverageAccumulator(renderer, cfg.coverage_range_m)
+    started = time.perf_counter()
+    for frame in tqdm(
+        simulate_scenario(scenario, cfg, stereo=stereo, coverage=coverage, renderer=renderer, frames=range(count)),
+        total=count,
+        desc=f"simulate {name}",
+        unit="frame",
+        disable=not progress,
+    ):
+        writer.write_frame(frame.index, frame.image, frame.labels, frame.range_m, frame.right_image)
+        writer.add_pose(frame.index, frame.stamp_ns, frame.map_from_base, frame.estimate)
+    t = scenario.terrain
+    writer.finish(
+        count,
+        truth={
+            "heights_m": t.heights_m,
+            "resolution_m": np.float64(t.resolution_m),
+            "origin_m": np.asarray(t.origin_m),
+            "seen": coverage.mask,
+        },
+    )
+    summary = {"frames": count, "wall_s": round(time.perf_counter() - started, 2), "out": str(root)}
+    print(f"reefmap simulate scenario {name}: {count} frames in {summary['wall_s']} s -> {root}")
+    return summary
+
+
+_WORKER_STATE: dict = {}
+
+
+def _init_worker(root: str, cfg_dict: dict, seed: int, water: tuple[str, ...], terrain_path: str | None) -> None:
+    import numba
+
+    from reefmap.config import config_from_dict
+
+    numba.set_num_threads(1)  # the pool's processes share the cores
+    _WORKER_STATE.update(
+        root=Path(root),
+        cfg=config_from_dict(SimConfig, cfg_dict),
+        seed=seed,
+        water=water,
+        terrain=load_terrain(terrain_path) if terrain_path else None,
+    )
+
+
+def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
+    terrain_index, indices = args
+    state = _WORKER_STATE
+    root, cfg, seed = state["root"], state["cfg"], state["seed"]
+    plans = [plan_frame(seed, i, state["water"]) for i in indices]
+    terrain: Terrain = state["terrain"] or make_terrain(plans[0].family, plans[0].terrain_seed, terrain_extent())
+    renderer = TerrainRenderer(terrain, cfg.max_range_m)
+    rows = []
+    for plan in plans:
+        rng = frame_rng(seed, plan.index, 13)
+        frame_cfg = frame_config(cfg, plan, rng)
+        x = float(np.clip(plan.x_m, terrain.extent_m[0] + 0.5, terrain.extent_m[1] - 0.5))
+        y = float(np.clip(plan.y_m, terrain.extent_m[2] + 0.5, terrain.extent_m[3] - 0.5))
+        plan = replace(plan, x_m=x, y_m=y)
+        ground = float(terrain.height_m(x, y))
+        map_from_sensor = frame_pose(plan, ground) @ frame_cfg.camera.base_from_sensor()
+        camera = frame_cfg.camera.camera()
+        geometry = renderer.render(camera, map_from_sensor)
+        image, _ = form_image(geometry, camera, frame_cfg.optics, frame_rng(seed, plan.index), time_s=plan.index * 0.37)
+        name = f"{plan.index:06d}"
+        from reefmap.io.dataset import write_png
+
+        write_png(root / "labels" / f"{name}.png", labels_from_range(geometry.range_m))
+        write_atomic(root / "ranges" / f"{name}.npz", lambda h, g=geometry: np.savez_compressed(h, range_m=g.range_m))
+        write_png(root / "images" / f"{name}.png", image)
+        rows.append(asdict(plan))
+    return rows
+
+
+def run_simulate_dataset(
+    out: str,
+    *,
+    images: int,
+    seed: int,
+    config_path: str | None,
+    water: str | None,
+    terrain_path: str | None,
+    workers: int,
+    preview: bool,
+    progress: bool,
+) -> dict:
+    """Generate a diverse training set (resumable, deterministic per seed); returns a summary.
+
+    Raises:
+        ValueError / ConfigError: bad arguments or config. OSError: not writable.
+    """
+    if images < 1:
+        raise ValueError(f"--images: must be >= 1, got {images}")
+    if workers < 1:
+        raise ValueError(f"--workers: must be >= 1, got {workers}")
+    cfg = resolve_config(config_path, water)
+    water_types = (water,) if water else None
+    root = Path(out)
+    writer = DatasetWriter(
+        root, cfg.camera.camera(), _metadata(cfg, generator="dataset", seed=seed, terrain_file=terrain_path)
+    )
+    save_config(cfg, root / "config.yaml")
+    todo: dict[int, list[int]] = {}
+    for index in range(images):
+        if not writer.has_frame(index):
+            todo.setdefault(index // FRAMES_PER_TERRAIN, []).append(index)
+    skipped = images - sum(len(v) for v in todo.values())
+    if skipped:
+        logger.warning("resuming: %d of %d frames already on disk", skipped, images)
+    from reefmap.sim.dataset_plan import TRAINING_WATER
+
+    init_args = (str(root), config_to_dict(cfg), seed, water_types or TRAINING_WATER, terrain_path)
+    started = time.perf_counter()
+    jobs = sorted(todo.items())
+    bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
+    if workers == 1 or len(jobs) <= 1:
+        _init_worker(*init_args)
+        import numba
+
+        numba.set_num_threads(os.cpu_count() or 1)
+        for job in jobs:
+            bar.update(len(_render_terrain_frames(job)))
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ctx.Pool(workers, initializer=_init_worker, initargs=init_args) as pool:
+            for rows in pool.imap_unordered(_render_terrain_frames, jobs):
+                bar.update(len(rows))
+    bar.close()
+    plans = [asdict(plan_frame(seed, i, water_types or TRAINING_WATER)) for i in range(images)]
+    buffer = io.StringIO()
+    table = csv.DictWriter(buffer, fieldnames=list(plans[0]))
+    table.writeheader()
+    table.writerows(plans)
+    write_atomic(root / "frames.csv", lambda h: h.write(buffer.getvalue().encode()))
+    writer.finish(images)
+    if preview:
+        from reefmap.viz.contact_sheet import write_contact_sheet
+
+        write_contact_sheet(root, root / "preview.png", count=min(images, 16))
+    summary = {"images": images, "rendered": images - skipped, "wall_s": round(time.perf_counter() - started, 2)}
+    print(f"reefmap simulate dataset: {summary['rendered']} rendered, {skipped} kept, {summary['wall_s']} s -> {root}")
+    return summary

@@ -1,0 +1,105 @@
+"""Diverse training frames: which terrain, water, light and camera pose each frame of a dataset gets.
+
+Every frame's parameters follow from (seed, frame index) alone, so a dataset is deterministic per seed and
+an interrupted run resumes by skipping the frames already on disk.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from reefmap.geometry.rotations import matrix_from_ypr
+from reefmap.geometry.transform import Transform
+from reefmap.sim.config import SimConfig
+from reefmap.sim.frames import frame_rng
+from reefmap.sim.terrain import FAMILIES
+
+__all__ = [
+    "FRAMES_PER_TERRAIN",
+    "TRAINING_WATER",
+    "FramePlan",
+    "frame_config",
+    "frame_pose",
+    "plan_frame",
+    "terrain_extent",
+]
+
+FRAMES_PER_TERRAIN = 10
+TERRAIN_EXTENT_M = (-1.0, 9.0, -4.0, 4.0)
+# Clear oceanic reef water most often (the defaults), murkier and coastal types less often.
+TRAINING_WATER = ("IB", "II", "IB", "II", "IA", "III", "1C", "3C")
+
+
+@dataclass(frozen=True)
+class FramePlan:
+    """What one training frame shows."""
+
+    index: int
+    terrain_index: int
+    terrain_seed: int
+    family: str
+    water_type: str
+    depth_m: float
+    altitude_m: float
+    pitch_down_deg: float
+    yaw_deg: float
+    x_m: float
+    y_m: float
+
+
+def terrain_extent() -> tuple[float, float, float, float]:
+    """Extent of each training terrain, metres."""
+    return TERRAIN_EXTENT_M
+
+
+def plan_frame(seed: int, index: int, water_types: tuple[str, ...] = TRAINING_WATER) -> FramePlan:
+    """The parameters of frame `index` of a dataset with `seed` (terrain chosen by index // 10)."""
+    terrain_index = index // FRAMES_PER_TERRAIN
+    terrain_rng = np.random.default_rng(np.random.SeedSequence([seed, terrain_index, 11]))
+    family = FAMILIES[terrain_index % len(FAMILIES)]
+    terrain_seed = int(terrain_rng.integers(0, 2**31 - 1))
+    rng = frame_rng(seed, index, 12)
+    return FramePlan(
+        index=index,
+        terrain_index=terrain_index,
+        terrain_seed=terrain_seed,
+        family=family,
+        water_type=str(water_types[int(rng.integers(len(water_types)))]),
+        depth_m=float(rng.uniform(1.0, 10.0)),
+        altitude_m=float(rng.uniform(0.3, 2.0)),
+        pitch_down_deg=float(rng.uniform(0.0, 45.0)),
+        yaw_deg=float(rng.uniform(-40.0, 40.0)),
+        x_m=float(rng.uniform(0.0, 2.5)),
+        y_m=float(rng.uniform(-1.5, 1.5)),
+    )
+
+
+def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> SimConfig:
+    """The simulator config of a planned frame: water, light, effects varied around `base`."""
+    optics = replace(
+        base.optics,
+        water_type=plan.water_type,
+        depth_m=plan.depth_m,
+        sun_elevation_deg=float(rng.uniform(25.0, 90.0)),
+        sun_azimuth_deg=float(rng.uniform(-180.0, 180.0)),
+        sky_fraction=float(rng.uniform(0.2, 0.6)),
+        lamps=bool(rng.random() < 0.6),
+        lamp_power=float(rng.uniform(0.1, 0.5)),
+        snow_per_m3=float(rng.uniform(0.0, 60.0)),
+        motion_blur_px=float(rng.choice([0.0, 0.0, 2.0, 3.0])),
+        caustic_strength=float(rng.uniform(0.0, 0.9)),
+        exposure_target=float(rng.uniform(0.25, 0.5)),
+    )
+    camera = replace(base.camera, pitch_down_deg=plan.pitch_down_deg)
+    return replace(base, optics=optics, camera=camera)
+
+
+def frame_pose(plan: FramePlan, ground_height_m: float) -> Transform:
+    """The vehicle pose of a planned frame: `altitude_m` above the terrain below it."""
+    return Transform(
+        matrix_from_ypr(math.radians(plan.yaw_deg), 0.0, 0.0),
+        np.array([plan.x_m, plan.y_m, ground_height_m + plan.altitude_m]),
+    )
