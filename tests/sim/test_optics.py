@@ -12,8 +12,19 @@ from reefmap.sim.terrain import Terrain
 from reefmap.sim.water import JERLOV_TYPES, RANGE_TABLE_M, WaterOptics, water_optics
 
 CAMERA = PinholeCamera.from_fov(48, 36, 60.0)
-PLAIN = OpticsConfig(caustics=False, glint=False, glare=False, lamps=False, vignetting=False, forward_scatter=False,
-                     marine_snow=False, fish=False, sensor_noise=False, auto_exposure=False, exposure_gain=1.0)
+PLAIN = OpticsConfig(
+    caustics=False,
+    glint=False,
+    glare=False,
+    lamps=False,
+    vignetting=False,
+    forward_scatter=False,
+    marine_snow=False,
+    fish=False,
+    sensor_noise=False,
+    auto_exposure=False,
+    exposure_gain=1.0,
+)
 
 
 def _srgb_to_linear(u8):
@@ -33,8 +44,9 @@ def _down(height=0.0):
 
 def _clear_water() -> WaterOptics:
     z = len(RANGE_TABLE_M)
-    return WaterOptics("clear", np.ones((z, 3)), np.zeros((z, 3)), np.zeros((z, 3)), np.zeros(3), np.zeros(3),
-                       np.zeros(3), np.zeros(3))
+    return WaterOptics(
+        "clear", np.ones((z, 3)), np.zeros((z, 3)), np.zeros((z, 3)), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+    )
 
 
 def test_zero_attenuation_returns_the_lit_albedo():
@@ -84,8 +96,19 @@ def test_one_seed_gives_byte_identical_images():
 
 def test_every_effect_can_be_switched_and_all_water_types_load():
     geometry = TerrainRenderer(_floor()).render(CAMERA, _down())
-    for name in ("caustics", "glint", "glare", "lamps", "vignetting", "forward_scatter", "marine_snow", "fish",
-                 "sensor_noise", "auto_exposure", "sun"):
+    for name in (
+        "caustics",
+        "glint",
+        "glare",
+        "lamps",
+        "vignetting",
+        "forward_scatter",
+        "marine_snow",
+        "fish",
+        "sensor_noise",
+        "auto_exposure",
+        "sun",
+    ):
         cfg = replace(OpticsConfig(), **{name: False})
         image, _ = form_image(geometry, CAMERA, cfg, np.random.default_rng(0))
         assert image.shape == (36, 48, 3) and image.dtype == np.uint8
@@ -93,8 +116,10 @@ def test_every_effect_can_be_switched_and_all_water_types_load():
         assert np.all(np.isfinite(water_optics(water_type).backscatter_inf))
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [({"water_type": "IV"}, "Jerlov"), ({"depth_m": -1.0}, "depth_m"),
-                                               ({"max_fish": -1}, "max_fish")])
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"water_type": "IV"}, "Jerlov"), ({"depth_m": -1.0}, "depth_m"), ({"max_fish": -1}, "max_fish")],
+)
 def test_bad_optics_config(kwargs, match):
     with pytest.raises(ValueError, match=match):
         OpticsConfig(**kwargs)

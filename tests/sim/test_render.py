@@ -13,8 +13,9 @@ CAMERA = PinholeCamera.from_fov(64, 48, 80.0)
 
 def _looking(pitch_down_deg: float, position, yaw_deg: float = 0.0) -> Transform:
     a = math.radians(pitch_down_deg)
-    mount = Transform(np.column_stack([[0, -1, 0], [-math.sin(a), 0, -math.cos(a)], [math.cos(a), 0, -math.sin(a)]]),
-                      np.zeros(3))
+    mount = Transform(
+        np.column_stack([[0, -1, 0], [-math.sin(a), 0, -math.cos(a)], [math.cos(a), 0, -math.sin(a)]]), np.zeros(3)
+    )
     return Transform.from_ypr(math.radians(yaw_deg), 0, 0, position) @ mount
 
 
@@ -120,8 +121,11 @@ def test_open3d_raycasting_agrees_on_a_procedural_reef():
 def test_stereo_pair_is_offset_by_the_baseline():
     terrain = _plane(0.0, 0.0, -1.0)
     left, right = TerrainRenderer(terrain).render_stereo(CAMERA, _looking(30.0, [0, 0, 0]), 0.12)
-    np.testing.assert_allclose(right.map_from_sensor.translation_m - left.map_from_sensor.translation_m,
-                               left.map_from_sensor.rotation[:, 0] * 0.12, atol=1e-12)
+    np.testing.assert_allclose(
+        right.map_from_sensor.translation_m - left.map_from_sensor.translation_m,
+        left.map_from_sensor.rotation[:, 0] * 0.12,
+        atol=1e-12,
+    )
     assert not np.array_equal(left.range_m, right.range_m)
 
 

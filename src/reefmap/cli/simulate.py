@@ -131,7 +131,7 @@ def _init_worker(root: str, cfg_dict: dict, seed: int, water: tuple[str, ...], t
 
 
 def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
-    terrain_index, indices = args
+    _, indices = args
     state = _WORKER_STATE
     root, cfg, seed = state["root"], state["cfg"], state["seed"]
     plans = [plan_frame(seed, i, state["water"]) for i in indices]

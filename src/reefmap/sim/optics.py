@@ -381,16 +381,20 @@ def form_image(
 
     rays_sensor = camera.pixel_rays
     rays_map = geometry.rays_map
-    if cfg.glare and cfg.sun:
-        cos_to_sun = np.clip(-np.einsum("hwc,c->hw", rays_map, sun_dir.astype(np.float32)), -1, 1)
-        halo = np.exp(-(1.0 - cos_to_sun) * 12.0).astype(np.float32)
-        image += (~hit)[..., None] * halo[..., None] * b_inf * 3.0
-    if cfg.glint and cfg.sun:
-        up = rays_map[..., 2]
-        window = (~hit) & (np.arccos(np.clip(up, -1, 1)) < _SNELL_HALF_ANGLE)
-        if window.any():
-            sparkle = (np.sin(rays_map[..., 0] * 90 + time_s * 3) * np.sin(rays_map[..., 1] * 85 - time_s * 2)) > 0.9
-            image[window] += (0.2 + 0.8 * sparkle[window])[:, None] * e_cam * 0.5
+    misses = ~hit
+    if cfg.sun and (cfg.glare or cfg.glint) and misses.any():
+        # Open-water pixels only: the halo around the sun and the sparkling Snell's window overhead.
+        open_rays = rays_map[misses]
+        if cfg.glare:
+            cos_to_sun = np.clip(-(open_rays @ sun_dir.astype(np.float32)), -1, 1)
+            image[misses] += np.exp(-(1.0 - cos_to_sun) * 12.0)[:, None] * b_inf * 3.0
+        if cfg.glint:
+            window = open_rays[:, 2] > math.cos(_SNELL_HALF_ANGLE)
+            if window.any():
+                r = open_rays[window]
+                sparkle = (np.sin(r[:, 0] * 90 + time_s * 3) * np.sin(r[:, 1] * 85 - time_s * 2)) > 0.9
+                rows = np.flatnonzero(misses.ravel())[window]
+                image.reshape(-1, 3)[rows] += (0.2 + 0.8 * sparkle)[:, None] * e_cam * 0.5
 
     def radiance_at(colour: NDArray, dist: NDArray) -> NDArray:
         light = e_cam * 0.8 + (cfg.lamp_power * 2 / np.maximum(dist, 0.1) ** 2)[:, None] * cfg.lamps
@@ -404,19 +408,33 @@ def form_image(
 
     if cfg.vignetting:
         image *= _vignetting(camera, cfg.vignetting_strength)
-    gain = cfg.exposure_target / max(float(image.mean()), 1e-6) if cfg.auto_exposure else cfg.exposure_gain
+    gain = (
+        cfg.exposure_target / max(float(image.mean(dtype=np.float64)), 1e-6) if cfg.auto_exposure else cfg.exposure_gain
+    )
     image *= np.float32(gain)
     if cfg.motion_blur_px >= 1.0:
         image = uniform_filter1d(
             image, size=int(round(cfg.motion_blur_px)), axis=0 if cfg.motion_blur_vertical else 1, mode="nearest"
         )
-    if cfg.sensor_noise:
-        # Shot (Poisson, as its Gaussian limit) and read noise are independent: one draw with both variances.
-        signal = np.clip(image, 0, 1)
-        std = np.sqrt(signal * np.float32(1.0 / cfg.full_well_electrons) + np.float32(cfg.read_noise**2))
-        image = signal + std * rng.standard_normal(image.shape, dtype=np.float32)
-    codes = (np.clip(image, 0.0, 1.0) * np.float32(_LUT_SIZE - 1) + np.float32(0.5)).astype(np.int32)
-    return _SRGB_LUT[codes], fish_mask
+    noise = rng.standard_normal(image.shape, dtype=np.float32) if cfg.sensor_noise else np.zeros((1, 1, 3), np.float32)
+    out = np.empty(image.shape, dtype=np.uint8)
+    _expose(image, noise, bool(cfg.sensor_noise), 1.0 / cfg.full_well_electrons, cfg.read_noise**2, _SRGB_LUT, out)
+    return out, fish_mask
+
+
+@numba.njit(cache=True, parallel=True)
+def _expose(image, noise, with_noise, inv_full_well, read_var, lut, out) -> None:
+    """Shot (Poisson, in its Gaussian limit) and read noise in one draw of both variances, then the sRGB
+    curve through a lookup table of linear codes."""
+    rows, cols, channels = image.shape
+    top = lut.shape[0] - 1
+    for i in numba.prange(rows):
+        for j in range(cols):
+            for c in range(channels):
+                v = min(max(image[i, j, c], 0.0), 1.0)
+                if with_noise:
+                    v = min(max(v + math.sqrt(v * inv_full_well + read_var) * noise[i, j, c], 0.0), 1.0)
+                out[i, j, c] = lut[int(v * top + 0.5)]
 
 
 def _srgb_lut(size: int) -> NDArray[np.uint8]:

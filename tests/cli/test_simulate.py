@@ -1,0 +1,188 @@
+import json
+
+import numpy as np
+import pytest
+
+from reefmap.cli import main
+from reefmap.io.dataset import DatasetReader
+from reefmap.io.terrain_file import load_terrain, save_terrain_npz
+from reefmap.ranging.bins import labels_from_range
+from reefmap.sim.terrain import make_terrain
+
+SMALL = "camera:\n  width_px: 64\n  height_px: 48\n"
+
+
+@pytest.fixture
+def small_config(tmp_path):
+    path = tmp_path / "sim.yaml"
+    path.write_text(SMALL)
+    return str(path)
+
+
+def test_scenario_dataset_round_trips(tmp_path, small_config):
+    out = tmp_path / "sim2"
+    assert (
+        main(
+            [
+                "simulate",
+                "scenario",
+                "sim2",
+                "--out",
+                str(out),
+                "--frames",
+                "3",
+                "--config",
+                small_config,
+                "--stereo",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    data = DatasetReader(out)
+    assert len(data) == 3 and data.metadata["scenario"] == "sim2"
+    camera = data.camera()
+    assert (camera.width_px, camera.height_px) == (64, 48)
+    image, labels, range_m = data.image(2), data.labels(2), data.range_m(2)
+    assert image.shape == (48, 64, 3) and labels.shape == (48, 64) and range_m.dtype == np.float32
+    np.testing.assert_array_equal(labels, labels_from_range(range_m))
+    assert data.right_image(0).shape == (48, 64, 3)
+    poses = data.poses()
+    assert [p.frame for p in poses] == [0, 1, 2]
+    np.testing.assert_allclose(poses[0].map_from_base.translation_m, [0, 0, 1], atol=1e-9)
+    assert poses[2].estimate.covariance[0, 0] > 0
+    truth = data.truth()
+    assert truth["heights_m"].ndim == 2 and truth["seen"].any()
+    assert data.base_from_sensor().matrix.shape == (4, 4)
+    assert "optics:" in (out / "config.yaml").read_text()
+
+
+def test_scenario_is_deterministic(tmp_path, small_config):
+    for name in ("a", "b"):
+        assert (
+            main(
+                [
+                    "simulate",
+                    "scenario",
+                    "reef",
+                    "--out",
+                    str(tmp_path / name),
+                    "--frames",
+                    "2",
+                    "--config",
+                    small_config,
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
+    for sub in ("images/000001.png", "labels/000001.png", "poses.csv"):
+        assert (tmp_path / "a" / sub).read_bytes() == (tmp_path / "b" / sub).read_bytes()
+
+
+def test_training_dataset_is_resumable_and_deterministic(tmp_path, small_config):
+    out = tmp_path / "ds"
+    args = [
+        "simulate",
+        "dataset",
+        "--out",
+        str(out),
+        "--images",
+        "12",
+        "--seed",
+        "3",
+        "--config",
+        small_config,
+        "--workers",
+        "1",
+        "--no-progress",
+    ]
+    assert main(args) == 0
+    first = (out / "images" / "000011.png").read_bytes()
+    (out / "images" / "000011.png").unlink()
+    mtime = (out / "images" / "000000.png").stat().st_mtime_ns
+    assert main([*args, "--preview"]) == 0
+    assert (out / "images" / "000011.png").read_bytes() == first  # re-rendered identically
+    assert (out / "images" / "000000.png").stat().st_mtime_ns == mtime  # kept, not redone
+    assert (out / "preview.png").exists()
+    frames = (out / "frames.csv").read_text().splitlines()
+    assert len(frames) == 13 and "terrain_seed" in frames[0]
+    assert json.loads((out / "metadata.json").read_text())["frames"] == 12
+
+
+def test_user_terrain_and_water(tmp_path, small_config):
+    terrain = make_terrain("fractal_seabed", 1, (-3, 20, -6, 6), 0.04)
+    path = save_terrain_npz(terrain, tmp_path / "bathy.npz")
+    assert load_terrain(path).shape == terrain.shape
+    out = tmp_path / "user"
+    assert (
+        main(
+            [
+                "simulate",
+                "scenario",
+                "sim1",
+                "--out",
+                str(out),
+                "--frames",
+                "1",
+                "--config",
+                small_config,
+                "--terrain",
+                str(path),
+                "--water",
+                "3C",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert DatasetReader(out).metadata["water_type"] == "3C"
+
+
+def test_geotiff_terrain(tmp_path):
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import from_origin
+
+    heights = np.add.outer(np.arange(20.0), np.arange(30.0)).astype(np.float32) * 0.01  # rows north -> south
+    path = tmp_path / "bathy.tif"
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        height=20,
+        width=30,
+        count=1,
+        dtype="float32",
+        transform=from_origin(100.0, 50.0, 0.5, 0.5),
+    ) as dst:
+        dst.write(heights, 1)
+    terrain = load_terrain(path)
+    assert terrain.shape == (30, 20) and terrain.resolution_m == 0.5
+    # the north-west pixel (row 0, col 0) is at easting 100.25, northing 49.75
+    assert terrain.height_m(100.25, 49.75) == pytest.approx(0.0)
+    assert terrain.height_m(100.25 + 0.5 * 29, 49.75) == pytest.approx(0.29)
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["scenario", "sim3"], "scenario 'sim3' unknown"),
+        (["scenario", "sim1", "--water", "IV"], "Jerlov"),
+        (["scenario", "sim1", "--frames", "0"], "--frames"),
+        (["dataset", "--images", "0"], "--images"),
+    ],
+)
+def test_bad_input_is_one_clear_line(tmp_path, capsys, args, match):
+    assert main(["simulate", *args, "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0]
+
+
+def test_negative_altitude_and_camera_below_terrain(tmp_path, capsys):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("altitude_m: -1.0\n")
+    assert main(["simulate", "scenario", "sim2", "--out", str(tmp_path / "a"), "--config", str(cfg)]) == 2
+    assert "altitude_m" in capsys.readouterr().err
+    cfg.write_text("altitude_m: 0.2\n")  # sim2's crests rise above 0.2 m
+    assert main(["simulate", "scenario", "sim2", "--out", str(tmp_path / "b"), "--config", str(cfg)]) == 2
+    assert "below the terrain" in capsys.readouterr().err
