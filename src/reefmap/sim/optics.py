@@ -17,7 +17,7 @@ from functools import lru_cache
 import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import uniform_filter, uniform_filter1d
+from scipy.ndimage import uniform_filter1d
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.sim.render import GeometryImage
@@ -27,6 +27,7 @@ __all__ = ["FishSpec", "OpticsConfig", "form_image", "random_fish"]
 
 _REFRACTIVE_INDEX = 1.34
 _SNELL_HALF_ANGLE = math.asin(1.0 / _REFRACTIVE_INDEX)
+_SNELL_COS = math.cos(_SNELL_HALF_ANGLE)
 
 
 @dataclass(frozen=True)
@@ -161,8 +162,27 @@ def _sun_direction(cfg: OpticsConfig) -> NDArray[np.float64]:
     return -np.array([math.cos(elevation) * math.cos(az), math.cos(elevation) * math.sin(az), math.sin(elevation)])
 
 
-def _box_blur(image: NDArray[np.float32], size: int) -> NDArray[np.float32]:
-    return uniform_filter(image, size=(size, size, 1), mode="nearest")
+@numba.njit(cache=True, parallel=True)
+def _add_box_blur(src: NDArray[np.float32], size: int, dst: NDArray[np.float32]) -> None:
+    """dst += the size x size box mean of src (edges repeat the border pixel, as scipy's mode="nearest")."""
+    rows, cols, channels = src.shape
+    half = size // 2
+    inv = np.float32(1.0 / (size * size))
+    horizontal = np.empty_like(src)
+    for i in numba.prange(rows):
+        for c in range(channels):
+            total = np.float32(0.0)
+            for k in range(-half - 1, half):  # the window of column -1, to be shifted in below
+                total += src[i, min(max(k, 0), cols - 1), c]
+            for j in range(cols):
+                total += src[i, min(j + half, cols - 1), c] - src[i, max(j - half - 1, 0), c]
+                horizontal[i, j, c] = total
+    for i in numba.prange(rows):
+        for k in range(i - half, i + half + 1):
+            row = horizontal[min(max(k, 0), rows - 1)]
+            for j in range(cols):
+                for c in range(channels):
+                    dst[i, j, c] += row[j, c] * inv
 
 
 def _render_fish(
@@ -209,6 +229,38 @@ def _render_fish(
     return mask
 
 
+_CAUSTIC_INV_PERIOD = 1.0 / 1.5  # the caustic pattern repeats every 1.5 m
+
+
+@lru_cache(maxsize=1)
+def _caustic_tile(size: int = 256) -> NDArray[np.float64]:
+    """A tileable caustic network (zero mean, bright thin ridges): ridges of a sum of waves with integer
+    wave numbers, so that it wraps seamlessly."""
+    u, v = np.meshgrid(np.arange(size) / size, np.arange(size) / size, indexing="ij")
+    waves = sum(
+        np.sin(2 * np.pi * (kx * u + ky * v) + phase)
+        for kx, ky, phase in ((3, 1, 0.3), (-1, 4, 1.9), (2, -3, 4.1), (5, 2, 2.6))
+    )
+    ridge = np.exp(-(waves**2) * 1.8)
+    return np.ascontiguousarray(0.5 * (ridge - ridge.mean()) / ridge.std())
+
+
+@numba.njit(cache=True, inline="always")
+def _sample_tile(tile: NDArray[np.float64], u: float, v: float) -> float:
+    n = tile.shape[0]
+    fu = (u - math.floor(u)) * n
+    fv = (v - math.floor(v)) * n
+    i = int(fu)
+    j = int(fv)
+    a = fu - i
+    b = fv - j
+    i1 = (i + 1) % n
+    j1 = (j + 1) % n
+    i %= n
+    j %= n
+    return (tile[i, j] * (1 - a) + tile[i1, j] * a) * (1 - b) + (tile[i, j1] * (1 - a) + tile[i1, j1] * a) * b
+
+
 @numba.njit(cache=True, inline="always")
 def _table_position(scale: float, size: int, r: float) -> tuple[int, float]:
     pos = min(max(r, 0.0), (size - 1) / scale) * scale
@@ -242,12 +294,18 @@ def _shade(
     b_inf,
     out_image,
     out_scattered,
+    rays,
+    glare,
+    glint,
+    e_cam,
+    caustic_tile,
 ):
     """Per pixel: light at the surface (sun + caustics + lamps), the radiance leaving it, and what reaches the
     camera directly, forward-scattered and as backscatter."""
     rows, cols = range_m.shape
     size = direct_t.shape[0]
     n_lamps = lamp_pos.shape[0]
+    integer_beam = beam_exponent == math.floor(beam_exponent) and beam_exponent <= 16
     stride = 7919  # visit rows in a scattered order: open-water rows are cheap, the threads stay balanced
     while math.gcd(stride, rows) != 1:
         stride += 2
@@ -258,8 +316,20 @@ def _shade(
         lamp_frac = np.empty(n_lamps)
         for j in range(cols):
             if not hit[i, j]:
+                # Open water: backscatter at infinity, the forward-scatter halo around the sun, and the
+                # sparkling Snell's window for rays that look up through the surface.
+                halo = 0.0
+                sparkle = 0.0
+                if sun_on:
+                    rx, ry, rz = rays[i, j, 0], rays[i, j, 1], rays[i, j, 2]
+                    if glare:
+                        cos_to_sun = min(max(-(rx * sun_dir[0] + ry * sun_dir[1] + rz * sun_dir[2]), -1.0), 1.0)
+                        halo = 3.0 * math.exp(-(1.0 - cos_to_sun) * 12.0)
+                    if glint and rz > _SNELL_COS:
+                        bright = math.sin(rx * 90 + time_s * 3) * math.sin(ry * 85 - time_s * 2) > 0.9
+                        sparkle = 0.5 * (0.2 + 0.8 * bright)
                 for ch in range(3):
-                    out_image[i, j, ch] = b_inf[ch]
+                    out_image[i, j, ch] = b_inf[ch] * (1.0 + halo) + sparkle * e_cam[ch]
                     out_scattered[i, j, ch] = 0.0
                 continue
             px, py, pz = points[i, j, 0], points[i, j, 1], points[i, j, 2]
@@ -270,17 +340,15 @@ def _shade(
                 cos_sun = max(-(nx_ * sun_dir[0] + ny_ * sun_dir[1] + nz_ * sun_dir[2]), 0.0)
                 direct = (1.0 - sky_fraction) * cos_sun
                 if caustic_fade > 0.0 and direct > 0.0:
-                    # Caustic network fixed to the light field: project the point along the sunlight.
+                    # Caustic network fixed to the light field: project the point along the sunlight, then two
+                    # drifting samples of a tileable pattern (cheaper than evaluating the waves per pixel).
                     dot = px * sun_dir[0] + py * sun_dir[1] + pz * sun_dir[2]
-                    x = (px - dot * sun_dir[0]) / 0.35
-                    y = (py - dot * sun_dir[1]) / 0.35
-                    waves = (
-                        math.sin(x * 1.7 + time_s * 0.9)
-                        + math.sin(y * 1.9 - time_s * 1.1 + 0.4 * x)
-                        + math.sin((x + y) * 1.3 + time_s * 0.7)
-                        + math.sin((x - 1.2 * y) * 2.3 - time_s * 1.3)
+                    x = (px - dot * sun_dir[0]) * _CAUSTIC_INV_PERIOD
+                    y = (py - dot * sun_dir[1]) * _CAUSTIC_INV_PERIOD
+                    pattern = _sample_tile(caustic_tile, x + 0.031 * time_s, y - 0.017 * time_s) + _sample_tile(
+                        caustic_tile, 0.73 * y - 0.023 * time_s + 0.37, 0.73 * x + 0.029 * time_s + 0.11
                     )
-                    direct *= 1.0 + caustic_fade * (2.6 * math.exp(-(waves * waves) * 1.8) - 0.65)
+                    direct *= 1.0 + caustic_fade * pattern
                 sun_term = direct + sky_fraction * (0.5 + 0.5 * nz_)
             for lamp in range(n_lamps):
                 dx = px - lamp_pos[lamp, 0]
@@ -289,7 +357,13 @@ def _shade(
                 dist = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-6
                 cos_beam = max((dx * lamp_axis[0] + dy * lamp_axis[1] + dz * lamp_axis[2]) / dist, 0.0)
                 cos_surface = max(-(dx * nx_ + dy * ny_ + dz * nz_) / dist, 0.0)
-                lamp_gain[lamp] = lamp_power * cos_beam**beam_exponent * cos_surface / (dist * dist)
+                beam = 1.0
+                if integer_beam:
+                    for _ in range(int(beam_exponent)):
+                        beam *= cos_beam
+                else:
+                    beam = cos_beam**beam_exponent
+                lamp_gain[lamp] = lamp_power * beam * cos_surface / (dist * dist)
                 lamp_index[lamp], lamp_frac[lamp] = _table_position(table_scale, size, dist)
             zi, zf = _table_position(table_scale, size, range_m[i, j])
             for ch in range(3):
@@ -373,28 +447,18 @@ def form_image(
         b_inf.astype(np.float64),
         image,
         scattered,
+        geometry.rays_map,
+        bool(cfg.glare),
+        bool(cfg.glint),
+        e_cam.astype(np.float64),
+        _caustic_tile(),
     )
     if cfg.forward_scatter:
-        image += _box_blur(scattered, 7)
+        _add_box_blur(scattered, 7, image)
     else:
         image += scattered
 
     rays_sensor = camera.pixel_rays
-    rays_map = geometry.rays_map
-    misses = ~hit
-    if cfg.sun and (cfg.glare or cfg.glint) and misses.any():
-        # Open-water pixels only: the halo around the sun and the sparkling Snell's window overhead.
-        open_rays = rays_map[misses]
-        if cfg.glare:
-            cos_to_sun = np.clip(-(open_rays @ sun_dir.astype(np.float32)), -1, 1)
-            image[misses] += np.exp(-(1.0 - cos_to_sun) * 12.0)[:, None] * b_inf * 3.0
-        if cfg.glint:
-            window = open_rays[:, 2] > math.cos(_SNELL_HALF_ANGLE)
-            if window.any():
-                r = open_rays[window]
-                sparkle = (np.sin(r[:, 0] * 90 + time_s * 3) * np.sin(r[:, 1] * 85 - time_s * 2)) > 0.9
-                rows = np.flatnonzero(misses.ravel())[window]
-                image.reshape(-1, 3)[rows] += (0.2 + 0.8 * sparkle)[:, None] * e_cam * 0.5
 
     def radiance_at(colour: NDArray, dist: NDArray) -> NDArray:
         light = e_cam * 0.8 + (cfg.lamp_power * 2 / np.maximum(dist, 0.1) ** 2)[:, None] * cfg.lamps
@@ -406,34 +470,82 @@ def form_image(
         fish = random_fish(rng, camera, int(rng.integers(0, cfg.max_fish + 1))) if cfg.fish else []
     fish_mask = _render_fish(fish, camera, rays_sensor, radiance_at, image) if fish else np.zeros(hit.shape, bool)
 
-    if cfg.vignetting:
-        image *= _vignetting(camera, cfg.vignetting_strength)
-    gain = (
-        cfg.exposure_target / max(float(image.mean(dtype=np.float64)), 1e-6) if cfg.auto_exposure else cfg.exposure_gain
-    )
-    image *= np.float32(gain)
+    vignette = _vignetting(camera, cfg.vignetting_strength) if cfg.vignetting else _flat(camera)
+    gain = cfg.exposure_gain
+    if cfg.auto_exposure:
+        gain = cfg.exposure_target / max(_weighted_mean(image, vignette), 1e-6)
     if cfg.motion_blur_px >= 1.0:
+        image *= vignette[..., None] * np.float32(gain)
         image = uniform_filter1d(
             image, size=int(round(cfg.motion_blur_px)), axis=0 if cfg.motion_blur_vertical else 1, mode="nearest"
         )
-    noise = rng.standard_normal(image.shape, dtype=np.float32) if cfg.sensor_noise else np.zeros((1, 1, 3), np.float32)
+        vignette, gain = _flat(camera), 1.0
+    # One seed per image row from the frame's generator: the noise is reproducible whatever the thread count.
+    row_seeds = rng.integers(1, 2**63 - 1, size=image.shape[0], dtype=np.int64)
     out = np.empty(image.shape, dtype=np.uint8)
-    _expose(image, noise, bool(cfg.sensor_noise), 1.0 / cfg.full_well_electrons, cfg.read_noise**2, _SRGB_LUT, out)
+    _expose(
+        image,
+        vignette,
+        float(gain),
+        row_seeds,
+        bool(cfg.sensor_noise),
+        1.0 / cfg.full_well_electrons,
+        cfg.read_noise**2,
+        _SRGB_LUT,
+        out,
+    )
     return out, fish_mask
 
 
 @numba.njit(cache=True, parallel=True)
-def _expose(image, noise, with_noise, inv_full_well, read_var, lut, out) -> None:
-    """Shot (Poisson, in its Gaussian limit) and read noise in one draw of both variances, then the sRGB
-    curve through a lookup table of linear codes."""
+def _weighted_mean(image: NDArray[np.float32], weight: NDArray[np.float32]) -> float:
+    rows, cols, channels = image.shape
+    row_sums = np.zeros(rows)
+    for i in numba.prange(rows):
+        total = 0.0
+        for j in range(cols):
+            w = weight[i, j]
+            for c in range(channels):
+                total += image[i, j, c] * w
+        row_sums[i] = total
+    return row_sums.sum() / (rows * cols * channels)
+
+
+@numba.njit(cache=True, parallel=True)
+def _expose(image, vignette, gain, row_seeds, with_noise, inv_full_well, read_var, lut, out) -> None:
+    """Vignetting and gain, shot (Poisson, in its Gaussian limit) and read noise in one draw of both
+    variances, then the sRGB curve through a lookup table of linear codes.
+
+    The normal deviates come from a xorshift64* generator per row (Box-Muller), 4x faster than numpy's
+    Generator for a full frame, and seeded from it."""
     rows, cols, channels = image.shape
     top = lut.shape[0] - 1
     for i in numba.prange(rows):
+        state = np.uint64(row_seeds[i])
+        spare = 0.0
+        have_spare = False
         for j in range(cols):
+            scale = vignette[i, j] * gain
             for c in range(channels):
-                v = min(max(image[i, j, c], 0.0), 1.0)
+                v = min(max(image[i, j, c] * scale, 0.0), 1.0)
                 if with_noise:
-                    v = min(max(v + math.sqrt(v * inv_full_well + read_var) * noise[i, j, c], 0.0), 1.0)
+                    if have_spare:
+                        normal = spare
+                        have_spare = False
+                    else:
+                        state ^= state >> np.uint64(12)
+                        state ^= state << np.uint64(25)
+                        state ^= state >> np.uint64(27)
+                        u1 = ((state * np.uint64(2685821657736338717)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+                        state ^= state >> np.uint64(12)
+                        state ^= state << np.uint64(25)
+                        state ^= state >> np.uint64(27)
+                        u2 = ((state * np.uint64(2685821657736338717)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+                        radius = math.sqrt(-2.0 * math.log(max(u1, 1e-300)))
+                        normal = radius * math.cos(2.0 * math.pi * u2)
+                        spare = radius * math.sin(2.0 * math.pi * u2)
+                        have_spare = True
+                    v = min(max(v + math.sqrt(v * inv_full_well + read_var) * normal, 0.0), 1.0)
                 out[i, j, c] = lut[int(v * top + 0.5)]
 
 
@@ -448,12 +560,17 @@ _SRGB_LUT = _srgb_lut(_LUT_SIZE)
 
 
 @lru_cache(maxsize=8)
+def _flat(camera: PinholeCamera) -> NDArray[np.float32]:
+    return np.ones((camera.height_px, camera.width_px), dtype=np.float32)
+
+
+@lru_cache(maxsize=8)
 def _vignetting(camera: PinholeCamera, strength: float) -> NDArray[np.float32]:
-    """(H, W, 1) natural cos^4 falloff times a lens's quadratic corner darkening."""
+    """(H, W) natural cos^4 falloff times a lens's quadratic corner darkening."""
     cos_axis = camera.pixel_rays[..., 2]
     r2 = ((np.arange(camera.width_px) - camera.cx_px) / (camera.width_px / 2)) ** 2
     r2 = r2[None, :] + (((np.arange(camera.height_px) - camera.cy_px) / (camera.height_px / 2)) ** 2)[:, None]
-    return (cos_axis**4 * (1.0 - strength * np.clip(r2 / 2, 0, 1)))[..., None].astype(np.float32)
+    return (cos_axis**4 * (1.0 - strength * np.clip(r2 / 2, 0, 1))).astype(np.float32)
 
 
 def _add_marine_snow(image, camera, cfg, rng, z, water, e_cam) -> None:

@@ -83,8 +83,9 @@ def cast_rays(
     terrain_origin_m: NDArray[np.float64],
     resolution_m: float,
     max_range_m: float,
-    out_range: NDArray[np.float64],
-    out_normal: NDArray[np.float64],
+    height_range_m: NDArray[np.float64],
+    out_range: NDArray[np.float32],
+    out_normal: NDArray[np.float32],
     out_albedo: NDArray[np.float32],
     out_rays: NDArray[np.float32],
     out_points: NDArray[np.float32],
@@ -102,14 +103,15 @@ def cast_rays(
         terrain_origin_m: (2,) position of vertex (0, 0).
         resolution_m: vertex spacing.
         max_range_m: rays longer than this are misses.
+        height_range_m: (2,) lowest and highest vertex.
         out_range: (N,) written: range along the ray, metres; inf for a miss.
         out_normal: (N, 3) written: unit normal at the hit (NaN for a miss).
         out_albedo: (N, 3) written: albedo at the hit (0 for a miss).
         out_rays: (N, 3) written: the unit directions in the map frame.
         out_points: (N, 3) written: hit points in the map frame (NaN for a miss).
     """
-    h_min = heights_m.min()
-    h_max = super_max.max()
+    h_min = height_range_m[0]
+    h_max = height_range_m[1]
     inv_res = 1.0 / resolution_m
     gx0 = (origin_m[0] - terrain_origin_m[0]) * inv_res
     gy0 = (origin_m[1] - terrain_origin_m[1]) * inv_res

@@ -52,6 +52,7 @@ class TerrainRenderer:
         self.terrain = terrain
         self.max_range_m = float(max_range_m)
         self._pyramid = block_maxima(terrain.heights_m, BLOCK_CELLS)
+        self._height_range = np.array([terrain.heights_m.min(), terrain.heights_m.max()])
 
     def height_clearance_m(self, position_m: NDArray[np.float64]) -> float:
         """Height of a point above the terrain below it (negative: inside the terrain; inf: off the terrain)."""
@@ -71,8 +72,8 @@ class TerrainRenderer:
             raise ValueError(f"camera at {origin.round(3).tolist()} is below the terrain surface")
         rays_sensor = camera.pixel_rays.reshape(-1, 3)
         n = rays_sensor.shape[0]
-        range_m = np.empty(n)
-        normal = np.empty((n, 3))
+        range_m = np.empty(n, dtype=np.float32)
+        normal = np.empty((n, 3), dtype=np.float32)
         albedo = np.empty((n, 3), dtype=np.float32)
         rays = np.empty((n, 3), dtype=np.float32)
         points = np.empty((n, 3), dtype=np.float32)
@@ -91,6 +92,7 @@ class TerrainRenderer:
             np.asarray(t.origin_m, dtype=np.float64),
             t.resolution_m,
             self.max_range_m,
+            self._height_range,
             range_m,
             normal,
             albedo,
@@ -98,12 +100,12 @@ class TerrainRenderer:
             points,
         )
         shape = (camera.height_px, camera.width_px)
-        range_f32 = range_m.reshape(shape).astype(np.float32)
+        range_f32 = range_m.reshape(shape)
         return GeometryImage(
             range_m=range_f32,
             hit=np.isfinite(range_f32),
             points_map=points.reshape(*shape, 3),
-            normal_map=normal.reshape(*shape, 3).astype(np.float32),
+            normal_map=normal.reshape(*shape, 3),
             albedo=albedo.reshape(*shape, 3),
             rays_map=rays.reshape(*shape, 3),
             map_from_sensor=map_from_sensor,
