@@ -162,7 +162,7 @@ def _sun_direction(cfg: OpticsConfig) -> NDArray[np.float64]:
     return -np.array([math.cos(elevation) * math.cos(az), math.cos(elevation) * math.sin(az), math.sin(elevation)])
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def _add_box_blur(src: NDArray[np.float32], size: int, dst: NDArray[np.float32]) -> None:
     """dst += the size x size box mean of src (edges repeat the border pixel, as scipy's mode="nearest")."""
     rows, cols, channels = src.shape
@@ -245,7 +245,7 @@ def _caustic_tile(size: int = 256) -> NDArray[np.float64]:
     return np.ascontiguousarray(0.5 * (ridge - ridge.mean()) / ridge.std())
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _sample_tile(tile: NDArray[np.float64], u: float, v: float) -> float:
     n = tile.shape[0]
     fu = (u - math.floor(u)) * n
@@ -261,14 +261,14 @@ def _sample_tile(tile: NDArray[np.float64], u: float, v: float) -> float:
     return (tile[i, j] * (1 - a) + tile[i1, j] * a) * (1 - b) + (tile[i, j1] * (1 - a) + tile[i1, j1] * a) * b
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _table_position(scale: float, size: int, r: float) -> tuple[int, float]:
     pos = min(max(r, 0.0), (size - 1) / scale) * scale
     i = min(int(pos), size - 2)
     return i, pos - i
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def _shade(
     range_m,
     hit,
@@ -497,7 +497,7 @@ def form_image(
     return out, fish_mask
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def _weighted_mean(image: NDArray[np.float32], weight: NDArray[np.float32]) -> float:
     rows, cols, channels = image.shape
     row_sums = np.zeros(rows)
@@ -511,7 +511,7 @@ def _weighted_mean(image: NDArray[np.float32], weight: NDArray[np.float32]) -> f
     return row_sums.sum() / (rows * cols * channels)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def _expose(image, vignette, gain, row_seeds, with_noise, inv_full_well, read_var, lut, out) -> None:
     """Vignetting and gain, shot (Poisson, in its Gaussian limit) and read noise in one draw of both
     variances, then the sRGB curve through a lookup table of linear codes.

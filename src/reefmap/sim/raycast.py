@@ -39,13 +39,13 @@ def block_maxima(
     return np.ascontiguousarray(cell_max), block_max, reduce(block_max)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _cell_index(p: float, direction: float) -> int:
     # The cell the ray is entering: on a boundary, the one ahead in the direction of travel.
     return int(math.floor(p)) if direction >= 0.0 else int(math.ceil(p)) - 1
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _first_root(a2: float, a1: float, a0: float, s_end: float) -> float:
     """Smallest s in [0, s_end] with a2 s^2 + a1 s + a0 = 0, given a0 < 0; inf if none."""
     if abs(a2) < 1e-12:
@@ -69,7 +69,7 @@ def _first_root(a2: float, a1: float, a0: float, s_end: float) -> float:
     return best
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def cast_rays(
     origin_m: NDArray[np.float64],
     rotation: NDArray[np.float64],
@@ -166,7 +166,7 @@ def _coprime_stride(n: int) -> int:
     return stride
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _cast_one(
     k,
     kk,
@@ -239,7 +239,7 @@ def _cast_one(
     )
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _clip_axis(p0: float, d: float, size: float, t0: float, t1: float) -> tuple[float, float]:
     if d == 0.0:
         if p0 < 0.0 or p0 > size:
@@ -250,19 +250,19 @@ def _clip_axis(p0: float, d: float, size: float, t0: float, t1: float) -> tuple[
     return max(t0, min(ta, tb)), min(t1, max(ta, tb))
 
 
-@numba.njit(cache=True, inline="always")
-def _index_at(p0: float, d: float, t: float, size: int, low: int, high: int) -> int:
-    return min(max(_cell_index((p0 + t * d) / size, d), low), high)
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _index_at(p0: float, d: float, t: float, inv_size: float, low: int, high: int) -> int:
+    return min(max(_cell_index((p0 + t * d) * inv_size, d), low), high)
 
 
-@numba.njit(cache=True, inline="always")
-def _exit_at(p0: float, d: float, index: int, size: int) -> float:
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _exit_at(p0: float, d: float, inv_d: float, index: int, size: int) -> float:
     if d == 0.0:
         return math.inf
-    return ((index + (1 if d > 0.0 else 0)) * size - p0) / d
+    return ((index + (1 if d > 0.0 else 0)) * size - p0) * inv_d
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _march(
     k,
     t0,
@@ -290,32 +290,36 @@ def _march(
     size2 = block * block
     step_x = 1 if gdx > 0.0 else -1
     step_y = 1 if gdy > 0.0 else -1
-    inv_x = 1.0 / abs(gdx) if gdx != 0.0 else math.inf
-    inv_y = 1.0 / abs(gdy) if gdy != 0.0 else math.inf
+    sinv_x = 1.0 / gdx if gdx != 0.0 else math.inf
+    sinv_y = 1.0 / gdy if gdy != 0.0 else math.inf
+    inv_x = abs(sinv_x)
+    inv_y = abs(sinv_y)
+    inv_block = 1.0 / block
+    inv_size2 = 1.0 / size2
     n2x, n2y = super_max.shape
     n1x, n1y = block_max.shape
-    si = _index_at(gx0, gdx, t0, size2, 0, n2x - 1)
-    sj = _index_at(gy0, gdy, t0, size2, 0, n2y - 1)
-    ts_x = _exit_at(gx0, gdx, si, size2)
-    ts_y = _exit_at(gy0, gdy, sj, size2)
+    si = _index_at(gx0, gdx, t0, inv_size2, 0, n2x - 1)
+    sj = _index_at(gy0, gdy, t0, inv_size2, 0, n2y - 1)
+    ts_x = _exit_at(gx0, gdx, sinv_x, si, size2)
+    ts_y = _exit_at(gy0, gdy, sinv_y, sj, size2)
     t = t0
     while t < t1 and 0 <= si < n2x and 0 <= sj < n2y:
         ts_exit = min(ts_x, ts_y)
         stop2 = min(ts_exit, t1)
         if oz + dz * (stop2 if dz < 0.0 else t) <= super_max[si, sj]:
-            bi = _index_at(gx0, gdx, t, block, si * block, min(si * block + block, n1x) - 1)
-            bj = _index_at(gy0, gdy, t, block, sj * block, min(sj * block + block, n1y) - 1)
-            tb_x = _exit_at(gx0, gdx, bi, block)
-            tb_y = _exit_at(gy0, gdy, bj, block)
+            bi = _index_at(gx0, gdx, t, inv_block, si * block, min(si * block + block, n1x) - 1)
+            bj = _index_at(gy0, gdy, t, inv_block, sj * block, min(sj * block + block, n1y) - 1)
+            tb_x = _exit_at(gx0, gdx, sinv_x, bi, block)
+            tb_y = _exit_at(gy0, gdy, sinv_y, bj, block)
             tb = t
             while tb < stop2 and 0 <= bi < n1x and 0 <= bj < n1y:
                 tb_exit = min(tb_x, tb_y)
                 stop1 = min(tb_exit, stop2)
                 if oz + dz * (stop1 if dz < 0.0 else tb) <= block_max[bi, bj]:
-                    ci = _index_at(gx0, gdx, tb, 1, bi * block, min(bi * block + block, nx - 1) - 1)
-                    cj = _index_at(gy0, gdy, tb, 1, bj * block, min(bj * block + block, ny - 1) - 1)
-                    tc_x = _exit_at(gx0, gdx, ci, 1)
-                    tc_y = _exit_at(gy0, gdy, cj, 1)
+                    ci = _index_at(gx0, gdx, tb, 1.0, bi * block, min(bi * block + block, nx - 1) - 1)
+                    cj = _index_at(gy0, gdy, tb, 1.0, bj * block, min(bj * block + block, ny - 1) - 1)
+                    tc_x = _exit_at(gx0, gdx, sinv_x, ci, 1)
+                    tc_y = _exit_at(gy0, gdy, sinv_y, cj, 1)
                     tc = tb
                     while tc < stop1 and 0 <= ci <= nx - 2 and 0 <= cj <= ny - 2:
                         tc_exit = min(tc_x, tc_y)
@@ -364,7 +368,7 @@ def _march(
         t = max(ts_exit, t)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _hit_cell(
     k, ci, cj, t, t_end, gx0, gy0, oz, gdx, gdy, dz, heights_m, albedo, inv_res, out_range, out_normal, out_albedo
 ) -> bool:
