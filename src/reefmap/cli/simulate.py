@@ -144,8 +144,15 @@ def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
         x = float(np.clip(plan.x_m, terrain.extent_m[0] + 0.5, terrain.extent_m[1] - 0.5))
         y = float(np.clip(plan.y_m, terrain.extent_m[2] + 0.5, terrain.extent_m[3] - 0.5))
         plan = replace(plan, x_m=x, y_m=y)
-        ground = float(terrain.height_m(x, y))
-        map_from_sensor = frame_pose(plan, ground) @ frame_cfg.camera.base_from_sensor()
+        # Altitude above the highest ground under the vehicle and under the camera ahead of it, so that the
+        # camera never starts inside a wall.
+        mount = frame_cfg.camera.base_from_sensor()
+        lever = mount.translation_m[0] + 0.1
+        yaw = np.radians(plan.yaw_deg)
+        cx = float(np.clip(x + lever * np.cos(yaw), terrain.extent_m[0], terrain.extent_m[1]))
+        cy = float(np.clip(y + lever * np.sin(yaw), terrain.extent_m[2], terrain.extent_m[3]))
+        ground = max(float(terrain.height_m(x, y)), float(terrain.height_m(cx, cy)))
+        map_from_sensor = frame_pose(plan, ground) @ mount
         camera = frame_cfg.camera.camera()
         geometry = renderer.render(camera, map_from_sensor)
         image, _ = form_image(geometry, camera, frame_cfg.optics, frame_rng(seed, plan.index), time_s=plan.index * 0.37)

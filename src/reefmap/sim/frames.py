@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.config import SimConfig
-from reefmap.sim.optics import form_image
+from reefmap.sim.optics import form_image, random_fish
 from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.scenarios import Scenario
 from reefmap.sim.trajectory import drift_estimates
@@ -103,12 +103,18 @@ def simulate_scenario(
         geometry = renderer.render(camera, map_from_sensor)
         rng = frame_rng(scenario.seed, index)
         time_s = pose.stamp_ns * 1e-9
-        image, _ = form_image(geometry, camera, cfg.optics, rng, time_s=time_s)
+        fish = random_fish(rng, camera, int(rng.integers(0, cfg.optics.max_fish + 1))) if cfg.optics.fish else []
+        image, _ = form_image(geometry, camera, cfg.optics, rng, time_s=time_s, fish=fish)
         right = None
         if stereo:
             _, right_geometry = renderer.render_stereo(camera, map_from_sensor, cfg.camera.stereo_baseline_m)
+            # the same fish, seen from the right camera (baseline along the left camera's x)
+            baseline = cfg.camera.stereo_baseline_m
+            right_fish = [
+                replace(f, centre_sensor_m=(f.centre_sensor_m[0] - baseline, *f.centre_sensor_m[1:])) for f in fish
+            ]
             right, _ = form_image(
-                right_geometry, camera, cfg.optics, frame_rng(scenario.seed, index, 1), time_s=time_s, fish=[]
+                right_geometry, camera, cfg.optics, frame_rng(scenario.seed, index, 1), time_s=time_s, fish=right_fish
             )
         if coverage is not None:
             coverage.add(geometry.points_map.reshape(-1, 3), geometry.range_m.ravel())
