@@ -64,6 +64,18 @@ def _build_parser() -> argparse.ArgumentParser:
     scen.add_argument("--frames", type=int, help="only the first N frames")
     scen.add_argument("--stereo", action="store_true", help="also render the right image of the stereo pair")
 
+    tr = sub.add_parser(
+        "train",
+        help="train the range network on simulator datasets",
+        description="Train the ERFNet-style range classifier (split by terrain seed; best-validation-mIoU "
+        "checkpoint; resumable: rerun the same command to continue).",
+    )
+    tr.add_argument("--data", action="append", required=True, help="dataset folder (repeat for several)")
+    tr.add_argument("--out", required=True, help="output folder for checkpoints and history")
+    tr.add_argument("--config", help="YAML training config (TrainConfig fields)")
+    tr.add_argument("--epochs", type=int, help="override the number of epochs")
+    tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
     bench = sub.add_parser(
         "bench",
         help="measure speed (medians of repeated runs) and write JSON",
@@ -108,6 +120,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 simulate.run_simulate_dataset(
                     args.out, images=args.images, workers=args.workers, preview=args.preview, **common
                 )
+        elif args.command == "train":
+            from reefmap.cli.train import run_train
+
+            run_train(args.data, args.out, config_path=args.config, epochs=args.epochs, progress=not args.no_progress)
         elif args.command == "bench":
             from reefmap.cli.bench import run_bench_command
 

@@ -1,0 +1,182 @@
+"""`RangeEstimator`: class probabilities, range mean and variance per pixel, with ONNX Runtime (default) or
+PyTorch.
+
+Input: RGB uint8 images (H, W, 3) or batches (N, H, W, 3) of the model's size (the shipped model: 512x384);
+they are normalised as in training: [0, 1], then (x - 0.5) / 0.25. Output probabilities are float32
+(N, C, H, W), softmax over the classes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.ranging.bins import RangeBins, range_moments
+from reefmap.ranging.model import ERFNetConfig, RangeNet
+from reefmap.ranging.train import normalise
+
+__all__ = ["SHIPPED_MODEL_DIR", "RangeEstimator", "export_onnx", "load_torch_model"]
+
+logger = logging.getLogger(__name__)
+
+SHIPPED_MODEL_DIR = Path(__file__).parent / "models"
+_ONNX_NAME = "range_net.onnx"
+_TORCH_NAME = "range_net.pt"
+
+
+def load_torch_model(path: str | os.PathLike) -> RangeNet:
+    """A `RangeNet` from a checkpoint written by training (`best.pt`) or shipped (`range_net.pt`).
+
+    Raises:
+        ValueError: missing or corrupt file, naming it.
+    """
+    import torch
+
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"{p}: model file not found")
+    try:
+        state = torch.load(p, map_location="cpu", weights_only=False)
+        config = ERFNetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["config"].items()})
+        model = RangeNet(config)
+        model.load_state_dict(state["model"])
+    except Exception as exc:  # torch raises many types for a bad file; all mean the same to the user
+        raise ValueError(f"{p}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
+    model.eval()
+    return model
+
+
+def export_onnx(model: RangeNet, path: str | os.PathLike, width_px: int = 512, height_px: int = 384) -> Path:
+    """Export to ONNX (opset 17) with a dynamic batch axis; the output is softmax probabilities.
+
+    Raises:
+        ValueError: if the size is not a multiple of the network's stride.
+    """
+    import torch
+
+    if width_px % model.stride or height_px % model.stride:
+        raise ValueError(f"export_onnx: size {width_px}x{height_px} must be a multiple of {model.stride}")
+
+    class _WithSoftmax(torch.nn.Module):
+        def __init__(self, net: RangeNet) -> None:
+            super().__init__()
+            self.net = net
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return torch.softmax(self.net(x), dim=1)
+
+    wrapper = _WithSoftmax(model.eval())
+    dummy = torch.zeros(1, 3, height_px, width_px)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.onnx.export(
+        wrapper,
+        dummy,
+        str(out),
+        input_names=["image"],
+        output_names=["probabilities"],
+        dynamic_axes={"image": {0: "batch"}, "probabilities": {0: "batch"}},
+        opset_version=17,
+        dynamo=False,
+    )
+    return out
+
+
+class RangeEstimator:
+    """Coarse range estimation of RGB images.
+
+    Args:
+        model_dir: folder with `range_net.onnx` / `range_net.pt` and `model_card.json`; default: the shipped model.
+        backend: "onnxruntime" (default) or "torch".
+        bins: range classes (must match the model's class count).
+        threads: CPU threads for the backend.
+
+    Raises:
+        ValueError: unknown backend, missing or corrupt model files.
+    """
+
+    def __init__(
+        self,
+        model_dir: str | os.PathLike | None = None,
+        backend: str = "onnxruntime",
+        bins: RangeBins | None = None,
+        threads: int = 2,
+    ) -> None:
+        self.model_dir = Path(model_dir) if model_dir is not None else SHIPPED_MODEL_DIR
+        self.backend = backend
+        self.bins = bins or RangeBins()
+        card_path = self.model_dir / "model_card.json"
+        self.card = json.loads(card_path.read_text()) if card_path.exists() else {}
+        self.width_px, self.height_px = self.card.get("input_size", [512, 384])
+        if backend == "onnxruntime":
+            import onnxruntime as ort
+
+            path = self.model_dir / _ONNX_NAME
+            if not path.exists():
+                raise ValueError(f"{path}: model file not found")
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = threads
+            options.inter_op_num_threads = 1
+            try:
+                self._session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+            except Exception as exc:  # onnxruntime raises its own exception types for unreadable models
+                raise ValueError(f"{path}: corrupt ONNX model ({type(exc).__name__}: {exc})") from exc
+            self.num_classes = int(self._session.get_outputs()[0].shape[1])
+        elif backend == "torch":
+            import torch
+
+            torch.set_num_threads(threads)
+            self._model = load_torch_model(self.model_dir / _TORCH_NAME)
+            self.num_classes = self._model.config.num_classes
+        else:
+            raise ValueError(f"backend {backend!r} unknown; use 'onnxruntime' or 'torch'")
+        if self.num_classes != self.bins.num_classes:
+            raise ValueError(f"model has {self.num_classes} classes but the bins define {self.bins.num_classes}")
+
+    def _check(self, images: NDArray) -> NDArray[np.uint8]:
+        a = np.asarray(images)
+        if a.ndim == 3:
+            a = a[None]
+        if a.ndim != 4 or a.shape[-1] != 3:
+            raise ValueError(f"images: expected (H, W, 3) or (N, H, W, 3) RGB, got shape {np.asarray(images).shape}")
+        if a.dtype != np.uint8:
+            raise ValueError(f"images: expected uint8 RGB, got {a.dtype}")
+        if a.shape[1:3] != (self.height_px, self.width_px):
+            raise ValueError(
+                f"images: the model takes {self.width_px}x{self.height_px} pixels, got {a.shape[2]}x{a.shape[1]}"
+            )
+        return a
+
+    def probabilities(self, images: NDArray) -> NDArray[np.float32]:
+        """(N, C, H, W) float32 class probabilities of uint8 RGB images (H, W, 3) or (N, H, W, 3).
+
+        Raises:
+            ValueError: wrong shape, size, dtype or channel count.
+        """
+        batch = normalise(self._check(images))
+        if self.backend == "onnxruntime":
+            return self._session.run(None, {"image": batch})[0]
+        import torch
+
+        with torch.no_grad():
+            return torch.softmax(self._model(torch.from_numpy(batch)), dim=1).numpy()
+
+    def estimate(self, images: NDArray) -> tuple[NDArray[np.float32], NDArray, NDArray]:
+        """(probabilities (N, C, H, W), range mean (N, H, W) m, range variance (N, H, W) m^2).
+
+        Raises:
+            ValueError: as `probabilities`.
+        """
+        probs = self.probabilities(images)
+        mu, var = range_moments(np.moveaxis(probs, 1, 0), self.bins)
+        return probs, mu, var
+
+    def describe(self) -> dict:
+        """Backend, model folder and the model card."""
+        return {"backend": self.backend, "model_dir": str(self.model_dir), "bins": asdict(self.bins), **self.card}

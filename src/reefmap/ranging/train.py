@@ -1,0 +1,305 @@
+"""Training of the range network on simulator datasets (`reefmap train`).
+
+- split train / validation / test by terrain seed (no terrain leaks across): a terrain's split follows from
+  its seed alone, so every tool agrees on it (`split_of_terrain`);
+- loss: class weights by median frequency (w_c = median(f) / f_c) times a focal term (gamma = 2);
+- Adam (lr 1e-3, eps 1e-8) with step decay; random crops at native scale; augmentation: flips, gamma,
+  blur, noise, colour cast;
+- the best-validation-mIoU checkpoint is kept; training resumes from the last checkpoint; per-epoch metrics
+  go to CSV and JSON and a training-curve figure.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.ndimage import uniform_filter
+from torch.nn import functional
+from tqdm import tqdm
+
+from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
+from reefmap.ranging.model import ERFNetConfig, RangeNet
+
+__all__ = [
+    "SplitArrays",
+    "TrainConfig",
+    "focal_loss",
+    "median_frequency_weights",
+    "normalise",
+    "split_of_terrain",
+    "train",
+]
+
+logger = logging.getLogger(__name__)
+
+INPUT_MEAN = 0.5
+INPUT_STD = 0.25
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training parameters."""
+
+    model: ERFNetConfig = field(default_factory=ERFNetConfig)
+    """Network architecture."""
+    epochs: int = 30
+    """Passes over the training split."""
+    batch_size: int = 12
+    """Crops per step."""
+    crop_width_px: int = 256
+    """Random crop width at native scale."""
+    crop_height_px: int = 192
+    """Random crop height at native scale."""
+    learning_rate: float = 1e-3
+    """Adam learning rate."""
+    adam_eps: float = 1e-8
+    """Adam epsilon."""
+    lr_step_epochs: int = 10
+    """Multiply the learning rate by `lr_gamma` every this many epochs."""
+    lr_gamma: float = 0.3
+    """Step decay factor."""
+    focal_gamma: float = 2.0
+    """Focal loss exponent."""
+    weight_decay: float = 1e-4
+    """L2 regularisation (Adam's weight_decay)."""
+    seed: int = 0
+    """Seed of initialisation, crops and augmentation."""
+    validation_share: float = 0.1
+    """Share of terrains held out for validation."""
+    test_share: float = 0.1
+    """Share of terrains held out for the test set."""
+    threads: int = 2
+    """CPU threads for torch."""
+    max_minutes: float = 85.0
+    """Stop after the epoch that passes this wall-clock budget."""
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ValueError("epochs and batch_size must be >= 1")
+        if not (0 < self.validation_share < 0.5 and 0 < self.test_share < 0.5):
+            raise ValueError("validation_share and test_share must be in (0, 0.5)")
+        if self.crop_width_px % 16 or self.crop_height_px % 16:
+            raise ValueError("crop sizes must be multiples of 16 (the network's stride)")
+
+
+def split_of_terrain(terrain_seed: int, validation_share: float = 0.1, test_share: float = 0.1) -> str:
+    """'train', 'val' or 'test' for a terrain, from a hash of its seed (stable across runs and tools)."""
+    h = int.from_bytes(hashlib.sha256(str(int(terrain_seed)).encode()).digest()[:8], "little") / 2**64
+    if h < test_share:
+        return "test"
+    if h < test_share + validation_share:
+        return "val"
+    return "train"
+
+
+def normalise(images_u8: np.ndarray) -> np.ndarray:
+    """(N, H, W, 3) uint8 -> (N, 3, H, W) float32 network input: [0, 1], then (x - 0.5) / 0.25."""
+    x = images_u8.astype(np.float32) / 255.0
+    return np.ascontiguousarray(((x - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2))
+
+
+def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray:
+    """w_c = median(f) / f_c with f_c the pixel share of class c (absent classes weigh 0).
+
+    Raises:
+        ValueError: if no labels are given.
+    """
+    counts = np.bincount(labels.ravel(), minlength=num_classes).astype(np.float64)
+    if counts.sum() == 0:
+        raise ValueError("median_frequency_weights: no labels")
+    freq = counts / counts.sum()
+    present = freq > 0
+    weights = np.zeros(num_classes)
+    weights[present] = np.median(freq[present]) / freq[present]
+    return weights
+
+
+def focal_loss(logits: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Class-weighted focal loss, mean over pixels: -w_c (1 - p_t)^gamma log p_t (Lin et al. 2017)."""
+    log_p = functional.log_softmax(logits, dim=1)
+    log_pt = log_p.gather(1, labels.unsqueeze(1)).squeeze(1)
+    pt = log_pt.exp()
+    w = weights[labels]
+    return (-(w * (1 - pt) ** gamma * log_pt)).sum() / w.sum().clamp_min(1e-12)
+
+
+def _augment(batch: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Photometric augmentation on float images in [0, 1] (N, H, W, 3): gamma, colour cast, blur, noise."""
+    out = np.empty_like(batch)
+    for k, image in enumerate(batch):
+        x = image ** rng.uniform(0.7, 1.4)
+        x = x * rng.uniform(0.85, 1.15, 3).astype(np.float32)
+        if rng.random() < 0.3:
+            size = int(rng.choice([3, 5]))
+            x = uniform_filter(x, size=(size, size, 1), mode="nearest")
+        if rng.random() < 0.5:
+            x = x + rng.normal(0.0, rng.uniform(0.0, 0.04), x.shape).astype(np.float32)
+        out[k] = np.clip(x, 0.0, 1.0)
+    return out
+
+
+def evaluate_arrays(model: RangeNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, object]:
+    """Segmentation scores of a torch model on uint8 images (N, H, W, 3) and labels (N, H, W)."""
+    model.eval()
+    num_classes = model.config.num_classes
+    cm = np.zeros((num_classes, num_classes), dtype=np.int64)
+    with torch.no_grad():
+        for start in range(0, len(images), batch):
+            logits = model(torch.from_numpy(normalise(images[start : start + batch])))
+            pred = logits.argmax(dim=1).numpy()
+            cm += confusion_matrix(labels[start : start + batch], pred, num_classes)
+    return segmentation_scores(cm)
+
+
+@dataclass
+class SplitArrays:
+    """Images (N, H, W, 3) uint8, labels (N, H, W) uint8 and the terrain seed of each frame."""
+
+    images: np.ndarray
+    labels: np.ndarray
+    terrain_seeds: list[int]
+
+
+def train(
+    train_split: SplitArrays,
+    val_split: SplitArrays,
+    out_dir: str | Path,
+    cfg: TrainConfig,
+    *,
+    progress: bool = True,
+    on_epoch=None,
+) -> dict[str, object]:
+    """Train, keeping the best-validation-mIoU weights in OUT/best.pt; resumes from OUT/last.pt.
+
+    Args:
+        train_split, val_split: the data (see `reefmap.io.training_data.load_split`).
+        out_dir: checkpoints, history and summary go here.
+        cfg: training parameters.
+        progress: show a progress bar.
+        on_epoch: called with the history after each epoch (e.g. to draw the training curve).
+
+    Returns:
+        The summary written to OUT/training.json.
+
+    Raises:
+        ValueError: an empty split.
+    """
+    if len(train_split.images) == 0 or len(val_split.images) == 0:
+        raise ValueError("train: the training and validation splits must not be empty")
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    train_x, train_y, train_terrains = train_split.images, train_split.labels, train_split.terrain_seeds
+    val_x, val_y, val_terrains = val_split.images, val_split.labels, val_split.terrain_seeds
+    logger.info("train %d frames (%d terrains), val %d frames", len(train_x), len(set(train_terrains)), len(val_x))
+    num_classes = cfg.model.num_classes
+    weights = torch.tensor(median_frequency_weights(train_y, num_classes), dtype=torch.float32)
+    model = RangeNet(cfg.model)
+    optimiser = torch.optim.Adam(
+        model.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps, weight_decay=cfg.weight_decay
+    )
+    scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.lr_step_epochs, gamma=cfg.lr_gamma)
+    history: list[dict] = []
+    best_iou = -1.0
+    first_epoch = 0
+    last_path = out / "last.pt"
+    if last_path.exists():
+        state = torch.load(last_path, weights_only=False)
+        model.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        scheduler.load_state_dict(state["scheduler"])
+        history, best_iou, first_epoch = state["history"], state["best_iou"], state["epoch"] + 1
+        rng = np.random.default_rng([cfg.seed, first_epoch])
+        logger.warning("resuming after epoch %d (best val mIoU %.3f)", first_epoch, best_iou)
+    h, w = train_x.shape[1:3]
+    ch, cw = cfg.crop_height_px, cfg.crop_width_px
+    steps = max(1, len(train_x) // cfg.batch_size)
+    for epoch in range(first_epoch, cfg.epochs):
+        model.train()
+        order = rng.permutation(len(train_x))
+        losses = []
+        bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="step", disable=not progress)
+        for step in bar:
+            idx = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
+            top = rng.integers(0, h - ch + 1, len(idx))
+            left = rng.integers(0, w - cw + 1, len(idx))
+            windows = list(zip(idx, top, left, strict=True))
+            crops = np.stack([train_x[i, t : t + ch, x0 : x0 + cw] for i, t, x0 in windows])
+            crop_labels = np.stack([train_y[i, t : t + ch, x0 : x0 + cw] for i, t, x0 in windows])
+            flip = rng.random(len(idx)) < 0.5
+            crops[flip] = crops[flip, :, ::-1]
+            crop_labels[flip] = crop_labels[flip, :, ::-1]
+            x = _augment(crops.astype(np.float32) / 255.0, rng)
+            x = torch.from_numpy(np.ascontiguousarray(((x - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2)))
+            y = torch.from_numpy(np.ascontiguousarray(crop_labels).astype(np.int64))
+            loss = focal_loss(model(x), y, weights, cfg.focal_gamma)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            losses.append(loss.item())
+            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
+        scheduler.step()
+        scores = evaluate_arrays(model, val_x, val_y)
+        record = {
+            "epoch": epoch + 1,
+            "train_loss": float(np.mean(losses)),
+            "val_pixel_accuracy": scores["pixel_accuracy"],
+            "val_mean_iou": scores["mean_iou"],
+            "lr": optimiser.param_groups[0]["lr"],
+            "elapsed_min": (time.perf_counter() - started) / 60,
+        }
+        history.append(record)
+        logger.info("epoch %d: %s", epoch + 1, record)
+        if scores["mean_iou"] > best_iou:
+            best_iou = float(scores["mean_iou"])
+            torch.save(
+                {"model": model.state_dict(), "config": asdict(cfg.model), "epoch": epoch + 1, "val": scores},
+                out / "best.pt",
+            )
+        torch.save(
+            {
+                "model": model.state_dict(),
+                "optimiser": optimiser.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "history": history,
+                "best_iou": best_iou,
+                "epoch": epoch,
+            },
+            last_path,
+        )
+        _write_history(out, history)
+        if on_epoch is not None:
+            on_epoch(history)
+        if (time.perf_counter() - started) / 60 > cfg.max_minutes:
+            logger.warning("time budget of %.0f min reached after epoch %d", cfg.max_minutes, epoch + 1)
+            break
+    summary = {
+        "epochs_run": len(history),
+        "best_val_mean_iou": best_iou,
+        "train_frames": int(len(train_x)),
+        "train_terrains": len(set(train_terrains)),
+        "val_frames": int(len(val_x)),
+        "val_terrains": len(set(val_terrains)),
+        "class_weights": weights.tolist(),
+        "wall_min": (time.perf_counter() - started) / 60,
+    }
+    (out / "training.json").write_text(json.dumps({"summary": summary, "history": history}, indent=2))
+    return summary
+
+
+def _write_history(out: Path, history: list[dict]) -> None:
+    with open(out / "history.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(history[0]))
+        writer.writeheader()
+        writer.writerows(history)
