@@ -5,7 +5,9 @@ PIP := $(VENV)/bin/pip
 PY := $(VENV)/bin/python
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench model clean
+MODEL_DATA ?= data
+R := $(VENV)/bin/reefmap
 
 $(VENV)/.installed-base: pyproject.toml requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +37,18 @@ test: lint
 
 bench: $(VENV)/.installed-dev
 	$(VENV)/bin/reefmap bench --json out/bench.json
+
+# The recipe of the shipped range model (about 45 min on 2 cores): data, training, export, evaluation, card.
+model: $(VENV)/.installed-dev
+	$(R) simulate dataset --out $(MODEL_DATA)/train2k --images 2000 --seed 1 --no-progress
+	$(R) simulate dataset --out $(MODEL_DATA)/test_water_I --images 200 --seed 99 --water I --no-progress
+	$(R) train --data $(MODEL_DATA)/train2k --out $(MODEL_DATA)/model_run --config configs/train_shipped.yaml --no-progress
+	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out $(MODEL_DATA)/model
+	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/train2k --split test --out $(MODEL_DATA)/eval_test
+	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/test_water_I --split all --out $(MODEL_DATA)/eval_water_I
+	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out src/reefmap/ranging/models \
+		--metrics heldout_terrains=$(MODEL_DATA)/eval_test/metrics.json \
+		--metrics unseen_water_I=$(MODEL_DATA)/eval_water_I/metrics.json --recipe "make model"
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from reefmap import __version__
 from reefmap.config import ConfigError
@@ -76,13 +77,43 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--epochs", type=int, help="override the number of epochs")
     tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
+    exm = sub.add_parser("export-model", help="make a model folder (ONNX + weights + card) from a checkpoint")
+    exm.add_argument("checkpoint", help="training checkpoint (best.pt)")
+    exm.add_argument("--out", required=True, help="model folder to write")
+    exm.add_argument("--metrics", action="append", default=[], help="NAME=metrics.json to include in the card")
+    exm.add_argument("--recipe", help="the commands that produced the model (for the card)")
+
+    ev = sub.add_parser("evaluate", help="score a model or a map", description="Score against truth.")
+    ev_sub = ev.add_subparsers(dest="what", required=True, metavar="WHAT")
+    evm = ev_sub.add_parser("model", help="segmentation and calibration metrics of a range model")
+    evm.add_argument("model", nargs="?", help="model folder (default: the shipped model)")
+    evm.add_argument("--data", action="append", required=True, help="dataset folder (repeat for several)")
+    evm.add_argument("--out", required=True, help="output folder for metrics.json")
+    evm.add_argument(
+        "--split",
+        default="test",
+        choices=["test", "val", "train", "all"],
+        help="which terrains to score (default: the held-out test terrains)",
+    )
+    evm.add_argument("--backend", default="onnxruntime", choices=["onnxruntime", "torch"])
+
+    ex = sub.add_parser("experiment", help="run one of the paper's experiments")
+    ex_sub = ex.add_subparsers(dest="what", required=True, metavar="NAME")
+    deg = ex_sub.add_parser("degradation", help="range variance under image noise and blur")
+    deg.add_argument("--out", required=True, help="output folder")
+    deg.add_argument("--data", action="append", help="dataset folder(s) with held-out frames (default: simulate them)")
+    deg.add_argument("--model", help="model folder (default: the shipped model)")
+    deg.add_argument("--split", default="test", choices=["test", "val", "train", "all"])
+    deg.add_argument("--frames", type=int, default=40, help="frames to degrade (default 40)")
+    deg.add_argument("--seed", type=int, default=0)
+
     bench = sub.add_parser(
         "bench",
         help="measure speed (medians of repeated runs) and write JSON",
         description="Benchmarks of DESIGN §9: medians over repeated runs, peers measured in the same process.",
     )
     bench.add_argument("--json", dest="json_path", help="write the results to this JSON file")
-    bench.add_argument("--only", choices=["mapping", "sim"], action="append", help="run only these groups")
+    bench.add_argument("--only", choices=["mapping", "sim", "ranging"], action="append", help="run only these groups")
     bench.add_argument("--repeats", type=int, default=30, help="timed repetitions per figure (default 30)")
     return parser
 
@@ -124,6 +155,35 @@ def main(argv: Sequence[str] | None = None) -> int:
             from reefmap.cli.train import run_train
 
             run_train(args.data, args.out, config_path=args.config, epochs=args.epochs, progress=not args.no_progress)
+        elif args.command == "export-model":
+            from reefmap.cli.export_model import run_export_model
+
+            run_export_model(args.checkpoint, args.out, metrics=args.metrics, recipe=args.recipe)
+        elif args.command == "evaluate":
+            from reefmap.cli.ranging import run_evaluate_model
+
+            run_evaluate_model(args.model, args.data, args.out, split=args.split, backend=args.backend)
+        elif args.command == "experiment":
+            from reefmap.cli.ranging import run_degradation
+
+            data = args.data
+            if not data:
+                from reefmap.cli.simulate import run_simulate_dataset
+
+                data = [str(Path(args.out) / "heldout")]
+                run_simulate_dataset(
+                    data[0],
+                    images=args.frames,
+                    seed=1000 + args.seed,
+                    config_path=None,
+                    water=None,
+                    terrain_path=None,
+                    workers=2,
+                    preview=False,
+                    progress=False,
+                )
+            split = args.split if args.data else "all"
+            run_degradation(args.model, data, args.out, split=split, frames=args.frames, seed=args.seed)
         elif args.command == "bench":
             from reefmap.cli.bench import run_bench_command
 

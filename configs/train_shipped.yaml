@@ -1,0 +1,3 @@
+epochs: 24
+lr_step_epochs: 9
+max_minutes: 58.0

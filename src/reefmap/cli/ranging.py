@@ -1,0 +1,69 @@
+"""`reefmap evaluate model` and `reefmap experiment degradation`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from reefmap.io.atomic import write_atomic
+from reefmap.io.training_data import load_split
+from reefmap.ranging.evaluate import degradation_sweep, evaluate_estimator
+from reefmap.ranging.infer import RangeEstimator
+
+
+def _write_json(path: Path, data: dict) -> None:
+    write_atomic(path, lambda h: h.write(json.dumps(data, indent=2).encode()))
+
+
+def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: str, backend: str) -> dict:
+    """Score a model on the frames of `split` ('test', 'val', 'train' or 'all') of the datasets.
+
+    Raises:
+        ValueError: bad model, data or split.
+    """
+    estimator = RangeEstimator(model, backend=backend)
+    frames = load_split(data, split)
+    scores = evaluate_estimator(estimator, frames.images, frames.labels)
+    scores.update(
+        {
+            "split": split,
+            "datasets": data,
+            "terrains": len(set(frames.terrain_seeds)),
+            "model": str(estimator.model_dir),
+            "backend": backend,
+        }
+    )
+    _write_json(Path(out) / "metrics.json", scores)
+    iou = ", ".join("-" if v is None else f"{v:.3f}" for v in scores["per_class_iou"])
+    print(
+        f"reefmap evaluate model: {scores['frames']} frames ({scores['terrains']} terrains): pixel accuracy "
+        f"{scores['pixel_accuracy']:.3f}, mean IoU {scores['mean_iou']:.3f} (per class {iou}), "
+        f"NLL {scores['nll']:.3f}, ECE {scores['ece']:.3f} -> {out}/metrics.json"
+    )
+    return scores
+
+
+def run_degradation(model: str | None, data: list[str], out: str, *, split: str, frames: int, seed: int) -> dict:
+    """The image-degradation experiment on held-out frames; writes metrics.json and degradation.png.
+
+    Raises:
+        ValueError: bad model or data.
+    """
+    estimator = RangeEstimator(model)
+    split_data = load_split(data, split)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(split_data.images), size=min(frames, len(split_data.images)), replace=False)
+    result = degradation_sweep(estimator, split_data.images[np.sort(pick)], seed=seed)
+    result.update({"frames": int(len(pick)), "split": split, "datasets": data, "model": str(estimator.model_dir)})
+    out_dir = Path(out)
+    _write_json(out_dir / "metrics.json", result)
+    from reefmap.viz.degradation import plot_degradation
+
+    plot_degradation(result, out_dir / "degradation.png")
+    print(
+        f"reefmap experiment degradation: Spearman noise {result['noise']['spearman']:.3f}, "
+        f"blur {result['blur']['spearman']:.3f} ({len(pick)} frames) -> {out_dir}"
+    )
+    return result

@@ -1,0 +1,91 @@
+"""Evaluation of a range estimator on labelled frames, and the image-degradation experiment."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import uniform_filter
+from scipy.stats import spearmanr
+
+from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.metrics import calibration, confusion_matrix, segmentation_scores
+
+__all__ = ["BLUR_KERNELS", "NOISE_LEVELS", "degradation_sweep", "evaluate_estimator"]
+
+NOISE_LEVELS = (0.0, 0.02, 0.05, 0.1, 0.2, 0.3)
+BLUR_KERNELS = (1, 3, 5, 9, 15, 21)
+
+
+def evaluate_estimator(
+    estimator: RangeEstimator,
+    images: NDArray[np.uint8],
+    labels: NDArray[np.uint8],
+    batch: int = 4,
+    calibration_stride: int = 7,
+) -> dict[str, object]:
+    """Segmentation scores (pixel / class accuracy, per-class and mean IoU, confusion matrix) and calibration
+    (NLL of the true class, ECE) over all frames.
+
+    Args:
+        estimator: the model.
+        images: (N, H, W, 3) uint8.
+        labels: (N, H, W) uint8 true classes.
+        batch: frames per inference call.
+        calibration_stride: calibration uses every k-th pixel (they are strongly correlated anyway).
+
+    Raises:
+        ValueError: mismatched shapes.
+    """
+    if images.shape[:3] != labels.shape:
+        raise ValueError(f"evaluate: images {images.shape} and labels {labels.shape} differ")
+    c = estimator.num_classes
+    cm = np.zeros((c, c), dtype=np.int64)
+    sampled_p, sampled_t = [], []
+    for start in range(0, len(images), batch):
+        probs = estimator.probabilities(images[start : start + batch])
+        truth = labels[start : start + batch]
+        cm += confusion_matrix(truth, probs.argmax(axis=1), c)
+        flat_p = np.moveaxis(probs, 1, -1).reshape(-1, c)[::calibration_stride]
+        sampled_p.append(flat_p)
+        sampled_t.append(truth.reshape(-1)[::calibration_stride])
+    scores = segmentation_scores(cm)
+    scores.update(calibration(np.concatenate(sampled_p), np.concatenate(sampled_t)))
+    scores["frames"] = int(len(images))
+    return scores
+
+
+def _noisy(images: NDArray[np.uint8], sigma: float, rng: np.random.Generator) -> NDArray[np.uint8]:
+    x = images.astype(np.float32) / 255.0 + rng.normal(0.0, sigma, images.shape).astype(np.float32)
+    return (np.clip(x, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def _blurred(images: NDArray[np.uint8], kernel: int) -> NDArray[np.uint8]:
+    if kernel <= 1:
+        return images
+    x = uniform_filter(images.astype(np.float32), size=(1, kernel, kernel, 1), mode="nearest")
+    return (x + 0.5).astype(np.uint8)
+
+
+def degradation_sweep(estimator: RangeEstimator, images: NDArray[np.uint8], seed: int = 0) -> dict[str, object]:
+    """Mean per-frame range variance under Gaussian noise (sigma on [0, 1] images) and box blur (kernel size),
+    and the Spearman correlation of each with the level (the founding paper's Fig. on image quality).
+
+    Returns:
+        {"noise": {"levels", "mean_var_m2", "spearman"}, "blur": {...}}.
+    """
+    rng = np.random.default_rng(seed)
+    out: dict[str, object] = {}
+    for name, levels, degrade in (
+        ("noise", NOISE_LEVELS, lambda im, lv: _noisy(im, lv, rng)),
+        ("blur", BLUR_KERNELS, _blurred),
+    ):
+        means = []
+        for level in levels:
+            per_frame = []
+            for frame in images:
+                _, _, var = estimator.estimate(degrade(frame[None], level))
+                per_frame.append(float(var.mean()))
+            means.append(float(np.mean(per_frame)))
+        rho = spearmanr(levels, means).statistic
+        out[name] = {"levels": list(levels), "mean_var_m2": means, "spearman": float(rho)}
+    return out

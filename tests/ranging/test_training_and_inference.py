@@ -1,0 +1,125 @@
+import json
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+import torch
+
+from reefmap.ranging.bins import labels_from_range
+from reefmap.ranging.infer import RangeEstimator, export_onnx, load_torch_model
+from reefmap.ranging.model import ERFNetConfig, RangeNet, count_parameters
+from reefmap.ranging.train import (
+    SplitArrays,
+    TrainConfig,
+    focal_loss,
+    median_frequency_weights,
+    split_of_terrain,
+    train,
+)
+from reefmap.sim.config import CameraConfig
+from reefmap.sim.frames import frame_rng
+from reefmap.sim.optics import OpticsConfig, form_image
+from reefmap.sim.render import TerrainRenderer
+from reefmap.sim.terrain import make_terrain
+
+
+def _tiny_frames(count=8, width=64, height=48):
+    cam_cfg = CameraConfig(width_px=width, height_px=height, pitch_down_deg=25.0)
+    camera = cam_cfg.camera()
+    terrain = make_terrain("bommies", 3, (-1, 9, -4, 4), 0.04)
+    renderer = TerrainRenderer(terrain)
+    images, labels = [], []
+    for k in range(count):
+        from reefmap.geometry.transform import Transform
+
+        pose = Transform.from_ypr(0.3 * (k - count / 2) / count, 0, 0, [0.5 + 0.3 * k, 0.0, 1.2])
+        geometry = renderer.render(camera, pose @ cam_cfg.base_from_sensor())
+        image, _ = form_image(geometry, camera, OpticsConfig(fish=False), frame_rng(0, k))
+        images.append(image)
+        labels.append(labels_from_range(geometry.range_m))
+    return np.stack(images), np.stack(labels)
+
+
+def test_model_is_small_and_full_resolution():
+    model = RangeNet()
+    assert count_parameters(model) < 1_000_000
+    assert model(torch.zeros(1, 3, 384, 512)).shape == (1, 4, 384, 512)
+
+
+def test_split_is_by_terrain_and_stable():
+    splits = [split_of_terrain(s) for s in range(2000)]
+    assert splits == [split_of_terrain(s) for s in range(2000)]
+    share = {k: splits.count(k) / len(splits) for k in ("train", "val", "test")}
+    assert 0.07 < share["test"] < 0.13 and 0.07 < share["val"] < 0.13
+
+
+def test_median_frequency_weights_and_focal_loss():
+    labels = np.array([0] * 60 + [1] * 30 + [2] * 10)
+    w = median_frequency_weights(labels, 4)
+    np.testing.assert_allclose(w, [0.3 / 0.6, 1.0, 0.3 / 0.1, 0.0])
+    logits = torch.tensor([[[[4.0]], [[0.0]], [[0.0]], [[0.0]]]])
+    easy = focal_loss(logits, torch.tensor([[[0]]]), torch.ones(4), 2.0)
+    hard = focal_loss(logits, torch.tensor([[[1]]]), torch.ones(4), 2.0)
+    assert 0 <= easy < hard
+
+
+def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
+    images, labels = _tiny_frames()
+    cfg = TrainConfig(
+        model=ERFNetConfig(widths=(8, 16, 32, 64)),
+        epochs=10,
+        batch_size=4,
+        crop_width_px=64,
+        crop_height_px=48,
+        learning_rate=3e-3,
+        lr_step_epochs=100,
+        seed=1,
+    )
+    split = SplitArrays(images, labels, [0] * len(images))
+    summary = train(split, SplitArrays(images[:2], labels[:2], [1, 1]), tmp_path, cfg, progress=False)
+    history = json.loads((tmp_path / "training.json").read_text())["history"]
+    assert summary["epochs_run"] == 10
+    assert history[-1]["train_loss"] < 0.7 * history[0]["train_loss"]
+    # resume: a second call with more epochs continues from last.pt
+    more = train(
+        split,
+        SplitArrays(images[:2], labels[:2], [1, 1]),
+        tmp_path,
+        TrainConfig(**{**asdict(cfg), "model": cfg.model, "epochs": 11}),
+        progress=False,
+    )
+    assert more["epochs_run"] == 11
+    # export round trip: ONNX Runtime and PyTorch agree to 1e-4 on probabilities, single image and batch
+    model = load_torch_model(tmp_path / "best.pt")
+    model_dir = tmp_path / "model"
+    model_dir.mkdir()
+    torch.save({"model": model.state_dict(), "config": asdict(model.config)}, model_dir / "range_net.pt")
+    export_onnx(model, model_dir / "range_net.onnx", width_px=64, height_px=48)
+    (model_dir / "model_card.json").write_text(json.dumps({"input_size": [64, 48]}))
+    ort = RangeEstimator(model_dir)
+    pt = RangeEstimator(model_dir, backend="torch")
+    np.testing.assert_allclose(ort.probabilities(images[:3]), pt.probabilities(images[:3]), atol=1e-4)
+    single = ort.probabilities(images[0])
+    assert single.shape == (1, 4, 48, 64)
+    np.testing.assert_allclose(single.sum(axis=1), 1.0, atol=1e-5)
+    _, mu, var = ort.estimate(images[0])
+    assert mu.shape == (1, 48, 64) and np.all(var >= 0) and np.all(var <= 2.25 + 1e-5)
+    with pytest.raises(ValueError, match="64x48"):
+        ort.probabilities(np.zeros((40, 40, 3), np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        ort.probabilities(np.zeros((48, 64, 3), np.float32))
+    with pytest.raises(ValueError, match="RGB"):
+        ort.probabilities(np.zeros((48, 64), np.uint8))
+
+
+def test_missing_and_corrupt_model_files(tmp_path):
+    with pytest.raises(ValueError, match="not found"):
+        RangeEstimator(tmp_path)
+    (tmp_path / "range_net.onnx").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="corrupt ONNX"):
+        RangeEstimator(tmp_path)
+    (tmp_path / "range_net.pt").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="corrupt or incompatible"):
+        RangeEstimator(tmp_path, backend="torch")
+    with pytest.raises(ValueError, match="backend"):
+        RangeEstimator(tmp_path, backend="tensorrt")
