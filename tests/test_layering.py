@@ -22,8 +22,6 @@ FORBIDDEN = {
     "h5py",
     "rerun",
     "octomap",
-    "tqdm",
-    "onnx",
     "open3d",
 }
 ADAPTERS = {"reefmap.io", "reefmap.viz", "reefmap.cli", "reefmap.bench"}

@@ -98,14 +98,7 @@ def test_open3d_raycasting_agrees_on_a_procedural_reef():
     camera = PinholeCamera.from_fov(128, 96, 80.0)
     pose = _looking(20.0, [0.5, 0.0, terrain.max_height_m() + 0.3])
     geometry = TerrainRenderer(terrain).render(camera, pose)
-    nx, ny = terrain.shape
-    x = terrain.origin_m[0] + np.arange(nx) * terrain.resolution_m
-    y = terrain.origin_m[1] + np.arange(ny) * terrain.resolution_m
-    gx, gy = np.meshgrid(x, y, indexing="ij")
-    vertices = np.column_stack([gx.ravel(), gy.ravel(), terrain.heights_m.ravel()]).astype(np.float32)
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()
-    triangles = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])]).astype(np.uint32)
+    vertices, triangles = terrain.triangles()
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
     rays = camera.pixel_rays.reshape(-1, 3) @ pose.rotation.T

@@ -65,3 +65,11 @@ def test_terrain_bilinear_height_and_normal_and_rescale():
     assert fine.height_m(1.234, 0.77) == pytest.approx(0.3 * 1.234)
     rough = t.with_detail(0.01, seed=1)
     assert 0.003 < np.std(rough.heights_m - t.heights_m) < 0.03
+
+
+def test_triangles_cover_every_cell_with_the_vertex_heights():
+    t = Terrain.from_array(np.arange(12.0).reshape(3, 4), 0.5, (1.0, 2.0))
+    vertices, faces = t.triangles()
+    assert vertices.shape == (12, 3) and faces.shape == (2 * 2 * 3, 3)
+    np.testing.assert_allclose(vertices[5], [1.5, 2.5, 5.0])
+    assert faces.max() == 11

@@ -43,15 +43,7 @@ def run_sim_bench(repeats: int = 30) -> dict[str, float]:
         logger.warning("open3d is not importable (%s): open3d_raycast_ratio skipped", exc)
         results["open3d_raycast_ratio"] = math.nan
         return results
-    t = scenario.terrain
-    nx, ny = t.shape
-    x = t.origin_m[0] + np.arange(nx) * t.resolution_m
-    y = t.origin_m[1] + np.arange(ny) * t.resolution_m
-    gx, gy = np.meshgrid(x, y, indexing="ij")
-    vertices = np.column_stack([gx.ravel(), gy.ravel(), t.heights_m.ravel()]).astype(np.float32)
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()
-    triangles = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])]).astype(np.uint32)
+    vertices, triangles = scenario.terrain.triangles()
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
     rays = np.einsum("ij,hwj->hwi", map_from_sensor.rotation, camera.pixel_rays).reshape(-1, 3)

@@ -139,6 +139,20 @@ class Terrain:
         n = np.stack([-dhdx, -dhdy, np.ones_like(dhdx)], axis=-1)
         return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
+    def triangles(self) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+        """The heightfield as a triangle mesh: vertices (nx*ny, 3) float32 (map frame) and two triangles per
+        cell (2 (nx-1)(ny-1), 3) uint32, split along the (i, j)-(i+1, j+1) diagonal; for peers such as Open3D
+        and for mesh export."""
+        nx, ny = self.shape
+        x = self.origin_m[0] + np.arange(nx) * self.resolution_m
+        y = self.origin_m[1] + np.arange(ny) * self.resolution_m
+        gx, gy = np.meshgrid(x, y, indexing="ij")
+        vertices = np.column_stack([gx.ravel(), gy.ravel(), self.heights_m.ravel()]).astype(np.float32)
+        idx = np.arange(nx * ny).reshape(nx, ny)
+        a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()
+        faces = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])]).astype(np.uint32)
+        return vertices, faces
+
     def max_height_m(self) -> float:
         """Highest vertex, metres."""
         return float(self.heights_m.max())
