@@ -1,3 +1,4 @@
-epochs: 24
-lr_step_epochs: 9
-max_minutes: 58.0
+epochs: 40
+lr_step_epochs: 15
+lr_gamma: 0.3
+max_minutes: 36.0

@@ -132,16 +132,22 @@ def focal_loss(logits: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor
 
 
 def _augment(batch: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Photometric augmentation on float images in [0, 1] (N, H, W, 3): gamma, colour cast, blur, noise."""
+    """Photometric augmentation on float images in [0, 1] (N, H, W, 3): gamma, colour cast, blur, noise.
+
+    Blur and noise reach the strengths of the degradation experiment (kernels to 21 px, sigma to 0.3, both
+    mostly mild) with the labels unchanged: the network learns that degraded pixels are ambiguous, which is
+    what makes its range variance follow image quality.
+    """
     out = np.empty_like(batch)
     for k, image in enumerate(batch):
-        x = image ** rng.uniform(0.7, 1.4)
-        x = x * rng.uniform(0.85, 1.15, 3).astype(np.float32)
-        if rng.random() < 0.3:
-            size = int(rng.choice([3, 5]))
+        x = image ** rng.uniform(0.8, 1.25)
+        x = x * rng.uniform(0.9, 1.1, 3).astype(np.float32)
+        if rng.random() < 0.35:
+            size = int(rng.choice([3, 5, 9, 15, 21], p=[0.3, 0.25, 0.2, 0.15, 0.1]))
             x = uniform_filter(x, size=(size, size, 1), mode="nearest")
         if rng.random() < 0.5:
-            x = x + rng.normal(0.0, rng.uniform(0.0, 0.04), x.shape).astype(np.float32)
+            sigma = 0.3 * rng.random() ** 2
+            x = x + rng.normal(0.0, sigma, x.shape).astype(np.float32)
         out[k] = np.clip(x, 0.0, 1.0)
     return out
 
