@@ -48,7 +48,8 @@ model: $(VENV)/.installed-dev
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/test_water_I --split all --out $(MODEL_DATA)/eval_water_I
 	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out src/reefmap/ranging/models \
 		--metrics heldout_terrains=$(MODEL_DATA)/eval_test/metrics.json \
-		--metrics unseen_water_I=$(MODEL_DATA)/eval_water_I/metrics.json --recipe "make model"
+		--metrics unseen_water_I=$(MODEL_DATA)/eval_water_I/metrics.json \
+		--recipe "make model (seeds: training set 1, unseen-water test set 99, training 0; see the Makefile)"
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
