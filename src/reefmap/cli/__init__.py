@@ -6,7 +6,6 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from reefmap import __version__
 from reefmap.config import ConfigError
@@ -166,24 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "experiment":
             from reefmap.cli.ranging import run_degradation
 
-            data = args.data
-            if not data:
-                from reefmap.cli.simulate import run_simulate_dataset
-
-                data = [str(Path(args.out) / "heldout")]
-                run_simulate_dataset(
-                    data[0],
-                    images=args.frames,
-                    seed=1000 + args.seed,
-                    config_path=None,
-                    water=None,
-                    terrain_path=None,
-                    workers=2,
-                    preview=False,
-                    progress=False,
-                )
-            split = args.split if args.data else "all"
-            run_degradation(args.model, data, args.out, split=split, frames=args.frames, seed=args.seed)
+            run_degradation(args.model, args.data, args.out, split=args.split, frames=args.frames, seed=args.seed)
         elif args.command == "bench":
             from reefmap.cli.bench import run_bench_command
 

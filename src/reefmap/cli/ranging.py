@@ -45,12 +45,31 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
     return scores
 
 
-def run_degradation(model: str | None, data: list[str], out: str, *, split: str, frames: int, seed: int) -> dict:
+def run_degradation(model: str | None, data: list[str] | None, out: str, *, split: str, frames: int, seed: int) -> dict:
     """The image-degradation experiment on held-out frames; writes metrics.json and degradation.png.
+
+    Without `data`, `frames` frames are simulated on new terrains (dataset seed 1000 + seed) into
+    OUT/heldout and all of them are used.
 
     Raises:
         ValueError: bad model or data.
     """
+    if not data:
+        from reefmap.cli.simulate import run_simulate_dataset
+
+        data = [str(Path(out) / "heldout")]
+        run_simulate_dataset(
+            data[0],
+            images=frames,
+            seed=1000 + seed,
+            config_path=None,
+            water=None,
+            terrain_path=None,
+            workers=2,
+            preview=False,
+            progress=False,
+        )
+        split = "all"
     estimator = RangeEstimator(model)
     split_data = load_split(data, split)
     rng = np.random.default_rng(seed)

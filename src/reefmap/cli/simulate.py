@@ -18,7 +18,7 @@ from reefmap import __version__
 from reefmap.config import config_to_dict
 from reefmap.io.atomic import write_atomic
 from reefmap.io.config import load_config, save_config
-from reefmap.io.dataset import DatasetWriter
+from reefmap.io.dataset import DatasetWriter, write_frame_files
 from reefmap.io.terrain_file import load_terrain
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.config import SimConfig
@@ -156,12 +156,7 @@ def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
         camera = frame_cfg.camera.camera()
         geometry = renderer.render(camera, map_from_sensor)
         image, _ = form_image(geometry, camera, frame_cfg.optics, frame_rng(seed, plan.index), time_s=plan.index * 0.37)
-        name = f"{plan.index:06d}"
-        from reefmap.io.dataset import write_png
-
-        write_png(root / "labels" / f"{name}.png", labels_from_range(geometry.range_m))
-        write_atomic(root / "ranges" / f"{name}.npz", lambda h, g=geometry: np.savez_compressed(h, range_m=g.range_m))
-        write_png(root / "images" / f"{name}.png", image)
+        write_frame_files(root, plan.index, image, labels_from_range(geometry.range_m), geometry.range_m)
         rows.append(asdict(plan))
     return rows
 

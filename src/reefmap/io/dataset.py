@@ -31,7 +31,15 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.io.atomic import write_atomic
 from reefmap.io.camera_info import read_camera_info_yaml, write_camera_info_yaml
 
-__all__ = ["DATASET_FORMAT", "DatasetReader", "DatasetWriter", "PoseRecord", "read_png", "write_png"]
+__all__ = [
+    "DATASET_FORMAT",
+    "DatasetReader",
+    "DatasetWriter",
+    "PoseRecord",
+    "read_png",
+    "write_frame_files",
+    "write_png",
+]
 
 DATASET_FORMAT = "reefmap.dataset.v1"
 _POSE_COLUMNS = (
@@ -90,6 +98,25 @@ def _pose_row(frame: int, stamp_ns: int, true: Transform, est: PoseWithCovarianc
     )
 
 
+def write_frame_files(root: str | os.PathLike, index: int, image, labels, range_m, right_image=None) -> None:
+    """Write one frame of a dataset folder: right image (if any), labels, range, then the image, whose
+    presence marks the frame as done (what `DatasetWriter.has_frame` checks when resuming).
+
+    Raises:
+        ValueError: wrong image dtypes or shapes. OSError: not writable.
+    """
+    root = Path(root)
+    name = f"{index:06d}"
+    if right_image is not None:
+        write_png(root / "right" / f"{name}.png", right_image)
+    write_png(root / "labels" / f"{name}.png", labels)
+    write_atomic(
+        root / "ranges" / f"{name}.npz",
+        lambda h: np.savez_compressed(h, range_m=np.asarray(range_m, dtype=np.float32)),
+    )
+    write_png(root / "images" / f"{name}.png", image)
+
+
 class DatasetWriter:
     """Writes a dataset folder frame by frame; finished frames survive an interruption (resumable).
 
@@ -123,15 +150,7 @@ class DatasetWriter:
 
     def write_frame(self, index: int, image, labels, range_m, right_image=None) -> None:
         """Write one frame's image, labels, range (and right image)."""
-        name = f"{index:06d}"
-        if right_image is not None:
-            write_png(self.root / "right" / f"{name}.png", right_image)
-        write_png(self.root / "labels" / f"{name}.png", labels)
-        write_atomic(
-            self.root / "ranges" / f"{name}.npz",
-            lambda h: np.savez_compressed(h, range_m=np.asarray(range_m, dtype=np.float32)),
-        )
-        write_png(self.root / "images" / f"{name}.png", image)  # last: its presence marks the frame done
+        write_frame_files(self.root, index, image, labels, range_m, right_image)
 
     def add_pose(self, index: int, stamp_ns: int, map_from_base: Transform, estimate: PoseWithCovariance) -> None:
         """Record a frame's poses (written by `finish`)."""
