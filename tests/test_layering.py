@@ -24,7 +24,7 @@ FORBIDDEN = {
     "octomap",
     "open3d",
 }
-ADAPTERS = {"reefmap.io", "reefmap.viz", "reefmap.cli", "reefmap.bench"}
+ADAPTERS = {"reefmap.io", "reefmap.viz", "reefmap.cli", "reefmap.bench", "reefmap.peers"}
 
 
 def _imports(path: Path):

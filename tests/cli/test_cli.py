@@ -7,32 +7,57 @@ from reefmap.cli import main
 from reefmap.io.map_archive import load_map_npz
 
 
-def test_demo_writes_its_outputs_and_maps_well(tmp_path, capsys):
+def test_demo_writes_its_outputs(tmp_path, capsys):
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--frames", "25", "--no-progress"]) == 0
-    for name in ("map.npz", "metrics.json", "config.yaml", "map_overview.png"):
+    assert main(["demo", "--out", str(out), "--frames", "12", "--no-progress"]) == 0
+    for name in (
+        "map.npz",
+        "metrics.json",
+        "config.yaml",
+        "sim_config.yaml",
+        "map_overview.png",
+        "cross_sections.png",
+        "truth_map.png",
+        "frames.png",
+    ):
         assert (out / name).stat().st_size > 0, name
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["frames"] == 25
-    assert metrics["rmse_m"] < 0.005
-    assert metrics["bounds_containment"] > 0.95
-    assert 0.5 < metrics["coverage"] <= 1.0
+    assert metrics["frames"] == 12 and metrics["scenario"] == "reef"
+    for key in (
+        "transect_max_abs_error_m",
+        "max_abs_error_m",
+        "rmse_m",
+        "mae_m",
+        "coverage",
+        "bounds_containment",
+        "mean_bound_width_m",
+        "cross_sections",
+        "frames",
+        "wall_s",
+    ):
+        assert key in metrics, key
+    assert metrics["observed_cells"] > 1000 and metrics["mean_bound_width_m"] > 0
+    # oracle labels on the same frames map the reef floor far better than any classifier can
+    assert metrics["comparison"]["oracle"]["rmse_m"] < metrics["rmse_m"]
     grids, meta = load_map_npz(out / "map.npz")
     assert set(grids) == {"raw", "fused"}
+    assert {"elevation", "variance", "lower_bound", "upper_bound"} <= set(grids["fused"].layers)
     assert np.isfinite(grids["fused"]["elevation"]).sum() == metrics["observed_cells"]
     assert "config" in meta
-    assert "reefmap demo summary" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "reefmap demo" in text and "transect max |error|" in text
 
 
 def test_demo_with_a_config_file_and_bad_config(tmp_path, capsys):
-    cfg = tmp_path / "map.yaml"
-    cfg.write_text("length_m: [6.0, 4.0]\nresolution_m: 0.04\n")
-    assert main(["demo", "--out", str(tmp_path / "a"), "--frames", "10", "--no-progress", "--config", str(cfg)]) == 0
-    assert "resolution_m: 0.04" in (tmp_path / "a" / "config.yaml").read_text()
-    cfg.write_text("resolution: 0.04\n")
-    assert main(["demo", "--out", str(tmp_path / "b"), "--frames", "10", "--config", str(cfg)]) == 2
+    cfg = tmp_path / "pipeline.yaml"
+    cfg.write_text("map:\n  resolution_m: 0.04\nsensor:\n  range_source: mean\n")
+    assert main(["demo", "--out", str(tmp_path / "a"), "--frames", "4", "--no-progress", "--config", str(cfg)]) == 0
+    text = (tmp_path / "a" / "config.yaml").read_text()
+    assert "resolution_m: 0.04" in text and "range_source: mean" in text
+    cfg.write_text("map:\n  resolution: 0.04\n")
+    assert main(["demo", "--out", str(tmp_path / "b"), "--frames", "4", "--config", str(cfg)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "unknown key" in err[0] and "map.yaml" in err[0]
+    assert len(err) == 1 and "unknown key" in err[0] and "pipeline.yaml" in err[0]
 
 
 def test_demo_rejects_too_few_frames_and_unwritable_output(tmp_path, capsys):

@@ -11,6 +11,7 @@ from reefmap.ranging.model import ERFNetConfig, RangeNet, count_parameters
 from reefmap.ranging.train import (
     SplitArrays,
     TrainConfig,
+    degradation_smoothing,
     focal_loss,
     median_frequency_weights,
     split_of_terrain,
@@ -63,14 +64,64 @@ def test_median_frequency_weights_and_focal_loss():
     assert 0 <= easy < hard
 
 
+def test_position_channels_of_a_crop_are_those_of_its_place_in_the_frame():
+    model = RangeNet(ERFNetConfig(position_input=True, frame_size_px=(64, 48)))
+    frame = torch.zeros(2, 3, 48, 64)
+    full = model._positions(frame, None)
+    assert full.shape == (2, 2, 48, 64)
+    np.testing.assert_allclose(full[0, 0, 0, [0, -1]], [-1 + 1 / 64, 1 - 1 / 64], atol=1e-6)  # u: columns
+    np.testing.assert_allclose(full[0, 1, [0, -1], 0], [-1 + 1 / 48, 1 - 1 / 48], atol=1e-6)  # v: rows
+    origin = torch.tensor([[16, 32], [0, 0]])
+    crops = model._positions(frame[:, :, :16, :16], origin)
+    np.testing.assert_allclose(crops[0], full[0, :, 16:32, 32:48], atol=1e-6)
+    np.testing.assert_allclose(crops[1], full[1, :, :16, :16], atol=1e-6)
+    # without position input the network ignores origins and sees RGB only
+    plain = RangeNet(ERFNetConfig()).eval()
+    x = torch.randn(1, 3, 32, 32)
+    assert torch.equal(plain(x), plain(x, torch.tensor([[5, 5]])))
+
+
+def test_degradation_smoothing_grows_with_blur_and_noise():
+    assert degradation_smoothing(1, 0.0) == 0.0
+    blur = [degradation_smoothing(k, 0.0) for k in (1, 3, 5, 9, 15, 21)]
+    noise = [degradation_smoothing(1, s) for s in (0.0, 0.02, 0.05, 0.1, 0.2, 0.3)]
+    assert np.all(np.diff(blur) > 0) and np.all(np.diff(noise) > 0)
+    assert blur[-1] == pytest.approx(0.6) and noise[-1] == pytest.approx(0.6)
+    assert degradation_smoothing(21, 0.3) == pytest.approx(1 - 0.4 * 0.4)
+    assert degradation_smoothing(99, 9.0) == degradation_smoothing(21, 0.3)  # capped
+
+
+def test_smoothed_focal_loss_wants_uncertain_probabilities():
+    labels = torch.tensor([[[0]]])
+    logits = torch.tensor([[[[2.0]], [[0.0]], [[0.0]], [[0.0]]]])
+    plain = focal_loss(logits, labels, torch.ones(4), 2.0)
+    assert focal_loss(logits, labels, torch.ones(4), 2.0, torch.zeros(1)) == pytest.approx(plain.item())
+
+    def optimum(eps):
+        z = torch.zeros(1, 4, 1, 1, requires_grad=True)
+        opt = torch.optim.Adam([z], lr=0.1)
+        for _ in range(400):
+            opt.zero_grad()
+            focal_loss(z, labels, torch.ones(4), 2.0, torch.tensor([eps])).backward()
+            opt.step()
+        return torch.softmax(z, 1)[0, :, 0, 0].detach().numpy()
+
+    sharp, soft, softer = optimum(0.0), optimum(0.2), optimum(0.6)
+    assert sharp[0] > 0.9
+    assert sharp[0] > soft[0] > softer[0] > 0.25  # the labelled class stays the most likely
+    assert np.all(softer[1:] < softer[0])
+    with pytest.raises(ValueError, match="smoothing"):
+        focal_loss(logits, labels, torch.ones(4), 2.0, torch.zeros(2))
+
+
 def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     images, labels = _tiny_frames()
     cfg = TrainConfig(
-        model=ERFNetConfig(widths=(8, 16, 32, 64)),
-        epochs=10,
+        model=ERFNetConfig(widths=(8, 16, 32, 64), position_input=True),
+        epochs=20,
         batch_size=4,
         crop_width_px=64,
-        crop_height_px=48,
+        crop_height_px=32,
         learning_rate=3e-3,
         lr_step_epochs=100,
         seed=1,
@@ -78,17 +129,18 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     split = SplitArrays(images, labels, [0] * len(images))
     summary = train(split, SplitArrays(images[:2], labels[:2], [1, 1]), tmp_path, cfg, progress=False)
     history = json.loads((tmp_path / "training.json").read_text())["history"]
-    assert summary["epochs_run"] == 10
+    assert summary["epochs_run"] == 20
+    print([(round(h["train_loss"], 3), round(h["val_pixel_accuracy"], 3)) for h in history])
     assert history[-1]["train_loss"] < 0.7 * history[0]["train_loss"]
     # resume: a second call with more epochs continues from last.pt
     more = train(
         split,
         SplitArrays(images[:2], labels[:2], [1, 1]),
         tmp_path,
-        TrainConfig(**{**asdict(cfg), "model": cfg.model, "epochs": 11}),
+        TrainConfig(**{**asdict(cfg), "model": cfg.model, "epochs": 21}),
         progress=False,
     )
-    assert more["epochs_run"] == 11
+    assert more["epochs_run"] == 21
     # export round trip: ONNX Runtime and PyTorch agree to 1e-4 on probabilities, single image and batch
     model = load_torch_model(tmp_path / "best.pt")
     model_dir = tmp_path / "model"

@@ -29,17 +29,19 @@ def _build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser(
         "demo",
-        help="map a built-in scene end to end and score it",
+        help="the whole pipeline on the built-in reef scenario, scored against the truth",
         description=(
-            "Fly a simulated vehicle along a transect over an analytic reef-like terrain, map it from perfect "
-            "point measurements with pose uncertainty, fuse, score against the truth, and write map.npz, "
-            "metrics.json, the resolved config and a figure."
+            "Simulate a 12 m transect over a coral reef, estimate range classes with the shipped network, map "
+            "with pose uncertainty, fuse, score against the ray-traced truth, and write map.npz, metrics.json, "
+            "the resolved configs and figures (frames with class overlay and variance, map, bounds, error, "
+            "cross sections)."
         ),
     )
     demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
-    demo.add_argument("--config", help="YAML map config (MapConfig fields); default: the built-in defaults")
-    demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    demo.add_argument("--frames", type=int, default=120, help="number of camera frames (default 120)")
+    demo.add_argument("--config", help="YAML pipeline config (sections map, sensor); default: the built-in defaults")
+    demo.add_argument("--model", help="model folder (default: the shipped model)")
+    demo.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    demo.add_argument("--frames", type=int, help="only the first N frames (default: the whole transect, 150)")
     demo.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     simulate = sub.add_parser(
@@ -82,6 +84,19 @@ def _build_parser() -> argparse.ArgumentParser:
     exm.add_argument("--metrics", action="append", default=[], help="NAME=metrics.json to include in the card")
     exm.add_argument("--recipe", help="the commands that produced the model (for the card)")
 
+    mp = sub.add_parser(
+        "map",
+        help="map a dataset folder: range network, sensor model, elevation map",
+        description="Map the frames of a dataset folder (the simulator's format, docs/dataset.md) with the poses "
+        "it holds (the estimated ones, with covariance); writes map.npz, figures, summary.json and config.yaml.",
+    )
+    mp.add_argument("input", help="dataset folder")
+    mp.add_argument("--out", required=True, help="output folder")
+    mp.add_argument("--model", help="model folder (default: the shipped model)")
+    mp.add_argument("--config", help="YAML pipeline config (sections map: MapConfig, sensor: SensorModelConfig)")
+    mp.add_argument("--every", type=int, default=1, help="use every N-th frame (default 1)")
+    mp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
     ev = sub.add_parser("evaluate", help="score a model or a map", description="Score against truth.")
     ev_sub = ev.add_subparsers(dest="what", required=True, metavar="WHAT")
     evm = ev_sub.add_parser("model", help="segmentation and calibration metrics of a range model")
@@ -95,6 +110,10 @@ def _build_parser() -> argparse.ArgumentParser:
         help="which terrains to score (default: the held-out test terrains)",
     )
     evm.add_argument("--backend", default="onnxruntime", choices=["onnxruntime", "torch"])
+    evmap = ev_sub.add_parser("map", help="DESIGN §8 metrics and figures of a map against a dataset's truth")
+    evmap.add_argument("map_dir", help="folder with map.npz (from `reefmap map`)")
+    evmap.add_argument("--truth", required=True, help="dataset folder with truth.npz and poses.csv")
+    evmap.add_argument("--out", required=True, help="output folder for metrics.json and figures")
 
     ex = sub.add_parser("experiment", help="run one of the paper's experiments")
     ex_sub = ex.add_subparsers(dest="what", required=True, metavar="NAME")
@@ -105,6 +124,21 @@ def _build_parser() -> argparse.ArgumentParser:
     deg.add_argument("--split", default="test", choices=["test", "val", "train", "all"])
     deg.add_argument("--frames", type=int, default=40, help="frames to degrade (default 40)")
     deg.add_argument("--seed", type=int, default=0)
+
+    for scenario in ("sim1", "sim2"):
+        sim = ex_sub.add_parser(
+            scenario,
+            help=f"the paper's simulation {scenario[-1]}: map the transect every way of docs/results.md",
+            description="Simulate the scenario once and map it with the paper's mode, each alternative, oracle "
+            "labels, the true pose and stereo; metrics.json (DESIGN §8 keys) and figures of the default mode.",
+        )
+        sim.add_argument("--out", required=True, help="output folder")
+        sim.add_argument("--model", help="model folder (default: the shipped model)")
+        sim.add_argument("--config", help="YAML pipeline config (map / sensor sections)")
+        sim.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+        sim.add_argument("--frames", type=int, help="only the first N frames")
+        sim.add_argument("--variants", help="comma-separated variants to run (default: all)")
+        sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     bench = sub.add_parser(
         "bench",
@@ -130,6 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             run_demo(
                 args.out,
                 config_path=args.config,
+                model=args.model,
                 seed=args.seed,
                 frames=args.frames,
                 progress=not args.no_progress,
@@ -158,10 +193,38 @@ def main(argv: Sequence[str] | None = None) -> int:
             from reefmap.cli.export_model import run_export_model
 
             run_export_model(args.checkpoint, args.out, metrics=args.metrics, recipe=args.recipe)
+        elif args.command == "map":
+            from reefmap.cli.mapping import run_map
+
+            run_map(
+                args.input,
+                args.out,
+                model=args.model,
+                config_path=args.config,
+                every=args.every,
+                progress=not args.no_progress,
+            )
+        elif args.command == "evaluate" and args.what == "map":
+            from reefmap.cli.mapping import run_evaluate_map
+
+            run_evaluate_map(args.map_dir, args.truth, args.out)
         elif args.command == "evaluate":
             from reefmap.cli.ranging import run_evaluate_model
 
             run_evaluate_model(args.model, args.data, args.out, split=args.split, backend=args.backend)
+        elif args.command == "experiment" and args.what in ("sim1", "sim2"):
+            from reefmap.cli.mapping import run_experiment_command
+
+            run_experiment_command(
+                args.what,
+                args.out,
+                model=args.model,
+                config_path=args.config,
+                seed=args.seed,
+                frames=args.frames,
+                variants=args.variants.split(",") if args.variants else None,
+                progress=not args.no_progress,
+            )
         elif args.command == "experiment":
             from reefmap.cli.ranging import run_degradation
 

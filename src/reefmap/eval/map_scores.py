@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MapScores", "score_map"]
+__all__ = ["MapScores", "experiment_scores", "line_scores", "score_map"]
 
 
 @dataclass(frozen=True)
@@ -71,3 +71,71 @@ def score_map(
         bounds_containment=float(np.mean(inside)),
         mean_bound_width_m=float(np.mean(upper_m[observed] - lower_m[observed])),
     )
+
+
+def _line_cells(y_m: NDArray[np.float64], line_y_m: float, resolution_m: float) -> NDArray[np.bool_]:
+    """Cells whose centre lies within half a cell of the line y = line_y_m."""
+    return np.abs(y_m - line_y_m) <= 0.5 * resolution_m + 1e-9
+
+
+def line_scores(
+    elevation_m: NDArray[np.float64],
+    lower_m: NDArray[np.float64],
+    upper_m: NDArray[np.float64],
+    truth_m: NDArray[np.float64],
+    on_line: NDArray[np.bool_],
+) -> dict[str, float | int]:
+    """Max |error| and bound containment over the observed cells of a line (a cross section).
+
+    Returns:
+        {"cells": observed cells on the line, "max_abs_error_m", "bounds_containment"} (NaN when none).
+    """
+    observed = on_line & np.isfinite(elevation_m) & np.isfinite(truth_m)
+    n = int(np.count_nonzero(observed))
+    if n == 0:
+        return {"cells": 0, "max_abs_error_m": float("nan"), "bounds_containment": float("nan")}
+    err = np.abs(elevation_m[observed] - truth_m[observed])
+    inside = (lower_m[observed] <= truth_m[observed]) & (truth_m[observed] <= upper_m[observed])
+    return {"cells": n, "max_abs_error_m": float(err.max()), "bounds_containment": float(inside.mean())}
+
+
+def experiment_scores(
+    elevation_m: NDArray[np.float64],
+    lower_m: NDArray[np.float64],
+    upper_m: NDArray[np.float64],
+    truth_m: NDArray[np.float64],
+    visible: NDArray[np.bool_],
+    y_m: NDArray[np.float64],
+    resolution_m: float,
+    cross_sections_y_m: tuple[float, ...] = (0.0, 0.5, 1.0),
+) -> dict[str, object]:
+    """The DESIGN §8 map metrics: whole-map scores, the transect line y = 0, and cross sections.
+
+    Args:
+        elevation_m, lower_m, upper_m: (rows, cols) fused layers, NaN = unobserved.
+        truth_m: (rows, cols) true heights, map frame.
+        visible: (rows, cols) cells the camera could see.
+        y_m: (rows, cols) cell-centre y, metres, map frame.
+        resolution_m: cell size, metres.
+        cross_sections_y_m: the lines y = const to report.
+
+    Returns:
+        dict with the keys of `MapScores`, `transect_max_abs_error_m`, `transect_bounds_containment`,
+        `transect_cells` and `cross_sections` ({"y=0.0": line_scores, ...}).
+
+    Raises:
+        ValueError: if the shapes differ.
+    """
+    if y_m.shape != truth_m.shape:
+        raise ValueError(f"experiment_scores: y_m shape {y_m.shape} differs from the layers' {truth_m.shape}")
+    scores = score_map(elevation_m, lower_m, upper_m, truth_m, visible).as_dict()
+    layers = (elevation_m, lower_m, upper_m, truth_m)
+    transect = line_scores(*layers, _line_cells(y_m, 0.0, resolution_m))
+    sections = {f"y={y:.1f}": line_scores(*layers, _line_cells(y_m, y, resolution_m)) for y in cross_sections_y_m}
+    return {
+        **scores,
+        "transect_max_abs_error_m": transect["max_abs_error_m"],
+        "transect_bounds_containment": transect["bounds_containment"],
+        "transect_cells": transect["cells"],
+        "cross_sections": sections,
+    }

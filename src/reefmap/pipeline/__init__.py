@@ -1,5 +1,17 @@
-"""From range estimates to map measurements (DESIGN §5)."""
+"""From range estimates to map measurements and the streaming mapper (DESIGN §1, §5)."""
 
+from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.measurement import height_jacobians, height_measurements
+from reefmap.pipeline.pipeline import FrameResult, Pipeline
+from reefmap.pipeline.sensor_model import SensorModel, SensorModelConfig, top_edge_mask
 
-__all__ = ["height_jacobians", "height_measurements"]
+__all__ = [
+    "FrameResult",
+    "Pipeline",
+    "PipelineConfig",
+    "SensorModel",
+    "SensorModelConfig",
+    "height_jacobians",
+    "height_measurements",
+    "top_edge_mask",
+]

@@ -33,6 +33,12 @@ class ERFNetConfig:
     """near, mid, far, free."""
     dropout: float = 0.05
     """Dropout in the deepest stage's blocks."""
+    position_input: bool = False
+    """Feed each pixel's normalised position in the full frame (column, row in [-1, 1]) as two extra input
+    channels. Training crops keep their place in the frame this way: the image row is a strong range cue
+    (the floor recedes toward the top of the frame) that random crops would otherwise hide."""
+    frame_size_px: tuple[int, int] = (512, 384)
+    """Full frame (width, height) that crop positions are relative to (used with `position_input`)."""
 
     def __post_init__(self) -> None:
         if len(self.widths) < 2 or len(self.widths) != len(self.blocks_per_stage):
@@ -42,16 +48,20 @@ class ERFNetConfig:
 
 
 class _Downsampler(nn.Module):
-    def __init__(self, c_in: int, c_out: int) -> None:
+    """Strided conv over all input channels, concatenated with a max-pool of the first `pooled` of them."""
+
+    def __init__(self, c_in: int, c_out: int, pooled: int | None = None) -> None:
         super().__init__()
-        self.conv = nn.Conv2d(c_in, c_out - c_in, 3, stride=2, padding=1, bias=True) if c_out > c_in else None
+        self.pooled = c_in if pooled is None else pooled
+        c_conv = c_out - self.pooled
+        self.conv = nn.Conv2d(c_in, c_conv, 3, stride=2, padding=1, bias=True) if c_conv > 0 else None
         self.pool = nn.MaxPool2d(2, stride=2)
         self.bn = nn.BatchNorm2d(c_out, eps=1e-3)
-        self.proj = nn.Conv2d(c_in, c_out, 3, stride=2, padding=1) if c_out <= c_in else None
+        self.proj = nn.Conv2d(c_in, c_out, 3, stride=2, padding=1) if c_conv <= 0 else None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.conv is not None:
-            x = torch.cat([self.conv(x), self.pool(x)], dim=1)
+            x = torch.cat([self.conv(x), self.pool(x[:, : self.pooled])], dim=1)
         else:
             x = self.proj(x)
         return torch.relu(self.bn(x))
@@ -91,6 +101,8 @@ class RangeNet(nn.Module):
     """Per-pixel class logits (N, C, H, W) of an RGB image batch (N, 3, H, W), H and W multiples of 2^stages.
 
     Input normalisation (documented for every backend): float32 RGB in [0, 1], then (x - 0.5) / 0.25.
+    With `position_input` the network adds the pixel-position channels itself: a full frame needs nothing
+    more; a crop passes its top-left corner in the frame (`crop_origin_px`).
     """
 
     def __init__(self, config: ERFNetConfig | None = None) -> None:
@@ -99,7 +111,10 @@ class RangeNet(nn.Module):
         encoder: list[nn.Module] = []
         c_prev = 3
         for stage, (width, blocks) in enumerate(zip(cfg.widths, cfg.blocks_per_stage, strict=True)):
-            encoder.append(_Downsampler(c_prev, width))
+            if stage == 0 and cfg.position_input:
+                encoder.append(_Downsampler(3 + 2, width, pooled=3))
+            else:
+                encoder.append(_Downsampler(c_prev, width))
             last = stage == len(cfg.widths) - 1
             for b in range(blocks):
                 dilation = cfg.dilations[b % len(cfg.dilations)] if last else 1
@@ -119,8 +134,32 @@ class RangeNet(nn.Module):
         """Input sizes must be multiples of this."""
         return 2 ** len(self.config.widths)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None) -> torch.Tensor:
+        """Logits (N, C, H, W) of normalised images x (N, 3, H, W).
+
+        Args:
+            x: normalised RGB.
+            crop_origin_px: (N, 2) int (top row, left column) of each crop in its `frame_size_px` frame;
+                None: x holds whole frames (of any size). Ignored without `position_input`.
+        """
+        if self.config.position_input:
+            x = torch.cat([x, self._positions(x, crop_origin_px)], dim=1)
         return self.head(self.decoder(self.encoder(x)))
+
+    def _positions(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None) -> torch.Tensor:
+        height, width = x.shape[2], x.shape[3]
+        rows = torch.arange(height, dtype=x.dtype, device=x.device) + 0.5
+        cols = torch.arange(width, dtype=x.dtype, device=x.device) + 0.5
+        zeros = x[:, :1] * 0.0  # (N, 1, H, W) keeps the batch axis dynamic in an ONNX export
+        if crop_origin_px is None:
+            v = rows / height * 2.0 - 1.0
+            u = cols / width * 2.0 - 1.0
+            return torch.cat([zeros + u.view(1, 1, 1, -1), zeros + v.view(1, 1, -1, 1)], dim=1)
+        frame_w, frame_h = self.config.frame_size_px
+        origin = crop_origin_px.to(x.dtype)
+        v = (origin[:, 0:1] + rows.view(1, -1)) / frame_h * 2.0 - 1.0  # (N, H)
+        u = (origin[:, 1:2] + cols.view(1, -1)) / frame_w * 2.0 - 1.0  # (N, W)
+        return torch.cat([zeros + u[:, None, None, :], zeros + v[:, None, :, None]], dim=1)
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -16,7 +16,7 @@ import hashlib
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +31,7 @@ from reefmap.ranging.model import ERFNetConfig, RangeNet
 __all__ = [
     "SplitArrays",
     "TrainConfig",
+    "degradation_smoothing",
     "focal_loss",
     "median_frequency_weights",
     "normalise",
@@ -122,34 +123,77 @@ def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray
     return weights
 
 
-def focal_loss(logits: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor, gamma: float) -> torch.Tensor:
-    """Class-weighted focal loss, mean over pixels: -w_c (1 - p_t)^gamma log p_t (Lin et al. 2017)."""
+def focal_loss(
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    weights: torch.Tensor,
+    gamma: float,
+    smoothing: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Class-weighted focal loss (Lin et al. 2017), mean over pixels weighted by w_label.
+
+    Per pixel: -sum_c q_c (1 - p_c)^gamma log p_c with targets q = (1 - eps) onehot(label) + eps / C, eps the
+    sample's `smoothing` ((N,) in [0, 1), default 0: the plain focal loss -(1 - p_t)^gamma log p_t).
+
+    Raises:
+        ValueError: smoothing of the wrong length.
+    """
     log_p = functional.log_softmax(logits, dim=1)
-    log_pt = log_p.gather(1, labels.unsqueeze(1)).squeeze(1)
-    pt = log_pt.exp()
+    focal = -((1 - log_p.exp()) ** gamma) * log_p  # (N, C, H, W)
+    per_pixel = focal.gather(1, labels.unsqueeze(1)).squeeze(1)
+    if smoothing is not None:
+        if smoothing.shape != (logits.shape[0],):
+            raise ValueError(
+                f"focal_loss: smoothing must have shape ({logits.shape[0]},), got {tuple(smoothing.shape)}"
+            )
+        eps = smoothing.view(-1, 1, 1).to(logits.dtype)
+        per_pixel = (1 - eps) * per_pixel + eps * focal.mean(dim=1)
     w = weights[labels]
-    return (-(w * (1 - pt) ** gamma * log_pt)).sum() / w.sum().clamp_min(1e-12)
+    return (w * per_pixel).sum() / w.sum().clamp_min(1e-12)
 
 
-def _augment(batch: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+BLUR_KERNELS_PX = (3, 5, 9, 15, 21)
+BLUR_KERNEL_SHARES = (0.3, 0.25, 0.2, 0.15, 0.1)
+MAX_NOISE_SIGMA = 0.3
+# Target smoothing at the strongest blur and noise: the label of a badly degraded pixel is uncertain, and
+# saying so in the targets is what makes the range variance rise with degradation (trained with the labels
+# unchanged, the network learned to be blur-invariant instead: the variance stayed flat over the blur sweep).
+MAX_BLUR_SMOOTHING = 0.6
+MAX_NOISE_SMOOTHING = 0.6
+
+
+def degradation_smoothing(blur_kernel_px: int, noise_sigma: float) -> float:
+    """Target smoothing eps for an image blurred with a box kernel and with Gaussian noise of this sigma.
+
+    Grows linearly from 0 (kernel 1, sigma 0) to MAX_BLUR_SMOOTHING at 21 px and MAX_NOISE_SMOOTHING at
+    sigma 0.3; the two combine as independent corruptions: 1 - (1 - eps_blur)(1 - eps_noise).
+    """
+    eps_blur = MAX_BLUR_SMOOTHING * min(max(blur_kernel_px - 1, 0) / (BLUR_KERNELS_PX[-1] - 1), 1.0)
+    eps_noise = MAX_NOISE_SMOOTHING * min(max(noise_sigma, 0.0) / MAX_NOISE_SIGMA, 1.0)
+    return 1.0 - (1.0 - eps_blur) * (1.0 - eps_noise)
+
+
+def _augment(batch: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Photometric augmentation on float images in [0, 1] (N, H, W, 3): gamma, colour cast, blur, noise.
 
     Blur and noise reach the strengths of the degradation experiment (kernels to 21 px, sigma to 0.3, both
-    mostly mild) with the labels unchanged: the network learns that degraded pixels are ambiguous, which is
-    what makes its range variance follow image quality.
+    mostly mild). Returns the images and each one's target smoothing (`degradation_smoothing`).
     """
     out = np.empty_like(batch)
+    smoothing = np.zeros(len(batch), dtype=np.float32)
     for k, image in enumerate(batch):
         x = image ** rng.uniform(0.8, 1.25)
         x = x * rng.uniform(0.9, 1.1, 3).astype(np.float32)
+        size, sigma = 1, 0.0
         if rng.random() < 0.35:
-            size = int(rng.choice([3, 5, 9, 15, 21], p=[0.3, 0.25, 0.2, 0.15, 0.1]))
+            size = int(rng.choice(BLUR_KERNELS_PX, p=BLUR_KERNEL_SHARES))
             x = uniform_filter(x, size=(size, size, 1), mode="nearest")
         if rng.random() < 0.5:
-            sigma = 0.3 * rng.random() ** 2
+            sigma = MAX_NOISE_SIGMA * rng.random() ** 2
             x = x + rng.normal(0.0, sigma, x.shape).astype(np.float32)
         out[k] = np.clip(x, 0.0, 1.0)
-    return out
+        smoothing[k] = degradation_smoothing(size, sigma)
+    return out, smoothing
 
 
 def evaluate_arrays(model: RangeNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, object]:
@@ -211,7 +255,8 @@ def train(
     logger.info("train %d frames (%d terrains), val %d frames", len(train_x), len(set(train_terrains)), len(val_x))
     num_classes = cfg.model.num_classes
     weights = torch.tensor(median_frequency_weights(train_y, num_classes), dtype=torch.float32)
-    model = RangeNet(cfg.model)
+    model_config = replace(cfg.model, frame_size_px=(int(train_x.shape[2]), int(train_x.shape[1])))
+    model = RangeNet(model_config)
     optimiser = torch.optim.Adam(
         model.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps, weight_decay=cfg.weight_decay
     )
@@ -246,10 +291,13 @@ def train(
             flip = rng.random(len(idx)) < 0.5
             crops[flip] = crops[flip, :, ::-1]
             crop_labels[flip] = crop_labels[flip, :, ::-1]
-            x = _augment(crops.astype(np.float32) / 255.0, rng)
+            # A mirrored crop is the crop of the mirrored frame at the mirrored place.
+            origin = np.stack([top, np.where(flip, w - cw - left, left)], axis=1)
+            x, smoothing = _augment(crops.astype(np.float32) / 255.0, rng)
             x = torch.from_numpy(np.ascontiguousarray(((x - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2)))
             y = torch.from_numpy(np.ascontiguousarray(crop_labels).astype(np.int64))
-            loss = focal_loss(model(x), y, weights, cfg.focal_gamma)
+            logits = model(x, torch.from_numpy(origin))
+            loss = focal_loss(logits, y, weights, cfg.focal_gamma, torch.from_numpy(smoothing))
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -270,7 +318,7 @@ def train(
         if scores["mean_iou"] > best_iou:
             best_iou = float(scores["mean_iou"])
             torch.save(
-                {"model": model.state_dict(), "config": asdict(cfg.model), "epoch": epoch + 1, "val": scores},
+                {"model": model.state_dict(), "config": asdict(model_config), "epoch": epoch + 1, "val": scores},
                 out / "best.pt",
             )
         torch.save(

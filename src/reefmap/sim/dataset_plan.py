@@ -18,7 +18,9 @@ from reefmap.sim.frames import frame_rng
 from reefmap.sim.terrain import FAMILIES
 
 __all__ = [
+    "ALTITUDE_RANGE_M",
     "FRAMES_PER_TERRAIN",
+    "PITCH_DOWN_RANGE_DEG",
     "TRAINING_WATER",
     "FramePlan",
     "frame_config",
@@ -28,6 +30,12 @@ __all__ = [
 ]
 
 FRAMES_PER_TERRAIN = 10
+# The operating envelope the shipped model is trained for: 0.4-1.6 m above the terrain below the vehicle
+# (flying 0.25-1 m from the reef's nearest parts), the forward camera's 20 deg mount +-10 deg of vehicle pitch.
+# A monocular range classifier reads range partly from where a surface appears in the frame; that cue only
+# exists for a known mounting, so the training poses follow the deployment's instead of any pose at all.
+ALTITUDE_RANGE_M = (0.4, 1.6)
+PITCH_DOWN_RANGE_DEG = (10.0, 30.0)
 TERRAIN_EXTENT_M = (-1.0, 9.0, -4.0, 4.0)
 # Clear oceanic reef water most often (the defaults), murkier and coastal types less often.
 TRAINING_WATER = ("IB", "II", "IB", "II", "IA", "III", "1C", "3C")
@@ -69,8 +77,8 @@ def plan_frame(seed: int, index: int, water_types: tuple[str, ...] = TRAINING_WA
         family=family,
         water_type=str(water_types[int(rng.integers(len(water_types)))]),
         depth_m=float(rng.uniform(1.0, 10.0)),
-        altitude_m=float(rng.uniform(0.3, 2.0)),
-        pitch_down_deg=float(rng.uniform(0.0, 45.0)),
+        altitude_m=float(rng.uniform(*ALTITUDE_RANGE_M)),
+        pitch_down_deg=float(rng.uniform(*PITCH_DOWN_RANGE_DEG)),
         yaw_deg=float(rng.uniform(-40.0, 40.0)),
         x_m=float(rng.uniform(0.0, 2.5)),
         y_m=float(rng.uniform(-1.5, 1.5)),

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from reefmap.io.atomic import atomic_path
 from reefmap.mapping.grid import GridMap
 
-__all__ = ["plot_map_overview"]
+__all__ = ["plot_cross_sections", "plot_map_overview", "plot_truth_map"]
 
 
 def _extent(grid: GridMap) -> tuple[float, float, float, float]:
@@ -93,6 +93,95 @@ def plot_map_overview(
     ax.legend(loc="best", fontsize=8)
     if title:
         fig.suptitle(title)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)
+
+
+def _section(fused: GridMap, layer: NDArray[np.float64], y_m: float) -> tuple[NDArray, NDArray, float] | None:
+    """(x positions, unwrapped column values, column y) of the cells nearest the line y = y_m, or None."""
+    x, y = fused.cell_positions()
+    col_positions = np.roll(y[0], -fused.start_index[1])
+    col = int(np.argmin(np.abs(col_positions - y_m)))
+    if abs(col_positions[col] - y_m) > fused.resolution_m:
+        return None
+    xs = np.roll(x[:, 0], -fused.start_index[0])
+    return xs, layer[:, col], float(col_positions[col])
+
+
+def plot_cross_sections(
+    fused: GridMap,
+    truth_m: NDArray[np.float64] | None,
+    path: str | os.PathLike,
+    sections_y_m: tuple[float, ...] = (0.0, 0.5, 1.0),
+    *,
+    title: str = "",
+    x_range_m: tuple[float, float] | None = None,
+) -> Path:
+    """Write a PNG with one panel per line y = const: fused elevation, the lower/upper band and the truth.
+
+    Args:
+        fused: the fused map.
+        truth_m: (rows, cols) true heights in buffer order, or None.
+        path: output PNG.
+        sections_y_m: the lines, metres (lines outside the map are left out).
+        title: figure title.
+        x_range_m: x limits of the panels (default: the observed part).
+
+    Raises:
+        OSError: if the file cannot be written.
+    """
+    shift = (-fused.start_index[0], -fused.start_index[1])
+    layers = {name: fused.unwrapped(name) for name in ("elevation", "lower_bound", "upper_bound")}
+    truth = None if truth_m is None else np.roll(truth_m, shift, (0, 1))
+    fig, axes = plt.subplots(len(sections_y_m), 1, figsize=(10, 2.6 * len(sections_y_m)), squeeze=False)
+    observed_x = []
+    for ax, y_m in zip(axes[:, 0], sections_y_m, strict=True):
+        section = _section(fused, layers["elevation"], y_m)
+        if section is None:
+            ax.set_title(f"y = {y_m:.2f} m lies outside the map")
+            ax.axis("off")
+            continue
+        xs, elevation, y_col = section
+        lower = _section(fused, layers["lower_bound"], y_m)[1]
+        upper = _section(fused, layers["upper_bound"], y_m)[1]
+        observed_x += list(xs[np.isfinite(elevation)])
+        ax.fill_between(xs, lower, upper, color="tab:blue", alpha=0.25, label="lower/upper bound")
+        ax.plot(xs, elevation, "tab:blue", lw=1.2, label="fused elevation")
+        if truth is not None:
+            ax.plot(xs, _section(fused, truth, y_m)[1], "k--", lw=1, label="truth")
+        ax.set_ylabel("height [m]")
+        ax.set_title(f"cross section y = {y_col:.2f} m", fontsize=9)
+        ax.legend(loc="upper right", fontsize=7)
+    for ax in axes[:, 0]:
+        if x_range_m is not None:
+            ax.set_xlim(*x_range_m)
+        elif observed_x:
+            ax.set_xlim(min(observed_x) - 0.2, max(observed_x) + 0.2)
+    axes[-1, 0].set_xlabel("x [m]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_truth_map(fused: GridMap, truth_m: NDArray[np.float64], path: str | os.PathLike, *, title: str = "") -> Path:
+    """Write a PNG of the true heights on the map's cells (buffer order in, drawn like the fused map).
+
+    Raises:
+        OSError: if the file cannot be written.
+    """
+    truth = np.roll(truth_m, (-fused.start_index[0], -fused.start_index[1]), (0, 1))
+    fig, ax = plt.subplots(figsize=(6, 8), constrained_layout=True)
+    im = ax.imshow(truth, extent=_extent(fused), origin="upper", cmap="viridis", interpolation="nearest")
+    ax.set_xlabel("y [m] (left is +y)")
+    ax.set_ylabel("x [m]")
+    ax.set_title(title or "true terrain, map frame [m]")
+    fig.colorbar(im, ax=ax, shrink=0.8)
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

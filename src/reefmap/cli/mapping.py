@@ -1,0 +1,277 @@
+"""`reefmap map` (a dataset folder to a map), `reefmap evaluate map` and `reefmap experiment sim1|sim2`."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from reefmap import __version__
+from reefmap.config import config_to_dict
+from reefmap.eval.experiment import ExperimentResult, default_variants, experiment_map_config, run_experiment
+from reefmap.eval.map_scores import experiment_scores
+from reefmap.eval.truth import anchor_world_from_map, truth_on_grid
+from reefmap.io.atomic import write_atomic
+from reefmap.io.config import load_config, save_config
+from reefmap.io.dataset import DatasetReader
+from reefmap.io.map_archive import load_map_npz, save_map_npz
+from reefmap.mapping.grid import GridMap
+from reefmap.pipeline.config import PipelineConfig
+from reefmap.pipeline.pipeline import Pipeline
+from reefmap.ranging.infer import RangeEstimator
+from reefmap.sim.config import SimConfig
+from reefmap.sim.scenarios import make_scenario
+
+__all__ = ["run_evaluate_map", "run_experiment_command", "run_map", "summary_table"]
+
+logger = logging.getLogger(__name__)
+
+METRIC_ROWS = (
+    ("transect_max_abs_error_m", "transect max |error| [m]"),
+    ("transect_bounds_containment", "transect containment"),
+    ("max_abs_error_m", "max |error| [m]"),
+    ("rmse_m", "RMSE [m]"),
+    ("mae_m", "MAE [m]"),
+    ("coverage", "coverage"),
+    ("bounds_containment", "bounds containment"),
+    ("mean_bound_width_m", "mean bound width [m]"),
+)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    write_atomic(path, lambda h: h.write(json.dumps(data, indent=2, default=_json_default).encode()))
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def summary_table(metrics: dict) -> str:
+    """The metrics of one map as aligned text lines."""
+    lines = []
+    width = max(len(label) for _, label in METRIC_ROWS)
+    for key, label in METRIC_ROWS:
+        if key in metrics:
+            lines.append(f"  {label:<{width}}  {metrics[key]:.3f}")
+    for name, section in metrics.get("cross_sections", {}).items():
+        lines.append(
+            f"  {'cross section ' + name:<{width}}  max |error| {section['max_abs_error_m']:.3f} m, "
+            f"containment {section['bounds_containment']:.3f}"
+        )
+    return "\n".join(lines)
+
+
+def _pipeline_config(config_path: str | None) -> PipelineConfig:
+    return load_config(PipelineConfig, config_path) if config_path else PipelineConfig()
+
+
+def _write_map_figures(fused: GridMap, truth_m, out: Path, title: str, trajectory_xy_m=None) -> list[str]:
+    from reefmap.viz.map_figures import plot_cross_sections, plot_map_overview, plot_truth_map
+
+    names = ["map_overview.png", "cross_sections.png"]
+    plot_map_overview(fused, truth_m, out / names[0], title=title, trajectory_xy_m=trajectory_xy_m)
+    plot_cross_sections(fused, truth_m, out / names[1], title=title)
+    if truth_m is not None:
+        plot_truth_map(fused, truth_m, out / "truth_map.png")
+        names.append("truth_map.png")
+    return names
+
+
+def run_map(
+    dataset_dir: str,
+    out_dir: str,
+    *,
+    model: str | None = None,
+    config_path: str | None = None,
+    every: int = 1,
+    progress: bool = True,
+) -> dict:
+    """Map a dataset folder (simulator format) with its estimated poses; writes map.npz, figures, config.
+
+    Raises:
+        ValueError: a bad dataset, model or config.
+        OSError: if the output folder is not writable.
+    """
+    if every < 1:
+        raise ValueError(f"--every: must be >= 1, got {every}")
+    reader = DatasetReader(dataset_dir)
+    config = _pipeline_config(config_path)
+    out = Path(out_dir)
+    save_config(config, out / "config.yaml")
+    estimator = RangeEstimator(model)
+    pipeline = Pipeline(estimator, reader.camera(), reader.base_from_sensor(), config.map, config.sensor)
+    poses = reader.poses()
+    started = time.perf_counter()
+    trajectory = []
+    for record in tqdm(poses[::every], desc="map", unit="frame", disable=not progress):
+        pipeline.process(reader.image(record.frame), record.stamp_ns, record.estimate)
+        trajectory.append(record.estimate.transform.translation_m[:2])
+    fused = pipeline.fused()
+    wall_s = time.perf_counter() - started
+    summary = {
+        "frames": pipeline.frames_accepted,
+        "frames_skipped": pipeline.frames_skipped,
+        "observed_cells": int(np.count_nonzero(np.isfinite(fused["elevation"]))),
+        "wall_s": round(wall_s, 3),
+        "model": str(estimator.model_dir),
+        "dataset": str(dataset_dir),
+    }
+    save_map_npz(
+        {"raw": pipeline.mapper.map.grid, "fused": fused},
+        out / "map.npz",
+        metadata={
+            "frame": "map (x forward, y left, z up): the frame of the dataset's estimated poses",
+            "last_stamp_ns": pipeline.mapper.last_stamp_ns,
+            "first_frame": poses[0].frame if poses else None,
+            "config": config_to_dict(config),
+            "summary": summary,
+            "reefmap_version": __version__,
+        },
+    )
+    _write_map_figures(fused, None, out, f"reefmap map {Path(dataset_dir).name}", np.array(trajectory))
+    _write_json(out / "summary.json", summary)
+    print(
+        f"reefmap map: {summary['frames']} frames ({summary['frames_skipped']} skipped), "
+        f"{summary['observed_cells']} cells observed, {wall_s:.1f} s -> {out}/map.npz"
+    )
+    return summary
+
+
+def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
+    """Score a map folder's map.npz against a dataset's truth (DESIGN §8 keys); writes metrics.json, figures.
+
+    The truth is anchored at the dataset's first pose (true vs estimated), as the map was built from it.
+
+    Raises:
+        ValueError: missing or corrupt map or truth files.
+    """
+    map_path = Path(map_dir) / "map.npz"
+    if not map_path.exists():
+        raise ValueError(f"{map_path}: not found (make it with `reefmap map`)")
+    grids, metadata = load_map_npz(map_path)
+    if "fused" not in grids:
+        raise ValueError(f"{map_path}: holds no fused map")
+    fused = grids["fused"]
+    reader = DatasetReader(truth_dir)
+    truth = reader.truth()
+    poses = reader.poses()
+    if not poses:
+        raise ValueError(f"{truth_dir}: no poses")
+    first = next((p for p in poses if p.frame == metadata.get("first_frame")), poses[0])
+    anchor = anchor_world_from_map(first.map_from_base, first.estimate.transform)
+    grid_truth = truth_on_grid(
+        fused, truth["heights_m"], float(truth["resolution_m"]), truth["origin_m"], truth.get("seen"), anchor
+    )
+    _, y = fused.cell_positions()
+    metrics = experiment_scores(
+        fused["elevation"],
+        fused["lower_bound"],
+        fused["upper_bound"],
+        grid_truth.height_m,
+        grid_truth.visible,
+        y,
+        fused.resolution_m,
+    )
+    metrics.update({"map": str(map_path), "truth": str(truth_dir), "frames": metadata.get("summary", {}).get("frames")})
+    out = Path(out_dir)
+    _write_json(out / "metrics.json", metrics)
+    _write_map_figures(fused, grid_truth.height_m, out, f"{map_path} vs {truth_dir}")
+    print(f"reefmap evaluate map: {map_path} against {truth_dir}\n{summary_table(metrics)}\n-> {out}/metrics.json")
+    return metrics
+
+
+def run_experiment_command(
+    name: str,
+    out_dir: str,
+    *,
+    model: str | None = None,
+    config_path: str | None = None,
+    seed: int = 0,
+    frames: int | None = None,
+    variants: list[str] | None = None,
+    progress: bool = True,
+) -> dict:
+    """`reefmap experiment sim1|sim2`: every variant of docs/results.md on the scenario; metrics and figures.
+
+    metrics.json holds the default variant's metrics at the top level (DESIGN §8 keys) and every variant's
+    under "variants". Figures (truth, fused, error, cross sections) are drawn for the default variant.
+
+    Raises:
+        ValueError: unknown scenario or variant names, a bad model or config.
+        OSError: if the output folder is not writable.
+    """
+    config = _pipeline_config(config_path)
+    out = Path(out_dir)
+    sim_config = SimConfig()
+    scenario = make_scenario(
+        name,
+        seed,
+        altitude_m=sim_config.altitude_m,
+        speed_m_s=sim_config.speed_m_s,
+        frame_rate_hz=sim_config.frame_rate_hz,
+    )
+    if frames is not None:
+        if frames < 2:
+            raise ValueError(f"--frames: need at least 2, got {frames}")
+        scenario = replace(scenario, path=scenario.path[:frames])
+    chosen = [replace(v, sensor=config.sensor) if v.name == "default" else v for v in default_variants()]
+    if variants:
+        known = {v.name for v in chosen}
+        unknown = sorted(set(variants) - known)
+        if unknown:
+            raise ValueError(f"--variants: unknown {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        chosen = [v for v in chosen if v.name in variants or v.name == "default"]
+    estimator = RangeEstimator(model)
+    stereo = None
+    if any(v.labels == "stereo" for v in chosen):
+        from reefmap.peers.stereo import SgbmStereo
+
+        stereo = SgbmStereo(sim_config.camera.camera(), sim_config.camera.stereo_baseline_m)
+    map_config = experiment_map_config(config.map)
+    save_config(replace(config, map=map_config), out / "config.yaml")
+    save_config(sim_config, out / "sim_config.yaml")
+    started = time.perf_counter()
+    result = run_experiment(
+        scenario, sim_config, estimator, chosen, map_config, stereo_ranges=stereo, progress=progress
+    )
+    wall_s = time.perf_counter() - started
+    metrics = _experiment_metrics(result, name, seed, wall_s, estimator)
+    _write_json(out / "metrics.json", metrics)
+    default = next(r for r in result.variants if r.variant.name == "default")
+    trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
+    _write_map_figures(default.fused, default.truth.height_m, out, f"{name}: default mode", trajectory)
+    _print_experiment(name, metrics, out)
+    return metrics
+
+
+def _experiment_metrics(result: ExperimentResult, name: str, seed: int, wall_s: float, estimator) -> dict:
+    per_variant = result.metrics()
+    return {
+        **per_variant["default"],
+        "experiment": name,
+        "seed": seed,
+        "wall_s": round(wall_s, 2),
+        "timings_s": result.timings_s,
+        "model": str(estimator.model_dir),
+        "reefmap_version": __version__,
+        "variants": per_variant,
+    }
+
+
+def _print_experiment(name: str, metrics: dict, out: Path) -> None:
+    print(f"reefmap experiment {name}: {metrics['frames']} frames, {metrics['wall_s']:.1f} s")
+    header = f"  {'variant':<22} {'transect max':>12} {'transect in':>11} {'max':>7} {'RMSE':>7} {'cover':>6} {'in':>6}"
+    print(header)
+    for variant, m in metrics["variants"].items():
+        print(
+            f"  {variant:<22} {m['transect_max_abs_error_m']:>12.3f} {m['transect_bounds_containment']:>11.3f} "
+            f"{m['max_abs_error_m']:>7.3f} {m['rmse_m']:>7.3f} {m['coverage']:>6.3f} {m['bounds_containment']:>6.3f}"
+        )
+    print(f"default mode:\n{summary_table(metrics)}\n-> {out}/metrics.json")

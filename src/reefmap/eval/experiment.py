@@ -1,0 +1,271 @@
+"""The paper's simulation experiments: simulate a scenario once, map it several ways, score every map.
+
+A variant fixes where the class probabilities come from (`labels`: the range network, the true range classes
+("oracle", separating classifier error from mapping error) or binned stereo ranges), which pose the mapper gets
+(`pose`: the drifting estimate or the truth) and the sensor-model modes. All variants see the same rendered
+frames; the network runs once per frame for all the variants that use it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from reefmap.eval.map_scores import experiment_scores
+from reefmap.eval.truth import TruthGrid, anchor_world_from_map, truth_on_grid
+from reefmap.geometry.transform import PoseWithCovariance
+from reefmap.mapping.config import MapConfig
+from reefmap.mapping.grid import GridMap
+from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator
+from reefmap.pipeline.sensor_model import SensorModelConfig
+from reefmap.ranging.bins import RangeBins, labels_from_range
+from reefmap.sim.config import SimConfig
+from reefmap.sim.frames import CoverageAccumulator, SimFrame, simulate_scenario
+from reefmap.sim.render import TerrainRenderer
+from reefmap.sim.scenarios import Scenario
+
+__all__ = [
+    "LABEL_SOURCES",
+    "POSE_SOURCES",
+    "ExperimentResult",
+    "Variant",
+    "VariantResult",
+    "default_variants",
+    "experiment_map_config",
+    "one_hot",
+    "run_experiment",
+]
+
+logger = logging.getLogger(__name__)
+
+LABEL_SOURCES = ("model", "oracle", "stereo")
+POSE_SOURCES = ("estimated", "true")
+# The true-pose variants get a covariance this small (a zero covariance would say "exactly known", which the
+# mapper accepts, but a tiny positive one keeps every variant on the same code path).
+TRUE_POSE_VARIANCE = 1e-12
+
+StereoRanges = Callable[[NDArray[np.uint8], NDArray[np.uint8]], NDArray[np.float32]]
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One way of mapping the scenario."""
+
+    name: str
+    """Row name in the results."""
+    labels: str = "model"
+    """Class probabilities from "model", "oracle" (true classes) or "stereo" (binned stereo ranges)."""
+    pose: str = "estimated"
+    """Poses given to the mapper: "estimated" (drifting, with covariance) or "true"."""
+    sensor: SensorModelConfig = field(default_factory=SensorModelConfig)
+    """Sensor-model modes."""
+
+    def __post_init__(self) -> None:
+        if self.labels not in LABEL_SOURCES:
+            raise ValueError(f"variant {self.name}: labels {self.labels!r} unknown; use {', '.join(LABEL_SOURCES)}")
+        if self.pose not in POSE_SOURCES:
+            raise ValueError(f"variant {self.name}: pose {self.pose!r} unknown; use {', '.join(POSE_SOURCES)}")
+
+
+def default_variants(stereo: bool = True) -> list[Variant]:
+    """The rows of docs/results.md: the paper's mode, each alternative, oracle labels, true pose, stereo.
+
+    "default" is `SensorModelConfig()`, the mode reefmap maps with unless told otherwise.
+    """
+    paper = SensorModelConfig(pixels="top_edge", range_source="mean", skip_occlusion_edges=False)
+    default = SensorModelConfig()
+    variants = [
+        Variant("paper", sensor=paper),
+        Variant("paper_skip_occlusions", sensor=SensorModelConfig(range_source="mean", skip_occlusion_edges=True)),
+        Variant("far_edge", sensor=SensorModelConfig(range_source="far_edge", skip_occlusion_edges=False)),
+        Variant("default", sensor=default),
+        Variant("all_pixels", sensor=SensorModelConfig(pixels="all", range_source="mean")),
+        Variant("paper_true_pose", pose="true", sensor=paper),
+        Variant("default_true_pose", pose="true", sensor=default),
+        Variant("oracle_paper", labels="oracle", sensor=paper),
+        Variant("oracle", labels="oracle", sensor=default),
+        Variant("oracle_true_pose", labels="oracle", pose="true", sensor=default),
+    ]
+    if stereo:
+        variants.append(Variant("stereo_sgbm", labels="stereo", sensor=default))
+    return variants
+
+
+def experiment_map_config(base: MapConfig | None = None, transect_length_m: float = 12.0) -> MapConfig:
+    """A window that keeps the whole transect and what the camera sees beyond it (scoring needs all of it).
+
+    The map stays robot-centric (it moves with the vehicle and takes the motion update); it is only long
+    enough that no observed cell of the transect scrolls out before the end.
+    """
+    from dataclasses import replace
+
+    base = base or MapConfig()
+    length_x = 2.0 * (transect_length_m + 1.0)
+    return replace(base, length_m=(max(base.length_m[0], length_x), max(base.length_m[1], 8.0)))
+
+
+def one_hot(labels: NDArray, num_classes: int) -> NDArray[np.float32]:
+    """(C, H, W) float32 probabilities that are 1 for each pixel's label (NaN where the label is invalid)."""
+    lab = np.asarray(labels)
+    probs = (np.arange(num_classes)[:, None, None] == lab[None]).astype(np.float32)
+    probs[:, lab >= num_classes] = np.nan
+    return probs
+
+
+@dataclass
+class VariantResult:
+    """A variant's map and scores."""
+
+    variant: Variant
+    pipeline: Pipeline
+    fused: GridMap | None = None
+    truth: TruthGrid | None = None
+    metrics: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+@dataclass
+class ExperimentResult:
+    """All variants of one scenario run, plus a few frames kept for figures."""
+
+    scenario: Scenario
+    variants: list[VariantResult]
+    frames: int
+    sample_frames: list[tuple[SimFrame, NDArray[np.float32]]]
+    timings_s: dict[str, float]
+
+    def metrics(self) -> dict:
+        """{variant name: metrics} in run order."""
+        return {r.variant.name: r.metrics for r in self.variants}
+
+
+def run_experiment(
+    scenario: Scenario,
+    sim_config: SimConfig,
+    estimator: ProbabilityEstimator | None,
+    variants: Sequence[Variant],
+    map_config: MapConfig | None = None,
+    *,
+    stereo_ranges: StereoRanges | None = None,
+    bins: RangeBins | None = None,
+    sample_frame_indices: Sequence[int] = (),
+    progress: bool = True,
+) -> ExperimentResult:
+    """Simulate `scenario`, map it with every variant, score each against the truth.
+
+    Args:
+        scenario: terrain and path.
+        sim_config: simulator settings (camera, optics, drift).
+        estimator: the range network (needed by "model" variants).
+        variants: the ways to map.
+        map_config: map parameters (default: `experiment_map_config()`).
+        stereo_ranges: (left, right) -> (H, W) range image, metres, NaN where unknown; needed by "stereo".
+        bins: range classes (default: the estimator's, else the paper's).
+        sample_frame_indices: frames whose image and model probabilities are kept for figures.
+        progress: show a progress bar.
+
+    Returns:
+        `ExperimentResult` with each variant's metrics (DESIGN §8 keys).
+
+    Raises:
+        ValueError: no variants, duplicate names, or a variant whose label source is missing.
+    """
+    if not variants:
+        raise ValueError("run_experiment: no variants")
+    names = [v.name for v in variants]
+    if len(set(names)) != len(names):
+        raise ValueError(f"run_experiment: duplicate variant names in {names}")
+    uses = {v.labels for v in variants}
+    if ("model" in uses or sample_frame_indices) and estimator is None:
+        raise ValueError("run_experiment: model variants and sample frames need an estimator")
+    if "stereo" in uses and stereo_ranges is None:
+        raise ValueError("run_experiment: stereo variants need stereo_ranges")
+    bins = bins or (estimator.bins if estimator is not None else RangeBins())
+    map_config = map_config or experiment_map_config()
+    camera = sim_config.camera.camera()
+    mount = sim_config.camera.base_from_sensor()
+    results = [VariantResult(v, Pipeline(None, camera, mount, map_config, v.sensor, bins=bins)) for v in variants]
+    renderer = TerrainRenderer(scenario.terrain, sim_config.max_range_m)
+    coverage = CoverageAccumulator(renderer, sim_config.coverage_range_m)
+    timings = {"render_s": 0.0, "inference_s": 0.0, "stereo_s": 0.0}
+    samples: list[tuple[SimFrame, NDArray[np.float32]]] = []
+    wanted_samples = set(sample_frame_indices)
+    first: SimFrame | None = None
+    frames = simulate_scenario(
+        scenario, sim_config, bins=bins, stereo="stereo" in uses, coverage=coverage, renderer=renderer
+    )
+    count = 0
+    t0 = time.perf_counter()
+    for frame in tqdm(frames, total=len(scenario.path), desc=scenario.name, unit="frame", disable=not progress):
+        timings["render_s"] += time.perf_counter() - t0
+        first = first or frame
+        sources: dict[str, NDArray[np.float32]] = {}
+        if "model" in uses or frame.index in wanted_samples:
+            t = time.perf_counter()
+            sources["model"] = estimator.probabilities(frame.image)[0]
+            timings["inference_s"] += time.perf_counter() - t
+        if "oracle" in uses:
+            sources["oracle"] = one_hot(frame.labels, bins.num_classes)
+        if "stereo" in uses:
+            t = time.perf_counter()
+            stereo_range_m = stereo_ranges(frame.image, frame.right_image)
+            probs = one_hot(labels_from_range(stereo_range_m, bins), bins.num_classes)
+            # Unmatched pixels (NaN range) give no measurement rather than "free space".
+            probs[:, np.isnan(stereo_range_m)] = np.nan
+            sources["stereo"] = probs
+            timings["stereo_s"] += time.perf_counter() - t
+        if frame.index in wanted_samples:
+            samples.append((frame, sources["model"]))
+        for result in results:
+            v = result.variant
+            pose = frame.estimate if v.pose == "estimated" else _certain(frame)
+            t = time.perf_counter()
+            outcome = result.pipeline.process_probabilities(sources[v.labels], frame.stamp_ns, pose)
+            result.wall_s += time.perf_counter() - t
+            if not outcome.accepted:
+                logger.warning("%s frame %d skipped: %s", v.name, frame.index, outcome.reason)
+        count += 1
+        t0 = time.perf_counter()
+    if first is None:
+        raise ValueError(f"scenario {scenario.name}: no frames")
+    terrain = scenario.terrain
+    for result in results:
+        t = time.perf_counter()
+        result.fused = result.pipeline.fused()
+        result.wall_s += time.perf_counter() - t
+        estimate_0 = first.estimate.transform if result.variant.pose == "estimated" else first.map_from_base
+        anchor = anchor_world_from_map(first.map_from_base, estimate_0)
+        result.truth = truth_on_grid(
+            result.fused, terrain.heights_m, terrain.resolution_m, terrain.origin_m, coverage.mask, anchor
+        )
+        _, y = result.fused.cell_positions()
+        scores = experiment_scores(
+            result.fused["elevation"],
+            result.fused["lower_bound"],
+            result.fused["upper_bound"],
+            result.truth.height_m,
+            result.truth.visible,
+            y,
+            result.fused.resolution_m,
+        )
+        result.metrics = {
+            **scores,
+            "frames": count,
+            "frames_skipped": result.pipeline.frames_skipped,
+            "wall_s": round(result.wall_s, 3),
+            "labels": result.variant.labels,
+            "pose": result.variant.pose,
+            "pixels": result.variant.sensor.pixels,
+            "range_source": result.variant.sensor.range_source,
+        }
+    return ExperimentResult(scenario, results, count, samples, {k: round(v, 3) for k, v in timings.items()})
+
+
+def _certain(frame: SimFrame) -> PoseWithCovariance:
+    return PoseWithCovariance(frame.map_from_base, np.eye(6) * TRUE_POSE_VARIANCE)

@@ -1,0 +1,1 @@
+"""Peer methods built on outside libraries (OpenCV), kept out of the core like the other adapters."""

@@ -1,0 +1,174 @@
+"""`Pipeline`: camera frames with poses in, a probabilistic elevation map out (DESIGN §1).
+
+Per frame: range estimation (class probabilities) -> sensor model (height measurements) -> elevation mapper
+(motion update, window move, Kalman update). The same object serves a live stream and a recorded log: frames
+are pushed one at a time in time order. A frame with bad input (wrong image size, NaN pose, a covariance that
+is not positive semi-definite, a stamp not after the previous one) is skipped with a warning and counted; it
+never changes the map.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.transform import PoseWithCovariance, Transform
+from reefmap.mapping.config import MapConfig
+from reefmap.mapping.grid import GridMap
+from reefmap.mapping.mapper import ElevationMapper
+from reefmap.pipeline.sensor_model import SensorMeasurements, SensorModel, SensorModelConfig
+from reefmap.ranging.bins import RangeBins
+
+__all__ = ["FrameResult", "Pipeline", "ProbabilityEstimator"]
+
+logger = logging.getLogger(__name__)
+
+
+class ProbabilityEstimator(Protocol):
+    """What the pipeline needs of a range estimator (`reefmap.ranging.RangeEstimator` is one)."""
+
+    bins: RangeBins
+
+    def probabilities(self, images: NDArray) -> NDArray[np.float32]:
+        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images."""
+        ...
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Per-frame statistics.
+
+    Attributes:
+        stamp_ns: the frame's time.
+        accepted: False when the frame was skipped (then `reason` says why).
+        measurements: height measurements sent to the map.
+        fused_cells: cells whose height this frame updated.
+        inference_s, sensor_s, mapping_s: time of each stage, seconds.
+        reason: why a frame was skipped, else "".
+    """
+
+    stamp_ns: int
+    accepted: bool
+    measurements: int = 0
+    fused_cells: int = 0
+    inference_s: float = 0.0
+    sensor_s: float = 0.0
+    mapping_s: float = 0.0
+    reason: str = ""
+
+
+class Pipeline:
+    """Frames to map.
+
+    Args:
+        estimator: class probabilities of images (None: only `process_probabilities` can be used, e.g. with
+            oracle or stereo labels).
+        camera: calibration of the images.
+        base_from_sensor: camera mounting.
+        map_config: elevation-map parameters.
+        sensor_config: sensor-model modes.
+        bins: range classes (default: the estimator's, else the paper's).
+    """
+
+    def __init__(
+        self,
+        estimator: ProbabilityEstimator | None,
+        camera: PinholeCamera,
+        base_from_sensor: Transform,
+        map_config: MapConfig | None = None,
+        sensor_config: SensorModelConfig | None = None,
+        bins: RangeBins | None = None,
+    ) -> None:
+        self.estimator = estimator
+        self.camera = camera
+        self.bins = bins or (estimator.bins if estimator is not None else RangeBins())
+        self.sensor = SensorModel(camera, base_from_sensor, self.bins, sensor_config)
+        self.mapper = ElevationMapper(map_config)
+        self.frames_accepted = 0
+        self.frames_skipped = 0
+        self.last_measurements: SensorMeasurements | None = None
+
+    @property
+    def map_config(self) -> MapConfig:
+        """The map's parameters."""
+        return self.mapper.config
+
+    def process(self, image: NDArray, stamp_ns: int, pose: PoseWithCovariance) -> FrameResult:
+        """Estimate ranges in one image and fuse them into the map (skipping a bad frame).
+
+        Args:
+            image: (H, W, 3) uint8 RGB at the camera's size.
+            stamp_ns: image time, integer nanoseconds, after the previous frame's.
+            pose: map_from_base at the image time with its 6x6 covariance.
+
+        Returns:
+            `FrameResult`; `accepted` is False for a skipped frame.
+
+        Raises:
+            RuntimeError: if the pipeline has no estimator.
+        """
+        if self.estimator is None:
+            raise RuntimeError("Pipeline.process: no estimator; use process_probabilities")
+        started = time.perf_counter()
+        img = np.asarray(image)
+        expected = (self.camera.height_px, self.camera.width_px, 3)
+        if img.shape != expected or img.dtype != np.uint8:
+            return self._skip(stamp_ns, f"image: expected {expected} uint8, got {img.shape} {img.dtype}")
+        try:
+            probabilities = self.estimator.probabilities(img)[0]
+        except ValueError as exc:
+            return self._skip(stamp_ns, f"image: {exc}")
+        inference_s = time.perf_counter() - started
+        result = self.process_probabilities(probabilities, stamp_ns, pose)
+        return FrameResult(**{**result.__dict__, "inference_s": inference_s})
+
+    def process_probabilities(self, probabilities: NDArray, stamp_ns: int, pose: PoseWithCovariance) -> FrameResult:
+        """Fuse one frame's class probabilities (C, H, W) into the map (skipping a bad frame).
+
+        Args:
+            probabilities: (C, H, W) class probabilities at the camera's size.
+            stamp_ns: image time, integer nanoseconds, after the previous frame's.
+            pose: map_from_base at the image time with its 6x6 covariance.
+
+        Returns:
+            `FrameResult`; `accepted` is False for a skipped frame.
+        """
+        started = time.perf_counter()
+        if self.mapper.last_stamp_ns is not None and isinstance(stamp_ns, int | np.integer):
+            if int(stamp_ns) <= self.mapper.last_stamp_ns:
+                return self._skip(stamp_ns, f"stamp_ns: {stamp_ns} is not after {self.mapper.last_stamp_ns}")
+        try:
+            measurements = self.sensor.measure(probabilities, pose)
+        except ValueError as exc:
+            return self._skip(stamp_ns, str(exc))
+        sensor_s = time.perf_counter() - started
+        try:
+            stats = self.mapper.process(stamp_ns, pose, measurements.points_map, measurements.height_var_m2)
+        except ValueError as exc:
+            return self._skip(stamp_ns, str(exc))
+        self.frames_accepted += 1
+        self.last_measurements = measurements
+        return FrameResult(
+            stamp_ns=int(stamp_ns),
+            accepted=True,
+            measurements=len(measurements),
+            fused_cells=stats.update.fused,
+            sensor_s=sensor_s,
+            mapping_s=time.perf_counter() - started - sensor_s,
+        )
+
+    def fused(self) -> GridMap:
+        """The fused map now: elevation, lower_bound, upper_bound (see `ElevationMap.fused`)."""
+        return self.mapper.fused()
+
+    def _skip(self, stamp_ns: object, reason: str) -> FrameResult:
+        self.frames_skipped += 1
+        logger.warning("frame at stamp %s skipped: %s", stamp_ns, reason)
+        stamp = int(stamp_ns) if isinstance(stamp_ns, int | np.integer) else -1
+        return FrameResult(stamp_ns=stamp, accepted=False, reason=reason)

@@ -1,0 +1,57 @@
+import json
+
+import numpy as np
+
+from reefmap.cli import main
+from reefmap.io.map_archive import load_map_npz
+
+
+def test_map_a_dataset_then_score_it(tmp_path, capsys):
+    data, mapped, scored = tmp_path / "sim2", tmp_path / "map", tmp_path / "eval"
+    assert main(["simulate", "scenario", "sim2", "--out", str(data), "--frames", "6", "--no-progress"]) == 0
+    assert main(["map", str(data), "--out", str(mapped), "--no-progress"]) == 0
+    for name in ("map.npz", "summary.json", "config.yaml", "map_overview.png", "cross_sections.png"):
+        assert (mapped / name).stat().st_size > 0, name
+    summary = json.loads((mapped / "summary.json").read_text())
+    assert summary["frames"] == 6 and summary["frames_skipped"] == 0 and summary["observed_cells"] > 500
+    grids, meta = load_map_npz(mapped / "map.npz")
+    assert meta["first_frame"] == 0 and "sensor" in meta["config"]
+    assert main(["evaluate", "map", str(mapped), "--truth", str(data), "--out", str(scored)]) == 0
+    metrics = json.loads((scored / "metrics.json").read_text())
+    for key in (
+        "transect_max_abs_error_m",
+        "max_abs_error_m",
+        "rmse_m",
+        "mae_m",
+        "coverage",
+        "bounds_containment",
+        "mean_bound_width_m",
+        "cross_sections",
+    ):
+        assert key in metrics, key
+    assert metrics["observed_cells"] == summary["observed_cells"]
+    assert 0 < metrics["coverage"] <= 1 and np.isfinite(metrics["rmse_m"])
+    assert (scored / "truth_map.png").stat().st_size > 0
+    assert "transect max |error|" in capsys.readouterr().out
+
+
+def test_map_and_evaluate_errors_are_one_line(tmp_path, capsys):
+    assert main(["map", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nothing" in err[0]
+    assert main(["evaluate", "map", str(tmp_path), "--truth", str(tmp_path), "--out", str(tmp_path / "e")]) == 2
+    assert "map.npz" in capsys.readouterr().err
+    assert main(["experiment", "sim2", "--out", str(tmp_path / "x"), "--variants", "bogus"]) == 2
+    assert "bogus" in capsys.readouterr().err
+
+
+def test_experiment_sim2_writes_metrics_and_figures(tmp_path):
+    out = tmp_path / "sim2"
+    args = ["experiment", "sim2", "--out", str(out), "--frames", "5", "--variants", "oracle", "--no-progress"]
+    assert main(args) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["variants"]) == {"default", "oracle"}
+    assert metrics["frames"] == 5 and metrics["experiment"] == "sim2"
+    assert metrics["transect_max_abs_error_m"] == metrics["variants"]["default"]["transect_max_abs_error_m"]
+    for name in ("map_overview.png", "cross_sections.png", "truth_map.png", "config.yaml", "sim_config.yaml"):
+        assert (out / name).stat().st_size > 0, name

@@ -1,0 +1,74 @@
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from reefmap.eval.experiment import Variant, default_variants, one_hot, run_experiment
+from reefmap.peers.stereo import SgbmStereo
+from reefmap.sim.config import SimConfig
+from reefmap.sim.scenarios import make_scenario
+
+
+@pytest.fixture(scope="module")
+def small_run():
+    sim = SimConfig()
+    sim = replace(sim, camera=replace(sim.camera, width_px=160, height_px=120))
+    scenario = make_scenario("sim2", 0)
+    scenario = replace(scenario, path=scenario.path[:12])
+    stereo = SgbmStereo(sim.camera.camera(), sim.camera.stereo_baseline_m, num_disparities=48)
+    variants = [
+        Variant("oracle", labels="oracle"),
+        Variant("oracle_true_pose", labels="oracle", pose="true"),
+        Variant("stereo", labels="stereo"),
+    ]
+    return run_experiment(scenario, sim, None, variants, stereo_ranges=stereo, progress=False)
+
+
+def test_oracle_labels_map_the_transect_within_centimetres(small_run):
+    metrics = small_run.metrics()
+    assert small_run.frames == 12
+    # with the true pose only the labels' quantisation and occlusions are left
+    assert metrics["oracle_true_pose"]["transect_max_abs_error_m"] < 0.03
+    # the drifting pose shifts a crest's grazing rays onto the receding flank behind it (+0.14 m there)
+    assert metrics["oracle"]["transect_max_abs_error_m"] < 0.2
+    for name in ("oracle", "oracle_true_pose"):
+        m = metrics[name]
+        assert m["frames"] == 12 and m["frames_skipped"] == 0
+        assert m["transect_cells"] > 20
+        assert m["transect_bounds_containment"] > 0.75
+        for key in ("rmse_m", "mae_m", "max_abs_error_m", "coverage", "bounds_containment", "mean_bound_width_m"):
+            assert np.isfinite(m[key]), key
+        assert set(m["cross_sections"]) == {"y=0.0", "y=0.5", "y=1.0"}
+    # the drifting estimate can only add error and uncertainty
+    assert metrics["oracle"]["mean_bound_width_m"] >= metrics["oracle_true_pose"]["mean_bound_width_m"]
+
+
+def test_stereo_labels_map_too(small_run):
+    m = small_run.metrics()["stereo"]
+    assert m["observed_cells"] > 100 and m["transect_cells"] > 0
+    assert small_run.timings_s["stereo_s"] > 0
+
+
+def test_variants_and_inputs_are_checked():
+    scenario = make_scenario("sim2", 0)
+    with pytest.raises(ValueError, match="no variants"):
+        run_experiment(scenario, SimConfig(), None, [])
+    with pytest.raises(ValueError, match="duplicate"):
+        run_experiment(scenario, SimConfig(), None, [Variant("a", labels="oracle"), Variant("a", labels="oracle")])
+    with pytest.raises(ValueError, match="estimator"):
+        run_experiment(scenario, SimConfig(), None, [Variant("m")])
+    with pytest.raises(ValueError, match="stereo_ranges"):
+        run_experiment(scenario, SimConfig(), None, [Variant("s", labels="stereo")])
+    with pytest.raises(ValueError, match="labels"):
+        Variant("x", labels="lidar")
+    with pytest.raises(ValueError, match="pose"):
+        Variant("x", pose="gps")
+    names = [v.name for v in default_variants()]
+    assert "paper" in names and "default" in names and "stereo_sgbm" in names and len(set(names)) == len(names)
+
+
+def test_one_hot_marks_invalid_labels_nan():
+    probs = one_hot(np.array([[0, 3], [255, 1]]), 4)
+    assert probs.shape == (4, 2, 2)
+    np.testing.assert_array_equal(probs[:, 0, 0], [1, 0, 0, 0])
+    assert np.all(np.isnan(probs[:, 1, 0]))
