@@ -37,14 +37,15 @@ test: lint
 
 bench: $(VENV)/.installed-dev
 	$(VENV)/bin/reefmap bench --json out/bench.json
+	$(PY) benchmarks/readme_table.py out/bench.json README.md
 
-# The recipe of the shipped range model (about 45 min on 2 cores): data, training, export, evaluation, card.
+# The recipe of the shipped range model (about 70 min on 2 cores): data, training, export, evaluation, card.
 model: $(VENV)/.installed-dev
-	$(R) simulate dataset --out $(MODEL_DATA)/train2k --images 2000 --seed 1 --no-progress
+	$(R) simulate dataset --out $(MODEL_DATA)/train3k --images 3000 --seed 1 --no-progress
 	$(R) simulate dataset --out $(MODEL_DATA)/test_water_I --images 200 --seed 99 --water I --no-progress
-	$(R) train --data $(MODEL_DATA)/train2k --out $(MODEL_DATA)/model_run --config configs/train_shipped.yaml --no-progress
+	$(R) train --data $(MODEL_DATA)/train3k --out $(MODEL_DATA)/model_run --config configs/train_shipped.yaml --no-progress
 	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out $(MODEL_DATA)/model
-	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/train2k --split test --out $(MODEL_DATA)/eval_test
+	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/train3k --split test --out $(MODEL_DATA)/eval_test
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/test_water_I --split all --out $(MODEL_DATA)/eval_water_I
 	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out src/reefmap/ranging/models \
 		--metrics heldout_terrains=$(MODEL_DATA)/eval_test/metrics.json \

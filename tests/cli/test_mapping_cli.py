@@ -15,7 +15,7 @@ def test_map_a_dataset_then_score_it(tmp_path, capsys):
     summary = json.loads((mapped / "summary.json").read_text())
     assert summary["frames"] == 6 and summary["frames_skipped"] == 0 and summary["observed_cells"] > 500
     grids, meta = load_map_npz(mapped / "map.npz")
-    assert meta["first_frame"] == 0 and "sensor" in meta["config"]
+    assert "fused" in grids and meta["first_frame"] == 0 and "sensor" in meta["config"]
     assert main(["evaluate", "map", str(mapped), "--truth", str(data), "--out", str(scored)]) == 0
     metrics = json.loads((scored / "metrics.json").read_text())
     for key in (

@@ -14,7 +14,7 @@ def small_run():
     sim = SimConfig()
     sim = replace(sim, camera=replace(sim.camera, width_px=160, height_px=120))
     scenario = make_scenario("sim2", 0)
-    scenario = replace(scenario, path=scenario.path[:12])
+    scenario = replace(scenario, path=scenario.path[:40])
     stereo = SgbmStereo(sim.camera.camera(), sim.camera.stereo_baseline_m, num_disparities=48)
     variants = [
         Variant("oracle", labels="oracle"),
@@ -26,16 +26,17 @@ def small_run():
 
 def test_oracle_labels_map_the_transect_within_centimetres(small_run):
     metrics = small_run.metrics()
-    assert small_run.frames == 12
-    # with the true pose only the labels' quantisation and occlusions are left
-    assert metrics["oracle_true_pose"]["transect_max_abs_error_m"] < 0.03
-    # the drifting pose shifts a crest's grazing rays onto the receding flank behind it (+0.14 m there)
-    assert metrics["oracle"]["transect_max_abs_error_m"] < 0.2
+    assert small_run.frames == 40
+    # with the true pose only the labels' quantisation is left (measured 1.0 cm); the drifting estimate adds
+    # its error (2.8 cm) and widens the bounds to contain it
+    assert metrics["oracle_true_pose"]["transect_max_abs_error_m"] < 0.02
+    assert metrics["oracle"]["transect_max_abs_error_m"] < 0.05
+    assert metrics["oracle"]["transect_bounds_containment"] > 0.95
     for name in ("oracle", "oracle_true_pose"):
         m = metrics[name]
-        assert m["frames"] == 12 and m["frames_skipped"] == 0
+        assert m["frames"] == 40 and m["frames_skipped"] == 0
         assert m["transect_cells"] > 20
-        assert m["transect_bounds_containment"] > 0.75
+        assert m["transect_bounds_containment"] > 0.8
         for key in ("rmse_m", "mae_m", "max_abs_error_m", "coverage", "bounds_containment", "mean_bound_width_m"):
             assert np.isfinite(m[key]), key
         assert set(m["cross_sections"]) == {"y=0.0", "y=0.5", "y=1.0"}

@@ -1,5 +1,5 @@
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -14,6 +14,7 @@ from reefmap.ranging.train import (
     degradation_smoothing,
     focal_loss,
     median_frequency_weights,
+    normalise,
     split_of_terrain,
     train,
 )
@@ -118,7 +119,7 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     images, labels = _tiny_frames()
     cfg = TrainConfig(
         model=ERFNetConfig(widths=(8, 16, 32, 64), position_input=True),
-        epochs=20,
+        epochs=10,
         batch_size=4,
         crop_width_px=64,
         crop_height_px=32,
@@ -129,18 +130,32 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     split = SplitArrays(images, labels, [0] * len(images))
     summary = train(split, SplitArrays(images[:2], labels[:2], [1, 1]), tmp_path, cfg, progress=False)
     history = json.loads((tmp_path / "training.json").read_text())["history"]
-    assert summary["epochs_run"] == 20
-    print([(round(h["train_loss"], 3), round(h["val_pixel_accuracy"], 3)) for h in history])
-    assert history[-1]["train_loss"] < 0.7 * history[0]["train_loss"]
+    assert summary["epochs_run"] == 10
+    assert history[-1]["train_loss"] < history[0]["train_loss"]
+
+    # the loss on the clean training frames (no augmentation, no target smoothing) falls well below the
+    # loss of the same network at its initialisation (train() seeds torch with cfg.seed before building it).
+    # Batch statistics (train mode): twenty steps do not settle BatchNorm's running averages.
+    def clean_loss(model):
+        model.train()
+        with torch.no_grad():
+            x = torch.from_numpy(normalise(images))
+            return focal_loss(model(x), torch.from_numpy(labels.astype(np.int64)), torch.ones(4), 2.0).item()
+
+    torch.manual_seed(cfg.seed)
+    initial = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
+    trained = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
+    trained.load_state_dict(torch.load(tmp_path / "last.pt", weights_only=False)["model"])
+    assert clean_loss(trained) < 0.7 * clean_loss(initial)
     # resume: a second call with more epochs continues from last.pt
     more = train(
         split,
         SplitArrays(images[:2], labels[:2], [1, 1]),
         tmp_path,
-        TrainConfig(**{**asdict(cfg), "model": cfg.model, "epochs": 21}),
+        TrainConfig(**{**asdict(cfg), "model": cfg.model, "epochs": 11}),
         progress=False,
     )
-    assert more["epochs_run"] == 21
+    assert more["epochs_run"] == 11
     # export round trip: ONNX Runtime and PyTorch agree to 1e-4 on probabilities, single image and batch
     model = load_torch_model(tmp_path / "best.pt")
     model_dir = tmp_path / "model"

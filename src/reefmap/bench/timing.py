@@ -57,7 +57,16 @@ def _git_commit() -> str | None:
 def environment_record() -> dict[str, object]:
     """Machine, versions and commit for a benchmark JSON."""
     versions = {}
-    for name in ("reefmap", "numpy", "numba", "scipy", "octomap-python"):
+    for name in (
+        "reefmap",
+        "numpy",
+        "numba",
+        "scipy",
+        "torch",
+        "onnxruntime",
+        "opencv-python-headless",
+        "octomap-python",
+    ):
         try:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:

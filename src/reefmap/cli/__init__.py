@@ -146,7 +146,9 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Benchmarks of DESIGN §9: medians over repeated runs, peers measured in the same process.",
     )
     bench.add_argument("--json", dest="json_path", help="write the results to this JSON file")
-    bench.add_argument("--only", choices=["mapping", "sim", "ranging"], action="append", help="run only these groups")
+    bench.add_argument(
+        "--only", choices=["mapping", "sim", "ranging", "pipeline"], action="append", help="run only these groups"
+    )
     bench.add_argument("--repeats", type=int, default=30, help="timed repetitions per figure (default 30)")
     return parser
 

@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 
 from reefmap.bench.mapping import run_mapping_bench
+from reefmap.bench.pipeline import run_pipeline_bench
 from reefmap.bench.ranging import run_ranging_bench
 from reefmap.bench.sim import run_sim_bench
 from reefmap.bench.timing import environment_record
@@ -14,7 +15,12 @@ from reefmap.io.atomic import write_atomic
 
 logger = logging.getLogger(__name__)
 
-GROUPS = {"mapping": run_mapping_bench, "sim": run_sim_bench, "ranging": run_ranging_bench}
+GROUPS = {
+    "mapping": run_mapping_bench,
+    "sim": run_sim_bench,
+    "ranging": run_ranging_bench,
+    "pipeline": run_pipeline_bench,
+}
 
 
 def run_bench_command(json_path: str | None, groups: list[str] | None, repeats: int) -> dict:

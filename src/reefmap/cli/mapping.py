@@ -169,7 +169,9 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     grid_truth = truth_on_grid(
         fused, truth["heights_m"], float(truth["resolution_m"]), truth["origin_m"], truth.get("seen"), anchor
     )
-    _, y = fused.cell_positions()
+    x, y = fused.cell_positions()
+    # the flown part of the line, in the map frame (the estimated path, which starts at the anchor)
+    path_x = [p.estimate.transform.translation_m[0] for p in poses]
     metrics = experiment_scores(
         fused["elevation"],
         fused["lower_bound"],
@@ -178,6 +180,8 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
         grid_truth.visible,
         y,
         fused.resolution_m,
+        x_m=x,
+        transect_x_range_m=(min(path_x), max(path_x)),
     )
     metrics.update({"map": str(map_path), "truth": str(truth_dir), "frames": metadata.get("summary", {}).get("frames")})
     out = Path(out_dir)

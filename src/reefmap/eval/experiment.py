@@ -235,6 +235,10 @@ def run_experiment(
     if first is None:
         raise ValueError(f"scenario {scenario.name}: no frames")
     terrain = scenario.terrain
+    # The flown part of the transect in the map frame: the true path is the world's, and the map frame equals
+    # it up to the first frame's anchor, which is well below a cell for the simulator's estimates.
+    path_x = [pose.map_from_base.translation_m[0] for pose in scenario.path]
+    path_x_range = (min(path_x), max(path_x))
     for result in results:
         t = time.perf_counter()
         result.fused = result.pipeline.fused()
@@ -244,7 +248,7 @@ def run_experiment(
         result.truth = truth_on_grid(
             result.fused, terrain.heights_m, terrain.resolution_m, terrain.origin_m, coverage.mask, anchor
         )
-        _, y = result.fused.cell_positions()
+        x, y = result.fused.cell_positions()
         scores = experiment_scores(
             result.fused["elevation"],
             result.fused["lower_bound"],
@@ -253,6 +257,8 @@ def run_experiment(
             result.truth.visible,
             y,
             result.fused.resolution_m,
+            x_m=x,
+            transect_x_range_m=path_x_range,
         )
         result.metrics = {
             **scores,

@@ -108,8 +108,14 @@ def experiment_scores(
     y_m: NDArray[np.float64],
     resolution_m: float,
     cross_sections_y_m: tuple[float, ...] = (0.0, 0.5, 1.0),
+    x_m: NDArray[np.float64] | None = None,
+    transect_x_range_m: tuple[float, float] | None = None,
 ) -> dict[str, object]:
     """The DESIGN §8 map metrics: whole-map scores, the transect line y = 0, and cross sections.
+
+    The transect and the cross sections span the flown part of the line (`transect_x_range_m`, the path's
+    start and end x) when given: as in the paper's figures, x = 0 to 12 m. Cells seen beyond the path's end,
+    only ever from afar, count in the whole-map scores.
 
     Args:
         elevation_m, lower_m, upper_m: (rows, cols) fused layers, NaN = unobserved.
@@ -118,6 +124,8 @@ def experiment_scores(
         y_m: (rows, cols) cell-centre y, metres, map frame.
         resolution_m: cell size, metres.
         cross_sections_y_m: the lines y = const to report.
+        x_m: (rows, cols) cell-centre x, metres (needed with `transect_x_range_m`).
+        transect_x_range_m: (x_start, x_end) of the flown transect, metres; None: the whole line.
 
     Returns:
         dict with the keys of `MapScores`, `transect_max_abs_error_m`, `transect_bounds_containment`,
@@ -130,8 +138,16 @@ def experiment_scores(
         raise ValueError(f"experiment_scores: y_m shape {y_m.shape} differs from the layers' {truth_m.shape}")
     scores = score_map(elevation_m, lower_m, upper_m, truth_m, visible).as_dict()
     layers = (elevation_m, lower_m, upper_m, truth_m)
-    transect = line_scores(*layers, _line_cells(y_m, 0.0, resolution_m))
-    sections = {f"y={y:.1f}": line_scores(*layers, _line_cells(y_m, y, resolution_m)) for y in cross_sections_y_m}
+    span = np.ones(truth_m.shape, dtype=bool)
+    if transect_x_range_m is not None:
+        if x_m is None or x_m.shape != truth_m.shape:
+            raise ValueError("experiment_scores: transect_x_range_m needs x_m of the layers' shape")
+        x_start, x_end = sorted(transect_x_range_m)
+        span = (x_m >= x_start) & (x_m <= x_end)
+    transect = line_scores(*layers, _line_cells(y_m, 0.0, resolution_m) & span)
+    sections = {
+        f"y={y:.1f}": line_scores(*layers, _line_cells(y_m, y, resolution_m) & span) for y in cross_sections_y_m
+    }
     return {
         **scores,
         "transect_max_abs_error_m": transect["max_abs_error_m"],

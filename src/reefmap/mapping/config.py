@@ -54,7 +54,18 @@ class MapConfig:
     fusion_bound_sigmas: float = 2.0
     """Per-cell half-width of the bound distribution in standard deviations (h_i -+ k sigma_i)."""
 
+    visibility_cleanup: bool = True
+    """Clear cells that a measurement's ray passed below: the ray of a pixel runs through open water up to its
+    hit, so a cell whose lower confidence limit lies above the ray holds a wrong height (typically a point
+    placed behind a crest by an occlusion edge). As elevation_mapping's visibility cleanup; needs the sensor
+    origin with the measurements (the pipeline gives it)."""
+
+    visibility_margin_m: float = 0.02
+    """A cell is cleared only when its lower limit (h - 2 sigma) is this far above the ray, metres."""
+
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.visibility_margin_m) and self.visibility_margin_m >= 0):
+            raise ValueError(f"visibility_margin_m: must be >= 0, got {self.visibility_margin_m}")
         if len(self.length_m) != 2 or not all(math.isfinite(v) and v > 0 for v in self.length_m):
             raise ValueError(f"length_m: expected two positive lengths, got {self.length_m}")
         positive = {

@@ -13,6 +13,7 @@ from reefmap.mapping.fusion import fuse_layers
 from reefmap.mapping.grid import BufferRegion, GridMap
 from reefmap.mapping.motion import motion_increments
 from reefmap.mapping.update import UPDATE_COUNTERS, add_points
+from reefmap.mapping.visibility import cells_seen_through
 
 __all__ = ["BASIC_LAYERS", "FUSED_LAYERS", "RAW_LAYERS", "ElevationMap", "UpdateStats"]
 
@@ -163,6 +164,49 @@ class ElevationMap:
         )
         logger.debug("add: %s", stats)
         return stats
+
+    # --- visibility cleanup -----------------------------------------------------------------------------
+    def clear_seen_through(self, sensor_origin_m: ArrayLike, points_map: ArrayLike, range_std_m: ArrayLike) -> int:
+        """Clear the cells that the rays to `points_map` passed below (`reefmap.mapping.visibility`).
+
+        Args:
+            sensor_origin_m: (3,) camera centre, metres, map frame.
+            points_map: (N, 3) the frame's measurements, metres, map frame.
+            range_std_m: (N,) standard deviation of each measurement's range, metres.
+
+        Returns:
+            Number of cells cleared.
+
+        Raises:
+            ValueError: wrong shapes or non-finite input; the map is left unchanged.
+        """
+        origin = np.asarray(sensor_origin_m, dtype=np.float64).reshape(-1)
+        points = np.asarray(points_map, dtype=np.float64)
+        std = np.asarray(range_std_m, dtype=np.float64)
+        if origin.shape != (3,) or not np.all(np.isfinite(origin)):
+            raise ValueError(f"sensor_origin_m: expected three finite numbers, got {sensor_origin_m!r}")
+        if points.ndim != 2 or points.shape[1] != 3 or std.shape != (len(points),):
+            raise ValueError("clear_seen_through: need points_map (N, 3) and range_std_m (N,)")
+        if not (np.all(np.isfinite(points)) and np.all(np.isfinite(std)) and np.all(std >= 0)):
+            raise ValueError("clear_seen_through: points and range std must be finite, std >= 0")
+        g = self.grid
+        top_left = g.position_m + 0.5 * np.asarray(g.length_m)
+        marks = cells_seen_through(
+            g["elevation"],
+            g["variance"],
+            g.start_index,
+            tuple(top_left),
+            g.resolution_m,
+            origin,
+            points,
+            std,
+            self.config.visibility_margin_m,
+        )
+        count = int(np.count_nonzero(marks))
+        if count:
+            for name in RAW_LAYERS:
+                g[name][marks] = np.nan
+        return count
 
     # --- motion update ----------------------------------------------------------------------------------
     def apply_motion(self, robot_position_m: ArrayLike, covariance_increase: ArrayLike) -> int:

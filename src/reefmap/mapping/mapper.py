@@ -27,6 +27,7 @@ class FrameStats:
     update: UpdateStats
     cleared_cells: int
     invalidated_by_motion: int
+    seen_through: int = 0
 
 
 class ElevationMapper:
@@ -54,7 +55,14 @@ class ElevationMapper:
         return self._last_stamp_ns
 
     def process(
-        self, stamp_ns: int, map_from_base: PoseWithCovariance, points_map: ArrayLike, var_m2: ArrayLike
+        self,
+        stamp_ns: int,
+        map_from_base: PoseWithCovariance,
+        points_map: ArrayLike,
+        var_m2: ArrayLike,
+        *,
+        sensor_origin_m: ArrayLike | None = None,
+        range_std_m: ArrayLike | None = None,
     ) -> FrameStats:
         """Integrate one frame.
 
@@ -63,6 +71,9 @@ class ElevationMapper:
             map_from_base: robot pose in the map frame with its 6x6 covariance (x, y, z, roll, pitch, yaw).
             points_map: (N, 3) height measurements, metres, map frame.
             var_m2: (N,) their height variances, m^2.
+            sensor_origin_m: (3,) camera centre, map frame; with `range_std_m`, enables the visibility
+                cleanup of `MapConfig.visibility_cleanup` (cells the rays passed below are cleared first).
+            range_std_m: (N,) range standard deviation of each measurement along its ray, metres.
 
         Returns:
             `FrameStats` of the frame.
@@ -79,6 +90,14 @@ class ElevationMapper:
         if not isinstance(map_from_base, PoseWithCovariance):
             raise ValueError(f"map_from_base: expected a PoseWithCovariance, got {type(map_from_base).__name__}")
         points, var = validate_measurements(points_map, var_m2)
+        cleanup = self.config.visibility_cleanup and sensor_origin_m is not None and range_std_m is not None
+        if cleanup:
+            origin = np.asarray(sensor_origin_m, dtype=np.float64).reshape(-1)
+            std = np.asarray(range_std_m, dtype=np.float64)
+            if origin.shape != (3,) or not np.all(np.isfinite(origin)):
+                raise ValueError(f"sensor_origin_m: expected three finite numbers, got {sensor_origin_m!r}")
+            if std.shape != (len(points),) or not np.all(np.isfinite(std)) or np.any(std < 0):
+                raise ValueError(f"range_std_m: expected ({len(points)},) finite values >= 0")
         previous = self._last_covariance if self._last_covariance is not None else map_from_base.covariance
         increase = covariance_increase(previous, map_from_base.covariance)
         robot_xy = map_from_base.transform.translation_m[:2]
@@ -86,11 +105,12 @@ class ElevationMapper:
         # Everything is validated: from here on nothing raises on user input.
         invalidated = self.map.apply_motion(robot_xy, increase)
         cleared = self.map.move(robot_xy)
+        seen_through = self.map.clear_seen_through(origin, points, std) if cleanup and len(points) else 0
         update = self.map.add(points, var, stamp_s=stamp_ns * 1e-9)
         self._last_stamp_ns = stamp_ns
         self._last_covariance = np.array(map_from_base.covariance)
         self.frames += 1
-        stats = FrameStats(stamp_ns, update, sum(r.size[0] * r.size[1] for r in cleared), invalidated)
+        stats = FrameStats(stamp_ns, update, sum(r.size[0] * r.size[1] for r in cleared), invalidated, seen_through)
         logger.debug("frame %d: %s", self.frames, stats)
         return stats
 

@@ -149,7 +149,14 @@ class Pipeline:
             return self._skip(stamp_ns, str(exc))
         sensor_s = time.perf_counter() - started
         try:
-            stats = self.mapper.process(stamp_ns, pose, measurements.points_map, measurements.height_var_m2)
+            stats = self.mapper.process(
+                stamp_ns,
+                pose,
+                measurements.points_map,
+                measurements.height_var_m2,
+                sensor_origin_m=(pose.transform @ self.sensor.base_from_sensor).translation_m,
+                range_std_m=np.sqrt(measurements.range_var_m2),
+            )
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         self.frames_accepted += 1

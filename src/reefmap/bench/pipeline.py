@@ -1,0 +1,60 @@
+"""End-to-end benchmark: `end_to_end_fps` and the stereo peer.
+
+- end_to_end_fps: per camera frame, range inference (shipped model, default backend) + sensor model + map
+  update (motion update, window move, Kalman update) on the live robot-centric map (MapConfig(): 5 x 5 m at
+  2 cm), with fusion of the whole map at 5 Hz beside it; rendering excluded (frames are rendered first).
+  A second of stream holds fps frames and 5 fusions: fps = (1 - 5 t_fuse) / t_frame, with t_frame and t_fuse
+  the medians. The parts are reported too (`frame_inference_ms`, `frame_sensor_map_ms`, `fuse_ms`).
+- stereo_sgbm_ratio: our per-frame ranging time (inference) over OpenCV StereoSGBM's on the same frame's
+  stereo pair (the simulator's right image); below 1 means the network is faster.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+from reefmap.bench.timing import median_seconds
+from reefmap.mapping.config import MapConfig
+from reefmap.peers.stereo import SgbmStereo
+from reefmap.pipeline.pipeline import Pipeline
+from reefmap.ranging.infer import RangeEstimator
+from reefmap.sim.config import SimConfig
+from reefmap.sim.frames import simulate_scenario
+from reefmap.sim.scenarios import make_scenario
+
+__all__ = ["FUSION_RATE_HZ", "run_pipeline_bench"]
+
+FUSION_RATE_HZ = 5.0
+
+
+def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
+    """Run the end-to-end benchmark over `max(repeats, 10)` frames of the reef scenario; returns the figures."""
+    sim = SimConfig()
+    scenario = make_scenario("reef", 0)
+    count = min(max(repeats, 10), len(scenario.path))
+    frames = list(simulate_scenario(scenario, sim, stereo=True, frames=range(count)))
+    estimator = RangeEstimator()
+    estimator.probabilities(frames[0].image)  # warm the session
+    pipeline = Pipeline(estimator, sim.camera.camera(), sim.camera.base_from_sensor(), MapConfig())
+    frame_s, inference_s, fuse_s = [], [], []
+    for frame in frames:
+        start = time.perf_counter()
+        result = pipeline.process(frame.image, frame.stamp_ns, frame.estimate)
+        frame_s.append(time.perf_counter() - start)
+        inference_s.append(result.inference_s)
+        start = time.perf_counter()
+        pipeline.fused()
+        fuse_s.append(time.perf_counter() - start)
+    t_frame, t_fuse, t_inference = (statistics.median(v) for v in (frame_s, fuse_s, inference_s))
+    stereo = SgbmStereo(sim.camera.camera(), sim.camera.stereo_baseline_m)
+    pair = frames[len(frames) // 2]
+    stereo_s = median_seconds(lambda: stereo(pair.image, pair.right_image), repeats=max(5, repeats // 3))
+    return {
+        "end_to_end_fps": (1.0 - FUSION_RATE_HZ * t_fuse) / t_frame,
+        "frame_inference_ms": 1e3 * t_inference,
+        "frame_sensor_map_ms": 1e3 * (t_frame - t_inference),
+        "fuse_ms": 1e3 * t_fuse,
+        "stereo_sgbm_hz": 1.0 / stereo_s,
+        "stereo_sgbm_ratio": t_inference / stereo_s,
+    }

@@ -1,0 +1,108 @@
+"""Visibility cleanup: cells that a ray of the current frame passed below are wrong (DESIGN §6 addition).
+
+A camera pixel's ray runs through open water from the sensor to the surface it hits, so every cell it passes
+over lies below it there. A cell whose lower confidence limit h - 2 sigma lies above such a ray by more than a
+margin therefore holds a height the scene contradicts; the usual culprit is a point the sensor model put
+behind a crest, where an occlusion edge looked like a class boundary. ETH's elevation_mapping clears such
+cells in its visibility cleanup; here it runs once per frame, before the frame's measurements are added.
+
+The ray is followed from the sensor to its measured range minus two range standard deviations and two cells
+(the hit itself is uncertain by that much), in steps of half a cell.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["cells_seen_through"]
+
+
+@numba.njit(cache=True)
+def _mark(
+    elevation, variance, origin, points, stop, start_row, start_col, x0, y0, res, margin, marks
+):  # pragma: no cover - compiled
+    rows, cols = elevation.shape
+    count = 0
+    for i in range(points.shape[0]):
+        dx = points[i, 0] - origin[0]
+        dy = points[i, 1] - origin[1]
+        dz = points[i, 2] - origin[2]
+        length = np.sqrt(dx * dx + dy * dy + dz * dz)
+        horizontal = np.sqrt(dx * dx + dy * dy)
+        if length <= 0.0 or horizontal <= 0.0:
+            continue
+        steps = int(stop[i] * horizontal / (0.5 * res))
+        for k in range(steps):
+            t = (k + 0.5) * 0.5 * res / horizontal
+            px = origin[0] + t * dx
+            py = origin[1] + t * dy
+            pz = origin[2] + t * dz
+            # unwrapped index: row 0 at +x, column 0 at +y (grid_map)
+            ur = int(np.floor((x0 - px) / res))
+            uc = int(np.floor((y0 - py) / res))
+            if ur < 0 or ur >= rows or uc < 0 or uc >= cols:
+                continue
+            r = (ur + start_row) % rows
+            c = (uc + start_col) % cols
+            h = elevation[r, c]
+            if not np.isfinite(h) or marks[r, c]:
+                continue
+            if h - 2.0 * np.sqrt(variance[r, c]) > pz + margin:
+                marks[r, c] = True
+                count += 1
+    return count
+
+
+def cells_seen_through(
+    elevation: NDArray[np.float64],
+    variance: NDArray[np.float64],
+    start_index: tuple[int, int],
+    top_left_m: tuple[float, float],
+    resolution_m: float,
+    sensor_origin_m: NDArray[np.float64],
+    points_map: NDArray[np.float64],
+    range_std_m: NDArray[np.float64],
+    margin_m: float,
+) -> NDArray[np.bool_]:
+    """(rows, cols) buffer mask of the cells some ray passed below (by more than the margin).
+
+    Args:
+        elevation, variance: (rows, cols) buffer layers.
+        start_index: the grid's circular-buffer start.
+        top_left_m: (x, y) of the map's +x / +y corner (unwrapped cell (0, 0)'s outer corner), metres.
+        resolution_m: cell size, metres.
+        sensor_origin_m: (3,) the camera centre, map frame.
+        points_map: (N, 3) the frame's measured points, map frame.
+        range_std_m: (N,) their range standard deviations along the ray, metres.
+        margin_m: clearance above the ray before a cell counts as seen through.
+
+    Raises:
+        ValueError: inconsistent shapes.
+    """
+    points = np.ascontiguousarray(points_map, dtype=np.float64)
+    std = np.asarray(range_std_m, dtype=np.float64)
+    origin = np.asarray(sensor_origin_m, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or std.shape != (len(points),) or origin.shape != (3,):
+        raise ValueError("cells_seen_through: need points (N, 3), range_std_m (N,) and an origin (3,)")
+    ranges = np.linalg.norm(points - origin, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stop = np.clip((ranges - 2.0 * std - 2.0 * resolution_m) / ranges, 0.0, 1.0)
+    stop = np.where(np.isfinite(stop), stop, 0.0)
+    marks = np.zeros(elevation.shape, dtype=np.bool_)
+    _mark(
+        elevation,
+        variance,
+        origin,
+        points,
+        stop,
+        int(start_index[0]),
+        int(start_index[1]),
+        float(top_left_m[0]),
+        float(top_left_m[1]),
+        float(resolution_m),
+        float(margin_m),
+        marks,
+    )
+    return marks
