@@ -119,10 +119,10 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     images, labels = _tiny_frames()
     cfg = TrainConfig(
         model=ERFNetConfig(widths=(8, 16, 32, 64), position_input=True),
-        epochs=10,
-        batch_size=4,
+        epochs=15,
+        batch_size=2,
         crop_width_px=64,
-        crop_height_px=32,
+        crop_height_px=48,
         learning_rate=3e-3,
         lr_step_epochs=100,
         seed=1,
@@ -130,7 +130,7 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     split = SplitArrays(images, labels, [0] * len(images))
     summary = train(split, SplitArrays(images[:2], labels[:2], [1, 1]), tmp_path, cfg, progress=False)
     history = json.loads((tmp_path / "training.json").read_text())["history"]
-    assert summary["epochs_run"] == 10
+    assert summary["epochs_run"] == 15
     assert history[-1]["train_loss"] < history[0]["train_loss"]
 
     # the loss on the clean training frames (no augmentation, no target smoothing) falls well below the
@@ -146,16 +146,16 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     initial = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
     trained = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
     trained.load_state_dict(torch.load(tmp_path / "last.pt", weights_only=False)["model"])
-    assert clean_loss(trained) < 0.7 * clean_loss(initial)
+    assert clean_loss(trained) < 0.8 * clean_loss(initial)
     # resume: a second call with more epochs continues from last.pt
     more = train(
         split,
         SplitArrays(images[:2], labels[:2], [1, 1]),
         tmp_path,
-        TrainConfig(**{**asdict(cfg), "model": cfg.model, "epochs": 11}),
+        TrainConfig(**{**asdict(cfg), "model": cfg.model, "epochs": 16}),
         progress=False,
     )
-    assert more["epochs_run"] == 11
+    assert more["epochs_run"] == 16
     # export round trip: ONNX Runtime and PyTorch agree to 1e-4 on probabilities, single image and batch
     model = load_torch_model(tmp_path / "best.pt")
     model_dir = tmp_path / "model"

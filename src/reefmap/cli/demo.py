@@ -69,9 +69,9 @@ def run_demo(
     save_config(sim_config, out / "sim_config.yaml")
     estimator = RangeEstimator(model)
     variants = [
-        Variant("default", sensor=config.sensor),
+        Variant("default", sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup),
         Variant("paper", sensor=SensorModelConfig(range_source="mean", skip_occlusion_edges=False)),
-        Variant("oracle", labels="oracle", sensor=config.sensor),
+        Variant("oracle", labels="oracle", sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup),
     ]
     n = len(scenario.path)
     samples = sorted({n // 6, n // 2, (5 * n) // 6})

@@ -225,7 +225,10 @@ def run_experiment_command(
         if frames < 2:
             raise ValueError(f"--frames: need at least 2, got {frames}")
         scenario = replace(scenario, path=scenario.path[:frames])
-    chosen = [replace(v, sensor=config.sensor) if v.name == "default" else v for v in default_variants()]
+    chosen = [
+        replace(v, sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup) if v.name == "default" else v
+        for v in default_variants()
+    ]
     if variants:
         known = {v.name for v in chosen}
         unknown = sorted(set(variants) - known)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,6 +65,8 @@ class Variant:
     """Poses given to the mapper: "estimated" (drifting, with covariance) or "true"."""
     sensor: SensorModelConfig = field(default_factory=SensorModelConfig)
     """Sensor-model modes."""
+    visibility_cleanup: bool = True
+    """Clear cells that rays passed below (MapConfig.visibility_cleanup)."""
 
     def __post_init__(self) -> None:
         if self.labels not in LABEL_SOURCES:
@@ -85,6 +87,8 @@ def default_variants(stereo: bool = True) -> list[Variant]:
         Variant("paper_skip_occlusions", sensor=SensorModelConfig(range_source="mean", skip_occlusion_edges=True)),
         Variant("far_edge", sensor=SensorModelConfig(range_source="far_edge", skip_occlusion_edges=False)),
         Variant("default", sensor=default),
+        Variant("default_no_cleanup", sensor=default, visibility_cleanup=False),
+        Variant("default_smoothed", sensor=replace(default, smoothing_px=5)),
         Variant("all_pixels", sensor=SensorModelConfig(pixels="all", range_source="mean")),
         Variant("paper_true_pose", pose="true", sensor=paper),
         Variant("default_true_pose", pose="true", sensor=default),
@@ -103,8 +107,6 @@ def experiment_map_config(base: MapConfig | None = None, transect_length_m: floa
     The map stays robot-centric (it moves with the vehicle and takes the motion update); it is only long
     enough that no observed cell of the transect scrolls out before the end.
     """
-    from dataclasses import replace
-
     base = base or MapConfig()
     length_x = 2.0 * (transect_length_m + 1.0)
     return replace(base, length_m=(max(base.length_m[0], length_x), max(base.length_m[1], 8.0)))

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import uniform_filter
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
@@ -51,6 +52,9 @@ class SensorModelConfig:
     skip_occlusion_edges: bool = True
     """Top-edge mode: measure only where a class meets the next one (near -> mid, mid -> far, far -> free);
     a jump over a class marks an occlusion boundary, whose range the class edges do not give."""
+    smoothing_px: int = 1
+    """Average the class probabilities over a square of this many pixels before labelling (1 = off): a
+    classifier's speckle makes spurious class runs, each of which would add false edges."""
     column_stride_px: int = 1
     """Use every n-th image column (fewer points per frame)."""
     all_pixels_stride_px: int = 4
@@ -61,8 +65,8 @@ class SensorModelConfig:
             raise ValueError(f"pixels: {self.pixels!r} unknown; use one of {', '.join(PIXEL_MODES)}")
         if self.range_source not in RANGE_SOURCES:
             raise ValueError(f"range_source: {self.range_source!r} unknown; use one of {', '.join(RANGE_SOURCES)}")
-        if self.column_stride_px < 1 or self.all_pixels_stride_px < 1:
-            raise ValueError("column_stride_px and all_pixels_stride_px must be >= 1")
+        if self.column_stride_px < 1 or self.all_pixels_stride_px < 1 or self.smoothing_px < 1:
+            raise ValueError("column_stride_px, all_pixels_stride_px and smoothing_px must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -185,6 +189,13 @@ class SensorModel:
         if not isinstance(map_from_base, PoseWithCovariance):
             raise ValueError(f"map_from_base: expected a PoseWithCovariance, got {type(map_from_base).__name__}")
         finite = np.all(np.isfinite(probs), axis=0)
+        if self.config.smoothing_px > 1:
+            size = self.config.smoothing_px
+            probs = uniform_filter(np.where(finite, probs, 0.0), size=(1, size, size), mode="nearest")
+            # a window average next to unknown pixels is normalised by its known part
+            weight = uniform_filter(finite.astype(probs.dtype), size=(size, size), mode="nearest")
+            with np.errstate(invalid="ignore", divide="ignore"):
+                probs = np.where(finite, probs / weight, np.nan)
         labels = np.where(finite, np.argmax(np.where(np.isfinite(probs), probs, -1.0), axis=0), -1)
         rows, cols = np.nonzero(self.measurement_pixels(labels))
         p = probs[:, rows, cols].astype(np.float64)
