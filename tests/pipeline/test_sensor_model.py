@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -126,3 +128,27 @@ def test_bad_inputs_are_named():
         SensorModelConfig(pixels="some")
     with pytest.raises(ValueError, match="range_source"):
         SensorModelConfig(range_source="median")
+
+
+def test_probability_smoothing_removes_speckle_edges_and_keeps_true_ones():
+    camera, mount, pose, range_m = _flat_floor()
+    labels = labels_from_range(range_m)
+    probs = one_hot(labels, 4)
+    rng = np.random.default_rng(3)
+    speckle = rng.random(labels.shape) < 0.02  # isolated wrong pixels: each one adds false edges
+    noisy = probs.copy()
+    noisy[:, speckle] = one_hot(np.zeros((1, int(speckle.sum())), np.uint8), 4)[:, 0]
+    every_edge = SensorModelConfig(skip_occlusion_edges=False)
+    plain = SensorModel(camera, mount, config=every_edge).measure(noisy, pose)
+    smoothed = SensorModel(camera, mount, config=replace(every_edge, smoothing_px=5)).measure(noisy, pose)
+    clean = SensorModel(camera, mount, config=every_edge).measure(probs, pose)
+    assert len(plain) > 1.3 * len(clean)
+    assert abs(len(smoothed) - len(clean)) < 0.1 * len(clean)
+    assert np.all(np.abs(smoothed.points_map[:, 2]) < 0.05)
+    # unknown pixels stay unknown and do not leak into their neighbours' averages
+    holes = probs.copy()
+    holes[:, :, :20] = np.nan
+    m = SensorModel(camera, mount, config=SensorModelConfig(smoothing_px=5)).measure(holes, pose)
+    assert len(m) > 0 and np.all(m.pixels_uv[:, 0] >= 20)
+    with pytest.raises(ValueError, match="smoothing_px"):
+        SensorModelConfig(smoothing_px=0)

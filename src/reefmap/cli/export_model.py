@@ -13,6 +13,7 @@ from reefmap import __version__
 from reefmap.io.atomic import write_atomic
 from reefmap.ranging.infer import export_onnx, load_torch_model
 from reefmap.ranging.model import count_parameters
+from reefmap.sim.dataset_plan import ALTITUDE_RANGE_M, PITCH_DOWN_RANGE_DEG
 
 
 def run_export_model(checkpoint: str, out: str, *, metrics: list[str], recipe: str | None) -> dict:
@@ -35,8 +36,14 @@ def run_export_model(checkpoint: str, out: str, *, metrics: list[str], recipe: s
     card = {
         "name": "reefmap range_net",
         "reefmap_version": __version__,
-        "input_size": [512, 384],
-        "input": "RGB uint8 -> float [0, 1] -> (x - 0.5) / 0.25, NCHW",
+        "input_size": list(model.config.frame_size_px) if model.config.position_input else [512, 384],
+        "input": "RGB uint8 -> float [0, 1] -> (x - 0.5) / 0.25, NCHW"
+        + (" (the network adds the pixel-position channels itself)" if model.config.position_input else ""),
+        "training_envelope": {
+            "altitude_m": list(ALTITUDE_RANGE_M),
+            "camera_pitch_down_deg": list(PITCH_DOWN_RANGE_DEG),
+            "note": "poses of the training frames; outside them the position cue misleads",
+        },
         "output": "softmax probabilities of near [0.45, 2), mid [2, 3), far [3, 4), free (>= 4 m) per pixel",
         "architecture": asdict(model.config),
         "parameters": count_parameters(model),
@@ -68,6 +75,8 @@ def _markdown(card: dict) -> str:
         f"- input: {card['input']} ({card['input_size'][0]}x{card['input_size'][1]})",
         f"- output: {card['output']}",
         f"- parameters: {card['parameters']:,}",
+        f"- trained for: altitude {card['training_envelope']['altitude_m']} m above the terrain, camera pitched "
+        f"down {card['training_envelope']['camera_pitch_down_deg']} deg",
         f"- checkpoint epoch: {card['checkpoint_epoch']}",
         "",
     ]
