@@ -78,6 +78,44 @@ def test_bench_writes_the_contract_keys(tmp_path):
     assert record["map_update_hz"] > 0 and record["octomap_insert_ratio"] > 0
 
 
+def test_bench_pipeline_group_writes_end_to_end_fps(tmp_path):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--only", "pipeline", "--repeats", "1", "--json", str(path)]) == 0
+    record = json.loads(path.read_text())
+    for key in ("end_to_end_fps", "frame_inference_ms", "frame_sensor_map_ms", "fuse_ms", "stereo_sgbm_ratio"):
+        assert record[key] > 0, key
+    assert record["commit"] is None or len(record["commit"]) == 40
+    assert "torch" in record["versions"]
+
+
+def test_readme_table_is_regenerated_from_a_bench_record(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "readme_table.py"
+    spec = importlib.util.spec_from_file_location("readme_table", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    record = {
+        "end_to_end_fps": 17.25,
+        "inference_hz": 23.8,
+        "erfnet_full_ratio": 0.159,
+        "commit": "abc",
+        "repeats": 3,
+        "versions": {"numpy": "2.4.6"},
+        "machine": {"cpu_count": 2, "processor": "x86_64"},
+    }
+    (tmp_path / "bench.json").write_text(json.dumps(record))
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{module.START}\nold\n{module.END}\nrest\n")
+    assert module.main([str(tmp_path / "bench.json"), str(readme)]) == 0
+    text = readme.read_text()
+    assert "old" not in text and text.startswith("intro") and text.rstrip().endswith("rest")
+    assert "| `end_to_end_fps`" in text and "17.2 fps" in text and "0.159" in text and "numpy 2.4.6" in text
+    readme.write_text("no markers")
+    assert module.main([str(tmp_path / "bench.json"), str(readme)]) == 2
+
+
 def test_help_explains_commands(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--help"])

@@ -20,6 +20,7 @@ def small_run():
         Variant("oracle", labels="oracle"),
         Variant("oracle_true_pose", labels="oracle", pose="true"),
         Variant("stereo", labels="stereo"),
+        Variant("oracle_no_cleanup", labels="oracle", visibility_cleanup=False),
     ]
     return run_experiment(scenario, sim, None, variants, stereo_ranges=stereo, progress=False)
 
@@ -42,6 +43,16 @@ def test_oracle_labels_map_the_transect_within_centimetres(small_run):
         assert set(m["cross_sections"]) == {"y=0.0", "y=0.5", "y=1.0"}
     # the drifting estimate can only add error and uncertainty
     assert metrics["oracle"]["mean_bound_width_m"] >= metrics["oracle_true_pose"]["mean_bound_width_m"]
+
+
+def test_visibility_cleanup_is_chosen_per_variant(small_run):
+    by_name = {r.variant.name: r for r in small_run.variants}
+    assert by_name["oracle"].pipeline.map_config.visibility_cleanup
+    assert not by_name["oracle_no_cleanup"].pipeline.map_config.visibility_cleanup
+    # on undulating terrain, crests hide the flank behind them: without the cleanup, points put there by
+    # grazing rays stay, so the map can only be as good or worse
+    metrics = small_run.metrics()
+    assert metrics["oracle_no_cleanup"]["max_abs_error_m"] >= metrics["oracle"]["max_abs_error_m"] - 1e-9
 
 
 def test_stereo_labels_map_too(small_run):

@@ -192,7 +192,15 @@ def run_experiment(
     map_config = map_config or experiment_map_config()
     camera = sim_config.camera.camera()
     mount = sim_config.camera.base_from_sensor()
-    results = [VariantResult(v, Pipeline(None, camera, mount, map_config, v.sensor, bins=bins)) for v in variants]
+    results = [
+        VariantResult(
+            v,
+            Pipeline(
+                None, camera, mount, replace(map_config, visibility_cleanup=v.visibility_cleanup), v.sensor, bins=bins
+            ),
+        )
+        for v in variants
+    ]
     renderer = TerrainRenderer(scenario.terrain, sim_config.max_range_m)
     coverage = CoverageAccumulator(renderer, sim_config.coverage_range_m)
     timings = {"render_s": 0.0, "inference_s": 0.0, "stereo_s": 0.0}
