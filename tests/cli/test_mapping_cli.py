@@ -52,6 +52,6 @@ def test_experiment_sim2_writes_metrics_and_figures(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["variants"]) == {"default", "oracle"}
     assert metrics["frames"] == 5 and metrics["experiment"] == "sim2"
-    assert metrics["transect_max_abs_error_m"] == metrics["variants"]["default"]["transect_max_abs_error_m"]
+    assert metrics["rmse_m"] == metrics["variants"]["default"]["rmse_m"] > 0  # top level = the default row
     for name in ("map_overview.png", "cross_sections.png", "truth_map.png", "config.yaml", "sim_config.yaml"):
         assert (out / name).stat().st_size > 0, name
