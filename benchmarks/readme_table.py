@@ -30,6 +30,7 @@ ROWS = [
     ("raycast_fps", "geometry only: range, normal, albedo, points", "fps", "", ""),
     ("open3d_raycast_ratio", "our ray casting / Open3D RaycastingScene", "", "", "ours also returns normals"),
     ("inference_hz", "shipped model, 512x384, ONNX Runtime, 2 threads", "Hz", "≥ 20", "paper: 8 Hz on a TX2"),
+    ("inference_spinning_hz", "same, ONNX Runtime threads spinning between calls", "Hz", "", ""),
     ("inference_torch_hz", "same model, PyTorch backend", "Hz", "", ""),
     ("erfnet_full_ratio", "our inference / full ERFNet (2.06 M parameters), same runtime", "", "", ""),
 ]

@@ -20,8 +20,8 @@ def _reference(elevation, variance, start, top_left, res, origin, points, std, m
         if horizontal == 0:
             continue
         stop = min(max((length - 2 * s - 2 * res) / length, 0.0), 1.0)
-        for k in range(int(stop * horizontal / (0.5 * res))):
-            q = origin + (k + 0.5) * 0.5 * res / horizontal * d
+        for k in range(int(stop * horizontal / res)):
+            q = origin + (k + 0.5) * res / horizontal * d
             ur, uc = math.floor((top_left[0] - q[0]) / res), math.floor((top_left[1] - q[1]) / res)
             if 0 <= ur < rows and 0 <= uc < cols:
                 r, c = (ur + start[0]) % rows, (uc + start[1]) % cols

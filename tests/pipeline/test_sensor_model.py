@@ -152,3 +152,17 @@ def test_probability_smoothing_removes_speckle_edges_and_keeps_true_ones():
     assert len(m) > 0 and np.all(m.pixels_uv[:, 0] >= 20)
     with pytest.raises(ValueError, match="smoothing_px"):
         SensorModelConfig(smoothing_px=0)
+
+
+def test_fast_labels_match_argmax_and_mark_non_finite_pixels(rng):
+    from reefmap.pipeline.sensor_model import labels_of
+
+    probs = rng.random((4, 30, 40)).astype(np.float32)
+    probs[:, 0, 0] = 0.25  # ties: the first maximum wins, as np.argmax
+    np.testing.assert_array_equal(labels_of(probs), np.argmax(probs, axis=0))
+    probs[2, 5, 5] = np.nan
+    probs[0, 6, 6] = np.inf
+    labels = labels_of(probs.astype(np.float64))
+    assert labels[5, 5] == -1 and labels[6, 6] == -1 and labels.dtype == np.int8
+    with pytest.raises(ValueError, match="probabilities"):
+        labels_of(probs[0])

@@ -7,7 +7,7 @@ behind a crest, where an occlusion edge looked like a class boundary. ETH's elev
 cells in its visibility cleanup; here it runs once per frame, before the frame's measurements are added.
 
 The ray is followed from the sensor to its measured range minus two range standard deviations and two cells
-(the hit itself is uncertain by that much), in steps of half a cell.
+(the hit itself is uncertain by that much), in horizontal steps of one cell.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 __all__ = ["cells_seen_through"]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _mark(
     elevation, variance, origin, points, stop, start_row, start_col, x0, y0, res, margin, marks
 ):  # pragma: no cover - compiled
@@ -33,9 +33,9 @@ def _mark(
         horizontal = np.sqrt(dx * dx + dy * dy)
         if length <= 0.0 or horizontal <= 0.0:
             continue
-        steps = int(stop[i] * horizontal / (0.5 * res))
+        steps = int(stop[i] * horizontal / res)
         for k in range(steps):
-            t = (k + 0.5) * 0.5 * res / horizontal
+            t = (k + 0.5) * res / horizontal
             px = origin[0] + t * dx
             py = origin[1] + t * dy
             pz = origin[2] + t * dz

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter
@@ -34,7 +35,15 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.pipeline.measurement import height_measurements
 from reefmap.ranging.bins import RangeBins, range_moments
 
-__all__ = ["PIXEL_MODES", "RANGE_SOURCES", "SensorMeasurements", "SensorModel", "SensorModelConfig", "top_edge_mask"]
+__all__ = [
+    "PIXEL_MODES",
+    "RANGE_SOURCES",
+    "SensorMeasurements",
+    "SensorModel",
+    "SensorModelConfig",
+    "labels_of",
+    "top_edge_mask",
+]
 
 PIXEL_MODES = ("top_edge", "all")
 RANGE_SOURCES = ("mean", "far_edge")
@@ -91,6 +100,40 @@ class SensorMeasurements:
 
     def __len__(self) -> int:
         return len(self.range_m)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _labels(probs: NDArray) -> NDArray[np.int8]:  # pragma: no cover - compiled
+    classes, rows, cols = probs.shape
+    out = np.empty((rows, cols), dtype=np.int8)
+    for r in range(rows):
+        for c in range(cols):
+            best = -1
+            best_p = -np.inf
+            for k in range(classes):
+                p = probs[k, r, c]
+                if not np.isfinite(p):
+                    best = -1
+                    break
+                if p > best_p:  # first maximum wins, as np.argmax
+                    best_p = p
+                    best = k
+            out[r, c] = best
+    return out
+
+
+def labels_of(probabilities: NDArray) -> NDArray[np.int8]:
+    """(H, W) int8 most likely class of (C, H, W) probabilities; -1 where any probability is not finite.
+
+    Raises:
+        ValueError: if the input is not 3-D.
+    """
+    probs = np.asarray(probabilities)
+    if probs.ndim != 3:
+        raise ValueError(f"probabilities: expected (C, H, W), got shape {probs.shape}")
+    if probs.dtype not in (np.float32, np.float64):
+        probs = probs.astype(np.float32)
+    return _labels(np.ascontiguousarray(probs))
 
 
 def top_edge_mask(labels: NDArray, free_class: int, adjacent_only: bool = False) -> NDArray[np.bool_]:
@@ -188,15 +231,15 @@ class SensorModel:
             raise ValueError(f"probabilities: expected shape {expected} (classes, rows, cols), got {probs.shape}")
         if not isinstance(map_from_base, PoseWithCovariance):
             raise ValueError(f"map_from_base: expected a PoseWithCovariance, got {type(map_from_base).__name__}")
-        finite = np.all(np.isfinite(probs), axis=0)
         if self.config.smoothing_px > 1:
+            finite = np.all(np.isfinite(probs), axis=0)
             size = self.config.smoothing_px
             probs = uniform_filter(np.where(finite, probs, 0.0), size=(1, size, size), mode="nearest")
             # a window average next to unknown pixels is normalised by its known part
             weight = uniform_filter(finite.astype(probs.dtype), size=(size, size), mode="nearest")
             with np.errstate(invalid="ignore", divide="ignore"):
                 probs = np.where(finite, probs / weight, np.nan)
-        labels = np.where(finite, np.argmax(np.where(np.isfinite(probs), probs, -1.0), axis=0), -1)
+        labels = labels_of(probs)
         rows, cols = np.nonzero(self.measurement_pixels(labels))
         p = probs[:, rows, cols].astype(np.float64)
         mu, var = range_moments(p, self.bins)

@@ -96,6 +96,9 @@ class RangeEstimator:
         backend: "onnxruntime" (default) or "torch".
         bins: range classes (must match the model's class count).
         threads: CPU threads for the backend.
+        allow_spinning: let ONNX Runtime's idle threads spin between calls (lower latency for back-to-back
+            inference; off by default because in the pipeline the spinning threads slow the sensor model and
+            map update that run between frames: 33 instead of 17 ms per frame, measured).
 
     Raises:
         ValueError: unknown backend, missing or corrupt model files.
@@ -107,6 +110,7 @@ class RangeEstimator:
         backend: str = "onnxruntime",
         bins: RangeBins | None = None,
         threads: int = 2,
+        allow_spinning: bool = False,
     ) -> None:
         self.model_dir = Path(model_dir) if model_dir is not None else SHIPPED_MODEL_DIR
         self.backend = backend
@@ -123,6 +127,7 @@ class RangeEstimator:
             options = ort.SessionOptions()
             options.intra_op_num_threads = threads
             options.inter_op_num_threads = 1
+            options.add_session_config_entry("session.intra_op.allow_spinning", "1" if allow_spinning else "0")
             try:
                 self._session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
             except Exception as exc:  # onnxruntime raises its own exception types for unreadable models
