@@ -95,6 +95,7 @@ def default_variants(stereo: bool = True) -> list[Variant]:
         Variant("oracle_paper", labels="oracle", sensor=paper),
         Variant("oracle", labels="oracle", sensor=default),
         Variant("oracle_true_pose", labels="oracle", pose="true", sensor=default),
+        Variant("oracle_no_cleanup", labels="oracle", sensor=default, visibility_cleanup=False),
     ]
     if stereo:
         variants.append(Variant("stereo_sgbm", labels="stereo", sensor=default))
