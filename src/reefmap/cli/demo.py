@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from reefmap import __version__
-from reefmap.cli.mapping import summary_table
+from reefmap.cli.mapping import scenario_with_frames, summary_table
 from reefmap.config import config_to_dict
 from reefmap.eval.experiment import Variant, experiment_map_config, run_experiment
 from reefmap.io.atomic import write_atomic
@@ -27,7 +27,6 @@ from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
-from reefmap.sim.scenarios import make_scenario
 
 logger = logging.getLogger(__name__)
 
@@ -53,17 +52,7 @@ def run_demo(
     out = Path(out_dir)
     config = load_config(PipelineConfig, config_path) if config_path else PipelineConfig()
     sim_config = SimConfig()
-    scenario = make_scenario(
-        SCENARIO,
-        seed,
-        altitude_m=sim_config.altitude_m,
-        speed_m_s=sim_config.speed_m_s,
-        frame_rate_hz=sim_config.frame_rate_hz,
-    )
-    if frames is not None:
-        if frames < 2:
-            raise ValueError(f"--frames: need at least 2, got {frames}")
-        scenario = replace(scenario, path=scenario.path[:frames])
+    scenario = scenario_with_frames(SCENARIO, seed, sim_config, frames)
     map_config = experiment_map_config(config.map)
     save_config(replace(config, map=map_config), out / "config.yaml")
     save_config(sim_config, out / "sim_config.yaml")

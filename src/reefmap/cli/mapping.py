@@ -25,9 +25,9 @@ from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
-from reefmap.sim.scenarios import make_scenario
+from reefmap.sim.scenarios import Scenario, make_scenario
 
-__all__ = ["run_evaluate_map", "run_experiment_command", "run_map", "summary_table"]
+__all__ = ["run_evaluate_map", "run_experiment_command", "run_map", "scenario_with_frames", "summary_table"]
 
 logger = logging.getLogger(__name__)
 
@@ -66,6 +66,26 @@ def summary_table(metrics: dict) -> str:
             f"containment {section['bounds_containment']:.3f}"
         )
     return "\n".join(lines)
+
+
+def scenario_with_frames(name: str, seed: int, sim_config: SimConfig, frames: int | None) -> Scenario:
+    """The named scenario along the config's path, cut to its first `frames` frames when given.
+
+    Raises:
+        ValueError: an unknown scenario or fewer than 2 frames.
+    """
+    scenario = make_scenario(
+        name,
+        seed,
+        altitude_m=sim_config.altitude_m,
+        speed_m_s=sim_config.speed_m_s,
+        frame_rate_hz=sim_config.frame_rate_hz,
+    )
+    if frames is not None:
+        if frames < 2:
+            raise ValueError(f"--frames: need at least 2, got {frames}")
+        scenario = replace(scenario, path=scenario.path[:frames])
+    return scenario
 
 
 def _pipeline_config(config_path: str | None) -> PipelineConfig:
@@ -214,17 +234,7 @@ def run_experiment_command(
     config = _pipeline_config(config_path)
     out = Path(out_dir)
     sim_config = SimConfig()
-    scenario = make_scenario(
-        name,
-        seed,
-        altitude_m=sim_config.altitude_m,
-        speed_m_s=sim_config.speed_m_s,
-        frame_rate_hz=sim_config.frame_rate_hz,
-    )
-    if frames is not None:
-        if frames < 2:
-            raise ValueError(f"--frames: need at least 2, got {frames}")
-        scenario = replace(scenario, path=scenario.path[:frames])
+    scenario = scenario_with_frames(name, seed, sim_config, frames)
     chosen = [
         replace(v, sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup) if v.name == "default" else v
         for v in default_variants()
