@@ -90,13 +90,12 @@ def line_scores(
     Returns:
         {"cells": observed cells on the line, "max_abs_error_m", "bounds_containment"} (NaN when none).
     """
-    observed = on_line & np.isfinite(elevation_m) & np.isfinite(truth_m)
-    n = int(np.count_nonzero(observed))
-    if n == 0:
-        return {"cells": 0, "max_abs_error_m": float("nan"), "bounds_containment": float("nan")}
-    err = np.abs(elevation_m[observed] - truth_m[observed])
-    inside = (lower_m[observed] <= truth_m[observed]) & (truth_m[observed] <= upper_m[observed])
-    return {"cells": n, "max_abs_error_m": float(err.max()), "bounds_containment": float(inside.mean())}
+    line = score_map(elevation_m[on_line], lower_m[on_line], upper_m[on_line], truth_m[on_line])
+    return {
+        "cells": line.observed_cells,
+        "max_abs_error_m": line.max_abs_error_m,
+        "bounds_containment": line.bounds_containment,
+    }
 
 
 def experiment_scores(
