@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from reefmap import __version__
-from reefmap.cli.mapping import scenario_with_frames, summary_table
+from reefmap.cli.mapping import scenario_with_frames, summary_table, write_map_figures
 from reefmap.config import config_to_dict
 from reefmap.eval.experiment import Variant, experiment_map_config, run_experiment
 from reefmap.io.atomic import write_atomic
@@ -97,20 +97,14 @@ def run_demo(
 
 def _figures(result, default, scenario, out: Path, estimator) -> list[str]:
     from reefmap.viz.frames import plot_frames
-    from reefmap.viz.map_figures import plot_cross_sections, plot_map_overview, plot_truth_map
 
     trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
     title = f"reefmap demo: {SCENARIO} scenario, {result.frames} frames, shipped model"
-    plot_map_overview(
-        default.fused, default.truth.height_m, out / "map_overview.png", title=title, trajectory_xy_m=trajectory
-    )
-    plot_cross_sections(default.fused, default.truth.height_m, out / "cross_sections.png", title=title)
-    plot_truth_map(default.fused, default.truth.height_m, out / "truth_map.png")
+    names = write_map_figures(default.fused, default.truth.height_m, out, title, trajectory)
     frames = [
         (f.image, probs, f.labels, f"frame {f.index} (t = {f.stamp_ns * 1e-9:.1f} s)")
         for f, probs in result.sample_frames
     ]
-    names = ["map_overview.png", "cross_sections.png", "truth_map.png"]
     if frames:
         plot_frames(frames, out / "frames.png", estimator.bins)
         names.append("frames.png")

@@ -27,7 +27,14 @@ from reefmap.ranging.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
 from reefmap.sim.scenarios import Scenario, make_scenario
 
-__all__ = ["run_evaluate_map", "run_experiment_command", "run_map", "scenario_with_frames", "summary_table"]
+__all__ = [
+    "run_evaluate_map",
+    "run_experiment_command",
+    "run_map",
+    "scenario_with_frames",
+    "summary_table",
+    "write_map_figures",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -92,7 +99,12 @@ def _pipeline_config(config_path: str | None) -> PipelineConfig:
     return load_config(PipelineConfig, config_path) if config_path else PipelineConfig()
 
 
-def _write_map_figures(fused: GridMap, truth_m, out: Path, title: str, trajectory_xy_m=None) -> list[str]:
+def write_map_figures(fused: GridMap, truth_m, out: Path, title: str, trajectory_xy_m=None) -> list[str]:
+    """Map overview and cross sections, and the truth map when truth is given; returns the file names.
+
+    Raises:
+        OSError: if a figure cannot be written.
+    """
     from reefmap.viz.map_figures import plot_cross_sections, plot_map_overview, plot_truth_map
 
     names = ["map_overview.png", "cross_sections.png"]
@@ -155,7 +167,7 @@ def run_map(
             "reefmap_version": __version__,
         },
     )
-    _write_map_figures(fused, None, out, f"reefmap map {Path(dataset_dir).name}", np.array(trajectory))
+    write_map_figures(fused, None, out, f"reefmap map {Path(dataset_dir).name}", np.array(trajectory))
     _write_json(out / "summary.json", summary)
     print(
         f"reefmap map: {summary['frames']} frames ({summary['frames_skipped']} skipped), "
@@ -206,7 +218,7 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     metrics.update({"map": str(map_path), "truth": str(truth_dir), "frames": metadata.get("summary", {}).get("frames")})
     out = Path(out_dir)
     _write_json(out / "metrics.json", metrics)
-    _write_map_figures(fused, grid_truth.height_m, out, f"{map_path} vs {truth_dir}")
+    write_map_figures(fused, grid_truth.height_m, out, f"{map_path} vs {truth_dir}")
     print(f"reefmap evaluate map: {map_path} against {truth_dir}\n{summary_table(metrics)}\n-> {out}/metrics.json")
     return metrics
 
@@ -263,7 +275,7 @@ def run_experiment_command(
     _write_json(out / "metrics.json", metrics)
     default = next(r for r in result.variants if r.variant.name == "default")
     trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
-    _write_map_figures(default.fused, default.truth.height_m, out, f"{name}: default mode", trajectory)
+    write_map_figures(default.fused, default.truth.height_m, out, f"{name}: default mode", trajectory)
     _print_experiment(name, metrics, out)
     return metrics
 
