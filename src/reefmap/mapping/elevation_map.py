@@ -178,17 +178,8 @@ class ElevationMap:
             Number of cells cleared.
 
         Raises:
-            ValueError: wrong shapes or non-finite input; the map is left unchanged.
+            ValueError: bad rays (`reefmap.mapping.visibility.validate_rays`); the map is left unchanged.
         """
-        origin = np.asarray(sensor_origin_m, dtype=np.float64).reshape(-1)
-        points = np.asarray(points_map, dtype=np.float64)
-        std = np.asarray(range_std_m, dtype=np.float64)
-        if origin.shape != (3,) or not np.all(np.isfinite(origin)):
-            raise ValueError(f"sensor_origin_m: expected three finite numbers, got {sensor_origin_m!r}")
-        if points.ndim != 2 or points.shape[1] != 3 or std.shape != (len(points),):
-            raise ValueError("clear_seen_through: need points_map (N, 3) and range_std_m (N,)")
-        if not (np.all(np.isfinite(points)) and np.all(np.isfinite(std)) and np.all(std >= 0)):
-            raise ValueError("clear_seen_through: points and range std must be finite, std >= 0")
         g = self.grid
         top_left = g.position_m + 0.5 * np.asarray(g.length_m)
         marks = cells_seen_through(
@@ -197,9 +188,9 @@ class ElevationMap:
             g.start_index,
             tuple(top_left),
             g.resolution_m,
-            origin,
-            points,
-            std,
+            sensor_origin_m,
+            points_map,
+            range_std_m,
             self.config.visibility_margin_m,
         )
         count = int(np.count_nonzero(marks))

@@ -13,6 +13,7 @@ from reefmap.mapping.config import MapConfig
 from reefmap.mapping.elevation_map import ElevationMap, UpdateStats, validate_measurements
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.motion import covariance_increase
+from reefmap.mapping.visibility import validate_rays
 
 __all__ = ["ElevationMapper", "FrameStats"]
 
@@ -92,12 +93,7 @@ class ElevationMapper:
         points, var = validate_measurements(points_map, var_m2)
         cleanup = self.config.visibility_cleanup and sensor_origin_m is not None and range_std_m is not None
         if cleanup:
-            origin = np.asarray(sensor_origin_m, dtype=np.float64).reshape(-1)
-            std = np.asarray(range_std_m, dtype=np.float64)
-            if origin.shape != (3,) or not np.all(np.isfinite(origin)):
-                raise ValueError(f"sensor_origin_m: expected three finite numbers, got {sensor_origin_m!r}")
-            if std.shape != (len(points),) or not np.all(np.isfinite(std)) or np.any(std < 0):
-                raise ValueError(f"range_std_m: expected ({len(points)},) finite values >= 0")
+            origin, _, std = validate_rays(sensor_origin_m, points, range_std_m)
         previous = self._last_covariance if self._last_covariance is not None else map_from_base.covariance
         increase = covariance_increase(previous, map_from_base.covariance)
         robot_xy = map_from_base.transform.translation_m[:2]

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["cells_seen_through"]
+__all__ = ["cells_seen_through", "validate_rays"]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -55,15 +55,40 @@ def _mark(
     return count
 
 
+def validate_rays(
+    sensor_origin_m: ArrayLike, points_map: ArrayLike, range_std_m: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Check a frame's rays: the sensor origin, the measured points and their range standard deviations.
+
+    Returns:
+        (origin (3,), points (N, 3) contiguous, std (N,)) as float64.
+
+    Raises:
+        ValueError: naming the input that has the wrong shape, non-finite values or a negative std.
+    """
+    origin = np.asarray(sensor_origin_m, dtype=np.float64).reshape(-1)
+    points = np.ascontiguousarray(points_map, dtype=np.float64)
+    std = np.asarray(range_std_m, dtype=np.float64)
+    if origin.shape != (3,) or not np.all(np.isfinite(origin)):
+        raise ValueError(f"sensor_origin_m: expected three finite numbers, got {sensor_origin_m!r}")
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points_map: expected shape (N, 3), got {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise ValueError("points_map: contains NaN or inf")
+    if std.shape != (len(points),) or not np.all(np.isfinite(std)) or np.any(std < 0):
+        raise ValueError(f"range_std_m: expected ({len(points)},) finite range std values >= 0, got shape {std.shape}")
+    return origin, points, std
+
+
 def cells_seen_through(
     elevation: NDArray[np.float64],
     variance: NDArray[np.float64],
     start_index: tuple[int, int],
     top_left_m: tuple[float, float],
     resolution_m: float,
-    sensor_origin_m: NDArray[np.float64],
-    points_map: NDArray[np.float64],
-    range_std_m: NDArray[np.float64],
+    sensor_origin_m: ArrayLike,
+    points_map: ArrayLike,
+    range_std_m: ArrayLike,
     margin_m: float,
 ) -> NDArray[np.bool_]:
     """(rows, cols) buffer mask of the cells some ray passed below (by more than the margin).
@@ -79,13 +104,9 @@ def cells_seen_through(
         margin_m: clearance above the ray before a cell counts as seen through.
 
     Raises:
-        ValueError: inconsistent shapes.
+        ValueError: bad rays (`validate_rays`).
     """
-    points = np.ascontiguousarray(points_map, dtype=np.float64)
-    std = np.asarray(range_std_m, dtype=np.float64)
-    origin = np.asarray(sensor_origin_m, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3 or std.shape != (len(points),) or origin.shape != (3,):
-        raise ValueError("cells_seen_through: need points (N, 3), range_std_m (N,) and an origin (3,)")
+    origin, points, std = validate_rays(sensor_origin_m, points_map, range_std_m)
     ranges = np.linalg.norm(points - origin, axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         stop = np.clip((ranges - 2.0 * std - 2.0 * resolution_m) / ranges, 0.0, 1.0)
