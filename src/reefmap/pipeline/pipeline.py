@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -126,7 +126,7 @@ class Pipeline:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started
         result = self.process_probabilities(probabilities, stamp_ns, pose)
-        return FrameResult(**{**result.__dict__, "inference_s": inference_s})
+        return replace(result, inference_s=inference_s)
 
     def process_probabilities(self, probabilities: NDArray, stamp_ns: int, pose: PoseWithCovariance) -> FrameResult:
         """Fuse one frame's class probabilities (C, H, W) into the map (skipping a bad frame).
@@ -140,9 +140,6 @@ class Pipeline:
             `FrameResult`; `accepted` is False for a skipped frame.
         """
         started = time.perf_counter()
-        if self.mapper.last_stamp_ns is not None and isinstance(stamp_ns, int | np.integer):
-            if int(stamp_ns) <= self.mapper.last_stamp_ns:
-                return self._skip(stamp_ns, f"stamp_ns: {stamp_ns} is not after {self.mapper.last_stamp_ns}")
         try:
             measurements = self.sensor.measure(probabilities, pose)
         except ValueError as exc:
