@@ -44,10 +44,10 @@ model: $(VENV)/.installed-dev
 	$(R) simulate dataset --out $(MODEL_DATA)/train3k --images 3000 --seed 1 --no-progress
 	$(R) simulate dataset --out $(MODEL_DATA)/test_water_I --images 200 --seed 99 --water I --no-progress
 	$(R) train --data $(MODEL_DATA)/train3k --out $(MODEL_DATA)/model_run --config configs/train_shipped.yaml --no-progress
-	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out $(MODEL_DATA)/model
+	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out $(MODEL_DATA)/model --calibrate $(MODEL_DATA)/train3k
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/train3k --split test --out $(MODEL_DATA)/eval_test
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/test_water_I --split all --out $(MODEL_DATA)/eval_water_I
-	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out src/reefmap/ranging/models \
+	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out src/reefmap/ranging/models --calibrate $(MODEL_DATA)/train3k \
 		--metrics heldout_terrains=$(MODEL_DATA)/eval_test/metrics.json \
 		--metrics unseen_water_I=$(MODEL_DATA)/eval_water_I/metrics.json \
 		--recipe "make model (seeds: training set 1, unseen-water test set 99, training 0; see the Makefile)"

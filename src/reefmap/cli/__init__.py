@@ -83,6 +83,13 @@ def _build_parser() -> argparse.ArgumentParser:
     exm.add_argument("--out", required=True, help="model folder to write")
     exm.add_argument("--metrics", action="append", default=[], help="NAME=metrics.json to include in the card")
     exm.add_argument("--recipe", help="the commands that produced the model (for the card)")
+    exm.add_argument(
+        "--calibrate",
+        action="append",
+        default=[],
+        metavar="DATASET",
+        help="calibrate the probabilities (temperature + class bias) on the validation split of these datasets",
+    )
 
     mp = sub.add_parser(
         "map",
@@ -194,7 +201,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "export-model":
             from reefmap.cli.export_model import run_export_model
 
-            run_export_model(args.checkpoint, args.out, metrics=args.metrics, recipe=args.recipe)
+            run_export_model(
+                args.checkpoint, args.out, metrics=args.metrics, recipe=args.recipe, calibration_data=args.calibrate
+            )
         elif args.command == "map":
             from reefmap.cli.mapping import run_map
 

@@ -4,39 +4,88 @@
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
 import torch
+from scipy.special import log_softmax
 
 from reefmap import __version__
 from reefmap.io.atomic import write_atomic
+from reefmap.io.training_data import load_split
+from reefmap.ranging.calibration import LogitCalibration, fit_logit_calibration
 from reefmap.ranging.infer import export_onnx, load_torch_model
-from reefmap.ranging.model import count_parameters
+from reefmap.ranging.model import RangeNet, count_parameters
+from reefmap.ranging.train import pixel_logits
 from reefmap.sim.dataset_plan import ALTITUDE_RANGE_M, PITCH_DOWN_RANGE_DEG
 
+logger = logging.getLogger(__name__)
 
-def run_export_model(checkpoint: str, out: str, *, metrics: list[str], recipe: str | None) -> dict:
-    """Export and write the model card (training summary from training.json beside the checkpoint, metrics
-    from `NAME=metrics.json` pairs).
+
+def fit_calibration(model: RangeNet, data: list[str]) -> tuple[LogitCalibration, dict]:
+    """Fit the probability calibration on the validation split (by terrain seed, as in training) of `data`.
+
+    Returns:
+        The calibration and its record for the model card (frames, pixels, NLL before and after).
 
     Raises:
-        ValueError: a missing or corrupt checkpoint or metrics file.
+        ValueError: unreadable data or an empty validation split.
+    """
+    frames = load_split(data, "val")
+    logits, labels = pixel_logits(model, frames.images, frames.labels, stride_px=4)
+    calibration = fit_logit_calibration(logits, labels)
+    identity = LogitCalibration()
+    record = {
+        **calibration.to_dict(),
+        "fitted_on": f"validation split of {', '.join(data)}",
+        "frames": len(frames.images),
+        "terrains": len(set(frames.terrain_seeds)),
+        "pixels": len(labels),
+        "nll_before": _nll(identity.apply(logits), labels),
+        "nll_after": _nll(calibration.apply(logits), labels),
+    }
+    logger.info("calibration %s: validation NLL %.3f -> %.3f", calibration, record["nll_before"], record["nll_after"])
+    return calibration, record
+
+
+def _nll(logits: np.ndarray, labels: np.ndarray) -> float:
+    return float(-np.mean(log_softmax(logits, axis=1)[np.arange(len(labels)), labels]))
+
+
+def run_export_model(
+    checkpoint: str, out: str, *, metrics: list[str], recipe: str | None, calibration_data: list[str] | None = None
+) -> dict:
+    """Export and write the model card (training summary from training.json beside the checkpoint, metrics
+    from `NAME=metrics.json` pairs). With `calibration_data`, the probabilities are calibrated
+    (`fit_calibration`) and the calibration is part of both exported files.
+
+    Raises:
+        ValueError: a missing or corrupt checkpoint, metrics file or calibration data.
     """
     ckpt = Path(checkpoint)
     model = load_torch_model(ckpt)
+    state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    calibration, calibration_record = LogitCalibration(), None
+    if calibration_data:
+        calibration, calibration_record = fit_calibration(model, calibration_data)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    state = torch.load(ckpt, map_location="cpu", weights_only=False)
-    torch.save({"model": model.state_dict(), "config": asdict(model.config)}, out_dir / "range_net.pt")
-    export_onnx(model, out_dir / "range_net.onnx")
+    torch.save(
+        {"model": model.state_dict(), "config": asdict(model.config), "calibration": calibration.to_dict()},
+        out_dir / "range_net.pt",
+    )
+    # A position-input network is tied to its frame size; the ONNX file takes exactly what the card says.
+    width_px, height_px = model.config.frame_size_px if model.config.position_input else (512, 384)
+    export_onnx(model, out_dir / "range_net.onnx", width_px=width_px, height_px=height_px, calibration=calibration)
     training_path = ckpt.parent / "training.json"
     training = json.loads(training_path.read_text()) if training_path.exists() else {}
     train_cfg_path = ckpt.parent / "train_config.yaml"
     card = {
         "name": "reefmap range_net",
         "reefmap_version": __version__,
-        "input_size": list(model.config.frame_size_px) if model.config.position_input else [512, 384],
+        "input_size": [width_px, height_px],
         "input": "RGB uint8 -> float [0, 1] -> (x - 0.5) / 0.25, NCHW"
         + (" (the network adds the pixel-position channels itself)" if model.config.position_input else ""),
         "training_envelope": {
@@ -45,6 +94,7 @@ def run_export_model(checkpoint: str, out: str, *, metrics: list[str], recipe: s
             "note": "poses of the training frames; outside them the position cue misleads",
         },
         "output": "softmax probabilities of near [0.45, 2), mid [2, 3), far [3, 4), free (>= 4 m) per pixel",
+        "calibration": calibration_record,
         "architecture": asdict(model.config),
         "parameters": count_parameters(model),
         "checkpoint_epoch": state.get("epoch"),
@@ -80,6 +130,17 @@ def _markdown(card: dict) -> str:
         f"- checkpoint epoch: {card['checkpoint_epoch']}",
         "",
     ]
+    cal = card.get("calibration")
+    if cal:
+        bias = ", ".join(f"{b:+.3f}" for b in cal["class_bias"] or [])
+        lines += [
+            "## Calibration",
+            "",
+            f"- softmax({cal['inverse_temperature']:.3f} * logits + ({bias})), fitted on the {cal['fitted_on']} "
+            f"({cal['frames']} frames, {cal['terrains']} terrains, {cal['pixels']:,} pixels): validation NLL "
+            f"{cal['nll_before']:.3f} -> {cal['nll_after']:.3f}",
+            "",
+        ]
     if card.get("recipe"):
         lines += ["## Recipe", "", "```", card["recipe"], "```", ""]
     t = card.get("training", {})

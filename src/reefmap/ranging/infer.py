@@ -3,7 +3,8 @@ PyTorch.
 
 Input: RGB uint8 images (H, W, 3) or batches (N, H, W, 3) of the model's size (the shipped model: 512x384);
 they are normalised as in training: [0, 1], then (x - 0.5) / 0.25. Output probabilities are float32
-(N, C, H, W), softmax over the classes.
+(N, C, H, W), softmax over the classes of the calibrated logits (`reefmap.ranging.calibration`; the
+exported ONNX graph includes the calibration, the torch backend applies the one stored in range_net.pt).
 """
 
 from __future__ import annotations
@@ -18,10 +19,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.ranging.bins import RangeBins, range_moments
+from reefmap.ranging.calibration import LogitCalibration
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.train import normalise
 
-__all__ = ["SHIPPED_MODEL_DIR", "RangeEstimator", "export_onnx", "load_torch_model"]
+__all__ = ["SHIPPED_MODEL_DIR", "RangeEstimator", "export_onnx", "load_checkpoint", "load_torch_model"]
 
 logger = logging.getLogger(__name__)
 
@@ -36,6 +38,15 @@ def load_torch_model(path: str | os.PathLike) -> RangeNet:
     Raises:
         ValueError: missing or corrupt file, naming it.
     """
+    return load_checkpoint(path)[0]
+
+
+def load_checkpoint(path: str | os.PathLike) -> tuple[RangeNet, LogitCalibration]:
+    """The network and its probability calibration (identity where the file has none, as training's).
+
+    Raises:
+        ValueError: missing or corrupt file, naming it.
+    """
     import torch
 
     p = Path(path)
@@ -46,14 +57,41 @@ def load_torch_model(path: str | os.PathLike) -> RangeNet:
         config = ERFNetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["config"].items()})
         model = RangeNet(config)
         model.load_state_dict(state["model"])
+        calibration = LogitCalibration.from_dict(state.get("calibration"))
     except Exception as exc:  # torch raises many types for a bad file; all mean the same to the user
         raise ValueError(f"{p}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
     model.eval()
-    return model
+    return model, calibration
 
 
-def export_onnx(model: RangeNet, path: str | os.PathLike, width_px: int = 512, height_px: int = 384) -> Path:
-    """Export to ONNX (opset 17) with a dynamic batch axis; the output is softmax probabilities.
+def _probability_head(net: RangeNet, calibration: LogitCalibration):
+    """torch module: image batch -> calibrated softmax probabilities (what the ONNX file computes)."""
+    import torch
+
+    scale = float(calibration.inverse_temperature)
+    bias = torch.tensor(calibration.class_bias or [0.0] * net.config.num_classes, dtype=torch.float32)
+
+    class _Probabilities(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.net = net
+            self.register_buffer("bias", bias.view(1, -1, 1, 1))
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return torch.softmax(self.net(x) * scale + self.bias, dim=1)
+
+    return _Probabilities().eval()
+
+
+def export_onnx(
+    model: RangeNet,
+    path: str | os.PathLike,
+    width_px: int = 512,
+    height_px: int = 384,
+    calibration: LogitCalibration | None = None,
+) -> Path:
+    """Export to ONNX (opset 17) with a dynamic batch axis; the output is softmax probabilities of the
+    calibrated logits (`calibration`, default identity).
 
     Raises:
         ValueError: if the size is not a multiple of the network's stride.
@@ -63,15 +101,7 @@ def export_onnx(model: RangeNet, path: str | os.PathLike, width_px: int = 512, h
     if width_px % model.stride or height_px % model.stride:
         raise ValueError(f"export_onnx: size {width_px}x{height_px} must be a multiple of {model.stride}")
 
-    class _WithSoftmax(torch.nn.Module):
-        def __init__(self, net: RangeNet) -> None:
-            super().__init__()
-            self.net = net
-
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            return torch.softmax(self.net(x), dim=1)
-
-    wrapper = _WithSoftmax(model.eval())
+    wrapper = _probability_head(model.eval(), calibration or LogitCalibration())
     dummy = torch.zeros(1, 3, height_px, width_px)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -137,8 +167,9 @@ class RangeEstimator:
             import torch
 
             torch.set_num_threads(threads)
-            self._model = load_torch_model(self.model_dir / _TORCH_NAME)
-            self.num_classes = self._model.config.num_classes
+            net, calibration = load_checkpoint(self.model_dir / _TORCH_NAME)
+            self._model = _probability_head(net, calibration)
+            self.num_classes = net.config.num_classes
         else:
             raise ValueError(f"backend {backend!r} unknown; use 'onnxruntime' or 'torch'")
         if self.num_classes != self.bins.num_classes:
@@ -170,7 +201,7 @@ class RangeEstimator:
         import torch
 
         with torch.no_grad():
-            return torch.softmax(self._model(torch.from_numpy(batch)), dim=1).numpy()
+            return self._model(torch.from_numpy(batch)).numpy()
 
     def estimate(self, images: NDArray) -> tuple[NDArray[np.float32], NDArray, NDArray]:
         """(probabilities (N, C, H, W), range mean (N, H, W) m, range variance (N, H, W) m^2).

@@ -209,6 +209,29 @@ def evaluate_arrays(model: RangeNet, images: np.ndarray, labels: np.ndarray, bat
     return segmentation_scores(cm)
 
 
+def pixel_logits(
+    model: RangeNet, images: np.ndarray, labels: np.ndarray, *, stride_px: int = 2, batch: int = 4
+) -> tuple[np.ndarray, np.ndarray]:
+    """Logits (M, C) float32 and true classes (M,) of every `stride_px`-th pixel (rows and columns) of full
+    frames (N, H, W, 3) uint8 with labels (N, H, W): the held-out samples a calibration is fitted on.
+
+    Raises:
+        ValueError: mismatched shapes or a stride below 1.
+    """
+    if images.shape[:3] != labels.shape or stride_px < 1:
+        raise ValueError(f"pixel_logits: images {images.shape}, labels {labels.shape}, stride {stride_px}")
+    model.eval()
+    num_classes = model.config.num_classes
+    out_z, out_y = [], []
+    with torch.no_grad():
+        for start in range(0, len(images), batch):
+            logits = model(torch.from_numpy(normalise(images[start : start + batch]))).numpy()
+            sampled = logits[:, :, ::stride_px, ::stride_px]
+            out_z.append(np.moveaxis(sampled, 1, -1).reshape(-1, num_classes))
+            out_y.append(labels[start : start + batch, ::stride_px, ::stride_px].reshape(-1))
+    return np.concatenate(out_z), np.concatenate(out_y)
+
+
 @dataclass
 class SplitArrays:
     """Images (N, H, W, 3) uint8, labels (N, H, W) uint8 and the terrain seed of each frame."""

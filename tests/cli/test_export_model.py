@@ -1,0 +1,55 @@
+import csv
+import json
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+import torch
+
+from reefmap.cli import main
+from reefmap.io.dataset import write_png
+from reefmap.ranging.infer import RangeEstimator, load_checkpoint
+from reefmap.ranging.model import ERFNetConfig, RangeNet
+from reefmap.ranging.train import split_of_terrain
+
+
+def _dataset(root, frames=4):
+    """A minimal dataset folder whose frames all fall in the validation split."""
+    seeds = [s for s in range(500) if split_of_terrain(s) == "val"][:2]
+    rng = np.random.default_rng(0)
+    (root / "images").mkdir(parents=True)
+    (root / "labels").mkdir()
+    with open(root / "frames.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["index", "terrain_index", "terrain_seed"])
+        for k in range(frames):
+            image = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+            labels = np.repeat(np.array([3, 2, 1, 0], np.uint8), 12)[:, None].repeat(64, axis=1)
+            write_png(root / "images" / f"{k:06d}.png", image)
+            write_png(root / "labels" / f"{k:06d}.png", labels)
+            writer.writerow([k, k % 2, seeds[k % 2]])
+
+
+def test_export_model_with_calibration(tmp_path, capsys):
+    torch.manual_seed(0)
+    net = RangeNet(ERFNetConfig(position_input=True, frame_size_px=(64, 48)))
+    ckpt = tmp_path / "run" / "best.pt"
+    ckpt.parent.mkdir()
+    torch.save({"model": net.state_dict(), "config": asdict(net.config), "epoch": 3}, ckpt)
+    _dataset(tmp_path / "data")
+    out = tmp_path / "model"
+    assert main(["export-model", str(ckpt), "--out", str(out), "--calibrate", str(tmp_path / "data")]) == 0
+    card = json.loads((out / "model_card.json").read_text())
+    cal = card["calibration"]
+    assert card["input_size"] == [64, 48]
+    assert cal["frames"] == 4 and cal["terrains"] == 2 and cal["pixels"] == 4 * 12 * 16
+    assert cal["nll_after"] < cal["nll_before"]  # an untrained net's probabilities are far from calibrated
+    assert "## Calibration" in (out / "MODEL_CARD.md").read_text()
+    assert load_checkpoint(out / "range_net.pt")[1].inverse_temperature == pytest.approx(cal["inverse_temperature"])
+    images = np.zeros((1, 48, 64, 3), np.uint8)
+    np.testing.assert_allclose(
+        RangeEstimator(out).probabilities(images), RangeEstimator(out, backend="torch").probabilities(images), atol=1e-4
+    )
+    # no validation frames: one clear line, nothing half-written
+    assert main(["export-model", str(ckpt), "--out", str(tmp_path / "m2"), "--calibrate", str(tmp_path)]) == 2
+    assert "frames.csv" in capsys.readouterr().err and not (tmp_path / "m2").exists()
