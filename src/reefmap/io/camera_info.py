@@ -10,6 +10,7 @@ import yaml
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.io.atomic import write_atomic
+from reefmap.io.calibration import camera_from_ros_yaml
 
 __all__ = ["read_camera_info_yaml", "write_camera_info_yaml"]
 
@@ -51,17 +52,4 @@ def read_camera_info_yaml(path: str | os.PathLike) -> PinholeCamera:
         raise ValueError(f"{p}: invalid YAML ({str(exc).splitlines()[0]})") from exc
     if not isinstance(data, dict):
         raise ValueError(f"{p}: expected a mapping of camera_info fields")
-    for key in ("image_width", "image_height", "camera_matrix"):
-        if key not in data:
-            raise ValueError(f"{p}: missing field {key!r}")
-    k = np.asarray(data["camera_matrix"].get("data", []), dtype=np.float64)
-    if k.size != 9:
-        raise ValueError(f"{p}: camera_matrix.data must have 9 values, got {k.size}")
-    model = data.get("distortion_model", "plumb_bob")
-    dist = list(data.get("distortion_coefficients", {}).get("data", [0.0] * 5))
-    if model not in ("plumb_bob", "rational_polynomial") or len(dist) < 5:
-        raise ValueError(f"{p}: distortion_model {model!r} with {len(dist)} coefficients is not plumb_bob (5)")
-    k = k.reshape(3, 3)
-    return PinholeCamera(
-        int(data["image_width"]), int(data["image_height"]), k[0, 0], k[1, 1], k[0, 2], k[1, 2], tuple(dist[:5])
-    )
+    return camera_from_ros_yaml(data, str(p))

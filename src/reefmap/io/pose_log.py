@@ -1,0 +1,245 @@
+"""CSV pose logs (a vehicle's navigation solution) -> poses of the base frame at image times.
+
+Columns (header row required; docs/usage.md, "Pose logs"):
+- time: `stamp_ns` (integer nanoseconds) or `time_s` (seconds, float);
+- position: `x`, `y`, `z` (or `x_m`, `y_m`, `z_m`), metres in the log's world frame;
+- orientation: `qx`, `qy`, `qz`, `qw` (body in world), or `roll_rad`, `pitch_rad`, `yaw_rad`, or
+  `roll_deg`, `pitch_deg`, `yaw_deg` (Z-Y-X Euler angles);
+- optional covariance: `cov_00` ... `cov_55`, row-major over (x, y, z, roll, pitch, yaw), m^2 / rad^2.
+
+Frames: `enu` (ROS, REP-103: world east-north-up, body x forward, y left, z up) or `ned` (ArduSub / MAVLink:
+world north-east-down, body forward-right-down). NED logs are converted at load time to ENU / FLU, the
+frames reefmap maps in (z up): p_enu = A p_ned, R_enu_flu = A R_ned_frd B with A = [[0,1,0],[1,0,0],[0,0,-1]]
+and B = diag(1, -1, -1); the Euler angles become (roll, -pitch, pi/2 - yaw), so the covariance is
+J C J^T with J = blockdiag(A, diag(1, -1, -1)).
+
+Rows are sorted by time if they are not (reported), duplicate stamps keep the first row (reported), rows
+with non-finite values or a covariance that is not symmetric PSD are dropped (reported with the first bad
+line), an all-zero or missing covariance takes the configured default (`PoseNoiseConfig`).
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.geometry.interpolation import interpolate_pose
+from reefmap.geometry.rotations import matrix_from_quaternion, matrix_from_ypr
+from reefmap.geometry.transform import PoseWithCovariance, Transform, validate_covariance
+from reefmap.pipeline.config import PoseNoiseConfig
+
+__all__ = ["ENU_FROM_NED", "FRD_FROM_FLU", "PoseLog", "PoseLogReport", "pose_enu_from_ned", "read_pose_log"]
+
+logger = logging.getLogger(__name__)
+
+ENU_FROM_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+FRD_FROM_FLU = np.diag([1.0, -1.0, -1.0])
+_COVARIANCE_JACOBIAN = np.zeros((6, 6))
+_COVARIANCE_JACOBIAN[:3, :3] = ENU_FROM_NED
+_COVARIANCE_JACOBIAN[3:, 3:] = np.diag([1.0, -1.0, -1.0])
+_COV_COLUMNS = [f"cov_{i}{j}" for i in range(6) for j in range(6)]
+
+
+def pose_enu_from_ned(pose: PoseWithCovariance) -> PoseWithCovariance:
+    """A NED-world / FRD-body pose and covariance as the ENU-world / FLU-body pose (exact, see the module)."""
+    rotation = ENU_FROM_NED @ pose.transform.rotation @ FRD_FROM_FLU
+    translation = ENU_FROM_NED @ pose.transform.translation_m
+    covariance = _COVARIANCE_JACOBIAN @ pose.covariance @ _COVARIANCE_JACOBIAN.T
+    return PoseWithCovariance(Transform(rotation, translation), covariance)
+
+
+@dataclass
+class PoseLogReport:
+    """What reading a pose log changed or dropped, for the run summary."""
+
+    rows: int = 0
+    """Data rows in the file."""
+    kept: int = 0
+    """Rows used."""
+    unsorted: bool = False
+    """The rows were not in time order (they were sorted)."""
+    duplicate_stamps: int = 0
+    """Rows dropped for repeating an earlier stamp."""
+    invalid_rows: int = 0
+    """Rows dropped for non-finite values or a bad covariance."""
+    first_invalid: str | None = None
+    """Line number and reason of the first dropped row."""
+    default_covariance: int = 0
+    """Rows that had no (or an all-zero) covariance and took the default."""
+    frame: str = "enu"
+    """The log's declared frame."""
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "notes"}
+
+
+class PoseLog:
+    """Time-sorted poses `map_from_base` (ENU / FLU) with covariance, interpolated to any stamp inside.
+
+    Args:
+        stamps_ns: (N,) strictly increasing int64 stamps.
+        poses: N poses.
+        max_gap_s: stamps between two samples further apart than this get no pose.
+        source: name for messages.
+
+    Raises:
+        ValueError: empty, unequal lengths, or stamps not strictly increasing.
+    """
+
+    def __init__(
+        self, stamps_ns: NDArray[np.int64], poses: list[PoseWithCovariance], max_gap_s: float = 0.5, source: str = ""
+    ) -> None:
+        stamps = np.asarray(stamps_ns, dtype=np.int64)
+        if len(stamps) == 0 or len(stamps) != len(poses):
+            raise ValueError(f"{source or 'pose log'}: no poses (or {len(stamps)} stamps for {len(poses)} poses)")
+        if np.any(np.diff(stamps) <= 0):
+            raise ValueError(f"{source or 'pose log'}: stamps must be strictly increasing")
+        self.stamps_ns = stamps
+        self.poses = poses
+        self.max_gap_ns = int(max_gap_s * 1e9)
+        self.source = source
+
+    def __len__(self) -> int:
+        return len(self.stamps_ns)
+
+    @property
+    def span_ns(self) -> tuple[int, int]:
+        return int(self.stamps_ns[0]), int(self.stamps_ns[-1])
+
+    def at(self, stamp_ns: int) -> tuple[PoseWithCovariance | None, str]:
+        """The pose at `stamp_ns`, or None and why ('before the log', 'after the log', 'pose gap')."""
+        stamp = int(stamp_ns)
+        first, last = self.span_ns
+        if stamp < first:
+            return None, "before the pose log"
+        if stamp > last:
+            return None, "after the pose log"
+        k = int(np.searchsorted(self.stamps_ns, stamp, side="left"))
+        if self.stamps_ns[k] == stamp:
+            return self.poses[k], ""
+        t0, t1 = int(self.stamps_ns[k - 1]), int(self.stamps_ns[k])
+        if t1 - t0 > self.max_gap_ns:
+            return None, f"pose gap of {(t1 - t0) / 1e9:.2f} s"
+        return interpolate_pose(self.poses[k - 1], self.poses[k], (stamp - t0) / (t1 - t0)), ""
+
+
+def _orientation(row: dict, names: set[str]) -> NDArray[np.float64]:
+    if {"qx", "qy", "qz", "qw"} <= names:
+        q = np.array([float(row[k]) for k in ("qx", "qy", "qz", "qw")])
+        if not np.all(np.isfinite(q)):
+            raise ValueError("non-finite quaternion")
+        if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+            raise ValueError(f"quaternion norm {np.linalg.norm(q):.4f} is not 1")
+        return matrix_from_quaternion(q)
+    for unit, scale in (("rad", 1.0), ("deg", math.pi / 180)):
+        keys = [f"roll_{unit}", f"pitch_{unit}", f"yaw_{unit}"]
+        if set(keys) <= names:
+            roll, pitch, yaw = (float(row[k]) * scale for k in keys)
+            return matrix_from_ypr(yaw, pitch, roll)
+    raise AssertionError("checked by the caller")
+
+
+def read_pose_log(
+    path: str | os.PathLike,
+    frame: str = "enu",
+    pose_noise: PoseNoiseConfig | None = None,
+    max_gap_s: float = 0.5,
+) -> tuple[PoseLog, PoseLogReport]:
+    """Read a CSV pose log (columns and frames: see the module).
+
+    Raises:
+        ValueError: missing or unreadable file, missing columns, an unknown frame, or no valid row; one line,
+            naming the file.
+    """
+    p = Path(path)
+    if frame not in ("enu", "ned"):
+        raise ValueError(f"--pose-frame: expected 'enu' or 'ned', got {frame!r}")
+    noise = (pose_noise or PoseNoiseConfig()).covariance()
+    try:
+        with open(p, newline="") as handle:
+            reader = csv.DictReader(handle)
+            names = set(reader.fieldnames or [])
+            rows = list(reader)
+    except OSError as exc:
+        raise ValueError(f"{p}: cannot read the pose log ({exc.strerror or exc})") from exc
+    except (csv.Error, UnicodeDecodeError) as exc:
+        raise ValueError(f"{p}: not a CSV pose log ({exc})") from exc
+    time_key = "stamp_ns" if "stamp_ns" in names else "time_s" if "time_s" in names else None
+    if time_key is None:
+        raise ValueError(f"{p}: missing the time column 'stamp_ns' (or 'time_s'); columns: {sorted(names)}")
+    pos_keys = next((k for k in (["x", "y", "z"], ["x_m", "y_m", "z_m"]) if set(k) <= names), None)
+    if pos_keys is None:
+        raise ValueError(f"{p}: missing the position columns 'x', 'y', 'z' (or 'x_m', 'y_m', 'z_m')")
+    orientations = (
+        {"qx", "qy", "qz", "qw"},
+        {"roll_rad", "pitch_rad", "yaw_rad"},
+        {"roll_deg", "pitch_deg", "yaw_deg"},
+    )
+    if not any(o <= names for o in orientations):
+        raise ValueError(f"{p}: missing orientation columns: qx qy qz qw, or roll/pitch/yaw _rad or _deg")
+    has_cov = set(_COV_COLUMNS) <= names
+    if not has_cov and any(c in names for c in _COV_COLUMNS):
+        raise ValueError(f"{p}: covariance columns are incomplete (need all 36, cov_00 ... cov_55)")
+    report = PoseLogReport(rows=len(rows), frame=frame)
+    samples: list[tuple[int, int, PoseWithCovariance]] = []
+    for line, row in enumerate(rows, start=2):
+        try:
+            if time_key == "stamp_ns":
+                stamp = int(row["stamp_ns"])
+            else:
+                seconds = float(row["time_s"])
+                if not math.isfinite(seconds):
+                    raise ValueError("non-finite time")
+                stamp = round(seconds * 1e9)
+            position = np.array([float(row[k]) for k in pos_keys])
+            if not np.all(np.isfinite(position)):
+                raise ValueError("non-finite position")
+            rotation = _orientation(row, names)
+            covariance = None
+            if has_cov:
+                values = np.array([float(row[c]) for c in _COV_COLUMNS]).reshape(6, 6)
+                if np.any(values != 0):
+                    covariance = validate_covariance(values, "covariance")
+            if covariance is None:
+                covariance = noise if frame == "enu" else _COVARIANCE_JACOBIAN.T @ noise @ _COVARIANCE_JACOBIAN
+                report.default_covariance += 1
+            pose = PoseWithCovariance(Transform(rotation, position), covariance)
+        except (ValueError, TypeError) as exc:
+            report.invalid_rows += 1
+            if report.first_invalid is None:
+                report.first_invalid = f"line {line}: {str(exc).splitlines()[0]}"
+            continue
+        samples.append((stamp, line, pose_enu_from_ned(pose) if frame == "ned" else pose))
+    if not samples:
+        detail = f" ({report.first_invalid})" if report.first_invalid else ""
+        raise ValueError(f"{p}: no valid pose rows{detail}")
+    stamps = np.array([s for s, _, _ in samples], dtype=np.int64)
+    if np.any(np.diff(stamps) < 0):
+        report.unsorted = True
+        order = np.argsort(stamps, kind="stable")
+        samples = [samples[k] for k in order]
+        stamps = stamps[order]
+    keep = np.concatenate([[True], np.diff(stamps) > 0])
+    report.duplicate_stamps = int(np.count_nonzero(~keep))
+    samples = [s for s, k in zip(samples, keep, strict=True) if k]
+    report.kept = len(samples)
+    if report.unsorted:
+        report.notes.append("rows were not in time order; sorted")
+    if report.duplicate_stamps:
+        report.notes.append(f"{report.duplicate_stamps} rows repeat an earlier stamp; the first is kept")
+    if report.invalid_rows:
+        report.notes.append(f"{report.invalid_rows} invalid rows dropped (first: {report.first_invalid})")
+    if report.default_covariance:
+        report.notes.append(f"{report.default_covariance} rows without covariance take the default pose noise")
+    for note in report.notes:
+        logger.warning("%s: %s", p, note)
+    log = PoseLog(np.array([s for s, _, _ in samples]), [pose for _, _, pose in samples], max_gap_s, str(p))
+    return log, report

@@ -1,0 +1,141 @@
+import csv
+
+import numpy as np
+import pytest
+
+from reefmap.geometry.rotations import matrix_from_ypr, ypr_from_matrix
+from reefmap.geometry.transform import PoseWithCovariance, Transform
+from reefmap.io.pose_log import pose_enu_from_ned, read_pose_log
+from reefmap.pipeline.config import PoseNoiseConfig
+
+COV = [f"cov_{i}{j}" for i in range(6) for j in range(6)]
+
+
+def _write(path, header, rows):
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(rows)
+    return path
+
+
+def _quat_rows(stamps, yaws, cov=None):
+    rows = []
+    for k, (stamp, yaw) in enumerate(zip(stamps, yaws, strict=True)):
+        q = Transform.from_ypr(yaw, 0, 0, [0, 0, 0]).quaternion_xyzw
+        row = [stamp, float(k), 2.0 * k, -1.0, *q]
+        if cov is not None:
+            row += list(np.asarray(cov).ravel())
+        rows.append(row)
+    return rows
+
+
+def test_enu_log_interpolates_with_slerp(tmp_path):
+    cov = np.diag([0.01, 0.01, 0.02, 1e-4, 1e-4, 4e-4])
+    path = _write(
+        tmp_path / "poses.csv",
+        ["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw", *COV],
+        _quat_rows([1_000_000_000, 1_200_000_000, 1_400_000_000], [0.0, np.pi / 2, np.pi / 2], cov),
+    )
+    log, report = read_pose_log(path)
+    assert len(log) == 3 and report.kept == 3 and not report.notes
+    pose, why = log.at(1_100_000_000)
+    assert why == ""
+    np.testing.assert_allclose(pose.transform.translation_m, [0.5, 1.0, -1.0])
+    assert pose.transform.ypr_rad[0] == pytest.approx(np.pi / 4)
+    np.testing.assert_allclose(pose.covariance, cov)
+    exact, _ = log.at(1_200_000_000)
+    np.testing.assert_allclose(exact.transform.translation_m, [1.0, 2.0, -1.0])
+    assert log.at(999_999_999) == (None, "before the pose log")
+    assert log.at(1_400_000_001) == (None, "after the pose log")
+
+
+def test_gap_sorting_duplicates_bad_rows_and_default_noise(tmp_path, caplog):
+    rows = _quat_rows([0, 100_000_000, 2_000_000_000, 100_000_000, 50_000_000], [0.0] * 5)
+    rows.append([150_000_000, "nan", 0, 0, 0, 0, 0, 1])
+    rows.append([160_000_000, 0, 0, 0, 0, 0, 0, 0])  # zero quaternion
+    path = _write(tmp_path / "p.csv", ["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw"], rows)
+    noise = PoseNoiseConfig(position_std_m=0.1, attitude_std_deg=1.0, heading_std_deg=3.0)
+    log, report = read_pose_log(path, pose_noise=noise, max_gap_s=0.5)
+    assert report.unsorted and report.duplicate_stamps == 1 and report.invalid_rows == 2
+    assert report.first_invalid.startswith("line 7: non-finite position")
+    assert report.default_covariance == 5 and report.kept == 4
+    np.testing.assert_array_equal(log.stamps_ns, [0, 50_000_000, 100_000_000, 2_000_000_000])
+    np.testing.assert_allclose(log.poses[0].covariance, noise.covariance())
+    assert log.at(1_000_000_000) == (None, "pose gap of 1.90 s")
+    assert "sorted" in caplog.text and "invalid rows" in caplog.text
+
+
+def test_non_psd_and_zero_covariance_rows(tmp_path):
+    bad = -np.eye(6) * 0.01
+    asym = np.eye(6) * 0.01
+    asym[0, 1] = 0.005
+    rows = _quat_rows([0, 1, 2], [0.0, 0.0, 0.0], np.eye(6) * 0.01)
+    rows[1][8:] = list(bad.ravel())
+    rows[2][8:] = list(asym.ravel())
+    rows += _quat_rows([3], [0.0], np.zeros((6, 6)))
+    path = _write(tmp_path / "p.csv", ["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw", *COV], rows)
+    log, report = read_pose_log(path)
+    assert report.invalid_rows == 2 and "positive semi-definite" in report.first_invalid
+    assert report.default_covariance == 1  # the all-zero covariance means "unknown" (ROS convention)
+    np.testing.assert_allclose(log.poses[-1].covariance, PoseNoiseConfig().covariance())
+
+
+def test_ned_conversion_is_the_documented_one():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        roll, pitch, yaw = rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(-3, 3)
+        ned = PoseWithCovariance(Transform(matrix_from_ypr(yaw, pitch, roll), [1.0, 2.0, 3.0]))
+        enu = pose_enu_from_ned(ned)
+        np.testing.assert_allclose(enu.transform.translation_m, [2.0, 1.0, -3.0])
+        y2, p2, r2 = ypr_from_matrix(enu.transform.rotation)
+        assert r2 == pytest.approx(roll) and p2 == pytest.approx(-pitch)
+        assert np.angle(np.exp(1j * (y2 - (np.pi / 2 - yaw)))) == pytest.approx(0.0, abs=1e-9)
+    # heading north, level: the body's forward axis points north = ENU +y; its z (up) = ENU +z
+    north = pose_enu_from_ned(PoseWithCovariance(Transform()))
+    np.testing.assert_allclose(north.transform.rotation @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(north.transform.rotation @ [0, 0, 1], [0, 0, 1], atol=1e-12)
+
+
+def test_ned_covariance_follows_the_linear_map(tmp_path):
+    """x_ned <-> y_enu and the pitch / yaw signs: a variance on NED x (north) is a variance on ENU y."""
+    cov = np.diag([0.04, 0.01, 0.09, 1e-4, 4e-4, 9e-4])
+    cov[0, 5] = cov[5, 0] = 1e-4  # north / yaw correlation
+    path = _write(
+        tmp_path / "ned.csv",
+        ["time_s", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg", *COV],
+        [[1.5, 10.0, 5.0, 2.0, 0.0, 10.0, 30.0, *cov.ravel()], [1.6, 10.0, 5.0, 2.0, 0.0, 10.0, 30.0, *cov.ravel()]],
+    )
+    log, report = read_pose_log(path, frame="ned")
+    pose = log.poses[0]
+    assert log.stamps_ns[0] == 1_500_000_000 and report.frame == "ned"
+    np.testing.assert_allclose(pose.transform.translation_m, [5.0, 10.0, -2.0])
+    np.testing.assert_allclose(np.diag(pose.covariance), [0.01, 0.04, 0.09, 1e-4, 4e-4, 9e-4])
+    assert pose.covariance[1, 5] == pytest.approx(-1e-4)  # yaw_enu = pi/2 - yaw_ned flips the sign
+    y, p, _ = pose.transform.ypr_rad
+    assert np.degrees(y) == pytest.approx(60.0) and np.degrees(p) == pytest.approx(-10.0)
+
+
+@pytest.mark.parametrize(
+    "header, rows, message",
+    [
+        (["t", "x", "y", "z", "qx", "qy", "qz", "qw"], [[0, 0, 0, 0, 0, 0, 0, 1]], "time column 'stamp_ns'"),
+        (["stamp_ns", "x", "y", "qx", "qy", "qz", "qw"], [[0, 0, 0, 0, 0, 0, 1]], "position columns"),
+        (["stamp_ns", "x", "y", "z", "qx", "qy"], [[0, 0, 0, 0, 0, 0]], "orientation columns"),
+        (["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw", "cov_00"], [[0, 0, 0, 0, 0, 0, 0, 1, 1]], "incomplete"),
+        (["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw"], [], "no valid pose rows"),
+        (["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw"], [[0, "inf", 0, 0, 0, 0, 0, 1]], r"line 2: non-finite"),
+    ],
+)
+def test_bad_logs_are_one_clear_line(tmp_path, header, rows, message):
+    path = _write(tmp_path / "bad.csv", header, rows)
+    with pytest.raises(ValueError, match=message) as info:
+        read_pose_log(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_missing_file_and_bad_frame(tmp_path):
+    with pytest.raises(ValueError, match="cannot read"):
+        read_pose_log(tmp_path / "none.csv")
+    with pytest.raises(ValueError, match="'enu' or 'ned'"):
+        read_pose_log(tmp_path / "none.csv", frame="nwu")
