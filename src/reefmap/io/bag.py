@@ -1,0 +1,327 @@
+"""ROS 1 `.bag` and ROS 2 (`.db3` / `.mcap`, or their folder) recordings as a frame source for `reefmap map`.
+
+Read through `rosbags` (no ROS install). Messages:
+- images: sensor_msgs/Image (rgb8, bgr8, mono8; also rgba8 / bgra8) or sensor_msgs/CompressedImage (jpeg, png);
+- camera: sensor_msgs/CameraInfo (the first message; `--calib FILE` overrides it);
+- poses: nav_msgs/Odometry or geometry_msgs/PoseWithCovarianceStamped of the vehicle base in an ENU world
+  frame (REP-105 `odom` / `map`); a world frame named `*_ned` with a body frame `*_frd` (REP-103's suffixes,
+  as MAVROS publishes) is converted to ENU / FLU;
+- mounting: /tf_static, the chain from the pose's child frame (or `base_link`) to the image's frame.
+
+Topics are chosen by flags or, if a bag holds exactly one topic of a kind, automatically; several
+candidates without a flag is an error listing them. Image stamps are header stamps; the pose is interpolated
+to each (`reefmap.io.pose_log.PoseLog`).
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image, UnidentifiedImageError
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.transform import PoseWithCovariance, Transform, validate_covariance
+from reefmap.io.calibration import camera_from_camera_info
+from reefmap.io.frame_source import SourceFrame
+from reefmap.io.pose_log import PoseLog, pose_enu_from_ned
+from reefmap.io.ros_messages import ros2_typestore, stamp_ns_of, transform_of
+from reefmap.pipeline.config import InputConfig
+
+__all__ = ["BagReport", "BagSource", "decode_image", "is_bag"]
+
+logger = logging.getLogger(__name__)
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped")
+INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+
+
+def is_bag(path: str | os.PathLike) -> bool:
+    """True for a ROS 1 .bag file, a ROS 2 .db3 / .mcap file, or a ROS 2 bag folder (metadata.yaml)."""
+    p = Path(path)
+    return p.suffix in (".bag", ".db3", ".mcap") or (p.is_dir() and (p / "metadata.yaml").exists())
+
+
+def decode_image(message, msgtype: str) -> NDArray[np.uint8]:
+    """(H, W, 3) uint8 RGB of a sensor_msgs/Image or CompressedImage message.
+
+    Raises:
+        ValueError: an unknown encoding, a data size that does not match, or undecodable compressed data.
+    """
+    if msgtype.endswith("CompressedImage"):
+        try:
+            with Image.open(io.BytesIO(bytes(message.data))) as image:
+                return np.asarray(image.convert("RGB")).copy()
+        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+            raise ValueError(f"corrupt {message.format!r} compressed image ({exc})") from exc
+    encoding = str(message.encoding).lower()
+    channels = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4, "bgra8": 4}.get(encoding)
+    if channels is None:
+        raise ValueError(f"image encoding {message.encoding!r} is not supported (rgb8, bgr8, mono8, rgba8, bgra8)")
+    h, w, step = int(message.height), int(message.width), int(message.step)
+    data = np.asarray(message.data, dtype=np.uint8)
+    if step < w * channels or data.size != h * step:
+        raise ValueError(f"image data of {data.size} bytes does not match {w}x{h} {encoding} with step {step}")
+    pixels = data.reshape(h, step)[:, : w * channels].reshape(h, w, channels)
+    if encoding == "mono8":
+        return np.repeat(pixels, 3, axis=2)
+    if encoding.startswith("bgr"):
+        pixels = pixels[..., 2::-1]
+    return np.ascontiguousarray(pixels[..., :3])
+
+
+def _pose_of(message, msgtype: str) -> tuple[str, str, Transform, NDArray[np.float64]]:
+    """(frame_id, child_frame_id, parent_from_child, raw covariance (6, 6)) of a pose message."""
+    child = getattr(message, "child_frame_id", "") if msgtype.endswith("Odometry") else ""
+    pose = message.pose  # PoseWithCovariance in both types
+    transform = transform_of(pose.pose)
+    covariance = np.asarray(pose.covariance, dtype=np.float64).reshape(6, 6)
+    return message.header.frame_id, child, transform, covariance
+
+
+@dataclass
+class BagReport:
+    """What reading the bag found, for the run summary."""
+
+    topics: dict[str, str] = field(default_factory=dict)
+    poses: int = 0
+    invalid_poses: int = 0
+    first_invalid_pose: str | None = None
+    default_covariance: int = 0
+    unsorted_poses: bool = False
+    duplicate_pose_stamps: int = 0
+    mount_from: str = ""
+    world_frame: str = ""
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def _choose(connections, types: tuple[str, ...], wanted: str | None, kind: str, flag: str, source: str) -> str | None:
+    topics = sorted({c.topic for c in connections if c.msgtype in types})
+    if wanted is not None:
+        if wanted not in {c.topic for c in connections}:
+            raise ValueError(f"{source}: no topic {wanted!r} ({kind} topics in the bag: {topics or 'none'})")
+        msgtype = next(c.msgtype for c in connections if c.topic == wanted)
+        if msgtype not in types:
+            raise ValueError(f"{source}: topic {wanted!r} is {msgtype}, not a {kind} ({', '.join(types)})")
+        return wanted
+    if len(topics) > 1:
+        raise ValueError(f"{source}: several {kind} topics {topics}; choose one with {flag}")
+    return topics[0] if topics else None
+
+
+class BagSource:
+    """Frames of a recorded bag with poses interpolated to the image stamps.
+
+    Args:
+        path: the bag (ROS 1 file, ROS 2 file or folder).
+        config: pose-noise defaults, maximum pose gap, mounting override.
+        image_topic, pose_topic, camera_info_topic: topics (None: auto-detect).
+        camera: a calibration that overrides the bag's CameraInfo.
+
+    Raises:
+        ValueError: a missing, truncated or corrupt bag; missing or ambiguous topics; no camera; no valid pose.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        config: InputConfig | None = None,
+        *,
+        image_topic: str | None = None,
+        pose_topic: str | None = None,
+        camera_info_topic: str | None = None,
+        camera: PinholeCamera | None = None,
+    ) -> None:
+        from rosbags.highlevel import AnyReader
+
+        self.path = Path(path)
+        self.config = config or InputConfig()
+        self.report = BagReport()
+        source = str(self.path)
+        if not self.path.exists():
+            raise ValueError(f"{source}: bag not found")
+        paths = [self.path]
+        try:
+            self._reader = AnyReader(paths, default_typestore=ros2_typestore())
+            self._reader.open()
+        except Exception as exc:  # rosbags raises its own reader errors, struct and sqlite errors on damage
+            raise ValueError(f"{source}: not a readable ROS bag ({type(exc).__name__}: {exc})") from exc
+        connections = self._reader.connections
+        self._image_topic = _choose(connections, IMAGE_TYPES, image_topic, "image", "--image-topic", source)
+        if self._image_topic is None:
+            raise ValueError(f"{source}: no image topic (sensor_msgs/Image or CompressedImage)")
+        self._pose_topic = _choose(connections, POSE_TYPES, pose_topic, "pose", "--pose-topic", source)
+        if self._pose_topic is None:
+            raise ValueError(f"{source}: no pose topic (nav_msgs/Odometry or PoseWithCovarianceStamped)")
+        info_topic = _choose(connections, (INFO_TYPE,), camera_info_topic, "camera info", "--camera-info-topic", source)
+        self.report.topics = {"image": self._image_topic, "pose": self._pose_topic, "camera_info": info_topic or ""}
+        self._image_connections = [c for c in connections if c.topic == self._image_topic]
+        self._source = source
+        try:
+            self.pose_log, child_frame = self._read_poses(connections)
+            self.camera = camera or self._read_camera(connections, info_topic)
+            self.base_from_sensor = self._mounting(connections, child_frame)
+        except Exception:
+            self._reader.close()
+            raise
+
+    def close(self) -> None:
+        self._reader.close()
+
+    def __enter__(self) -> BagSource:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _messages(self, connections):
+        try:
+            for connection, _, raw in self._reader.messages(connections=connections):
+                yield connection, raw
+        except Exception as exc:  # a truncated chunk surfaces here, mid-iteration
+            raise ValueError(f"{self._source}: truncated or corrupt bag ({type(exc).__name__}: {exc})") from exc
+
+    def _read_poses(self, connections) -> tuple[PoseLog, str]:
+        pose_connections = [c for c in connections if c.topic == self._pose_topic]
+        noise = self.config.pose_noise.covariance()
+        samples: list[tuple[int, PoseWithCovariance]] = []
+        child_frame = ""
+        ned = False
+        for connection, raw in self._messages(pose_connections):
+            self.report.poses += 1
+            try:
+                message = self._reader.deserialize(raw, connection.msgtype)
+                frame_id, child, transform, covariance = _pose_of(message, connection.msgtype)
+                stamp = stamp_ns_of(message)
+                child_frame = child_frame or child
+                ned = frame_id.endswith("_ned")
+                self.report.world_frame = frame_id
+                if not np.any(covariance):
+                    covariance = noise
+                    self.report.default_covariance += 1
+                covariance = validate_covariance(covariance, "pose covariance")
+                pose = PoseWithCovariance(transform, covariance)
+                samples.append((stamp, pose_enu_from_ned(pose) if ned else pose))
+            except (ValueError, TypeError) as exc:
+                self.report.invalid_poses += 1
+                if self.report.first_invalid_pose is None:
+                    self.report.first_invalid_pose = f"message {self.report.poses}: {str(exc).splitlines()[0]}"
+        if not samples:
+            detail = f" ({self.report.first_invalid_pose})" if self.report.first_invalid_pose else ""
+            raise ValueError(f"{self._source}: no valid pose on {self._pose_topic}{detail}")
+        stamps = np.array([s for s, _ in samples], dtype=np.int64)
+        order = np.argsort(stamps, kind="stable")
+        self.report.unsorted_poses = bool(np.any(np.diff(stamps) < 0))
+        stamps, poses = stamps[order], [samples[k][1] for k in order]
+        keep = np.concatenate([[True], np.diff(stamps) > 0])
+        self.report.duplicate_pose_stamps = int(np.count_nonzero(~keep))
+        poses = [p for p, k in zip(poses, keep, strict=True) if k]
+        for note, count in (
+            ("invalid pose messages dropped", self.report.invalid_poses),
+            ("pose messages without covariance take the default pose noise", self.report.default_covariance),
+            ("pose messages repeat an earlier stamp (dropped)", self.report.duplicate_pose_stamps),
+        ):
+            if count:
+                logger.warning("%s: %d %s", self._source, count, note)
+        if self.report.unsorted_poses:
+            logger.warning("%s: pose stamps were not in order; sorted", self._source)
+        if ned and child_frame.endswith("_frd"):
+            child_frame = child_frame[: -len("_frd")]
+        log = PoseLog(stamps[keep], poses, self.config.max_pose_gap_s, f"{self._source} {self._pose_topic}")
+        return log, child_frame or "base_link"
+
+    def _read_camera(self, connections, info_topic: str | None) -> PinholeCamera:
+        if info_topic is None:
+            raise ValueError(f"{self._source}: no CameraInfo topic; give the calibration with --calib FILE")
+        info_connections = [c for c in connections if c.topic == info_topic]
+        for connection, raw in self._messages(info_connections):
+            message = self._reader.deserialize(raw, connection.msgtype)
+            return camera_from_camera_info(message, f"{self._source} {info_topic}")
+        raise ValueError(f"{self._source}: {info_topic} holds no message; give the calibration with --calib FILE")
+
+    def _first_image_frame(self) -> str:
+        for connection, raw in self._messages(self._image_connections):
+            return self._reader.deserialize(raw, connection.msgtype).header.frame_id
+        raise ValueError(f"{self._source}: {self._image_topic} holds no message")
+
+    def _mounting(self, connections, base_frame: str) -> Transform:
+        if self.config.base_from_sensor is not None:
+            self.report.mount_from = "config input.base_from_sensor"
+            return Transform.from_matrix(np.asarray(self.config.base_from_sensor, dtype=np.float64))
+        camera_frame = self._first_image_frame()
+        edges: dict[str, list[tuple[str, Transform]]] = {}
+        tf_connections = [c for c in connections if c.msgtype == TF_TYPE and c.topic == "/tf_static"]
+        for connection, raw in self._messages(tf_connections):
+            for stamped in self._reader.deserialize(raw, connection.msgtype).transforms:
+                parent_from_child = transform_of(stamped.transform)
+                parent, child = stamped.header.frame_id.lstrip("/"), stamped.child_frame_id.lstrip("/")
+                edges.setdefault(parent, []).append((child, parent_from_child))
+                edges.setdefault(child, []).append((parent, parent_from_child.inverse()))
+        found = _chain(edges, base_frame.lstrip("/"), camera_frame.lstrip("/"))
+        if found is None:
+            raise ValueError(
+                f"{self._source}: no /tf_static chain from {base_frame!r} to the camera frame {camera_frame!r}; "
+                "give the mounting as input.base_from_sensor in --config"
+            )
+        self.report.mount_from = f"/tf_static {base_frame} <- {camera_frame}"
+        return found
+
+    def frames(self, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[SourceFrame]:
+        """The images in stamp order of arrival, each decoded (or why not) with its pose (or why not).
+
+        Raises:
+            ValueError: a truncated or corrupt bag (the frames before it were yielded).
+        """
+        for connection, raw in self._messages(self._image_connections):
+            try:
+                message = self._reader.deserialize(raw, connection.msgtype)
+            except Exception as exc:  # a message that does not deserialise is one bad frame, not a bad bag
+                yield SourceFrame(-1, None, None, f"undecodable message ({type(exc).__name__})")
+                continue
+            stamp = stamp_ns_of(message)
+            if (start_ns is not None and stamp < start_ns) or (end_ns is not None and stamp > end_ns):
+                continue
+            try:
+                image = decode_image(message, connection.msgtype)
+            except ValueError as exc:
+                yield SourceFrame(stamp, None, None, str(exc))
+                continue
+            pose, why = self.pose_log.at(stamp)
+            yield SourceFrame(stamp, image, pose, why)
+
+    def first_image_stamp_ns(self) -> int:
+        """Header stamp of the first image message."""
+        for connection, raw in self._messages(self._image_connections):
+            return stamp_ns_of(self._reader.deserialize(raw, connection.msgtype))
+        raise ValueError(f"{self._source}: {self._image_topic} holds no message")
+
+
+def _chain(edges: dict[str, list[tuple[str, Transform]]], start: str, goal: str) -> Transform | None:
+    """start_from_goal through the tf tree (breadth first), or None."""
+    if start == goal:
+        return Transform()
+    seen = {start}
+    frontier: list[tuple[str, Transform]] = [(start, Transform())]
+    while frontier:
+        next_frontier = []
+        for frame, start_from_frame in frontier:
+            for neighbour, frame_from_neighbour in edges.get(frame, []):
+                if neighbour in seen:
+                    continue
+                start_from_neighbour = start_from_frame @ frame_from_neighbour
+                if neighbour == goal:
+                    return start_from_neighbour
+                seen.add(neighbour)
+                next_frontier.append((neighbour, start_from_neighbour))
+        frontier = next_frontier
+    return None

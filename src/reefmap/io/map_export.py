@@ -1,0 +1,260 @@
+"""Map exports for other tools: multi-band GeoTIFF (QGIS, GDAL), grid_map_msgs/GridMap in a ROS 2 bag (RViz,
+elevation_mapping's consumers) and a PLY mesh (MeshLab, CloudCompare, Blender). All written atomically.
+
+The fused map's layers `elevation`, `lower_bound`, `upper_bound`, `variance` (metres, m^2; NaN unknown).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.io.atomic import atomic_path, write_atomic
+from reefmap.mapping.grid import GridMap
+
+__all__ = [
+    "GEOTIFF_BANDS",
+    "GRID_MAP_LAYERS",
+    "GeoOrigin",
+    "grid_map_from_message",
+    "raster_from_grid",
+    "write_geotiff",
+    "write_grid_map_bag",
+    "write_ply",
+]
+
+GEOTIFF_BANDS = ("elevation", "lower_bound", "upper_bound", "variance")
+GRID_MAP_LAYERS = ("elevation", "variance", "lower_bound", "upper_bound")  # elevation_mapping's names
+
+
+@dataclass(frozen=True)
+class GeoOrigin:
+    """Where the map frame's origin lies on the Earth: easting / northing (metres) in a projected CRS.
+
+    The map frame must be ENU-aligned (x east, y north) for this to hold, as with an ENU pose log or bag.
+    """
+
+    easting_m: float
+    northing_m: float
+    epsg: int | None = None
+    """EPSG code of the projected CRS (e.g. 32755 for UTM zone 55 S); None: no CRS written."""
+
+    @classmethod
+    def parse(cls, text: str) -> GeoOrigin:
+        """From 'EASTING,NORTHING[,EPSG]'.
+
+        Raises:
+            ValueError: not two or three numbers.
+        """
+        parts = [p.strip() for p in text.split(",")]
+        try:
+            if len(parts) not in (2, 3):
+                raise ValueError
+            east, north = float(parts[0]), float(parts[1])
+            epsg = int(parts[2]) if len(parts) == 3 else None
+        except ValueError as exc:
+            raise ValueError(f"--origin: expected EASTING,NORTHING[,EPSG], got {text!r}") from exc
+        if not (np.isfinite(east) and np.isfinite(north)):
+            raise ValueError(f"--origin: easting and northing must be finite, got {text!r}")
+        return cls(east, north, epsg)
+
+
+def _check_layers(grid: GridMap, layers: tuple[str, ...], what: str) -> None:
+    missing = [name for name in layers if name not in grid]
+    if missing:
+        raise ValueError(f"{what}: the map has no layer(s) {missing} (a fused map has {list(layers)})")
+
+
+def raster_from_grid(grid: GridMap, layer: str) -> NDArray[np.float64]:
+    """(ny, nx) north-up raster of a layer: row 0 at +y (north), column 0 at -x (west).
+
+    The grid's unwrapped index has row 0 at +x and column 0 at +y (grid_map), so the raster is its transpose
+    with the columns reversed.
+    """
+    return grid.unwrapped(layer).T[:, ::-1]
+
+
+def write_geotiff(grid: GridMap, path: str | os.PathLike, origin: GeoOrigin | None = None) -> Path:
+    """Four float32 bands (elevation, lower_bound, upper_bound, variance), NaN nodata, band descriptions;
+    pixel edges at the cells' edges; in map-frame metres, or georeferenced with `origin`.
+
+    Raises:
+        ValueError: missing layers. OSError: not writable.
+    """
+    import rasterio
+    from rasterio.transform import from_origin
+
+    _check_layers(grid, GEOTIFF_BANDS, "write_geotiff")
+    rows, cols = grid.size
+    lx, ly = grid.length_m
+    west = grid.position_m[0] - 0.5 * lx + (origin.easting_m if origin else 0.0)
+    north = grid.position_m[1] + 0.5 * ly + (origin.northing_m if origin else 0.0)
+    transform = from_origin(west, north, grid.resolution_m, grid.resolution_m)
+    crs = f"EPSG:{origin.epsg}" if origin and origin.epsg else None
+    with atomic_path(path, suffix=".tif") as tmp:
+        with rasterio.open(
+            tmp,
+            "w",
+            driver="GTiff",
+            width=rows,
+            height=cols,
+            count=len(GEOTIFF_BANDS),
+            dtype="float32",
+            nodata=float("nan"),
+            transform=transform,
+            crs=crs,
+            compress="deflate",
+        ) as dst:
+            for band, name in enumerate(GEOTIFF_BANDS, start=1):
+                dst.write(raster_from_grid(grid, name).astype(np.float32), band)
+                dst.set_band_description(band, name)
+            dst.update_tags(
+                frame="map frame shifted by the origin" if origin else "map frame (x east/forward, y north/left)",
+                units="elevation / bounds in metres (up), variance in m^2",
+            )
+    return Path(path)
+
+
+def write_grid_map_bag(
+    grid: GridMap, path: str | os.PathLike, stamp_ns: int, frame_id: str = "odom", storage: str = "mcap"
+) -> Path:
+    """One grid_map_msgs/GridMap on `/elevation_map` in a new ROS 2 bag folder: layers elevation, variance,
+    lower_bound, upper_bound; data column-major in the grid's buffer order with its start indices, as
+    grid_map_ros writes it, so no copy or reordering is needed to rebuild the map.
+
+    Raises:
+        ValueError: missing layers, an existing output, an unknown storage. OSError: not writable.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from reefmap.io.ros_messages import GRID_MAP_TYPE, header, ros2_typestore
+
+    _check_layers(grid, GRID_MAP_LAYERS, "write_grid_map_bag")
+    plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+    if storage not in plugins:
+        raise ValueError(f"grid map bag: storage must be one of {sorted(plugins)}, got {storage!r}")
+    out = Path(path)
+    if out.exists():
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    store = ros2_typestore()
+    t = store.types
+    rows, cols = grid.size
+    layout = t["std_msgs/msg/MultiArrayLayout"](
+        dim=[
+            t["std_msgs/msg/MultiArrayDimension"](label="column_index", size=cols, stride=rows * cols),
+            t["std_msgs/msg/MultiArrayDimension"](label="row_index", size=rows, stride=rows),
+        ],
+        data_offset=0,
+    )
+    data = [
+        t["std_msgs/msg/Float32MultiArray"](
+            layout=layout, data=np.asarray(grid[name], dtype=np.float32).ravel(order="F")
+        )
+        for name in GRID_MAP_LAYERS
+    ]
+    position = t["geometry_msgs/msg/Point"](x=float(grid.position_m[0]), y=float(grid.position_m[1]), z=0.0)
+    orientation = t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+    info = t["grid_map_msgs/msg/GridMapInfo"](
+        resolution=grid.resolution_m,
+        length_x=grid.length_m[0],
+        length_y=grid.length_m[1],
+        pose=t["geometry_msgs/msg/Pose"](position=position, orientation=orientation),
+    )
+    message = t[GRID_MAP_TYPE](
+        header=header(store, stamp_ns, frame_id),
+        info=info,
+        layers=list(GRID_MAP_LAYERS),
+        basic_layers=["elevation"],
+        data=data,
+        outer_start_index=grid.start_index[0],
+        inner_start_index=grid.start_index[1],
+    )
+    partial = out.with_name(f".{out.name}.partial")
+    if partial.exists():
+        shutil.rmtree(partial)
+    try:
+        with Writer(partial, version=9, storage_plugin=plugins[storage]) as writer:
+            connection = writer.add_connection("/elevation_map", GRID_MAP_TYPE, typestore=store)
+            writer.write(connection, int(stamp_ns), store.serialize_cdr(message, GRID_MAP_TYPE))
+        partial.rename(out)
+    finally:
+        if partial.exists():
+            shutil.rmtree(partial)
+    return out
+
+
+def grid_map_from_message(message) -> GridMap:
+    """Rebuild a `GridMap` from a deserialised grid_map_msgs/GridMap (the inverse of `write_grid_map_bag`).
+
+    Raises:
+        ValueError: a data layout other than column-major (column_index, row_index).
+    """
+    info = message.info
+    layers = list(message.layers)
+    first = message.data[0].layout.dim
+    if [d.label for d in first] != ["column_index", "row_index"]:
+        raise ValueError(f"grid map message: layout {[d.label for d in first]} is not column-major")
+    cols, rows = int(first[0].size), int(first[1].size)
+    grid = GridMap(
+        (info.length_x, info.length_y),
+        info.resolution,
+        (info.pose.position.x, info.pose.position.y),
+        layers,
+        basic_layers=list(message.basic_layers) or None,
+    )
+    if grid.size != (rows, cols):
+        raise ValueError(f"grid map message: {rows}x{cols} data for a {grid.size} map")
+    grid.set_start_index((int(message.outer_start_index), int(message.inner_start_index)))
+    for name, array in zip(layers, message.data, strict=True):
+        grid[name][...] = np.asarray(array.data, dtype=np.float64).reshape((rows, cols), order="F")
+    return grid
+
+
+def write_ply(grid: GridMap, path: str | os.PathLike) -> Path:
+    """Binary PLY mesh of the fused surface: a vertex per known cell centre (x, y, elevation, with the
+    properties `bound_width` = upper - lower bound and `variance`), two triangles per 2x2 block of known cells.
+
+    Raises:
+        ValueError: missing layers or no known cell. OSError: not writable.
+    """
+    _check_layers(grid, GEOTIFF_BANDS, "write_ply")
+    x, y = (np.roll(a, (-grid.start_index[0], -grid.start_index[1]), axis=(0, 1)) for a in grid.cell_positions())
+    z = grid.unwrapped("elevation")
+    width = grid.unwrapped("upper_bound") - grid.unwrapped("lower_bound")
+    variance = grid.unwrapped("variance")
+    known = np.isfinite(z) & np.isfinite(width)
+    if not np.any(known):
+        raise ValueError("write_ply: the map has no known cell")
+    vertex_id = np.full(z.shape, -1, dtype=np.int64)
+    vertex_id[known] = np.arange(np.count_nonzero(known))
+    a, b, c, d = vertex_id[:-1, :-1], vertex_id[1:, :-1], vertex_id[:-1, 1:], vertex_id[1:, 1:]
+    quad = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
+    # Rows grow toward -x and columns toward -y, so (a, b, c) turns counter-clockwise seen from above (+z).
+    faces = np.concatenate([np.stack([a[quad], b[quad], c[quad]], 1), np.stack([b[quad], d[quad], c[quad]], 1)])
+    vertices = np.zeros(
+        int(np.count_nonzero(known)),
+        dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("bound_width", "<f4"), ("variance", "<f4")],
+    )
+    vertices["x"], vertices["y"], vertices["z"] = x[known], y[known], z[known]
+    vertices["bound_width"], vertices["variance"] = width[known], np.nan_to_num(variance[known], nan=0.0)
+    face_records = np.zeros(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,))])
+    face_records["n"] = 3
+    face_records["v"] = faces
+    head = (
+        "ply\nformat binary_little_endian 1.0\ncomment reefmap fused elevation map (metres, map frame)\n"
+        f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n"
+        "property float bound_width\nproperty float variance\n"
+        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+
+    def write(handle) -> None:
+        handle.write(head.encode("ascii"))
+        handle.write(vertices.tobytes())
+        handle.write(face_records.tobytes())
+
+    return write_atomic(path, write)
