@@ -93,15 +93,29 @@ def _build_parser() -> argparse.ArgumentParser:
 
     mp = sub.add_parser(
         "map",
-        help="map a dataset folder: range network, sensor model, elevation map",
-        description="Map the frames of a dataset folder (the simulator's format, docs/dataset.md) with the poses "
-        "it holds (the estimated ones, with covariance); writes map.npz, figures, summary.json and config.yaml.",
+        help="map a recording: a dataset folder, an image folder + pose log, or a ROS bag",
+        description="Map a recording with the range network, the sensor model and the elevation mapper. INPUT is "
+        "a dataset folder (the simulator's format), a ROS 1 .bag / ROS 2 .db3 / .mcap bag (or its folder), or a "
+        "folder of images named by their stamps with --poses and --calib. Writes map.npz, map.tif, map.ply, "
+        "map_bag/ (grid_map_msgs/GridMap), figures, summary.json and config.yaml (docs/usage.md).",
     )
-    mp.add_argument("input", help="dataset folder")
+    mp.add_argument("input", help="dataset folder, bag, or image folder")
     mp.add_argument("--out", required=True, help="output folder")
     mp.add_argument("--model", help="model folder (default: the shipped model)")
-    mp.add_argument("--config", help="YAML pipeline config (sections map: MapConfig, sensor: SensorModelConfig)")
+    mp.add_argument(
+        "--config", help="YAML pipeline config (sections map: MapConfig, sensor: SensorModelConfig, input: InputConfig)"
+    )
+    mp.add_argument("--calib", help="camera calibration: ROS camera_info, OpenCV FileStorage or Kalibr camchain YAML")
+    mp.add_argument("--poses", help="CSV pose log for an image folder (columns: docs/usage.md)")
+    mp.add_argument("--pose-frame", default="enu", choices=["enu", "ned"], help="the pose log's frames (default enu)")
+    mp.add_argument("--image-topic", help="bag image topic (default: the only Image / CompressedImage topic)")
+    mp.add_argument("--pose-topic", help="bag pose topic (default: the only Odometry / PoseWithCovarianceStamped)")
+    mp.add_argument("--camera-info-topic", help="bag CameraInfo topic (default: the only one)")
     mp.add_argument("--every", type=int, default=1, help="use every N-th frame (default 1)")
+    mp.add_argument("--start", type=float, help="first frame, seconds after the first image")
+    mp.add_argument("--end", type=float, help="last frame, seconds after the first image")
+    mp.add_argument("--formats", default="npz,tif,ply,gridmap", help="outputs to write (default npz,tif,ply,gridmap)")
+    mp.add_argument("--origin", help="EASTING,NORTHING[,EPSG] of the map origin to georeference the GeoTIFF")
     mp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     ev = sub.add_parser("evaluate", help="score a model or a map", description="Score against truth.")
@@ -205,14 +219,24 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.checkpoint, args.out, metrics=args.metrics, recipe=args.recipe, calibration_data=args.calibrate
             )
         elif args.command == "map":
-            from reefmap.cli.mapping import run_map
+            from reefmap.cli.map_command import run_map
 
             run_map(
                 args.input,
                 args.out,
                 model=args.model,
                 config_path=args.config,
+                calib=args.calib,
+                poses=args.poses,
+                pose_frame=args.pose_frame,
+                image_topic=args.image_topic,
+                pose_topic=args.pose_topic,
+                camera_info_topic=args.camera_info_topic,
                 every=args.every,
+                start_s=args.start,
+                end_s=args.end,
+                exports=tuple(f.strip() for f in args.formats.split(",") if f.strip()),
+                origin=args.origin,
                 progress=not args.no_progress,
             )
         elif args.command == "evaluate" and args.what == "map":

@@ -1,4 +1,5 @@
-"""`reefmap map` (a dataset folder to a map), `reefmap evaluate map` and `reefmap experiment sim1|sim2`."""
+"""`reefmap evaluate map` and `reefmap experiment sim1|sim2`, and the map figures every map command writes
+(`reefmap map` itself: `reefmap.cli.map_command`)."""
 
 from __future__ import annotations
 
@@ -9,20 +10,17 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from reefmap import __version__
-from reefmap.config import config_to_dict
 from reefmap.eval.experiment import ExperimentResult, default_variants, experiment_map_config, run_experiment
 from reefmap.eval.map_scores import experiment_scores
 from reefmap.eval.truth import anchor_world_from_map, truth_on_grid
 from reefmap.io.atomic import write_atomic
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetReader
-from reefmap.io.map_archive import load_map_npz, save_map_npz
+from reefmap.io.map_archive import load_map_npz
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import PipelineConfig
-from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
 from reefmap.sim.scenarios import Scenario, make_scenario
@@ -30,7 +28,6 @@ from reefmap.sim.scenarios import Scenario, make_scenario
 __all__ = [
     "run_evaluate_map",
     "run_experiment_command",
-    "run_map",
     "scenario_with_frames",
     "summary_table",
     "write_map_figures",
@@ -114,66 +111,6 @@ def write_map_figures(fused: GridMap, truth_m, out: Path, title: str, trajectory
         plot_truth_map(fused, truth_m, out / "truth_map.png")
         names.append("truth_map.png")
     return names
-
-
-def run_map(
-    dataset_dir: str,
-    out_dir: str,
-    *,
-    model: str | None = None,
-    config_path: str | None = None,
-    every: int = 1,
-    progress: bool = True,
-) -> dict:
-    """Map a dataset folder (simulator format) with its estimated poses; writes map.npz, figures, config.
-
-    Raises:
-        ValueError: a bad dataset, model or config.
-        OSError: if the output folder is not writable.
-    """
-    if every < 1:
-        raise ValueError(f"--every: must be >= 1, got {every}")
-    reader = DatasetReader(dataset_dir)
-    config = _pipeline_config(config_path)
-    out = Path(out_dir)
-    save_config(config, out / "config.yaml")
-    estimator = RangeEstimator(model)
-    pipeline = Pipeline(estimator, reader.camera(), reader.base_from_sensor(), config.map, config.sensor)
-    poses = reader.poses()
-    started = time.perf_counter()
-    trajectory = []
-    for record in tqdm(poses[::every], desc="map", unit="frame", disable=not progress):
-        pipeline.process(reader.image(record.frame), record.stamp_ns, record.estimate)
-        trajectory.append(record.estimate.transform.translation_m[:2])
-    fused = pipeline.fused()
-    wall_s = time.perf_counter() - started
-    summary = {
-        "frames": pipeline.frames_accepted,
-        "frames_skipped": pipeline.frames_skipped,
-        "observed_cells": int(np.count_nonzero(np.isfinite(fused["elevation"]))),
-        "wall_s": round(wall_s, 3),
-        "model": str(estimator.model_dir),
-        "dataset": str(dataset_dir),
-    }
-    save_map_npz(
-        {"raw": pipeline.mapper.map.grid, "fused": fused},
-        out / "map.npz",
-        metadata={
-            "frame": "map (x forward, y left, z up): the frame of the dataset's estimated poses",
-            "last_stamp_ns": pipeline.mapper.last_stamp_ns,
-            "first_frame": poses[0].frame if poses else None,
-            "config": config_to_dict(config),
-            "summary": summary,
-            "reefmap_version": __version__,
-        },
-    )
-    write_map_figures(fused, None, out, f"reefmap map {Path(dataset_dir).name}", np.array(trajectory))
-    _write_json(out / "summary.json", summary)
-    print(
-        f"reefmap map: {summary['frames']} frames ({summary['frames_skipped']} skipped), "
-        f"{summary['observed_cells']} cells observed, {wall_s:.1f} s -> {out}/map.npz"
-    )
-    return summary
 
 
 def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:

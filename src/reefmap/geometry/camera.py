@@ -75,6 +75,31 @@ class PinholeCamera:
         focal = 0.5 * width_px / math.tan(math.radians(horizontal_fov_deg) / 2.0)
         return cls(width_px, height_px, focal, focal, (width_px - 1) / 2.0, (height_px - 1) / 2.0)
 
+    def scaled(self, width_px: int, height_px: int) -> PinholeCamera:
+        """The same camera for the image resized to width_px x height_px (pixel centres map onto pixel
+        centres: u' = (u + 0.5) s - 0.5); distortion is in normalised coordinates and stays.
+
+        Raises:
+            ValueError: a non-positive size or an aspect ratio more than 1 % off the camera's.
+        """
+        if width_px <= 0 or height_px <= 0:
+            raise ValueError(f"PinholeCamera.scaled: size must be positive, got {width_px}x{height_px}")
+        sx, sy = width_px / self.width_px, height_px / self.height_px
+        if abs(sx / sy - 1.0) > 0.01:
+            raise ValueError(
+                f"cannot resize {self.width_px}x{self.height_px} images to {width_px}x{height_px}: "
+                "the aspect ratio differs (crop the images or use a model trained for this camera)"
+            )
+        return PinholeCamera(
+            width_px,
+            height_px,
+            self.fx_px * sx,
+            self.fy_px * sy,
+            (self.cx_px + 0.5) * sx - 0.5,
+            (self.cy_px + 0.5) * sy - 0.5,
+            self.distortion,
+        )
+
     @property
     def intrinsic_matrix(self) -> NDArray[np.float64]:
         """(3, 3) K matrix."""

@@ -1,0 +1,379 @@
+"""`reefmap map INPUT --out DIR`: a dataset folder, an image folder with a pose log, or a ROS bag to a map.
+
+Writes map.npz (raw and fused layers, geometry, frame, stamps, config), map.tif (GeoTIFF), map.ply (mesh),
+map_bag/ (grid_map_msgs/GridMap in a ROS 2 MCAP bag), figures, summary.json and config.yaml.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+from reefmap import __version__
+from reefmap.config import config_to_dict
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.transform import Transform
+from reefmap.io.atomic import write_atomic
+from reefmap.io.config import load_config, save_config
+from reefmap.io.frame_source import SourceFrame
+from reefmap.io.map_archive import save_map_npz
+from reefmap.pipeline.config import InputConfig, PipelineConfig
+from reefmap.pipeline.pipeline import Pipeline
+from reefmap.ranging.infer import RangeEstimator
+
+__all__ = ["MapSource", "open_source", "run_map"]
+
+logger = logging.getLogger(__name__)
+
+EXPORTS = ("npz", "tif", "ply", "gridmap")
+_SAMPLE_EVERY = 10  # keep every 10th accepted frame's image for the frames figure
+
+
+@dataclass
+class MapSource:
+    """What `reefmap map` needs of an input: camera, mounting, frames, and a description for the summary."""
+
+    kind: str
+    camera: PinholeCamera
+    base_from_sensor: Transform
+    frames: object  # callable (start_ns, end_ns) -> Iterator[SourceFrame]
+    first_stamp_ns: int
+    frame_name: str
+    report: dict = field(default_factory=dict)
+    close: object = None
+
+
+def _dataset_source(path: Path, camera: PinholeCamera | None) -> MapSource:
+    from reefmap.io.dataset import DatasetReader
+
+    reader = DatasetReader(path)
+    records = reader.poses()
+    if not records:
+        raise ValueError(f"{path}: the dataset has no poses")
+
+    def frames(start_ns: int | None, end_ns: int | None) -> Iterator[SourceFrame]:
+        for record in records:
+            stamp = record.stamp_ns
+            if (start_ns is not None and stamp < start_ns) or (end_ns is not None and stamp > end_ns):
+                continue
+            try:
+                image = reader.image(record.frame)
+            except ValueError as exc:
+                yield SourceFrame(stamp, None, None, str(exc))
+                continue
+            yield SourceFrame(stamp, image, record.estimate)
+
+    return MapSource(
+        "dataset",
+        camera or reader.camera(),
+        reader.base_from_sensor(),
+        frames,
+        records[0].stamp_ns,
+        "map (x forward, y left, z up): the frame of the dataset's estimated poses",
+        {"first_frame": records[0].frame},
+    )
+
+
+def _default_mount(config: InputConfig, what: str) -> tuple[Transform, str]:
+    if config.base_from_sensor is not None:
+        return Transform.from_matrix(np.asarray(config.base_from_sensor)), "config input.base_from_sensor"
+    from reefmap.sim.config import CameraConfig
+
+    logger.warning(
+        "%s: no camera mounting given; assuming the simulator's (0.2 m forward, 20 deg down). Set "
+        "input.base_from_sensor in --config for your vehicle.",
+        what,
+    )
+    return CameraConfig().base_from_sensor(), "simulator default (warned)"
+
+
+def open_source(
+    input_path: str,
+    config: InputConfig,
+    *,
+    calib: str | None = None,
+    poses: str | None = None,
+    pose_frame: str = "enu",
+    image_topic: str | None = None,
+    pose_topic: str | None = None,
+    camera_info_topic: str | None = None,
+) -> MapSource:
+    """Open a dataset folder, a ROS bag, or an image folder (with `poses` and `calib`).
+
+    Raises:
+        ValueError: a missing or unrecognised input, missing --poses / --calib, or any error of the readers.
+    """
+    from reefmap.io.bag import BagSource, is_bag
+    from reefmap.io.calibration import load_calibration
+
+    path = Path(input_path)
+    if not path.exists():
+        raise ValueError(f"{path}: input not found")
+    camera = load_calibration(calib) if calib else None
+    if path.is_dir() and (path / "metadata.json").exists():
+        if poses:
+            raise ValueError(f"{path}: a dataset folder holds its poses; --poses is for image folders")
+        return _dataset_source(path, camera)
+    if is_bag(path):
+        if poses:
+            raise ValueError(f"{path}: a bag holds its poses; --poses is for image folders")
+        bag = BagSource(
+            path,
+            config,
+            image_topic=image_topic,
+            pose_topic=pose_topic,
+            camera_info_topic=camera_info_topic,
+            camera=camera,
+        )
+        return MapSource(
+            "bag",
+            bag.camera,
+            bag.base_from_sensor,
+            bag.frames,
+            bag.first_image_stamp_ns(),
+            f"{bag.report.world_frame or 'odom'} (ENU, z up; REP-105), the frame of the bag's poses",
+            bag.report.as_dict(),
+            bag.close,
+        )
+    if path.is_dir():
+        from reefmap.io.frame_source import ImageFolderSource
+        from reefmap.io.pose_log import read_pose_log
+
+        if not poses:
+            raise ValueError(f"{path}: an image folder needs a pose log (--poses FILE.csv)")
+        if camera is None:
+            raise ValueError(f"{path}: an image folder needs the camera calibration (--calib FILE.yaml)")
+        log, report = read_pose_log(poses, pose_frame, config.pose_noise, config.max_pose_gap_s)
+        folder = ImageFolderSource(path, log)
+        mount, mount_from = _default_mount(config, str(path))
+        return MapSource(
+            "images",
+            camera,
+            mount,
+            folder.frames,
+            folder.first_image_stamp_ns(),
+            f"the pose log's world frame as ENU (z up){' (converted from NED)' if pose_frame == 'ned' else ''}",
+            {"pose_log": report.as_dict(), "mount_from": mount_from, "images": len(folder)},
+        )
+    raise ValueError(
+        f"{path}: not a dataset folder (metadata.json), a ROS bag (.bag, .db3, .mcap or a rosbag2 folder) "
+        "or a folder of images"
+    )
+
+
+def _fit_to_model(camera: PinholeCamera, estimator: RangeEstimator) -> tuple[PinholeCamera, bool]:
+    size = (estimator.width_px, estimator.height_px)
+    if (camera.width_px, camera.height_px) == size:
+        return camera, False
+    scaled = camera.scaled(*size)
+    logger.info(
+        "images of %dx%d are resized to the model's %dx%d (camera scaled with them)",
+        camera.width_px,
+        camera.height_px,
+        *size,
+    )
+    return scaled, True
+
+
+def run_map(
+    input_path: str,
+    out_dir: str,
+    *,
+    model: str | None = None,
+    config_path: str | None = None,
+    calib: str | None = None,
+    poses: str | None = None,
+    pose_frame: str = "enu",
+    image_topic: str | None = None,
+    pose_topic: str | None = None,
+    camera_info_topic: str | None = None,
+    every: int = 1,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    exports: tuple[str, ...] = EXPORTS,
+    origin: str | None = None,
+    progress: bool = True,
+) -> dict:
+    """Map a recording; see the module for the outputs.
+
+    `start_s` / `end_s` are seconds after the first image's stamp.
+
+    Raises:
+        ValueError: bad input, options, model or config (one line, naming the input).
+        OSError: the output folder is not writable.
+    """
+    from reefmap.cli.mapping import write_map_figures
+    from reefmap.io.map_export import GeoOrigin, write_geotiff, write_grid_map_bag, write_ply
+
+    if every < 1:
+        raise ValueError(f"--every: must be >= 1, got {every}")
+    if start_s is not None and end_s is not None and end_s < start_s:
+        raise ValueError(f"--end ({end_s} s) lies before --start ({start_s} s)")
+    unknown = sorted(set(exports) - set(EXPORTS))
+    if unknown:
+        raise ValueError(f"--formats: unknown {unknown}; choose from {', '.join(EXPORTS)}")
+    geo = GeoOrigin.parse(origin) if origin else None
+    config = load_config(PipelineConfig, config_path) if config_path else PipelineConfig()
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"{out}: cannot create the output folder ({exc.strerror or exc})") from exc
+    estimator = RangeEstimator(model)
+    source = open_source(
+        input_path,
+        config.input,
+        calib=calib,
+        poses=poses,
+        pose_frame=pose_frame,
+        image_topic=image_topic,
+        pose_topic=pose_topic,
+        camera_info_topic=camera_info_topic,
+    )
+    try:
+        summary = _map_frames(source, estimator, config, out, every, start_s, end_s, progress, input_path)
+    finally:
+        if source.close is not None:
+            source.close()
+    save_config(config, out / "config.yaml")
+    fused, raw = summary.pop("_fused"), summary.pop("_raw")
+    samples = summary.pop("_samples")
+    metadata = {
+        "frame": source.frame_name,
+        "input": str(input_path),
+        "input_kind": source.kind,
+        "first_stamp_ns": summary["first_stamp_ns"],
+        "last_stamp_ns": summary["last_stamp_ns"],
+        "first_frame": source.report.get("first_frame"),
+        "config": config_to_dict(config),
+        "summary": {k: v for k, v in summary.items() if k != "trajectory"},
+        "reefmap_version": __version__,
+    }
+    written = []
+    if "npz" in exports:
+        save_map_npz({"raw": raw, "fused": fused}, out / "map.npz", metadata=metadata)
+        written.append("map.npz")
+    if summary["observed_cells"]:
+        if "tif" in exports:
+            write_geotiff(fused, out / "map.tif", geo)
+            written.append("map.tif")
+        if "ply" in exports:
+            write_ply(fused, out / "map.ply")
+            written.append("map.ply")
+    if "gridmap" in exports:
+        write_grid_map_bag(fused, out / "map_bag", summary["last_stamp_ns"] or 0, frame_id=_ros_frame(source))
+        written.append("map_bag/")
+    title = f"reefmap map {Path(input_path).name}"
+    written += write_map_figures(fused, None, out, title, np.array(summary.pop("trajectory")).reshape(-1, 2))
+    if samples:
+        from reefmap.viz.frames import plot_frames
+
+        chosen = [samples[k] for k in np.unique(np.linspace(0, len(samples) - 1, min(4, len(samples))).astype(int))]
+        probs = [estimator.probabilities(image)[0] for _, image in chosen]
+        plot_frames(
+            [(image, p, None, f"t = {stamp * 1e-9:.2f} s") for (stamp, image), p in zip(chosen, probs, strict=True)],
+            out / "frames.png",
+            estimator.bins,
+        )
+        written.append("frames.png")
+    summary["outputs"] = written
+    write_atomic(out / "summary.json", lambda h: h.write(json.dumps(summary, indent=2).encode()))
+    skipped = ", ".join(f"{n} {why}" for why, n in summary["skipped_by_reason"].items()) or "none"
+    print(
+        f"reefmap map ({source.kind}): {summary['frames']} frames mapped, {summary['frames_skipped']} skipped "
+        f"({skipped}); {summary['observed_cells']} cells observed; {summary['wall_s']:.1f} s -> {out}/ "
+        f"({', '.join(written)})"
+    )
+    return summary
+
+
+def _ros_frame(source: MapSource) -> str:
+    world = source.report.get("world_frame") if source.kind == "bag" else ""
+    return world.removesuffix("_ned") if world else "odom"
+
+
+def _reason_kind(reason: str) -> str:
+    """A short category of a skip reason for the counts ('pose gap of 1.2 s' -> 'pose gap')."""
+    for key in ("pose gap", "before the pose log", "after the pose log", "corrupt", "not found", "encoding", "size"):
+        if key in reason:
+            return key
+    return reason.split(":")[0][:40]
+
+
+def _map_frames(source, estimator, config, out, every, start_s, end_s, progress, input_path) -> dict:
+    camera, resize = _fit_to_model(source.camera, estimator)
+    pipeline = Pipeline(estimator, camera, source.base_from_sensor, config.map, config.sensor)
+    start_ns = None if start_s is None else source.first_stamp_ns + round(start_s * 1e9)
+    end_ns = None if end_s is None else source.first_stamp_ns + round(end_s * 1e9)
+    skipped: Counter[str] = Counter()
+    trajectory, samples = [], []
+    first_stamp = last_stamp = None
+    started = time.perf_counter()
+    checked_size = False
+    bar = tqdm(desc="map", unit="frame", disable=not progress)
+    for k, frame in enumerate(source.frames(start_ns, end_ns)):
+        if k % every:
+            continue
+        bar.update(1)
+        if frame.skip_reason or frame.image is None or frame.pose is None:
+            kind = _reason_kind(frame.skip_reason or "no pose")
+            if skipped[kind] == 0:
+                logger.warning("%s: frame at %d ns skipped: %s", input_path, frame.stamp_ns, frame.skip_reason)
+            skipped[kind] += 1
+            continue
+        h, w = frame.image.shape[:2]
+        if (w, h) != (source.camera.width_px, source.camera.height_px):
+            message = (
+                f"image size {w}x{h} differs from the calibration's {source.camera.width_px}x{source.camera.height_px}"
+            )
+            if not checked_size:
+                raise ValueError(f"{input_path}: {message}")
+            if skipped["size"] == 0:
+                logger.warning("%s: frame at %d ns skipped: %s", input_path, frame.stamp_ns, message)
+            skipped["size"] += 1
+            continue
+        checked_size = True
+        image = frame.image
+        if resize:
+            image = np.asarray(Image.fromarray(image).resize((camera.width_px, camera.height_px), Image.BILINEAR))
+        result = pipeline.process(image, frame.stamp_ns, frame.pose)
+        if not result.accepted:
+            skipped[_reason_kind(result.reason)] += 1
+            continue
+        first_stamp = frame.stamp_ns if first_stamp is None else first_stamp
+        last_stamp = frame.stamp_ns
+        trajectory.append(frame.pose.transform.translation_m[:2].tolist())
+        if (pipeline.frames_accepted - 1) % _SAMPLE_EVERY == 0:
+            samples.append((frame.stamp_ns, image))
+    bar.close()
+    if pipeline.frames_accepted == 0:
+        detail = ", ".join(f"{n} {why}" for why, n in skipped.items()) or "the input holds no frame in range"
+        raise ValueError(f"{input_path}: no frame could be mapped ({detail})")
+    fused = pipeline.fused()
+    return {
+        "frames": pipeline.frames_accepted,
+        "frames_skipped": sum(skipped.values()),
+        "skipped_by_reason": dict(skipped),
+        "observed_cells": int(np.count_nonzero(np.isfinite(fused["elevation"]))),
+        "first_stamp_ns": first_stamp,
+        "last_stamp_ns": last_stamp,
+        "wall_s": round(time.perf_counter() - started, 3),
+        "model": str(estimator.model_dir),
+        "input": str(input_path),
+        "input_kind": source.kind,
+        "camera": {"width_px": camera.width_px, "height_px": camera.height_px, "resized": resize},
+        "input_report": source.report,
+        "trajectory": trajectory,
+        "_fused": fused,
+        "_raw": pipeline.mapper.map.grid,
+        "_samples": samples,
+    }
