@@ -78,6 +78,23 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--epochs", type=int, help="override the number of epochs")
     tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
+    exb = sub.add_parser(
+        "export-bag",
+        help="write a dataset folder as a ROS 2 bag of standard messages",
+        description="Write a dataset folder's images, CameraInfo, estimated poses (nav_msgs/Odometry with "
+        "covariance) and camera mounting (/tf_static) into a new ROS 2 bag folder (docs/usage.md).",
+    )
+    exb.add_argument("dataset", help="dataset folder")
+    exb.add_argument("--out", required=True, help="bag folder to create")
+    exb.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"], help="bag storage (default mcap)")
+    exb.add_argument(
+        "--image-format",
+        default="rgb8",
+        choices=["rgb8", "bgr8", "mono8", "png", "jpeg"],
+        help="sensor_msgs/Image encoding, or png / jpeg CompressedImage (default rgb8)",
+    )
+    exb.add_argument("--every", type=int, default=1, help="every N-th frame (default 1)")
+
     exm = sub.add_parser("export-model", help="make a model folder (ONNX + weights + card) from a checkpoint")
     exm.add_argument("checkpoint", help="training checkpoint (best.pt)")
     exm.add_argument("--out", required=True, help="model folder to write")
@@ -212,6 +229,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             from reefmap.cli.train import run_train
 
             run_train(args.data, args.out, config_path=args.config, epochs=args.epochs, progress=not args.no_progress)
+        elif args.command == "export-bag":
+            from reefmap.io.bag_writer import write_dataset_bag
+
+            path = write_dataset_bag(
+                args.dataset, args.out, storage=args.storage, image_format=args.image_format, every=args.every
+            )
+            print(f"reefmap export-bag: {args.dataset} -> {path} ({args.storage}, images {args.image_format})")
         elif args.command == "export-model":
             from reefmap.cli.export_model import run_export_model
 

@@ -185,6 +185,8 @@ class BagSource:
         self.close()
 
     def _messages(self, connections):
+        if not connections:  # rosbags reads every topic for an empty filter
+            return
         try:
             for connection, _, raw in self._reader.messages(connections=connections):
                 yield connection, raw

@@ -1,0 +1,251 @@
+"""Bags written by rosbags' own writers (ROS 2 MCAP / SQLite, ROS 1 through rosbags' converter), read back."""
+
+import io
+
+import numpy as np
+import pytest
+from PIL import Image
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from reefmap.cli import main
+from reefmap.geometry.transform import PoseWithCovariance, Transform
+from reefmap.io.bag import BagSource, decode_image, is_bag
+from reefmap.io.bag_writer import write_dataset_bag
+from reefmap.io.dataset import DatasetReader
+from reefmap.io.ros_messages import (
+    camera_info_message,
+    compressed_image_message,
+    image_message,
+    pose_message,
+    ros2_typestore,
+    tf_static_message,
+)
+from reefmap.pipeline.config import InputConfig, PoseNoiseConfig
+
+STORE = ros2_typestore()
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ds")
+    config = root / "sim.yaml"
+    config.write_text("camera:\n  width_px: 64\n  height_px: 48\n")
+    out = root / "sim2"
+    args = ["simulate", "scenario", "sim2", "--out", str(out), "--frames", "5", "--config", str(config)]
+    assert main([*args, "--no-progress"]) == 0
+    return out
+
+
+@pytest.mark.parametrize(
+    "storage, image_format", [("mcap", "rgb8"), ("sqlite3", "bgr8"), ("mcap", "mono8"), ("mcap", "png")]
+)
+def test_dataset_bag_reads_back(dataset, tmp_path, storage, image_format):
+    bag = write_dataset_bag(dataset, tmp_path / "bag", storage=storage, image_format=image_format)
+    assert is_bag(bag)
+    reader = DatasetReader(dataset)
+    records = reader.poses()
+    with BagSource(bag) as source:
+        assert source.camera == reader.camera()
+        np.testing.assert_allclose(source.base_from_sensor.matrix, reader.base_from_sensor().matrix, atol=1e-12)
+        assert source.report.topics["pose"] == "/odometry" and source.report.mount_from.startswith("/tf_static")
+        frames = list(source.frames())
+    assert [f.stamp_ns for f in frames] == [r.stamp_ns for r in records]
+    for frame, record in zip(frames, records, strict=True):
+        expected = reader.image(record.frame)
+        if image_format == "mono8":
+            assert frame.image.shape == expected.shape and np.all(frame.image[..., 0] == frame.image[..., 2])
+        else:
+            np.testing.assert_array_equal(frame.image, expected)
+        np.testing.assert_allclose(frame.pose.transform.matrix, record.estimate.transform.matrix, atol=1e-12)
+        np.testing.assert_allclose(frame.pose.covariance, record.estimate.covariance, atol=1e-15)
+
+
+def test_ros1_bag_from_rosbags_converter(dataset, tmp_path):
+    from rosbags.convert.converter import convert
+
+    ros2 = write_dataset_bag(dataset, tmp_path / "bag2", image_format="jpeg")
+    ros1 = tmp_path / "dive.bag"
+    convert([ros2], ros1, "", 0, None, "file", None, None, [], [], [], [])
+    reader = DatasetReader(dataset)
+    with BagSource(ros1) as source:
+        frames = list(source.frames())
+        assert source.camera == reader.camera()
+    assert len(frames) == 5 and all(f.pose is not None for f in frames)
+    # JPEG is lossy; the image is the same scene
+    assert np.abs(frames[2].image.astype(int) - reader.image(2)).mean() < 6
+
+
+def _custom_bag(path, *, images=(), poses=(), infos=True, tf=True, image_topics=("/cam/image",), camera=None):
+    """A bag written message by message: images (stamp, msg factory), poses (stamp, PoseWithCovariance)."""
+    from reefmap.geometry.camera import PinholeCamera
+
+    camera = camera or PinholeCamera.from_fov(64, 48, 80.0)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {}
+        for topic in image_topics:
+            kind = "sensor_msgs/msg/CompressedImage" if topic.endswith("compressed") else "sensor_msgs/msg/Image"
+            conns[topic] = (writer.add_connection(topic, kind, typestore=STORE), kind)
+        pose_conn = writer.add_connection("/nav/pose", "geometry_msgs/msg/PoseWithCovarianceStamped", typestore=STORE)
+        info_conn = writer.add_connection("/cam/info", "sensor_msgs/msg/CameraInfo", typestore=STORE) if infos else None
+        if tf:
+            tf_conn = writer.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=STORE)
+            mount = tf_static_message(STORE, Transform.from_ypr(0.0, 0.3, 0.0, [0.1, 0, 0]), 0, "base_link", "cam")
+            writer.write(tf_conn, 0, STORE.serialize_cdr(mount, "tf2_msgs/msg/TFMessage"))
+        for k, (stamp, pose) in enumerate(poses):
+            # logged in the order given (log time k), whatever the header stamps say
+            msg = pose_message(STORE, pose, stamp, "odom") if isinstance(pose, PoseWithCovariance) else pose
+            writer.write(pose_conn, k, STORE.serialize_cdr(msg, "geometry_msgs/msg/PoseWithCovarianceStamped"))
+        if info_conn is not None:
+            info = camera_info_message(STORE, camera, 0, "cam")
+            writer.write(info_conn, 0, STORE.serialize_cdr(info, "sensor_msgs/msg/CameraInfo"))
+        for topic, stamp, message in images:
+            conn, kind = conns[topic]
+            writer.write(conn, stamp, STORE.serialize_cdr(message, kind))
+    return path
+
+
+def _pose(x=0.0, cov=None):
+    return PoseWithCovariance(
+        Transform.from_ypr(0.0, 0.0, 0.0, [x, 0.0, 1.0]), np.eye(6) * 1e-4 if cov is None else cov
+    )
+
+
+def _raw_pose(stamp, covariance):
+    """A PoseWithCovarianceStamped carrying any covariance, as a faulty driver would publish it."""
+    message = pose_message(STORE, _pose(), stamp, "odom")
+    message.pose.covariance = np.asarray(covariance, dtype=np.float64).ravel()
+    return message
+
+
+def _rgb(seed=0):
+    return np.random.default_rng(seed).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+
+
+def test_pose_messages_interpolated_zero_covariance_defaulted_and_bad_ones_dropped(tmp_path, caplog):
+    poses = [(2_000_000_000, _pose(2.0)), (0, _pose(0.0, np.zeros((6, 6)))), (1_000_000_000, _pose(1.0))]
+    images = [("/cam/image", 500_000_000, image_message(STORE, _rgb(), 500_000_000, "cam"))]
+    images.append(("/cam/image", 3_000_000_000, image_message(STORE, _rgb(), 3_000_000_000, "cam")))
+    bag = _custom_bag(tmp_path / "b", images=images, poses=poses)
+    config = InputConfig(pose_noise=PoseNoiseConfig(position_std_m=0.2), max_pose_gap_s=1.5)
+    with BagSource(bag, config) as source:
+        assert source.report.unsorted_poses and source.report.default_covariance == 1
+        frames = list(source.frames())
+        np.testing.assert_allclose(source.pose_log.poses[0].covariance[0, 0], 0.04)
+        np.testing.assert_allclose(source.base_from_sensor.translation_m, [0.1, 0, 0])
+    assert frames[0].pose.transform.translation_m[0] == pytest.approx(0.5)
+    assert frames[1].pose is None and frames[1].skip_reason == "after the pose log"
+    assert "sorted" in caplog.text
+
+
+def test_invalid_pose_messages_are_dropped_and_counted(tmp_path):
+    bad_cov = np.eye(6) * 1e-4
+    bad_cov[0, 0] = -1.0
+    asym = np.eye(6) * 1e-4
+    asym[0, 3] = 5e-5
+    bag = _custom_bag(
+        tmp_path / "b",
+        images=[("/cam/image", 10, image_message(STORE, _rgb(), 10, "cam"))],
+        poses=[(0, _pose(0.0)), (5, _raw_pose(5, bad_cov)), (7, _raw_pose(7, asym)), (20, _pose(2.0))],
+    )
+    with BagSource(bag) as source:
+        assert source.report.invalid_poses == 2 and "positive semi-definite" in source.report.first_invalid_pose
+        assert len(source.pose_log) == 2
+
+
+def test_nan_pose_message_is_dropped(tmp_path):
+    store_pose = pose_message(STORE, _pose(0.0), 0, "odom")
+    store_pose.pose.pose.position.x = float("nan")
+    with Writer(tmp_path / "b", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection("/p", "geometry_msgs/msg/PoseWithCovarianceStamped", typestore=STORE)
+        img = writer.add_connection("/i", "sensor_msgs/msg/Image", typestore=STORE)
+        writer.write(conn, 0, STORE.serialize_cdr(store_pose, "geometry_msgs/msg/PoseWithCovarianceStamped"))
+        writer.write(img, 0, STORE.serialize_cdr(image_message(STORE, _rgb(), 0, "cam"), "sensor_msgs/msg/Image"))
+    with pytest.raises(ValueError, match=r"no valid pose on /p \(message 1: .*finite"):
+        BagSource(tmp_path / "b", camera=None)
+
+
+def test_decode_image_encodings_and_errors():
+    rgb = _rgb(3)
+    for encoding in ("rgb8", "bgr8"):
+        np.testing.assert_array_equal(
+            decode_image(image_message(STORE, rgb, 0, "c", encoding), "sensor_msgs/msg/Image"), rgb
+        )
+    bad = image_message(STORE, rgb, 0, "c")
+    bad.encoding = "32FC1"
+    with pytest.raises(ValueError, match="'32FC1' is not supported"):
+        decode_image(bad, "sensor_msgs/msg/Image")
+    short = image_message(STORE, rgb, 0, "c")
+    short.data = short.data[:-10]
+    with pytest.raises(ValueError, match="does not match"):
+        decode_image(short, "sensor_msgs/msg/Image")
+    buffer = io.BytesIO()
+    Image.fromarray(rgb).save(buffer, format="JPEG")
+    jpeg = buffer.getvalue()
+    msg = compressed_image_message(STORE, jpeg, "jpeg", 0, "c")
+    assert decode_image(msg, "sensor_msgs/msg/CompressedImage").shape == (48, 64, 3)
+    broken = compressed_image_message(STORE, jpeg[: len(jpeg) // 3], "jpeg", 0, "c")
+    with pytest.raises(ValueError, match="corrupt 'jpeg' compressed image"):
+        decode_image(broken, "sensor_msgs/msg/CompressedImage")
+
+
+def test_corrupt_jpeg_frame_is_skipped_not_fatal(tmp_path):
+    buffer = io.BytesIO()
+    Image.fromarray(_rgb()).save(buffer, format="JPEG")
+    good = buffer.getvalue()
+    images = [
+        ("/cam/image/compressed", 10, compressed_image_message(STORE, good, "jpeg", 10, "cam")),
+        ("/cam/image/compressed", 20, compressed_image_message(STORE, b"\xff\xd8garbage", "jpeg", 20, "cam")),
+    ]
+    bag = _custom_bag(
+        tmp_path / "b", images=images, poses=[(0, _pose()), (30, _pose())], image_topics=("/cam/image/compressed",)
+    )
+    with BagSource(bag) as source:
+        frames = list(source.frames())
+    assert frames[0].image is not None and frames[1].image is None and "corrupt" in frames[1].skip_reason
+
+
+def test_topics_missing_ambiguous_or_wrong(tmp_path):
+    images = [(t, 10, image_message(STORE, _rgb(), 10, "cam")) for t in ("/a/image", "/b/image")]
+    bag = _custom_bag(
+        tmp_path / "b", images=images, poses=[(0, _pose()), (30, _pose())], image_topics=("/a/image", "/b/image")
+    )
+    with pytest.raises(
+        ValueError, match=r"several image topics \['/a/image', '/b/image'\]; choose one with --image-topic"
+    ):
+        BagSource(bag)
+    with BagSource(bag, image_topic="/b/image") as source:
+        assert len(list(source.frames())) == 1
+    with pytest.raises(ValueError, match="no topic '/c/image'"):
+        BagSource(bag, image_topic="/c/image")
+    with pytest.raises(ValueError, match="is geometry_msgs/msg/PoseWithCovarianceStamped, not a image"):
+        BagSource(bag, image_topic="/nav/pose")
+    no_info = _custom_bag(
+        tmp_path / "n", images=images[:1], poses=[(0, _pose())], infos=False, image_topics=("/a/image",)
+    )
+    with pytest.raises(ValueError, match="no CameraInfo topic; give the calibration with --calib"):
+        BagSource(no_info)
+    no_tf = _custom_bag(tmp_path / "t", images=images[:1], poses=[(0, _pose())], tf=False, image_topics=("/a/image",))
+    with pytest.raises(ValueError, match="no /tf_static chain from 'base_link' to the camera frame 'cam'"):
+        BagSource(no_tf)
+    mount = InputConfig(base_from_sensor=tuple(map(tuple, np.eye(4))))
+    with BagSource(no_tf, mount) as source:
+        assert source.report.mount_from == "config input.base_from_sensor"
+
+
+def test_truncated_corrupt_and_empty_bags(dataset, tmp_path):
+    bag = write_dataset_bag(dataset, tmp_path / "bag", storage="mcap")
+    (mcap,) = list(bag.glob("*.mcap"))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="bag"):
+        with BagSource(bag) as source:
+            list(source.frames())
+    garbage = tmp_path / "x.bag"
+    garbage.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 100)
+    with pytest.raises(ValueError, match="not a readable ROS bag"):
+        BagSource(garbage)
+    with pytest.raises(ValueError, match="bag not found"):
+        BagSource(tmp_path / "missing.bag")
+    empty = _custom_bag(tmp_path / "e", images=[], poses=[(0, _pose())])
+    with pytest.raises(ValueError, match="holds no message"):
+        BagSource(empty)
