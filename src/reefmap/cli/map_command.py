@@ -309,71 +309,86 @@ def _reason_kind(reason: str) -> str:
     return reason.split(":")[0][:40]
 
 
+@dataclass
+class _RunState:
+    """What the frame loop accumulates."""
+
+    skipped: Counter = field(default_factory=Counter)
+    trajectory: list = field(default_factory=list)
+    samples: list = field(default_factory=list)
+    first_stamp_ns: int | None = None
+    last_stamp_ns: int | None = None
+    size_checked: bool = False
+
+
+def _map_one(frame: SourceFrame, pipeline: Pipeline, source: MapSource, resize: bool, state: _RunState, name) -> None:
+    """Fuse one frame, or count why not. The first image's size must match the calibration (else every frame
+    would be skipped): a mismatch there is an error, later a skipped frame."""
+    if frame.skip_reason or frame.image is None or frame.pose is None:
+        kind = _reason_kind(frame.skip_reason or "no pose")
+        if state.skipped[kind] == 0:
+            logger.warning("%s: frame at %d ns skipped: %s", name, frame.stamp_ns, frame.skip_reason)
+        state.skipped[kind] += 1
+        return
+    h, w = frame.image.shape[:2]
+    expected = (source.camera.width_px, source.camera.height_px)
+    if (w, h) != expected:
+        message = f"image size {w}x{h} differs from the calibration's {expected[0]}x{expected[1]}"
+        if not state.size_checked:
+            raise ValueError(f"{name}: {message}")
+        if state.skipped["size"] == 0:
+            logger.warning("%s: frame at %d ns skipped: %s", name, frame.stamp_ns, message)
+        state.skipped["size"] += 1
+        return
+    state.size_checked = True
+    image = frame.image
+    camera = pipeline.camera
+    if resize:
+        image = np.asarray(Image.fromarray(image).resize((camera.width_px, camera.height_px), Image.BILINEAR))
+    result = pipeline.process(image, frame.stamp_ns, frame.pose)
+    if not result.accepted:
+        state.skipped[_reason_kind(result.reason)] += 1
+        return
+    if state.first_stamp_ns is None:
+        state.first_stamp_ns = frame.stamp_ns
+    state.last_stamp_ns = frame.stamp_ns
+    state.trajectory.append(frame.pose.transform.translation_m[:2].tolist())
+    if (pipeline.frames_accepted - 1) % _SAMPLE_EVERY == 0:
+        state.samples.append((frame.stamp_ns, image))
+
+
 def _map_frames(source, estimator, config, out, every, start_s, end_s, progress, input_path) -> dict:
     camera, resize = _fit_to_model(source.camera, estimator)
     pipeline = Pipeline(estimator, camera, source.base_from_sensor, config.map, config.sensor)
     start_ns = None if start_s is None else source.first_stamp_ns + round(start_s * 1e9)
     end_ns = None if end_s is None else source.first_stamp_ns + round(end_s * 1e9)
-    skipped: Counter[str] = Counter()
-    trajectory, samples = [], []
-    first_stamp = last_stamp = None
+    state = _RunState()
     started = time.perf_counter()
-    checked_size = False
-    bar = tqdm(desc="map", unit="frame", disable=not progress)
-    for k, frame in enumerate(source.frames(start_ns, end_ns)):
-        if k % every:
-            continue
-        bar.update(1)
-        if frame.skip_reason or frame.image is None or frame.pose is None:
-            kind = _reason_kind(frame.skip_reason or "no pose")
-            if skipped[kind] == 0:
-                logger.warning("%s: frame at %d ns skipped: %s", input_path, frame.stamp_ns, frame.skip_reason)
-            skipped[kind] += 1
-            continue
-        h, w = frame.image.shape[:2]
-        if (w, h) != (source.camera.width_px, source.camera.height_px):
-            message = (
-                f"image size {w}x{h} differs from the calibration's {source.camera.width_px}x{source.camera.height_px}"
-            )
-            if not checked_size:
-                raise ValueError(f"{input_path}: {message}")
-            if skipped["size"] == 0:
-                logger.warning("%s: frame at %d ns skipped: %s", input_path, frame.stamp_ns, message)
-            skipped["size"] += 1
-            continue
-        checked_size = True
-        image = frame.image
-        if resize:
-            image = np.asarray(Image.fromarray(image).resize((camera.width_px, camera.height_px), Image.BILINEAR))
-        result = pipeline.process(image, frame.stamp_ns, frame.pose)
-        if not result.accepted:
-            skipped[_reason_kind(result.reason)] += 1
-            continue
-        first_stamp = frame.stamp_ns if first_stamp is None else first_stamp
-        last_stamp = frame.stamp_ns
-        trajectory.append(frame.pose.transform.translation_m[:2].tolist())
-        if (pipeline.frames_accepted - 1) % _SAMPLE_EVERY == 0:
-            samples.append((frame.stamp_ns, image))
-    bar.close()
+    with tqdm(desc="map", unit="frame", disable=not progress) as bar:
+        for k, frame in enumerate(source.frames(start_ns, end_ns)):
+            if k % every:
+                continue
+            bar.update(1)
+            _map_one(frame, pipeline, source, resize, state, input_path)
     if pipeline.frames_accepted == 0:
-        detail = ", ".join(f"{n} {why}" for why, n in skipped.items()) or "the input holds no frame in range"
+        detail = ", ".join(f"{n} {why}" for why, n in state.skipped.items()) or "the input holds no frame in range"
         raise ValueError(f"{input_path}: no frame could be mapped ({detail})")
     fused = pipeline.fused()
     return {
         "frames": pipeline.frames_accepted,
-        "frames_skipped": sum(skipped.values()),
-        "skipped_by_reason": dict(skipped),
+        "frames_skipped": sum(state.skipped.values()),
+        "skipped_by_reason": dict(state.skipped),
         "observed_cells": int(np.count_nonzero(np.isfinite(fused["elevation"]))),
-        "first_stamp_ns": first_stamp,
-        "last_stamp_ns": last_stamp,
+        "first_stamp_ns": state.first_stamp_ns,
+        "last_stamp_ns": state.last_stamp_ns,
         "wall_s": round(time.perf_counter() - started, 3),
         "model": str(estimator.model_dir),
         "input": str(input_path),
         "input_kind": source.kind,
         "camera": {"width_px": camera.width_px, "height_px": camera.height_px, "resized": resize},
         "input_report": source.report,
-        "trajectory": trajectory,
+        "trajectory": state.trajectory,
         "_fused": fused,
         "_raw": pipeline.mapper.map.grid,
-        "_samples": samples,
+        "_samples": state.samples,
     }

@@ -1,0 +1,175 @@
+"""`reefmap map` on the three kinds of input; the docs/usage.md walkthrough (sim2 -> ROS 2 bag -> map)."""
+
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+import rasterio
+import yaml
+from plyfile import PlyData
+
+from reefmap.cli import main
+from reefmap.io.camera_info import write_camera_info_yaml
+from reefmap.io.dataset import DatasetReader
+from reefmap.io.map_archive import load_map_npz
+from reefmap.io.pose_log import ENU_FROM_NED, FRD_FROM_FLU
+
+COV = [f"cov_{i}{j}" for i in range(6) for j in range(6)]
+
+
+@pytest.fixture(scope="module")
+def sim2(tmp_path_factory):
+    out = tmp_path_factory.mktemp("walk") / "sim2"
+    assert main(["simulate", "scenario", "sim2", "--out", str(out), "--frames", "8", "--no-progress"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def dataset_map(sim2):
+    out = sim2.parent / "map_dataset"
+    assert main(["map", str(sim2), "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def _fused(folder):
+    grids, meta = load_map_npz(folder / "map.npz")
+    return grids["fused"], meta
+
+
+def _assert_same_map(a, b):
+    (fa, _), (fb, _) = _fused(a), _fused(b)
+    assert fa.size == fb.size and fa.start_index == fb.start_index
+    np.testing.assert_allclose(fa.position_m, fb.position_m)
+    for layer in ("elevation", "lower_bound", "upper_bound", "variance"):
+        np.testing.assert_allclose(fa[layer], fb[layer], atol=1e-9, equal_nan=True, err_msg=layer)
+
+
+def test_walkthrough_bag_gives_the_dataset_map(sim2, dataset_map, tmp_path, capsys):
+    bag = tmp_path / "sim2_bag"
+    assert main(["export-bag", str(sim2), "--out", str(bag)]) == 0
+    out = tmp_path / "map_bag"
+    assert main(["map", str(bag), "--out", str(out), "--no-progress"]) == 0
+    assert "reefmap map (bag): 8 frames mapped, 0 skipped" in capsys.readouterr().out
+    _assert_same_map(dataset_map, out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["input_report"]["topics"]["image"] == "/camera/image_raw"
+    for name in ("map.npz", "map.tif", "map.ply", "map_overview.png", "cross_sections.png", "frames.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "map_bag" / "metadata.yaml").exists()
+    with rasterio.open(out / "map.tif") as ds:
+        assert ds.descriptions == ("elevation", "lower_bound", "upper_bound", "variance")
+    assert PlyData.read(str(out / "map.ply"))["vertex"].count == summary["observed_cells"]
+
+
+def test_image_folder_with_a_ned_pose_log_gives_the_dataset_map(sim2, dataset_map, tmp_path):
+    """The dataset's poses written as a NED / FRD log: converting back must give the same map."""
+    reader = DatasetReader(sim2)
+    images = tmp_path / "images"
+    images.mkdir()
+    jac = np.zeros((6, 6))
+    jac[:3, :3] = ENU_FROM_NED
+    jac[3:, 3:] = np.diag([1.0, -1.0, -1.0])
+    rows = []
+    for record in reader.poses():
+        stamp = 1_700_000_000_000_000_000 + record.stamp_ns
+        (images / f"{stamp}.png").write_bytes((sim2 / "images" / f"{record.frame:06d}.png").read_bytes())
+        enu = record.estimate.transform
+        rotation_ned = ENU_FROM_NED.T @ enu.rotation @ FRD_FROM_FLU.T
+        position_ned = ENU_FROM_NED.T @ enu.translation_m
+        from reefmap.geometry.rotations import quaternion_from_matrix
+
+        cov_ned = jac.T @ record.estimate.covariance @ jac
+        rows.append([stamp, *position_ned, *quaternion_from_matrix(rotation_ned), *cov_ned.ravel()])
+    log = tmp_path / "nav.csv"
+    with open(log, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw", *COV])
+        writer.writerows(rows)
+    calib = write_camera_info_yaml(reader.camera(), tmp_path / "camera.yaml")
+    config = tmp_path / "config.yaml"
+    config.write_text(yaml.safe_dump({"input": {"base_from_sensor": reader.base_from_sensor().matrix.tolist()}}))
+    out = tmp_path / "map"
+    args = ["map", str(images), "--poses", str(log), "--pose-frame", "ned", "--calib", str(calib)]
+    assert main([*args, "--config", str(config), "--out", str(out), "--no-progress"]) == 0
+    _assert_same_map(dataset_map, out)
+    # --every / --start / --end pick the frames (5 Hz: 0.2 s apart)
+    sub = tmp_path / "sub"
+    assert main([*args, "--out", str(sub), "--every", "2", "--start", "0.3", "--end", "1.3", "--no-progress"]) == 0
+    summary = json.loads((sub / "summary.json").read_text())
+    assert summary["frames"] == 3 and summary["first_stamp_ns"] == rows[2][0]
+    assert summary["input_report"]["mount_from"] == "simulator default (warned)"
+
+
+def test_resizes_a_larger_camera_to_the_model(sim2, tmp_path):
+    """A 1024x768 camera of the same field of view: images and intrinsics are scaled to the model's 512x384."""
+    from PIL import Image
+
+    big = tmp_path / "big"
+    assert main(["export-bag", str(sim2), "--out", str(tmp_path / "b"), "--every", "4"]) == 0
+    reader = DatasetReader(sim2)
+    cam = reader.camera()
+    scaled = cam.scaled(1024, 768)
+    images = tmp_path / "imgs"
+    images.mkdir()
+    rows = []
+    for record in reader.poses()[:3]:
+        stamp = 10**18 + record.stamp_ns
+        Image.fromarray(reader.image(record.frame)).resize((1024, 768)).save(images / f"{stamp}.png")
+        t = record.estimate.transform
+        rows.append([stamp, *t.translation_m, *t.quaternion_xyzw])
+    with open(tmp_path / "p.csv", "w", newline="") as handle:
+        csv.writer(handle).writerows([["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw"], *rows])
+    calib = write_camera_info_yaml(scaled, tmp_path / "big.yaml")
+    assert (
+        main(
+            [
+                "map",
+                str(images),
+                "--poses",
+                str(tmp_path / "p.csv"),
+                "--calib",
+                str(calib),
+                "--out",
+                str(big),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    summary = json.loads((big / "summary.json").read_text())
+    assert summary["camera"] == {"width_px": 512, "height_px": 384, "resized": True} and summary["frames"] == 3
+
+
+def test_bad_inputs_are_one_clear_line(sim2, tmp_path, capsys):
+    def fails(args, message):
+        assert main([*args, "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+
+    images = tmp_path / "images"
+    images.mkdir()
+    fails(["map", str(images), "--out", str(tmp_path / "o")], "needs a pose log (--poses")
+    log = tmp_path / "p.csv"
+    log.write_text("stamp_ns,x,y,z,qx,qy,qz,qw\n0,0,0,1,0,0,0,1\n10,0,0,1,0,0,0,1\n")
+    fails(["map", str(images), "--poses", str(log), "--out", str(tmp_path / "o")], "needs the camera calibration")
+    calib = write_camera_info_yaml(DatasetReader(sim2).camera(), tmp_path / "cam.yaml")
+    base = ["map", str(images), "--poses", str(log), "--calib", str(calib), "--out", str(tmp_path / "o")]
+    fails(base, "no PNG or JPEG images")
+    (images / "frame_a.png").write_bytes((sim2 / "images" / "000000.png").read_bytes())
+    fails(base, "the name is not a stamp")
+    (images / "frame_a.png").rename(images / "0000000000000000005.png")
+    small = write_camera_info_yaml(DatasetReader(sim2).camera().scaled(256, 192), tmp_path / "small.yaml")
+    fails([*base[:5], str(small), *base[6:]], "image size 512x384 differs from the calibration's 256x192")
+    (images / "0000000000000000005.png").write_bytes(b"\x89PNG\r\n\x1a\n broken")
+    fails(base, "no frame could be mapped (1 corrupt)")
+    fails(["map", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")], "input not found")
+    fails(["map", str(sim2), "--out", str(tmp_path / "o"), "--formats", "npz,shp"], "unknown ['shp']")
+    fails(["map", str(sim2), "--out", str(tmp_path / "o"), "--start", "2", "--end", "1"], "lies before --start")
+    fails(["map", str(sim2), "--out", str(tmp_path / "o"), "--start", "100"], "no frame could be mapped")
+    if os.geteuid() != 0:  # root writes anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        fails(["map", str(sim2), "--out", str(locked / "o")], "cannot create the output folder")
+    fails(["map", str(sim2), "--out", "/proc/reefmap_out"], "cannot create the output folder")
