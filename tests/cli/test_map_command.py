@@ -63,6 +63,19 @@ def test_walkthrough_bag_gives_the_dataset_map(sim2, dataset_map, tmp_path, caps
     assert PlyData.read(str(out / "map.ply"))["vertex"].count == summary["observed_cells"]
 
 
+def test_rerun_recording_holds_every_stream(sim2, tmp_path):
+    from rerun.chunk import RrdReader
+
+    out = tmp_path / "m"
+    rrd = out / "dive.rrd"
+    assert main(["map", str(sim2), "--out", str(out), "--every", "2", "--rerun", str(rrd), "--no-progress"]) == 0
+    store = RrdReader(str(rrd)).store()
+    paths = set(store.schema().entity_paths())
+    expected = {"/camera/image", "/camera/classes", "/camera/range_variance", "/map/measurements", "/map/fused"}
+    assert expected | {"/map/trajectory", "/map/vehicle"} <= paths
+    assert not list(out.glob(".*partial"))
+
+
 def test_image_folder_with_a_ned_pose_log_gives_the_dataset_map(sim2, dataset_map, tmp_path):
     """The dataset's poses written as a NED / FRD log: converting back must give the same map."""
     reader = DatasetReader(sim2)

@@ -133,6 +133,7 @@ def _build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--end", type=float, help="last frame, seconds after the first image")
     mp.add_argument("--formats", default="npz,tif,ply,gridmap", help="outputs to write (default npz,tif,ply,gridmap)")
     mp.add_argument("--origin", help="EASTING,NORTHING[,EPSG] of the map origin to georeference the GeoTIFF")
+    mp.add_argument("--rerun", metavar="FILE.rrd", help='also write a rerun recording (pip install "reefmap[rerun]")')
     mp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     ev = sub.add_parser("evaluate", help="score a model or a map", description="Score against truth.")
@@ -261,6 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 end_s=args.end,
                 exports=tuple(f.strip() for f in args.formats.split(",") if f.strip()),
                 origin=args.origin,
+                rerun_path=args.rerun,
                 progress=not args.no_progress,
             )
         elif args.command == "evaluate" and args.what == "map":

@@ -201,11 +201,12 @@ def run_map(
     end_s: float | None = None,
     exports: tuple[str, ...] = EXPORTS,
     origin: str | None = None,
+    rerun_path: str | None = None,
     progress: bool = True,
 ) -> dict:
     """Map a recording; see the module for the outputs.
 
-    `start_s` / `end_s` are seconds after the first image's stamp.
+    `start_s` / `end_s` are seconds after the first image's stamp; `rerun_path`: also write a rerun recording.
 
     Raises:
         ValueError: bad input, options, model or config (one line, naming the input).
@@ -239,8 +240,16 @@ def run_map(
         pose_topic=pose_topic,
         camera_info_topic=camera_info_topic,
     )
+    recording = None
     try:
-        summary = _map_frames(source, estimator, config, out, every, start_s, end_s, progress, input_path)
+        if rerun_path:
+            from reefmap.viz.rerun_recording import RerunRecording
+
+            recording = RerunRecording(rerun_path, estimator.bins)
+        summary = _map_frames(source, estimator, config, every, start_s, end_s, progress, input_path, recording)
+        if recording is not None:
+            recording.log_map(summary["_fused"])
+            recording.close()
     finally:
         if source.close is not None:
             source.close()
@@ -285,6 +294,8 @@ def run_map(
             estimator.bins,
         )
         written.append("frames.png")
+    if rerun_path:
+        written.append(str(rerun_path))
     summary["outputs"] = written
     write_atomic(out / "summary.json", lambda h: h.write(json.dumps(summary, indent=2).encode()))
     skipped = ", ".join(f"{n} {why}" for why, n in summary["skipped_by_reason"].items()) or "none"
@@ -321,7 +332,9 @@ class _RunState:
     size_checked: bool = False
 
 
-def _map_one(frame: SourceFrame, pipeline: Pipeline, source: MapSource, resize: bool, state: _RunState, name) -> None:
+def _map_one(
+    frame: SourceFrame, pipeline: Pipeline, source: MapSource, resize: bool, state: _RunState, name, recording
+) -> None:
     """Fuse one frame, or count why not. The first image's size must match the calibration (else every frame
     would be skipped): a mismatch there is an error, later a skipped frame."""
     if frame.skip_reason or frame.image is None or frame.pose is None:
@@ -355,9 +368,14 @@ def _map_one(frame: SourceFrame, pipeline: Pipeline, source: MapSource, resize: 
     state.trajectory.append(frame.pose.transform.translation_m[:2].tolist())
     if (pipeline.frames_accepted - 1) % _SAMPLE_EVERY == 0:
         state.samples.append((frame.stamp_ns, image))
+    if recording is not None:
+        points = pipeline.last_measurements.points_map if pipeline.last_measurements is not None else np.zeros((0, 3))
+        recording.log_frame(
+            frame.stamp_ns, image, pipeline.last_probabilities, points, frame.pose.transform.translation_m
+        )
 
 
-def _map_frames(source, estimator, config, out, every, start_s, end_s, progress, input_path) -> dict:
+def _map_frames(source, estimator, config, every, start_s, end_s, progress, input_path, recording) -> dict:
     camera, resize = _fit_to_model(source.camera, estimator)
     pipeline = Pipeline(estimator, camera, source.base_from_sensor, config.map, config.sensor)
     start_ns = None if start_s is None else source.first_stamp_ns + round(start_s * 1e9)
@@ -369,7 +387,7 @@ def _map_frames(source, estimator, config, out, every, start_s, end_s, progress,
             if k % every:
                 continue
             bar.update(1)
-            _map_one(frame, pipeline, source, resize, state, input_path)
+            _map_one(frame, pipeline, source, resize, state, input_path, recording)
     if pipeline.frames_accepted == 0:
         detail = ", ".join(f"{n} {why}" for why, n in state.skipped.items()) or "the input holds no frame in range"
         raise ValueError(f"{input_path}: no frame could be mapped ({detail})")

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from reefmap.io.atomic import atomic_path, write_atomic
 from reefmap.mapping.grid import GridMap
+from reefmap.mapping.mesh import grid_mesh
 
 __all__ = [
     "GEOTIFF_BANDS",
@@ -223,25 +224,14 @@ def write_ply(grid: GridMap, path: str | os.PathLike) -> Path:
         ValueError: missing layers or no known cell. OSError: not writable.
     """
     _check_layers(grid, GEOTIFF_BANDS, "write_ply")
-    x, y = (np.roll(a, (-grid.start_index[0], -grid.start_index[1]), axis=(0, 1)) for a in grid.cell_positions())
-    z = grid.unwrapped("elevation")
-    width = grid.unwrapped("upper_bound") - grid.unwrapped("lower_bound")
-    variance = grid.unwrapped("variance")
-    known = np.isfinite(z) & np.isfinite(width)
-    if not np.any(known):
+    points, faces, width, variance = grid_mesh(grid)
+    if len(points) == 0:
         raise ValueError("write_ply: the map has no known cell")
-    vertex_id = np.full(z.shape, -1, dtype=np.int64)
-    vertex_id[known] = np.arange(np.count_nonzero(known))
-    a, b, c, d = vertex_id[:-1, :-1], vertex_id[1:, :-1], vertex_id[:-1, 1:], vertex_id[1:, 1:]
-    quad = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
-    # Rows grow toward -x and columns toward -y, so (a, b, c) turns counter-clockwise seen from above (+z).
-    faces = np.concatenate([np.stack([a[quad], b[quad], c[quad]], 1), np.stack([b[quad], d[quad], c[quad]], 1)])
     vertices = np.zeros(
-        int(np.count_nonzero(known)),
-        dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("bound_width", "<f4"), ("variance", "<f4")],
+        len(points), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("bound_width", "<f4"), ("variance", "<f4")]
     )
-    vertices["x"], vertices["y"], vertices["z"] = x[known], y[known], z[known]
-    vertices["bound_width"], vertices["variance"] = width[known], np.nan_to_num(variance[known], nan=0.0)
+    vertices["x"], vertices["y"], vertices["z"] = points.T
+    vertices["bound_width"], vertices["variance"] = width, np.nan_to_num(variance, nan=0.0)
     face_records = np.zeros(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,))])
     face_records["n"] = 3
     face_records["v"] = faces

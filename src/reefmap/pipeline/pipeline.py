@@ -93,6 +93,8 @@ class Pipeline:
         self.frames_accepted = 0
         self.frames_skipped = 0
         self.last_measurements: SensorMeasurements | None = None
+        self.last_probabilities: NDArray[np.float32] | None = None
+        """(C, H, W) class probabilities of the last image given to `process` (for visualisation)."""
 
     @property
     def map_config(self) -> MapConfig:
@@ -125,6 +127,7 @@ class Pipeline:
         except ValueError as exc:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started
+        self.last_probabilities = probabilities
         result = self.process_probabilities(probabilities, stamp_ns, pose)
         return replace(result, inference_s=inference_s)
 
