@@ -244,19 +244,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.checkpoint, args.out, metrics=args.metrics, recipe=args.recipe, calibration_data=args.calibrate
             )
         elif args.command == "map":
-            from reefmap.cli.map_command import run_map
+            from reefmap.cli.map_command import SourceOptions, run_map
 
             run_map(
                 args.input,
                 args.out,
                 model=args.model,
                 config_path=args.config,
-                calib=args.calib,
-                poses=args.poses,
-                pose_frame=args.pose_frame,
-                image_topic=args.image_topic,
-                pose_topic=args.pose_topic,
-                camera_info_topic=args.camera_info_topic,
+                options=SourceOptions(
+                    args.calib, args.poses, args.pose_frame, args.image_topic, args.pose_topic, args.camera_info_topic
+                ),
                 every=args.every,
                 start_s=args.start,
                 end_s=args.end,

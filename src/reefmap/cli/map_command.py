@@ -24,18 +24,36 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
 from reefmap.io.atomic import write_atomic
 from reefmap.io.config import load_config, save_config
-from reefmap.io.frame_source import SourceFrame
+from reefmap.io.frame_source import SourceFrame, in_window
 from reefmap.io.map_archive import save_map_npz
 from reefmap.pipeline.config import InputConfig, PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
 
-__all__ = ["MapSource", "open_source", "run_map"]
+__all__ = ["MapSource", "SourceOptions", "open_source", "run_map"]
 
 logger = logging.getLogger(__name__)
 
 EXPORTS = ("npz", "tif", "ply", "gridmap")
 _SAMPLE_EVERY = 10  # keep every 10th accepted frame's image for the frames figure
+
+
+@dataclass(frozen=True)
+class SourceOptions:
+    """How to read an input (the `reefmap map` flags)."""
+
+    calib: str | None = None
+    """Calibration file (required for image folders, overrides a bag's CameraInfo)."""
+    poses: str | None = None
+    """CSV pose log (image folders)."""
+    pose_frame: str = "enu"
+    """The pose log's frames: enu or ned."""
+    image_topic: str | None = None
+    """Bag image topic (None: the only one)."""
+    pose_topic: str | None = None
+    """Bag pose topic (None: the only one)."""
+    camera_info_topic: str | None = None
+    """Bag CameraInfo topic (None: the only one)."""
 
 
 @dataclass
@@ -63,7 +81,7 @@ def _dataset_source(path: Path, camera: PinholeCamera | None) -> MapSource:
     def frames(start_ns: int | None, end_ns: int | None) -> Iterator[SourceFrame]:
         for record in records:
             stamp = record.stamp_ns
-            if (start_ns is not None and stamp < start_ns) or (end_ns is not None and stamp > end_ns):
+            if not in_window(stamp, start_ns, end_ns):
                 continue
             try:
                 image = reader.image(record.frame)
@@ -96,18 +114,8 @@ def _default_mount(config: InputConfig, what: str) -> tuple[Transform, str]:
     return CameraConfig().base_from_sensor(), "simulator default (warned)"
 
 
-def open_source(
-    input_path: str,
-    config: InputConfig,
-    *,
-    calib: str | None = None,
-    poses: str | None = None,
-    pose_frame: str = "enu",
-    image_topic: str | None = None,
-    pose_topic: str | None = None,
-    camera_info_topic: str | None = None,
-) -> MapSource:
-    """Open a dataset folder, a ROS bag, or an image folder (with `poses` and `calib`).
+def open_source(input_path: str, config: InputConfig, options: SourceOptions | None = None) -> MapSource:
+    """Open a dataset folder, a ROS bag, or an image folder (with `options.poses` and `options.calib`).
 
     Raises:
         ValueError: a missing or unrecognised input, missing --poses / --calib, or any error of the readers.
@@ -115,6 +123,8 @@ def open_source(
     from reefmap.io.bag import BagSource, is_bag
     from reefmap.io.calibration import load_calibration
 
+    opts = options or SourceOptions()
+    calib, poses, pose_frame = opts.calib, opts.poses, opts.pose_frame
     path = Path(input_path)
     if not path.exists():
         raise ValueError(f"{path}: input not found")
@@ -129,9 +139,9 @@ def open_source(
         bag = BagSource(
             path,
             config,
-            image_topic=image_topic,
-            pose_topic=pose_topic,
-            camera_info_topic=camera_info_topic,
+            image_topic=opts.image_topic,
+            pose_topic=opts.pose_topic,
+            camera_info_topic=opts.camera_info_topic,
             camera=camera,
         )
         return MapSource(
@@ -190,12 +200,7 @@ def run_map(
     *,
     model: str | None = None,
     config_path: str | None = None,
-    calib: str | None = None,
-    poses: str | None = None,
-    pose_frame: str = "enu",
-    image_topic: str | None = None,
-    pose_topic: str | None = None,
-    camera_info_topic: str | None = None,
+    options: SourceOptions | None = None,
     every: int = 1,
     start_s: float | None = None,
     end_s: float | None = None,
@@ -230,16 +235,7 @@ def run_map(
     except OSError as exc:
         raise OSError(f"{out}: cannot create the output folder ({exc.strerror or exc})") from exc
     estimator = RangeEstimator(model)
-    source = open_source(
-        input_path,
-        config.input,
-        calib=calib,
-        poses=poses,
-        pose_frame=pose_frame,
-        image_topic=image_topic,
-        pose_topic=pose_topic,
-        camera_info_topic=camera_info_topic,
-    )
+    source = open_source(input_path, config.input, options)
     recording = None
     try:
         if rerun_path:

@@ -29,7 +29,7 @@ from PIL import Image, UnidentifiedImageError
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform, validate_covariance
 from reefmap.io.calibration import camera_from_camera_info
-from reefmap.io.frame_source import SourceFrame
+from reefmap.io.frame_source import SourceFrame, in_window, source_frame
 from reefmap.io.pose_log import PoseLog, pose_enu_from_ned
 from reefmap.io.ros_messages import ros2_typestore, stamp_ns_of, transform_of
 from reefmap.pipeline.config import InputConfig
@@ -291,15 +291,9 @@ class BagSource:
                 yield SourceFrame(-1, None, None, f"undecodable message ({type(exc).__name__})")
                 continue
             stamp = stamp_ns_of(message)
-            if (start_ns is not None and stamp < start_ns) or (end_ns is not None and stamp > end_ns):
-                continue
-            try:
-                image = decode_image(message, connection.msgtype)
-            except ValueError as exc:
-                yield SourceFrame(stamp, None, None, str(exc))
-                continue
-            pose, why = self.pose_log.at(stamp)
-            yield SourceFrame(stamp, image, pose, why)
+            if in_window(stamp, start_ns, end_ns):
+                msgtype = connection.msgtype
+                yield source_frame(stamp, lambda m=message, t=msgtype: decode_image(m, t), self.pose_log)
 
     def first_image_stamp_ns(self) -> int:
         """Header stamp of the first image message."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import csv
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,7 +21,7 @@ from PIL import Image, UnidentifiedImageError
 from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.io.pose_log import PoseLog
 
-__all__ = ["IMAGE_SUFFIXES", "ImageFolderSource", "SourceFrame", "read_image_rgb"]
+__all__ = ["IMAGE_SUFFIXES", "ImageFolderSource", "SourceFrame", "in_window", "read_image_rgb", "source_frame"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -34,6 +34,21 @@ class SourceFrame:
     image: NDArray[np.uint8] | None
     pose: PoseWithCovariance | None
     skip_reason: str = ""
+
+
+def in_window(stamp_ns: int, start_ns: int | None, end_ns: int | None) -> bool:
+    """True if the stamp lies in [start_ns, end_ns] (an open side where None)."""
+    return (start_ns is None or stamp_ns >= start_ns) and (end_ns is None or stamp_ns <= end_ns)
+
+
+def source_frame(stamp_ns: int, decode: Callable[[], NDArray[np.uint8]], pose_log: PoseLog) -> SourceFrame:
+    """The frame at `stamp_ns`: the decoded image (or why it could not be) with its interpolated pose."""
+    try:
+        image = decode()
+    except ValueError as exc:
+        return SourceFrame(stamp_ns, None, None, str(exc))
+    pose, why = pose_log.at(stamp_ns)
+    return SourceFrame(stamp_ns, image, pose, why)
 
 
 def read_image_rgb(path: str | os.PathLike) -> NDArray[np.uint8]:
@@ -112,15 +127,8 @@ class ImageFolderSource:
     def frames(self, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[SourceFrame]:
         """The images in stamp order with their interpolated poses (or why a frame cannot be used)."""
         for path, stamp in zip(self.files, self.stamps_ns, strict=True):
-            if (start_ns is not None and stamp < start_ns) or (end_ns is not None and stamp > end_ns):
-                continue
-            try:
-                image = read_image_rgb(path)
-            except ValueError as exc:
-                yield SourceFrame(stamp, None, None, str(exc))
-                continue
-            pose, why = self.pose_log.at(stamp)
-            yield SourceFrame(stamp, image, pose, why)
+            if in_window(stamp, start_ns, end_ns):
+                yield source_frame(stamp, lambda path=path: read_image_rgb(path), self.pose_log)
 
     def first_image_stamp_ns(self) -> int:
         return self.stamps_ns[0]
