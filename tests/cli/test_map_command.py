@@ -33,6 +33,13 @@ def dataset_map(sim2):
     return out
 
 
+def test_a_dataset_with_truth_is_scored(dataset_map):
+    metrics = json.loads((dataset_map / "metrics.json").read_text())
+    assert metrics["observed_cells"] > 0 and np.isfinite(metrics["rmse_m"])
+    summary = json.loads((dataset_map / "summary.json").read_text())
+    assert {"metrics.json", "truth_map.png", "map.tif", "map.ply", "map_bag/"} <= set(summary["outputs"])
+
+
 def _fused(folder):
     grids, meta = load_map_npz(folder / "map.npz")
     return grids["fused"], meta

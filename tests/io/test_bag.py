@@ -8,6 +8,7 @@ from PIL import Image
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from reefmap.cli import main
+from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.io.bag import BagSource, decode_image, is_bag
 from reefmap.io.bag_writer import write_dataset_bag
@@ -16,6 +17,7 @@ from reefmap.io.ros_messages import (
     camera_info_message,
     compressed_image_message,
     image_message,
+    odometry_message,
     pose_message,
     ros2_typestore,
     tf_static_message,
@@ -50,6 +52,10 @@ def test_dataset_bag_reads_back(dataset, tmp_path, storage, image_format):
         assert source.report.topics["pose"] == "/odometry" and source.report.mount_from.startswith("/tf_static")
         frames = list(source.frames())
     assert [f.stamp_ns for f in frames] == [r.stamp_ns for r in records]
+    if storage == "mcap":  # the bare .mcap file reads like its folder
+        (mcap,) = list(bag.glob("*.mcap"))
+        with BagSource(mcap) as bare:
+            assert len(list(bare.frames())) == len(records)
     for frame, record in zip(frames, records, strict=True):
         expected = reader.image(record.frame)
         if image_format == "mono8":
@@ -77,8 +83,6 @@ def test_ros1_bag_from_rosbags_converter(dataset, tmp_path):
 
 def _custom_bag(path, *, images=(), poses=(), infos=True, tf=True, image_topics=("/cam/image",), camera=None):
     """A bag written message by message: images (stamp, msg factory), poses (stamp, PoseWithCovariance)."""
-    from reefmap.geometry.camera import PinholeCamera
-
     camera = camera or PinholeCamera.from_fov(64, 48, 80.0)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         conns = {}
@@ -249,3 +253,29 @@ def test_truncated_corrupt_and_empty_bags(dataset, tmp_path):
     empty = _custom_bag(tmp_path / "e", images=[], poses=[(0, _pose())])
     with pytest.raises(ValueError, match="holds no message"):
         BagSource(empty)
+
+
+def test_ned_world_and_frd_body_frames_are_converted(tmp_path):
+    """REP-103 suffixes: an `odom_ned` pose of `base_link_frd` is read as the ENU pose of `base_link`."""
+    from reefmap.geometry.rotations import matrix_from_ypr
+
+    heading_east = Transform(matrix_from_ypr(np.pi / 2, 0.0, 0.0), [10.0, 20.0, 3.0])  # NED: north, east, down
+    with Writer(tmp_path / "b", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        odom = writer.add_connection("/mavros/odom", "nav_msgs/msg/Odometry", typestore=STORE)
+        img = writer.add_connection("/cam", "sensor_msgs/msg/Image", typestore=STORE)
+        tf = writer.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=STORE)
+        mount = tf_static_message(STORE, Transform(), 0, "base_link", "cam")
+        writer.write(tf, 0, STORE.serialize_cdr(mount, "tf2_msgs/msg/TFMessage"))
+        for stamp in (0, 100):
+            msg = odometry_message(
+                STORE, PoseWithCovariance(heading_east, np.eye(6) * 1e-4), stamp, "odom_ned", "base_link_frd"
+            )
+            writer.write(odom, stamp, STORE.serialize_cdr(msg, "nav_msgs/msg/Odometry"))
+        writer.write(img, 50, STORE.serialize_cdr(image_message(STORE, _rgb(), 50, "cam"), "sensor_msgs/msg/Image"))
+    with BagSource(tmp_path / "b", camera=PinholeCamera.from_fov(64, 48, 80.0)) as source:
+        (frame,) = list(source.frames())
+        assert source.report.mount_from == "/tf_static base_link <- cam"
+    pose = frame.pose.transform
+    np.testing.assert_allclose(pose.translation_m, [20.0, 10.0, -3.0])  # east, north, up
+    np.testing.assert_allclose(pose.rotation @ [1, 0, 0], [1, 0, 0], atol=1e-12)  # heading east = ENU +x
+    np.testing.assert_allclose(pose.rotation @ [0, 0, 1], [0, 0, 1], atol=1e-12)

@@ -8,7 +8,6 @@ oracle labels run beside the default mode on the same frames, for comparison.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from dataclasses import replace
@@ -20,7 +19,7 @@ from reefmap import __version__
 from reefmap.cli.mapping import scenario_with_frames, summary_table, write_map_figures
 from reefmap.config import config_to_dict
 from reefmap.eval.experiment import Variant, experiment_map_config, run_experiment
-from reefmap.io.atomic import write_atomic
+from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.map_archive import save_map_npz
 from reefmap.pipeline.config import PipelineConfig
@@ -89,7 +88,7 @@ def run_demo(
         },
     )
     np.savez_compressed(out / "truth_on_map.npz", height_m=default.truth.height_m, visible=default.truth.visible)
-    write_atomic(out / "metrics.json", lambda h: h.write(json.dumps(metrics, indent=2).encode()))
+    write_json(out / "metrics.json", metrics)
     figures = _figures(result, default, scenario, out, estimator)
     _print_summary(metrics, out, figures)
     return metrics

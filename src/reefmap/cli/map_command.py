@@ -6,7 +6,6 @@ map_bag/ (grid_map_msgs/GridMap in a ROS 2 MCAP bag), figures, summary.json and 
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections import Counter
@@ -22,7 +21,7 @@ from reefmap import __version__
 from reefmap.config import config_to_dict
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
-from reefmap.io.atomic import write_atomic
+from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.frame_source import SourceFrame, in_window
 from reefmap.io.map_archive import save_map_npz
@@ -292,8 +291,14 @@ def run_map(
         written.append("frames.png")
     if rerun_path:
         written.append(str(rerun_path))
+    if source.kind == "dataset" and "npz" in exports and (Path(input_path) / "truth.npz").exists():
+        from reefmap.cli.mapping import run_evaluate_map
+
+        # a simulated dataset knows its truth: score the map and redraw the figures with the error map
+        summary["metrics"] = run_evaluate_map(str(out), str(input_path), str(out))
+        written += ["metrics.json", "truth_map.png"]
     summary["outputs"] = written
-    write_atomic(out / "summary.json", lambda h: h.write(json.dumps(summary, indent=2).encode()))
+    write_json(out / "summary.json", summary)
     skipped = ", ".join(f"{n} {why}" for why, n in summary["skipped_by_reason"].items()) or "none"
     print(
         f"reefmap map ({source.kind}): {summary['frames']} frames mapped, {summary['frames_skipped']} skipped "

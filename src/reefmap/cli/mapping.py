@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from dataclasses import replace
@@ -15,7 +14,7 @@ from reefmap import __version__
 from reefmap.eval.experiment import ExperimentResult, default_variants, experiment_map_config, run_experiment
 from reefmap.eval.map_scores import experiment_scores
 from reefmap.eval.truth import anchor_world_from_map, truth_on_grid
-from reefmap.io.atomic import write_atomic
+from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetReader
 from reefmap.io.map_archive import load_map_npz
@@ -45,16 +44,6 @@ METRIC_ROWS = (
     ("bounds_containment", "bounds containment"),
     ("mean_bound_width_m", "mean bound width [m]"),
 )
-
-
-def _write_json(path: Path, data: dict) -> None:
-    write_atomic(path, lambda h: h.write(json.dumps(data, indent=2, default=_json_default).encode()))
-
-
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def summary_table(metrics: dict) -> str:
@@ -154,7 +143,7 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     )
     metrics.update({"map": str(map_path), "truth": str(truth_dir), "frames": metadata.get("summary", {}).get("frames")})
     out = Path(out_dir)
-    _write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", metrics)
     write_map_figures(fused, grid_truth.height_m, out, f"{map_path} vs {truth_dir}")
     print(f"reefmap evaluate map: {map_path} against {truth_dir}\n{summary_table(metrics)}\n-> {out}/metrics.json")
     return metrics
@@ -209,7 +198,7 @@ def run_experiment_command(
     )
     wall_s = time.perf_counter() - started
     metrics = _experiment_metrics(result, name, seed, wall_s, estimator)
-    _write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", metrics)
     default = next(r for r in result.variants if r.variant.name == "default")
     trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
     write_map_figures(default.fused, default.truth.height_m, out, f"{name}: default mode", trajectory)

@@ -2,19 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from reefmap.io.atomic import write_atomic
+from reefmap.io.atomic import write_json
 from reefmap.io.training_data import load_split
 from reefmap.ranging.evaluate import degradation_sweep, evaluate_estimator
 from reefmap.ranging.infer import RangeEstimator
-
-
-def _write_json(path: Path, data: dict) -> None:
-    write_atomic(path, lambda h: h.write(json.dumps(data, indent=2).encode()))
 
 
 def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: str, backend: str) -> dict:
@@ -35,7 +30,7 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
             "backend": backend,
         }
     )
-    _write_json(Path(out) / "metrics.json", scores)
+    write_json(Path(out) / "metrics.json", scores)
     iou = ", ".join("-" if v is None else f"{v:.3f}" for v in scores["per_class_iou"])
     print(
         f"reefmap evaluate model: {scores['frames']} frames ({scores['terrains']} terrains): pixel accuracy "
@@ -77,7 +72,7 @@ def run_degradation(model: str | None, data: list[str] | None, out: str, *, spli
     result = degradation_sweep(estimator, split_data.images[np.sort(pick)], seed=seed)
     result.update({"frames": int(len(pick)), "split": split, "datasets": data, "model": str(estimator.model_dir)})
     out_dir = Path(out)
-    _write_json(out_dir / "metrics.json", result)
+    write_json(out_dir / "metrics.json", result)
     from reefmap.viz.degradation import plot_degradation
 
     plot_degradation(result, out_dir / "degradation.png")

@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_path", "write_atomic"]
+__all__ = ["atomic_path", "write_atomic", "write_json"]
 
 
 @contextlib.contextmanager
@@ -48,3 +48,25 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
     with atomic_path(path) as tmp, open(tmp, "wb") as handle:
         write(handle)
     return Path(path)
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def write_json(path: str | os.PathLike, data: object) -> Path:
+    """Write `data` as indented JSON atomically (numpy scalars and arrays as plain numbers and lists).
+
+    Raises:
+        OSError: if the target cannot be written. TypeError: an unserialisable value.
+    """
+    import json
+
+    text = json.dumps(data, indent=2, default=_json_default).encode()
+    return write_atomic(path, lambda handle: handle.write(text))
