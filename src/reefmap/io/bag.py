@@ -184,6 +184,13 @@ class BagSource:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def _deserialize(self, raw: bytes, connection):
+        """The message, or a ValueError naming the topic (a message the bag's type definition cannot decode)."""
+        try:
+            return self._reader.deserialize(raw, connection.msgtype)
+        except Exception as exc:  # rosbags raises its own serde errors; all mean a damaged message here
+            raise ValueError(f"{self._source}: undecodable {connection.msgtype} on {connection.topic} ({exc})") from exc
+
     def _messages(self, connections):
         if not connections:  # rosbags reads every topic for an empty filter
             return
@@ -202,7 +209,7 @@ class BagSource:
         for connection, raw in self._messages(pose_connections):
             self.report.poses += 1
             try:
-                message = self._reader.deserialize(raw, connection.msgtype)
+                message = self._deserialize(raw, connection)
                 frame_id, child, transform, covariance = _pose_of(message, connection.msgtype)
                 stamp = stamp_ns_of(message)
                 child_frame = child_frame or child
@@ -247,13 +254,13 @@ class BagSource:
             raise ValueError(f"{self._source}: no CameraInfo topic; give the calibration with --calib FILE")
         info_connections = [c for c in connections if c.topic == info_topic]
         for connection, raw in self._messages(info_connections):
-            message = self._reader.deserialize(raw, connection.msgtype)
+            message = self._deserialize(raw, connection)
             return camera_from_camera_info(message, f"{self._source} {info_topic}")
         raise ValueError(f"{self._source}: {info_topic} holds no message; give the calibration with --calib FILE")
 
     def _first_image_frame(self) -> str:
         for connection, raw in self._messages(self._image_connections):
-            return self._reader.deserialize(raw, connection.msgtype).header.frame_id
+            return self._deserialize(raw, connection).header.frame_id
         raise ValueError(f"{self._source}: {self._image_topic} holds no message")
 
     def _mounting(self, connections, base_frame: str) -> Transform:
@@ -264,7 +271,7 @@ class BagSource:
         edges: dict[str, list[tuple[str, Transform]]] = {}
         tf_connections = [c for c in connections if c.msgtype == TF_TYPE and c.topic == "/tf_static"]
         for connection, raw in self._messages(tf_connections):
-            for stamped in self._reader.deserialize(raw, connection.msgtype).transforms:
+            for stamped in self._deserialize(raw, connection).transforms:
                 parent_from_child = transform_of(stamped.transform)
                 parent, child = stamped.header.frame_id.lstrip("/"), stamped.child_frame_id.lstrip("/")
                 edges.setdefault(parent, []).append((child, parent_from_child))
@@ -298,7 +305,7 @@ class BagSource:
     def first_image_stamp_ns(self) -> int:
         """Header stamp of the first image message."""
         for connection, raw in self._messages(self._image_connections):
-            return stamp_ns_of(self._reader.deserialize(raw, connection.msgtype))
+            return stamp_ns_of(self._deserialize(raw, connection))
         raise ValueError(f"{self._source}: {self._image_topic} holds no message")
 
 
