@@ -190,3 +190,29 @@ def test_missing_and_corrupt_model_files(tmp_path):
         RangeEstimator(tmp_path, backend="torch")
     with pytest.raises(ValueError, match="backend"):
         RangeEstimator(tmp_path, backend="tensorrt")
+
+
+def test_input_stride_keeps_full_resolution_and_exports(tmp_path):
+    """A stride-2 network runs at half resolution inside but gives full-resolution probabilities, and its
+    ONNX export agrees with PyTorch (average pooling and bilinear upsampling included)."""
+    torch.manual_seed(0)
+    config = ERFNetConfig(
+        widths=(8, 16, 24), blocks_per_stage=(0, 1, 1), position_input=True, frame_size_px=(64, 64), input_stride=2
+    )
+    model = RangeNet(config).eval()
+    assert model.stride == 16
+    x = torch.randn(2, 3, 64, 64)
+    assert model(x).shape == (2, 4, 64, 64)
+    crop = model(x[:, :, :32, :32], torch.tensor([[0, 0], [32, 32]]))
+    assert crop.shape == (2, 4, 32, 32)
+    torch.save({"model": model.state_dict(), "config": asdict(model.config)}, tmp_path / "range_net.pt")
+    export_onnx(model, tmp_path / "range_net.onnx", width_px=64, height_px=64)
+    (tmp_path / "model_card.json").write_text(json.dumps({"input_size": [64, 64]}))
+    images = np.random.default_rng(0).integers(0, 256, (2, 64, 64, 3), dtype=np.uint8)
+    np.testing.assert_allclose(
+        RangeEstimator(tmp_path).probabilities(images),
+        RangeEstimator(tmp_path, backend="torch").probabilities(images),
+        atol=1e-4,
+    )
+    with pytest.raises(ValueError, match="input_stride"):
+        ERFNetConfig(input_stride=3)

@@ -39,8 +39,14 @@ class ERFNetConfig:
     (the floor recedes toward the top of the frame) that random crops would otherwise hide."""
     frame_size_px: tuple[int, int] = (512, 384)
     """Full frame (width, height) that crop positions are relative to (used with `position_input`)."""
+    input_stride: int = 1
+    """Average-pool the input (image and position channels) by this factor before the encoder and upsample
+    the logits bilinearly back to full resolution. Range classes are smooth at this scale, and a stride of 2
+    makes every layer 4x cheaper, which buys width or training epochs on a CPU."""
 
     def __post_init__(self) -> None:
+        if self.input_stride not in (1, 2, 4):
+            raise ValueError(f"input_stride must be 1, 2 or 4, got {self.input_stride}")
         if len(self.widths) < 2 or len(self.widths) != len(self.blocks_per_stage):
             raise ValueError("widths and blocks_per_stage: need two or more stages of equal count")
         if min(self.widths) < 1 or self.num_classes < 2:
@@ -132,7 +138,7 @@ class RangeNet(nn.Module):
     @property
     def stride(self) -> int:
         """Input sizes must be multiples of this."""
-        return 2 ** len(self.config.widths)
+        return 2 ** len(self.config.widths) * self.config.input_stride
 
     def forward(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None) -> torch.Tensor:
         """Logits (N, C, H, W) of normalised images x (N, 3, H, W).
@@ -144,7 +150,13 @@ class RangeNet(nn.Module):
         """
         if self.config.position_input:
             x = torch.cat([x, self._positions(x, crop_origin_px)], dim=1)
-        return self.head(self.decoder(self.encoder(x)))
+        stride = self.config.input_stride
+        if stride > 1:
+            x = nn.functional.avg_pool2d(x, stride)
+        logits = self.head(self.decoder(self.encoder(x)))
+        if stride > 1:
+            logits = nn.functional.interpolate(logits, scale_factor=stride, mode="bilinear", align_corners=False)
+        return logits
 
     def _positions(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None) -> torch.Tensor:
         height, width = x.shape[2], x.shape[3]
