@@ -66,6 +66,11 @@ def run_export_model(
     """
     ckpt = Path(checkpoint)
     model = load_torch_model(ckpt)
+    # Weights are rounded to float16 precision and stored so (half the size of range_net.pt, keeping the
+    # model folder under 5 MB); the ONNX graph is exported from the same rounded weights, so the two
+    # backends still compute the same network.
+    half_state = {k: v.half() if v.is_floating_point() else v for k, v in model.state_dict().items()}
+    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in half_state.items()})
     state = torch.load(ckpt, map_location="cpu", weights_only=False)
     calibration, calibration_record = LogitCalibration(), None
     if calibration_data:
@@ -73,7 +78,7 @@ def run_export_model(
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.save(
-        {"model": model.state_dict(), "config": asdict(model.config), "calibration": calibration.to_dict()},
+        {"model": half_state, "config": asdict(model.config), "calibration": calibration.to_dict()},
         out_dir / "range_net.pt",
     )
     # A position-input network is tied to its frame size; the ONNX file takes exactly what the card says.
