@@ -30,7 +30,7 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform, validate_covariance
 from reefmap.io.calibration import camera_from_camera_info
 from reefmap.io.frame_source import SourceFrame, in_window, source_frame
-from reefmap.io.pose_log import PoseLog, pose_enu_from_ned
+from reefmap.io.pose_log import PoseLog, pose_enu_from_ned, sort_and_dedupe
 from reefmap.io.ros_messages import ros2_typestore, stamp_ns_of, transform_of
 from reefmap.pipeline.config import InputConfig
 
@@ -228,13 +228,7 @@ class BagSource:
         if not samples:
             detail = f" ({self.report.first_invalid_pose})" if self.report.first_invalid_pose else ""
             raise ValueError(f"{self._source}: no valid pose on {self._pose_topic}{detail}")
-        stamps = np.array([s for s, _ in samples], dtype=np.int64)
-        order = np.argsort(stamps, kind="stable")
-        self.report.unsorted_poses = bool(np.any(np.diff(stamps) < 0))
-        stamps, poses = stamps[order], [samples[k][1] for k in order]
-        keep = np.concatenate([[True], np.diff(stamps) > 0])
-        self.report.duplicate_pose_stamps = int(np.count_nonzero(~keep))
-        poses = [p for p, k in zip(poses, keep, strict=True) if k]
+        stamps, poses, self.report.unsorted_poses, self.report.duplicate_pose_stamps = sort_and_dedupe(samples)
         for note, count in (
             ("invalid pose messages dropped", self.report.invalid_poses),
             ("pose messages without covariance take the default pose noise", self.report.default_covariance),
@@ -246,7 +240,7 @@ class BagSource:
             logger.warning("%s: pose stamps were not in order; sorted", self._source)
         if ned and child_frame.endswith("_frd"):
             child_frame = child_frame[: -len("_frd")]
-        log = PoseLog(stamps[keep], poses, self.config.max_pose_gap_s, f"{self._source} {self._pose_topic}")
+        log = PoseLog(stamps, poses, self.config.max_pose_gap_s, f"{self._source} {self._pose_topic}")
         return log, child_frame or "base_link"
 
     def _read_camera(self, connections, info_topic: str | None) -> PinholeCamera:

@@ -35,7 +35,15 @@ from reefmap.geometry.rotations import matrix_from_quaternion, matrix_from_ypr
 from reefmap.geometry.transform import PoseWithCovariance, Transform, validate_covariance
 from reefmap.pipeline.config import PoseNoiseConfig
 
-__all__ = ["ENU_FROM_NED", "FRD_FROM_FLU", "PoseLog", "PoseLogReport", "pose_enu_from_ned", "read_pose_log"]
+__all__ = [
+    "ENU_FROM_NED",
+    "FRD_FROM_FLU",
+    "PoseLog",
+    "PoseLogReport",
+    "pose_enu_from_ned",
+    "read_pose_log",
+    "sort_and_dedupe",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -131,6 +139,23 @@ class PoseLog:
         return interpolate_pose(self.poses[k - 1], self.poses[k], (stamp - t0) / (t1 - t0)), ""
 
 
+def sort_and_dedupe(
+    samples: list[tuple[int, PoseWithCovariance]],
+) -> tuple[NDArray[np.int64], list[PoseWithCovariance], bool, int]:
+    """Stamped poses in time order with repeated stamps dropped (the first kept).
+
+    Returns:
+        (stamps (N,) int64 strictly increasing, poses, whether the input was out of order, rows dropped).
+    """
+    stamps = np.array([s for s, _ in samples], dtype=np.int64)
+    unsorted = bool(np.any(np.diff(stamps) < 0))
+    order = np.argsort(stamps, kind="stable")
+    stamps = stamps[order]
+    keep = np.concatenate([[True], np.diff(stamps) > 0])
+    poses = [samples[k][1] for k, kept in zip(order, keep, strict=True) if kept]
+    return stamps[keep], poses, unsorted, int(np.count_nonzero(~keep))
+
+
 def _orientation(row: dict, names: set[str]) -> NDArray[np.float64]:
     if {"qx", "qy", "qz", "qw"} <= names:
         q = np.array([float(row[k]) for k in ("qx", "qy", "qz", "qw")])
@@ -189,7 +214,7 @@ def read_pose_log(
     if not has_cov and any(c in names for c in _COV_COLUMNS):
         raise ValueError(f"{p}: covariance columns are incomplete (need all 36, cov_00 ... cov_55)")
     report = PoseLogReport(rows=len(rows), frame=frame)
-    samples: list[tuple[int, int, PoseWithCovariance]] = []
+    samples: list[tuple[int, PoseWithCovariance]] = []
     for line, row in enumerate(rows, start=2):
         try:
             if time_key == "stamp_ns":
@@ -217,20 +242,12 @@ def read_pose_log(
             if report.first_invalid is None:
                 report.first_invalid = f"line {line}: {str(exc).splitlines()[0]}"
             continue
-        samples.append((stamp, line, pose_enu_from_ned(pose) if frame == "ned" else pose))
+        samples.append((stamp, pose_enu_from_ned(pose) if frame == "ned" else pose))
     if not samples:
         detail = f" ({report.first_invalid})" if report.first_invalid else ""
         raise ValueError(f"{p}: no valid pose rows{detail}")
-    stamps = np.array([s for s, _, _ in samples], dtype=np.int64)
-    if np.any(np.diff(stamps) < 0):
-        report.unsorted = True
-        order = np.argsort(stamps, kind="stable")
-        samples = [samples[k] for k in order]
-        stamps = stamps[order]
-    keep = np.concatenate([[True], np.diff(stamps) > 0])
-    report.duplicate_stamps = int(np.count_nonzero(~keep))
-    samples = [s for s, k in zip(samples, keep, strict=True) if k]
-    report.kept = len(samples)
+    stamps, poses, report.unsorted, report.duplicate_stamps = sort_and_dedupe(samples)
+    report.kept = len(poses)
     if report.unsorted:
         report.notes.append("rows were not in time order; sorted")
     if report.duplicate_stamps:
@@ -241,5 +258,5 @@ def read_pose_log(
         report.notes.append(f"{report.default_covariance} rows without covariance take the default pose noise")
     for note in report.notes:
         logger.warning("%s: %s", p, note)
-    log = PoseLog(np.array([s for s, _, _ in samples]), [pose for _, _, pose in samples], max_gap_s, str(p))
+    log = PoseLog(stamps, poses, max_gap_s, str(p))
     return log, report
