@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +25,7 @@ from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.frame_source import SourceFrame, in_window
 from reefmap.io.map_archive import save_map_npz
+from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import InputConfig, PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
@@ -62,11 +63,12 @@ class MapSource:
     kind: str
     camera: PinholeCamera
     base_from_sensor: Transform
-    frames: object  # callable (start_ns, end_ns) -> Iterator[SourceFrame]
+    frames: Callable[[int | None, int | None], Iterator[SourceFrame]]
+    """(start_ns, end_ns) -> the frames in that window, in order."""
     first_stamp_ns: int
     frame_name: str
     report: dict = field(default_factory=dict)
-    close: object = None
+    close: Callable[[], None] | None = None
 
 
 def _dataset_source(path: Path, camera: PinholeCamera | None) -> MapSource:
@@ -241,16 +243,15 @@ def run_map(
             from reefmap.viz.rerun_recording import RerunRecording
 
             recording = RerunRecording(rerun_path, estimator.bins)
-        summary = _map_frames(source, estimator, config, every, start_s, end_s, progress, input_path, recording)
+        run = _map_frames(source, estimator, config, every, start_s, end_s, progress, input_path, recording)
         if recording is not None:
-            recording.log_map(summary["_fused"])
+            recording.log_map(run.fused)
             recording.close()
     finally:
         if source.close is not None:
             source.close()
     save_config(config, out / "config.yaml")
-    fused, raw = summary.pop("_fused"), summary.pop("_raw")
-    samples = summary.pop("_samples")
+    summary, fused, samples = run.summary, run.fused, run.state.samples
     metadata = {
         "frame": source.frame_name,
         "input": str(input_path),
@@ -259,12 +260,12 @@ def run_map(
         "last_stamp_ns": summary["last_stamp_ns"],
         "first_frame": source.report.get("first_frame"),
         "config": config_to_dict(config),
-        "summary": {k: v for k, v in summary.items() if k != "trajectory"},
+        "summary": summary,
         "reefmap_version": __version__,
     }
     written = []
     if "npz" in exports:
-        save_map_npz({"raw": raw, "fused": fused}, out / "map.npz", metadata=metadata)
+        save_map_npz({"raw": run.raw, "fused": fused}, out / "map.npz", metadata=metadata)
         written.append("map.npz")
     if summary["observed_cells"]:
         if "tif" in exports:
@@ -277,7 +278,7 @@ def run_map(
         write_grid_map_bag(fused, out / "map_bag", summary["last_stamp_ns"] or 0, frame_id=_ros_frame(source))
         written.append("map_bag/")
     title = f"reefmap map {Path(input_path).name}"
-    written += write_map_figures(fused, None, out, title, np.array(summary.pop("trajectory")).reshape(-1, 2))
+    written += write_map_figures(fused, None, out, title, np.array(run.state.trajectory).reshape(-1, 2))
     if samples:
         from reefmap.viz.frames import plot_frames
 
@@ -376,7 +377,17 @@ def _map_one(
         )
 
 
-def _map_frames(source, estimator, config, every, start_s, end_s, progress, input_path, recording) -> dict:
+@dataclass
+class _RunResult:
+    """The frame loop's outcome: the summary (for summary.json and the archive), the maps, what it kept."""
+
+    summary: dict
+    fused: GridMap
+    raw: GridMap
+    state: _RunState
+
+
+def _map_frames(source, estimator, config, every, start_s, end_s, progress, input_path, recording) -> _RunResult:
     camera, resize = _fit_to_model(source.camera, estimator)
     pipeline = Pipeline(estimator, camera, source.base_from_sensor, config.map, config.sensor)
     start_ns = None if start_s is None else source.first_stamp_ns + round(start_s * 1e9)
@@ -393,7 +404,7 @@ def _map_frames(source, estimator, config, every, start_s, end_s, progress, inpu
         detail = ", ".join(f"{n} {why}" for why, n in state.skipped.items()) or "the input holds no frame in range"
         raise ValueError(f"{input_path}: no frame could be mapped ({detail})")
     fused = pipeline.fused()
-    return {
+    summary = {
         "frames": pipeline.frames_accepted,
         "frames_skipped": sum(state.skipped.values()),
         "skipped_by_reason": dict(state.skipped),
@@ -406,8 +417,5 @@ def _map_frames(source, estimator, config, every, start_s, end_s, progress, inpu
         "input_kind": source.kind,
         "camera": {"width_px": camera.width_px, "height_px": camera.height_px, "resized": resize},
         "input_report": source.report,
-        "trajectory": state.trajectory,
-        "_fused": fused,
-        "_raw": pipeline.mapper.map.grid,
-        "_samples": state.samples,
     }
+    return _RunResult(summary, fused, pipeline.mapper.map.grid, state)

@@ -20,6 +20,7 @@ import logging
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -252,16 +253,18 @@ class BagSource:
             return camera_from_camera_info(message, f"{self._source} {info_topic}")
         raise ValueError(f"{self._source}: {info_topic} holds no message; give the calibration with --calib FILE")
 
-    def _first_image_frame(self) -> str:
+    @cached_property
+    def _first_image(self):
+        """The first image message (its frame names the camera; its stamp starts --start / --end)."""
         for connection, raw in self._messages(self._image_connections):
-            return self._deserialize(raw, connection).header.frame_id
+            return self._deserialize(raw, connection)
         raise ValueError(f"{self._source}: {self._image_topic} holds no message")
 
     def _mounting(self, connections, base_frame: str) -> Transform:
         if self.config.base_from_sensor is not None:
             self.report.mount_from = "config input.base_from_sensor"
             return Transform.from_matrix(np.asarray(self.config.base_from_sensor, dtype=np.float64))
-        camera_frame = self._first_image_frame()
+        camera_frame = self._first_image.header.frame_id
         edges: dict[str, list[tuple[str, Transform]]] = {}
         tf_connections = [c for c in connections if c.msgtype == TF_TYPE and c.topic == "/tf_static"]
         for connection, raw in self._messages(tf_connections):
@@ -297,10 +300,8 @@ class BagSource:
                 yield source_frame(stamp, lambda m=message, t=msgtype: decode_image(m, t), self.pose_log)
 
     def first_image_stamp_ns(self) -> int:
-        """Header stamp of the first image message."""
-        for connection, raw in self._messages(self._image_connections):
-            return stamp_ns_of(self._deserialize(raw, connection))
-        raise ValueError(f"{self._source}: {self._image_topic} holds no message")
+        """Header stamp of the first image message, ns."""
+        return stamp_ns_of(self._first_image)
 
 
 def _chain(edges: dict[str, list[tuple[str, Transform]]], start: str, goal: str) -> Transform | None:
