@@ -6,7 +6,7 @@ import pytest
 import torch
 from scipy.special import softmax
 
-from reefmap.ranging.calibration import LogitCalibration, _nll_and_gradient, fit_logit_calibration
+from reefmap.ranging.calibration import LogitCalibration, _nll_and_gradient, fit_logit_calibration, mean_nll
 from reefmap.ranging.infer import RangeEstimator, export_onnx, load_checkpoint
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.train import normalise, pixel_logits
@@ -41,6 +41,7 @@ def test_calibration_lowers_the_nll_and_already_calibrated_logits_stay_put():
         return _nll_and_gradient(np.r_[1.0, 0, 0, 0], z, np.eye(4)[labels])[0]
 
     assert nll(fitted.apply(skewed)) < nll(skewed) - 0.05
+    assert mean_nll(skewed, labels) == pytest.approx(nll(skewed))
 
 
 def test_gradient_matches_finite_differences():

@@ -8,14 +8,12 @@ import logging
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
 import torch
-from scipy.special import log_softmax
 
 from reefmap import __version__
 from reefmap.io.atomic import write_atomic
 from reefmap.io.training_data import load_split
-from reefmap.ranging.calibration import LogitCalibration, fit_logit_calibration
+from reefmap.ranging.calibration import LogitCalibration, fit_logit_calibration, mean_nll
 from reefmap.ranging.infer import export_onnx, load_torch_model
 from reefmap.ranging.model import RangeNet, count_parameters
 from reefmap.ranging.train import pixel_logits
@@ -43,15 +41,11 @@ def fit_calibration(model: RangeNet, data: list[str]) -> tuple[LogitCalibration,
         "frames": len(frames.images),
         "terrains": len(set(frames.terrain_seeds)),
         "pixels": len(labels),
-        "nll_before": _nll(identity.apply(logits), labels),
-        "nll_after": _nll(calibration.apply(logits), labels),
+        "nll_before": mean_nll(identity.apply(logits), labels),
+        "nll_after": mean_nll(calibration.apply(logits), labels),
     }
     logger.info("calibration %s: validation NLL %.3f -> %.3f", calibration, record["nll_before"], record["nll_after"])
     return calibration, record
-
-
-def _nll(logits: np.ndarray, labels: np.ndarray) -> float:
-    return float(-np.mean(log_softmax(logits, axis=1)[np.arange(len(labels)), labels]))
 
 
 def run_export_model(

@@ -168,12 +168,13 @@ def camera_from_camera_info(message: Any, source: str = "CameraInfo") -> Pinhole
     return _camera(message.width, message.height, k, dist, source)
 
 
-def load_calibration(path: str | os.PathLike, camera: str = "cam0") -> PinholeCamera:
+def load_calibration(path: str | os.PathLike, camera: str = "cam0", expect: str | None = None) -> PinholeCamera:
     """Read a ROS camera_info, OpenCV FileStorage or Kalibr camchain YAML file.
 
     Args:
         path: the file.
         camera: which camera of a Kalibr camchain.
+        expect: "ros" to accept only a ROS camera_info file (a dataset's camera_info.yaml); None: any format.
 
     Raises:
         ValueError: missing or unreadable file, unknown format, missing or inconsistent fields (named).
@@ -195,7 +196,7 @@ def load_calibration(path: str | os.PathLike, camera: str = "cam0") -> PinholeCa
     if not isinstance(data, dict):
         raise ValueError(f"{p}: expected a mapping of calibration fields")
     source = str(p)
-    if ("camera_matrix" in data or "image_width" in data) and not opencv:
+    if expect == "ros" or (("camera_matrix" in data or "image_width" in data) and not opencv):
         return camera_from_ros_yaml(data, source)
     if opencv or any(k in data for k in ("K", "cameraMatrix", "Camera_Matrix", "camera_matrix")):
         return _camera_from_opencv(data, source)

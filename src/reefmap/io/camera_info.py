@@ -10,7 +10,7 @@ import yaml
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.io.atomic import write_atomic
-from reefmap.io.calibration import camera_from_ros_yaml
+from reefmap.io.calibration import load_calibration
 
 __all__ = ["read_camera_info_yaml", "write_camera_info_yaml"]
 
@@ -38,18 +38,9 @@ def write_camera_info_yaml(camera: PinholeCamera, path: str | os.PathLike, name:
 
 
 def read_camera_info_yaml(path: str | os.PathLike) -> PinholeCamera:
-    """Read a ROS camera_info YAML (plumb_bob or no distortion).
+    """Read a ROS camera_info YAML (plumb_bob or no distortion); `load_calibration` with the format fixed.
 
     Raises:
-        ValueError: missing file, invalid YAML, or missing / inconsistent fields, naming the field.
+        ValueError: missing file, invalid YAML, another format, or missing / inconsistent fields, naming them.
     """
-    p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise ValueError(f"{p}: cannot read camera info ({exc.strerror or exc})") from exc
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{p}: invalid YAML ({str(exc).splitlines()[0]})") from exc
-    if not isinstance(data, dict):
-        raise ValueError(f"{p}: expected a mapping of camera_info fields")
-    return camera_from_ros_yaml(data, str(p))
+    return load_calibration(path, expect="ros")

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 from scipy.special import log_softmax
 
-__all__ = ["LogitCalibration", "fit_logit_calibration"]
+__all__ = ["LogitCalibration", "fit_logit_calibration", "mean_nll"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +72,13 @@ class LogitCalibration:
             raise ValueError(f"calibration: unknown keys {sorted(unknown)}")
         bias = data.get("class_bias")
         return cls(float(data.get("inverse_temperature", 1.0)), None if bias is None else tuple(float(b) for b in bias))
+
+
+def mean_nll(logits: ArrayLike, labels: ArrayLike) -> float:
+    """Mean negative log-likelihood of the true classes under softmax(logits); logits (N, C), labels (N,)."""
+    z = np.asarray(logits, dtype=np.float64)
+    y = np.asarray(labels)
+    return float(-np.mean(log_softmax(z, axis=1)[np.arange(len(y)), y]))
 
 
 def _nll_and_gradient(params: NDArray, logits: NDArray, onehot: NDArray) -> tuple[float, NDArray]:
