@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_path", "write_atomic", "write_json"]
+__all__ = ["atomic_folder", "atomic_path", "write_atomic", "write_json"]
 
 
 @contextlib.contextmanager
@@ -37,6 +38,35 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+@contextlib.contextmanager
+def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a fresh, not yet existing folder path beside `path` (e.g. for a bag writer that creates it); on
+    success it replaces `path` (an older folder or file of that name is removed only then), on error it is
+    removed.
+
+    Raises:
+        OSError: if the parent folder cannot be created.
+    """
+    target = Path(path)
+    partial = target.with_name(f".{target.name}.partial")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"{target}: cannot write ({exc.strerror or exc})") from exc
+    if partial.exists():
+        shutil.rmtree(partial)
+    try:
+        yield partial
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+        partial.rename(target)
+    finally:
+        if partial.exists():
+            shutil.rmtree(partial)
 
 
 def write_atomic(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:

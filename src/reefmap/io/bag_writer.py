@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import io
 import os
-import shutil
 from pathlib import Path
 
 from PIL import Image
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from reefmap.io.atomic import atomic_folder
 from reefmap.io.dataset import DatasetReader
 from reefmap.io.ros_messages import (
     camera_info_message,
@@ -80,10 +80,7 @@ def write_dataset_bag(
     store = ros2_typestore()
     compressed = image_format in ("png", "jpeg")
     image_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
-    partial = out_path.with_name(out_path.name + ".partial")
-    if partial.exists():
-        shutil.rmtree(partial)
-    with Writer(partial, version=9, storage_plugin=plugins[storage]) as writer:
+    with atomic_folder(out_path) as partial, Writer(partial, version=9, storage_plugin=plugins[storage]) as writer:
         image_conn = writer.add_connection(
             BAG_TOPICS["compressed" if compressed else "image"], image_type, typestore=store
         )
@@ -107,5 +104,4 @@ def write_dataset_bag(
             else:
                 msg = image_message(store, image, stamp, CAMERA_FRAME, image_format)
             writer.write(image_conn, stamp, store.serialize_cdr(msg, image_type))
-    partial.rename(out_path)
     return out_path

@@ -7,14 +7,13 @@ The fused map's layers `elevation`, `lower_bound`, `upper_bound`, `variance` (me
 from __future__ import annotations
 
 import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from reefmap.io.atomic import atomic_path, write_atomic
+from reefmap.io.atomic import atomic_folder, atomic_path, write_atomic
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mesh import grid_mesh
 
@@ -140,8 +139,6 @@ def write_grid_map_bag(
     if storage not in plugins:
         raise ValueError(f"grid map bag: storage must be one of {sorted(plugins)}, got {storage!r}")
     out = Path(path)
-    if out.exists():
-        shutil.rmtree(out) if out.is_dir() else out.unlink()
     store = ros2_typestore()
     t = store.types
     rows, cols = grid.size
@@ -175,17 +172,9 @@ def write_grid_map_bag(
         outer_start_index=grid.start_index[0],
         inner_start_index=grid.start_index[1],
     )
-    partial = out.with_name(f".{out.name}.partial")
-    if partial.exists():
-        shutil.rmtree(partial)
-    try:
-        with Writer(partial, version=9, storage_plugin=plugins[storage]) as writer:
-            connection = writer.add_connection("/elevation_map", GRID_MAP_TYPE, typestore=store)
-            writer.write(connection, int(stamp_ns), store.serialize_cdr(message, GRID_MAP_TYPE))
-        partial.rename(out)
-    finally:
-        if partial.exists():
-            shutil.rmtree(partial)
+    with atomic_folder(out) as partial, Writer(partial, version=9, storage_plugin=plugins[storage]) as writer:
+        connection = writer.add_connection("/elevation_map", GRID_MAP_TYPE, typestore=store)
+        writer.write(connection, int(stamp_ns), store.serialize_cdr(message, GRID_MAP_TYPE))
     return out
 
 
