@@ -25,12 +25,12 @@ from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.terrain import make_terrain
 
 
-def _tiny_frames(count=8, width=64, height=48):
+def _tiny_frames(count=8, width=64, height=48, with_ranges=False):
     cam_cfg = CameraConfig(width_px=width, height_px=height, pitch_down_deg=25.0)
     camera = cam_cfg.camera()
     terrain = make_terrain("bommies", 3, (-1, 9, -4, 4), 0.04)
     renderer = TerrainRenderer(terrain)
-    images, labels = [], []
+    images, labels, ranges = [], [], []
     for k in range(count):
         from reefmap.geometry.transform import Transform
 
@@ -39,6 +39,9 @@ def _tiny_frames(count=8, width=64, height=48):
         image, _ = form_image(geometry, camera, OpticsConfig(fish=False), frame_rng(0, k))
         images.append(image)
         labels.append(labels_from_range(geometry.range_m))
+        ranges.append(geometry.range_m)
+    if with_ranges:
+        return np.stack(images), np.stack(labels), np.stack(ranges)
     return np.stack(images), np.stack(labels)
 
 
@@ -88,6 +91,7 @@ def test_degradation_smoothing_grows_with_blur_and_noise():
     noise = [degradation_smoothing(1, s) for s in (0.0, 0.02, 0.05, 0.1, 0.2, 0.3)]
     assert np.all(np.diff(blur) > 0) and np.all(np.diff(noise) > 0)
     assert blur[-1] == pytest.approx(0.6) and noise[-1] == pytest.approx(0.6)
+    assert blur[1] > 0.15 and blur[2] > 0.25  # small kernels already count (square-root ramp)
     assert degradation_smoothing(21, 0.3) == pytest.approx(1 - 0.4 * 0.4)
     assert degradation_smoothing(99, 9.0) == degradation_smoothing(21, 0.3)  # capped
 

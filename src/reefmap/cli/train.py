@@ -22,7 +22,7 @@ def run_train(data: list[str], out: str, *, config_path: str | None, epochs: int
         cfg = replace(cfg, epochs=epochs)
     out_dir = Path(out)
     save_config(cfg, out_dir / "train_config.yaml")
-    train_split = load_split(data, "train", cfg.validation_share, cfg.test_share)
+    train_split = load_split(data, "train", cfg.validation_share, cfg.test_share, ranges=cfg.range_loss_weight > 0)
     val_split = load_split(data, "val", cfg.validation_share, cfg.test_share)
     summary = train(
         train_split,

@@ -4,25 +4,32 @@ from __future__ import annotations
 
 import csv
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from reefmap.io.dataset import read_png
-from reefmap.ranging.train import SplitArrays, split_of_terrain
+from reefmap.ranging.train import SplitArrays, log_range_target, split_of_terrain
 
 __all__ = ["load_split"]
 
 
 def load_split(
-    dataset_dirs: list[str | os.PathLike], split: str, validation_share: float = 0.1, test_share: float = 0.1
+    dataset_dirs: list[str | os.PathLike],
+    split: str,
+    validation_share: float = 0.1,
+    test_share: float = 0.1,
+    *,
+    ranges: bool = False,
 ) -> SplitArrays:
-    """All frames of the datasets whose terrain falls in `split` ('train', 'val', 'test' or 'all').
+    """All frames of the datasets whose terrain falls in `split` ('train', 'val', 'test' or 'all'); with
+    `ranges`, also each frame's log-range target from ranges/NNNNNN.npz (`log_range_target`).
 
     Raises:
-        ValueError: a folder without frames.csv, unreadable images, or no frame in the split.
+        ValueError: a folder without frames.csv, unreadable images or range files, or no frame in the split.
     """
-    images, labels, terrains = [], [], []
+    images, labels, terrains, log_ranges = [], [], [], []
     for root in map(Path, dataset_dirs):
         frames = root / "frames.csv"
         if not frames.exists():
@@ -39,6 +46,22 @@ def load_split(
             images.append(read_png(root / "images" / name))
             labels.append(read_png(root / "labels" / name))
             terrains.append(seed)
+            if ranges:
+                log_ranges.append(_log_range(root / "ranges" / name.replace(".png", ".npz"), labels[-1].shape))
     if not images:
         raise ValueError(f"no {split} frames in {', '.join(map(str, dataset_dirs))}")
-    return SplitArrays(np.stack(images), np.stack(labels), terrains)
+    return SplitArrays(np.stack(images), np.stack(labels), terrains, np.stack(log_ranges) if ranges else None)
+
+
+def _log_range(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        with np.load(path) as archive:
+            range_m = archive["range_m"]
+    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: unreadable range image ({type(exc).__name__}: {exc})") from exc
+    if range_m.shape != shape:
+        raise ValueError(f"{path}: range image of shape {range_m.shape}, its label image is {shape}")
+    try:
+        return log_range_target(range_m)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc

@@ -43,6 +43,11 @@ class ERFNetConfig:
     """Average-pool the input (image and position channels) by this factor before the encoder and upsample
     the logits bilinearly back to full resolution. Range classes are smooth at this scale, and a stride of 2
     makes every layer 4x cheaper, which buys width or training epochs on a CPU."""
+    range_head: bool = False
+    """A second head predicting log range per pixel, trained as an auxiliary regression target
+    (`TrainConfig.range_loss_weight`). Four classes give no gradient inside a correctly labelled region; the
+    continuous range does, everywhere, and teaches the geometry the class boundaries follow. Inference and
+    the exported graph use only the class logits."""
 
     def __post_init__(self) -> None:
         if self.input_stride not in (1, 2, 4):
@@ -134,6 +139,7 @@ class RangeNet(nn.Module):
             c_prev = width
         self.decoder = nn.Sequential(*decoder)
         self.head = nn.ConvTranspose2d(c_prev, cfg.num_classes, 2, stride=2)
+        self.log_range_head = nn.ConvTranspose2d(c_prev, 1, 2, stride=2) if cfg.range_head else None
 
     @property
     def stride(self) -> int:
@@ -148,15 +154,34 @@ class RangeNet(nn.Module):
             crop_origin_px: (N, 2) int (top row, left column) of each crop in its `frame_size_px` frame;
                 None: x holds whole frames (of any size). Ignored without `position_input`.
         """
+        return self._full_resolution(self.head(self._features(x, crop_origin_px)))
+
+    def forward_with_log_range(
+        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (N, C, H, W) and predicted log range (N, H, W), log metres, of the same batch (training).
+
+        Raises:
+            ValueError: the network has no range head.
+        """
+        if self.log_range_head is None:
+            raise ValueError("forward_with_log_range: this network has no range head (ERFNetConfig.range_head)")
+        features = self._features(x, crop_origin_px)
+        logits = self._full_resolution(self.head(features))
+        return logits, self._full_resolution(self.log_range_head(features))[:, 0]
+
+    def _features(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None) -> torch.Tensor:
         if self.config.position_input:
             x = torch.cat([x, self._positions(x, crop_origin_px)], dim=1)
+        if self.config.input_stride > 1:
+            x = nn.functional.avg_pool2d(x, self.config.input_stride)
+        return self.decoder(self.encoder(x))
+
+    def _full_resolution(self, y: torch.Tensor) -> torch.Tensor:
         stride = self.config.input_stride
-        if stride > 1:
-            x = nn.functional.avg_pool2d(x, stride)
-        logits = self.head(self.decoder(self.encoder(x)))
-        if stride > 1:
-            logits = nn.functional.interpolate(logits, scale_factor=stride, mode="bilinear", align_corners=False)
-        return logits
+        if stride == 1:
+            return y
+        return nn.functional.interpolate(y, scale_factor=stride, mode="bilinear", align_corners=False)
 
     def _positions(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None) -> torch.Tensor:
         height, width = x.shape[2], x.shape[3]

@@ -33,6 +33,8 @@ __all__ = [
     "TrainConfig",
     "degradation_smoothing",
     "focal_loss",
+    "log_range_loss",
+    "log_range_target",
     "median_frequency_weights",
     "normalise",
     "split_of_terrain",
@@ -81,6 +83,9 @@ class TrainConfig:
     """CPU threads for torch."""
     max_minutes: float = 85.0
     """Stop after the epoch that passes this wall-clock budget."""
+    range_loss_weight: float = 0.0
+    """Weight of the auxiliary log-range regression loss (Huber on log metres, `log_range_loss`) beside the
+    focal loss; > 0 needs `model.range_head` and training data with range images."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1:
@@ -89,6 +94,8 @@ class TrainConfig:
             raise ValueError("validation_share and test_share must be in (0, 0.5)")
         if self.crop_width_px % 16 or self.crop_height_px % 16:
             raise ValueError("crop sizes must be multiples of 16 (the network's stride)")
+        if self.range_loss_weight < 0 or (self.range_loss_weight > 0 and not self.model.range_head):
+            raise ValueError("range_loss_weight must be >= 0, and > 0 only with model.range_head: true")
 
 
 def split_of_terrain(terrain_seed: int, validation_share: float = 0.1, test_share: float = 0.1) -> str:
@@ -152,6 +159,28 @@ def focal_loss(
     return (w * per_pixel).sum() / w.sum().clamp_min(1e-12)
 
 
+# Ranges beyond this are all "free" to the classes; the regression target stops here instead of at infinity.
+RANGE_TARGET_MAX_M = 6.0
+RANGE_TARGET_MIN_M = 0.1
+
+
+def log_range_target(range_m: np.ndarray) -> np.ndarray:
+    """Regression target log(range) of range images (..., H, W) metres (inf: no surface), clipped to
+    [RANGE_TARGET_MIN_M, RANGE_TARGET_MAX_M], as float16.
+
+    Raises:
+        ValueError: NaN ranges.
+    """
+    if np.isnan(range_m).any():
+        raise ValueError("log_range_target: NaN in the range image")
+    return np.log(np.clip(range_m, RANGE_TARGET_MIN_M, RANGE_TARGET_MAX_M)).astype(np.float16)
+
+
+def log_range_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean Huber loss (transition at 0.1, i.e. about 10 % of the range) between log ranges (N, H, W)."""
+    return functional.smooth_l1_loss(predicted, target.to(predicted.dtype), beta=0.1)
+
+
 BLUR_KERNELS_PX = (3, 5, 9, 15, 21)
 BLUR_KERNEL_SHARES = (0.3, 0.25, 0.2, 0.15, 0.1)
 MAX_NOISE_SIGMA = 0.3
@@ -165,10 +194,13 @@ MAX_NOISE_SMOOTHING = 0.6
 def degradation_smoothing(blur_kernel_px: int, noise_sigma: float) -> float:
     """Target smoothing eps for an image blurred with a box kernel and with Gaussian noise of this sigma.
 
-    Grows linearly from 0 (kernel 1, sigma 0) to MAX_BLUR_SMOOTHING at 21 px and MAX_NOISE_SMOOTHING at
-    sigma 0.3; the two combine as independent corruptions: 1 - (1 - eps_blur)(1 - eps_noise).
+    Blur: MAX_BLUR_SMOOTHING * sqrt((k - 1) / 20), 0 at k = 1 and the maximum at 21 px; the square root
+    because the first few pixels of blur already wipe out the fine texture whose scale is a range cue (with a
+    linear ramp kernels 3 and 5 got so little smoothing that their variance was not told from a sharp
+    image's). Noise: linear to MAX_NOISE_SMOOTHING at sigma 0.3. The two combine as independent corruptions:
+    1 - (1 - eps_blur)(1 - eps_noise).
     """
-    eps_blur = MAX_BLUR_SMOOTHING * min(max(blur_kernel_px - 1, 0) / (BLUR_KERNELS_PX[-1] - 1), 1.0)
+    eps_blur = MAX_BLUR_SMOOTHING * min(max(blur_kernel_px - 1, 0) / (BLUR_KERNELS_PX[-1] - 1), 1.0) ** 0.5
     eps_noise = MAX_NOISE_SMOOTHING * min(max(noise_sigma, 0.0) / MAX_NOISE_SIGMA, 1.0)
     return 1.0 - (1.0 - eps_blur) * (1.0 - eps_noise)
 
@@ -234,11 +266,13 @@ def pixel_logits(
 
 @dataclass
 class SplitArrays:
-    """Images (N, H, W, 3) uint8, labels (N, H, W) uint8 and the terrain seed of each frame."""
+    """Images (N, H, W, 3) uint8, labels (N, H, W) uint8, the terrain seed of each frame and, where loaded,
+    log-range targets (N, H, W) float16 (`log_range_target`)."""
 
     images: np.ndarray
     labels: np.ndarray
     terrain_seeds: list[int]
+    log_ranges: np.ndarray | None = None
 
 
 def train(
@@ -263,10 +297,13 @@ def train(
         The summary written to OUT/training.json.
 
     Raises:
-        ValueError: an empty split.
+        ValueError: an empty split, or a range loss without range targets.
     """
     if len(train_split.images) == 0 or len(val_split.images) == 0:
         raise ValueError("train: the training and validation splits must not be empty")
+    with_range = cfg.range_loss_weight > 0
+    if with_range and train_split.log_ranges is None:
+        raise ValueError("train: range_loss_weight > 0 needs the training split's range images (log_ranges)")
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -314,13 +351,22 @@ def train(
             flip = rng.random(len(idx)) < 0.5
             crops[flip] = crops[flip, :, ::-1]
             crop_labels[flip] = crop_labels[flip, :, ::-1]
+            if with_range:
+                crop_ranges = np.stack([train_split.log_ranges[i, t : t + ch, x0 : x0 + cw] for i, t, x0 in windows])
+                crop_ranges[flip] = crop_ranges[flip, :, ::-1]
             # A mirrored crop is the crop of the mirrored frame at the mirrored place.
             origin = np.stack([top, np.where(flip, w - cw - left, left)], axis=1)
             x, smoothing = _augment(crops.astype(np.float32) / 255.0, rng)
             x = torch.from_numpy(np.ascontiguousarray(((x - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2)))
             y = torch.from_numpy(np.ascontiguousarray(crop_labels).astype(np.int64))
-            logits = model(x, torch.from_numpy(origin))
+            if with_range:
+                logits, log_range = model.forward_with_log_range(x, torch.from_numpy(origin))
+                target = torch.from_numpy(np.ascontiguousarray(crop_ranges))
+            else:
+                logits = model(x, torch.from_numpy(origin))
             loss = focal_loss(logits, y, weights, cfg.focal_gamma, torch.from_numpy(smoothing))
+            if with_range:
+                loss = loss + cfg.range_loss_weight * log_range_loss(log_range, target)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()

@@ -1,0 +1,58 @@
+"""Loading training splits, with and without the range images."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from reefmap.io.dataset import write_png
+from reefmap.io.training_data import load_split
+from reefmap.ranging.train import log_range_target, split_of_terrain
+
+
+def _dataset(root, frames=3):
+    seeds = [s for s in range(500) if split_of_terrain(s) == "train"][:2]
+    rng = np.random.default_rng(0)
+    for sub in ("images", "labels", "ranges"):
+        (root / sub).mkdir(parents=True)
+    ranges = []
+    with open(root / "frames.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["index", "terrain_index", "terrain_seed"])
+        for k in range(frames):
+            write_png(root / "images" / f"{k:06d}.png", rng.integers(0, 256, (8, 16, 3), dtype=np.uint8))
+            write_png(root / "labels" / f"{k:06d}.png", rng.integers(0, 4, (8, 16), dtype=np.uint8))
+            range_m = rng.uniform(0.5, 5.0, (8, 16)).astype(np.float32)
+            range_m[0] = np.inf
+            np.savez_compressed(root / "ranges" / f"{k:06d}.npz", range_m=range_m)
+            ranges.append(range_m)
+            writer.writerow([k, k % 2, seeds[k % 2]])
+    return np.stack(ranges)
+
+
+def test_ranges_are_loaded_only_when_asked(tmp_path):
+    ranges = _dataset(tmp_path)
+    plain = load_split([tmp_path], "train")
+    assert plain.log_ranges is None and plain.images.shape == (3, 8, 16, 3)
+    with_ranges = load_split([tmp_path], "train", ranges=True)
+    np.testing.assert_array_equal(with_ranges.log_ranges, log_range_target(ranges))
+    np.testing.assert_array_equal(with_ranges.labels, plain.labels)
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (lambda path: path.write_bytes(b"not an archive"), "unreadable range image"),
+        (lambda path: path.unlink(), "unreadable range image"),
+        (lambda path: np.savez(path, depth=np.zeros((8, 16))), "unreadable range image"),
+        (lambda path: np.savez(path, range_m=np.zeros((4, 4), np.float32)), "shape"),
+        (lambda path: np.savez(path, range_m=np.full((8, 16), np.nan, np.float32)), "NaN"),
+    ],
+)
+def test_a_bad_range_file_is_named(tmp_path, damage, message):
+    _dataset(tmp_path)
+    bad = tmp_path / "ranges" / "000001.npz"
+    damage(bad)
+    with pytest.raises(ValueError, match=message) as error:
+        load_split([tmp_path], "train", ranges=True)
+    assert "000001.npz" in str(error.value)
