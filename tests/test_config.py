@@ -1,10 +1,12 @@
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
 from reefmap.config import ConfigError, config_from_dict, config_to_dict
 from reefmap.io.config import load_config, save_config
 from reefmap.mapping.config import MapConfig
+from reefmap.ranging.train import TrainConfig
 
 
 def test_defaults_and_round_trip(tmp_path):
@@ -63,3 +65,9 @@ def test_nested_and_optional_fields():
     assert out == Outer(Inner(2.0), None, (True, False))
     with pytest.raises(ConfigError, match=r"Outer.inner: unknown key"):
         config_from_dict(Outer, {"inner": {"nope": 1}})
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "configs").glob("train_*.yaml")), ids=str)
+def test_shipped_training_configs_load(path):
+    cfg = load_config(TrainConfig, path)
+    assert cfg.model.position_input and cfg.max_minutes <= 75  # the recipe must fit its 90-minute budget

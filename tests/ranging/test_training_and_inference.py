@@ -91,7 +91,6 @@ def test_degradation_smoothing_grows_with_blur_and_noise():
     noise = [degradation_smoothing(1, s) for s in (0.0, 0.02, 0.05, 0.1, 0.2, 0.3)]
     assert np.all(np.diff(blur) > 0) and np.all(np.diff(noise) > 0)
     assert blur[-1] == pytest.approx(0.6) and noise[-1] == pytest.approx(0.6)
-    assert blur[1] > 0.15 and blur[2] > 0.25  # small kernels already count (square-root ramp)
     assert degradation_smoothing(21, 0.3) == pytest.approx(1 - 0.4 * 0.4)
     assert degradation_smoothing(99, 9.0) == degradation_smoothing(21, 0.3)  # capped
 

@@ -66,26 +66,48 @@ def _blurred(images: NDArray[np.uint8], kernel: int) -> NDArray[np.uint8]:
     return (x + 0.5).astype(np.uint8)
 
 
-def degradation_sweep(estimator: RangeEstimator, images: NDArray[np.uint8], seed: int = 0) -> dict[str, object]:
+def degradation_sweep(
+    estimator: RangeEstimator,
+    images: NDArray[np.uint8],
+    seed: int = 0,
+    labels: NDArray[np.uint8] | None = None,
+) -> dict[str, object]:
     """Mean per-frame range variance under Gaussian noise (sigma on [0, 1] images) and box blur (kernel size),
     and the Spearman correlation of each with the level (the founding paper's Fig. on image quality).
 
+    Args:
+        estimator: the model.
+        images: (N, H, W, 3) uint8 frames.
+        seed: seed of the noise.
+        labels: (N, H, W) uint8 true classes: with them each level also gets its pixel accuracy, which says
+            whether the variance should rise there (a degradation that costs no accuracy need not).
+
     Returns:
-        {"noise": {"levels", "mean_var_m2", "spearman"}, "blur": {...}}.
+        {"noise": {"levels", "mean_var_m2", "spearman"[, "pixel_accuracy"]}, "blur": {...}}.
+
+    Raises:
+        ValueError: labels of another shape than the images.
     """
+    if labels is not None and labels.shape != images.shape[:3]:
+        raise ValueError(f"degradation_sweep: labels {labels.shape} do not match images {images.shape}")
     rng = np.random.default_rng(seed)
     out: dict[str, object] = {}
     for name, levels, degrade in (
         ("noise", NOISE_LEVELS, lambda im, lv: _noisy(im, lv, rng)),
         ("blur", BLUR_KERNELS, _blurred),
     ):
-        means = []
+        means, accuracies = [], []
         for level in levels:
-            per_frame = []
-            for frame in images:
-                _, _, var = estimator.estimate(degrade(frame[None], level))
+            per_frame, correct = [], 0
+            for k, frame in enumerate(images):
+                probs, _, var = estimator.estimate(degrade(frame[None], level))
                 per_frame.append(float(var.mean()))
+                if labels is not None:
+                    correct += int((probs[0].argmax(axis=0) == labels[k]).sum())
             means.append(float(np.mean(per_frame)))
+            accuracies.append(correct / max(labels.size, 1) if labels is not None else None)
         rho = spearmanr(levels, means).statistic
         out[name] = {"levels": list(levels), "mean_var_m2": means, "spearman": float(rho)}
+        if labels is not None:
+            out[name]["pixel_accuracy"] = accuracies
     return out

@@ -194,13 +194,11 @@ MAX_NOISE_SMOOTHING = 0.6
 def degradation_smoothing(blur_kernel_px: int, noise_sigma: float) -> float:
     """Target smoothing eps for an image blurred with a box kernel and with Gaussian noise of this sigma.
 
-    Blur: MAX_BLUR_SMOOTHING * sqrt((k - 1) / 20), 0 at k = 1 and the maximum at 21 px; the square root
-    because the first few pixels of blur already wipe out the fine texture whose scale is a range cue (with a
-    linear ramp kernels 3 and 5 got so little smoothing that their variance was not told from a sharp
-    image's). Noise: linear to MAX_NOISE_SMOOTHING at sigma 0.3. The two combine as independent corruptions:
-    1 - (1 - eps_blur)(1 - eps_noise).
+    Grows linearly from 0 (kernel 1, sigma 0) to MAX_BLUR_SMOOTHING at 21 px and MAX_NOISE_SMOOTHING at
+    sigma 0.3; the two combine as independent corruptions: 1 - (1 - eps_blur)(1 - eps_noise). (A square-root
+    blur ramp, more smoothing for 3- and 5-pixel kernels, was tried and left the blur sweep as it was.)
     """
-    eps_blur = MAX_BLUR_SMOOTHING * min(max(blur_kernel_px - 1, 0) / (BLUR_KERNELS_PX[-1] - 1), 1.0) ** 0.5
+    eps_blur = MAX_BLUR_SMOOTHING * min(max(blur_kernel_px - 1, 0) / (BLUR_KERNELS_PX[-1] - 1), 1.0)
     eps_noise = MAX_NOISE_SMOOTHING * min(max(noise_sigma, 0.0) / MAX_NOISE_SIGMA, 1.0)
     return 1.0 - (1.0 - eps_blur) * (1.0 - eps_noise)
 

@@ -16,7 +16,8 @@ __all__ = ["plot_degradation"]
 
 
 def plot_degradation(result: dict, path: str | os.PathLike) -> Path:
-    """Two panels: mean per-frame range variance vs Gaussian noise sigma and vs blur kernel size.
+    """Two panels: mean per-frame range variance vs Gaussian noise sigma and vs blur kernel size, with the
+    pixel accuracy on a second axis where the result has it.
 
     Raises:
         OSError: if the file cannot be written.
@@ -31,6 +32,10 @@ def plot_degradation(result: dict, path: str | os.PathLike) -> Path:
         ax.set_xlabel(label)
         ax.set_ylabel("mean range variance per frame [m$^2$]")
         ax.set_title(f"{key}: Spearman {sweep['spearman']:.2f}")
+        if sweep.get("pixel_accuracy") is not None:
+            twin = ax.twinx()
+            twin.plot(sweep["levels"], sweep["pixel_accuracy"], "s--", color="tab:orange")
+            twin.set_ylabel("pixel accuracy", color="tab:orange")
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
