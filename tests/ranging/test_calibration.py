@@ -1,15 +1,13 @@
-import json
-from dataclasses import asdict
-
 import numpy as np
 import pytest
 import torch
 from scipy.special import softmax
 
 from reefmap.ranging.calibration import LogitCalibration, _nll_and_gradient, fit_logit_calibration, mean_nll
-from reefmap.ranging.infer import RangeEstimator, export_onnx, load_checkpoint
+from reefmap.ranging.infer import RangeEstimator, load_checkpoint
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.train import normalise, pixel_logits
+from tests.ranging.model_folder import write_model_folder
 
 
 def _sampled(scale, bias, n=40000, seed=0):
@@ -90,12 +88,7 @@ def test_exported_model_carries_its_calibration(tmp_path):
     torch.manual_seed(0)
     net = RangeNet(ERFNetConfig(frame_size_px=(64, 48))).eval()
     cal = LogitCalibration(1.7, (0.0, -0.4, 0.8, -1.1))
-    torch.save(
-        {"model": net.state_dict(), "config": asdict(net.config), "calibration": cal.to_dict()},
-        tmp_path / "range_net.pt",
-    )
-    export_onnx(net, tmp_path / "range_net.onnx", width_px=64, height_px=48, calibration=cal)
-    (tmp_path / "model_card.json").write_text(json.dumps({"input_size": [64, 48]}))
+    write_model_folder(net, tmp_path, 64, 48, calibration=cal)
     images = np.random.default_rng(1).integers(0, 256, (2, 48, 64, 3), dtype=np.uint8)
     with torch.no_grad():
         raw = net(torch.from_numpy(normalise(images))).numpy()

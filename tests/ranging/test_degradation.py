@@ -1,7 +1,6 @@
 """The image-degradation experiment: sweep bookkeeping, consistency with plain evaluation, the command."""
 
 import json
-from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -9,20 +8,17 @@ import torch
 
 from reefmap.cli import main
 from reefmap.ranging.evaluate import BLUR_KERNELS, NOISE_LEVELS, degradation_sweep, evaluate_estimator
-from reefmap.ranging.infer import RangeEstimator, export_onnx
+from reefmap.ranging.infer import RangeEstimator
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from tests.cli.test_export_model import _dataset
+from tests.ranging.model_folder import write_model_folder
 
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     torch.manual_seed(0)
     net = RangeNet(ERFNetConfig(widths=(8, 16, 32), blocks_per_stage=(0, 1, 1), frame_size_px=(64, 48))).eval()
-    model_dir = tmp_path_factory.mktemp("model")
-    torch.save({"model": net.state_dict(), "config": asdict(net.config)}, model_dir / "range_net.pt")
-    export_onnx(net, model_dir / "range_net.onnx", width_px=64, height_px=48)
-    (model_dir / "model_card.json").write_text(json.dumps({"input_size": [64, 48]}))
-    return model_dir
+    return write_model_folder(net, tmp_path_factory.mktemp("model"), 64, 48)
 
 
 def test_sweep_levels_and_the_clean_level_agree_with_evaluation(tiny_model):

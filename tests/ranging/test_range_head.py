@@ -1,13 +1,12 @@
 """The auxiliary log-range head: target, loss, shared features, training signal and export."""
 
-import json
 from dataclasses import asdict
 
 import numpy as np
 import pytest
 import torch
 
-from reefmap.ranging.infer import RangeEstimator, export_onnx
+from reefmap.ranging.infer import RangeEstimator
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.train import (
     RANGE_TARGET_MAX_M,
@@ -18,6 +17,7 @@ from reefmap.ranging.train import (
     normalise,
     train,
 )
+from tests.ranging.model_folder import write_model_folder
 from tests.ranging.test_training_and_inference import _tiny_frames
 
 
@@ -129,11 +129,7 @@ def test_tiny_training_learns_the_range_and_exports(tmp_path):
     assert correlation > 0.9
     # the export carries the class probabilities only, and ONNX Runtime agrees with PyTorch
     trained.eval()
-    model_dir = tmp_path / "model"
-    model_dir.mkdir()
-    torch.save({"model": trained.state_dict(), "config": asdict(trained.config)}, model_dir / "range_net.pt")
-    export_onnx(trained, model_dir / "range_net.onnx", width_px=64, height_px=48)
-    (model_dir / "model_card.json").write_text(json.dumps({"input_size": [64, 48]}))
+    model_dir = write_model_folder(trained, tmp_path / "model", 64, 48)
     np.testing.assert_allclose(
         RangeEstimator(model_dir).probabilities(images[:2]),
         RangeEstimator(model_dir, backend="torch").probabilities(images[:2]),

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from reefmap.ranging.bins import labels_from_range
-from reefmap.ranging.infer import RangeEstimator, export_onnx, load_torch_model
+from reefmap.ranging.infer import RangeEstimator, load_torch_model
 from reefmap.ranging.model import ERFNetConfig, RangeNet, count_parameters
 from reefmap.ranging.train import (
     SplitArrays,
@@ -23,6 +23,7 @@ from reefmap.sim.frames import frame_rng
 from reefmap.sim.optics import OpticsConfig, form_image
 from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.terrain import make_terrain
+from tests.ranging.model_folder import write_model_folder
 
 
 def _tiny_frames(count=8, width=64, height=48, with_ranges=False):
@@ -161,11 +162,7 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     assert more["epochs_run"] == 16
     # export round trip: ONNX Runtime and PyTorch agree to 1e-4 on probabilities, single image and batch
     model = load_torch_model(tmp_path / "best.pt")
-    model_dir = tmp_path / "model"
-    model_dir.mkdir()
-    torch.save({"model": model.state_dict(), "config": asdict(model.config)}, model_dir / "range_net.pt")
-    export_onnx(model, model_dir / "range_net.onnx", width_px=64, height_px=48)
-    (model_dir / "model_card.json").write_text(json.dumps({"input_size": [64, 48]}))
+    model_dir = write_model_folder(model, tmp_path / "model", 64, 48)
     ort = RangeEstimator(model_dir)
     pt = RangeEstimator(model_dir, backend="torch")
     np.testing.assert_allclose(ort.probabilities(images[:3]), pt.probabilities(images[:3]), atol=1e-4)
@@ -208,9 +205,7 @@ def test_input_stride_keeps_full_resolution_and_exports(tmp_path):
     assert model(x).shape == (2, 4, 64, 64)
     crop = model(x[:, :, :32, :32], torch.tensor([[0, 0], [32, 32]]))
     assert crop.shape == (2, 4, 32, 32)
-    torch.save({"model": model.state_dict(), "config": asdict(model.config)}, tmp_path / "range_net.pt")
-    export_onnx(model, tmp_path / "range_net.onnx", width_px=64, height_px=64)
-    (tmp_path / "model_card.json").write_text(json.dumps({"input_size": [64, 64]}))
+    write_model_folder(model, tmp_path, 64, 64)
     images = np.random.default_rng(0).integers(0, 256, (2, 64, 64, 3), dtype=np.uint8)
     np.testing.assert_allclose(
         RangeEstimator(tmp_path).probabilities(images),
