@@ -42,9 +42,10 @@ def test_ranges_are_loaded_only_when_asked(tmp_path):
 @pytest.mark.parametrize(
     ("damage", "message"),
     [
-        (lambda path: path.write_bytes(b"not an archive"), "unreadable range image"),
-        (lambda path: path.unlink(), "unreadable range image"),
-        (lambda path: np.savez(path, depth=np.zeros((8, 16))), "unreadable range image"),
+        (lambda path: path.write_bytes(b"not an archive"), "corrupt range image"),
+        (lambda path: path.write_bytes(path.read_bytes()[:40]), "corrupt range image"),  # truncated zip
+        (lambda path: path.unlink(), "range image not found"),
+        (lambda path: np.savez(path, depth=np.zeros((8, 16))), "corrupt range image"),
         (lambda path: np.savez(path, range_m=np.zeros((4, 4), np.float32)), "shape"),
         (lambda path: np.savez(path, range_m=np.full((8, 16), np.nan, np.float32)), "NaN"),
     ],

@@ -18,6 +18,7 @@ import csv
 import io
 import json
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ __all__ = [
     "DatasetWriter",
     "PoseRecord",
     "read_png",
+    "read_range_npz",
     "write_frame_files",
     "write_png",
 ]
@@ -77,6 +79,21 @@ def read_png(path: str | os.PathLike) -> NDArray[np.uint8]:
         raise ValueError(f"{path}: image not found") from exc
     except (OSError, SyntaxError) as exc:
         raise ValueError(f"{path}: corrupt image ({exc})") from exc
+
+
+def read_range_npz(path: str | os.PathLike) -> NDArray[np.float32]:
+    """(H, W) float32 range image of a dataset frame (`range_m` in ranges/NNNNNN.npz), metres, inf = no surface.
+
+    Raises:
+        ValueError: missing, truncated or corrupt file, or no `range_m` in it, naming the file.
+    """
+    try:
+        with np.load(path) as data:
+            return data["range_m"]
+    except FileNotFoundError as exc:
+        raise ValueError(f"{path}: range image not found") from exc
+    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: corrupt range image ({type(exc).__name__}: {exc})") from exc
 
 
 @dataclass(frozen=True)
@@ -216,14 +233,7 @@ class DatasetReader:
 
     def range_m(self, index: int) -> NDArray[np.float32]:
         """(H, W) float32 true range of a frame, metres (inf = no surface)."""
-        path = self.root / "ranges" / f"{index:06d}.npz"
-        try:
-            with np.load(path) as data:
-                return data["range_m"]
-        except FileNotFoundError as exc:
-            raise ValueError(f"{path}: range image not found") from exc
-        except (OSError, KeyError, ValueError) as exc:
-            raise ValueError(f"{path}: corrupt range image ({exc})") from exc
+        return read_range_npz(self.root / "ranges" / f"{index:06d}.npz")
 
     def poses(self) -> list[PoseRecord]:
         """All pose records in frame order.

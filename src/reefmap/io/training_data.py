@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import csv
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from reefmap.io.dataset import read_png
+from reefmap.io.dataset import read_png, read_range_npz
 from reefmap.ranging.train import SplitArrays, log_range_target, split_of_terrain
 
 __all__ = ["load_split"]
@@ -54,11 +53,7 @@ def load_split(
 
 
 def _log_range(path: Path, shape: tuple[int, ...]) -> np.ndarray:
-    try:
-        with np.load(path) as archive:
-            range_m = archive["range_m"]
-    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: unreadable range image ({type(exc).__name__}: {exc})") from exc
+    range_m = read_range_npz(path)
     if range_m.shape != shape:
         raise ValueError(f"{path}: range image of shape {range_m.shape}, its label image is {shape}")
     try:
