@@ -105,7 +105,8 @@ def degradation_sweep(
                 if labels is not None:
                     correct += int((probs[0].argmax(axis=0) == labels[k]).sum())
             means.append(float(np.mean(per_frame)))
-            accuracies.append(correct / max(labels.size, 1) if labels is not None else None)
+            if labels is not None:
+                accuracies.append(correct / max(labels.size, 1))
         rho = spearmanr(levels, means).statistic
         out[name] = {"levels": list(levels), "mean_var_m2": means, "spearman": float(rho)}
         if labels is not None:

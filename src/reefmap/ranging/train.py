@@ -226,6 +226,15 @@ def _augment(batch: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, n
     return out, smoothing
 
 
+def _crops(frames: np.ndarray, windows: list, size: tuple[int, int], flip: np.ndarray) -> np.ndarray:
+    """Crops (N, h, w, ...) of `frames` at `windows` (frame index, top row, left column), size (h, w),
+    mirrored left-right where `flip`; a new contiguous array."""
+    h, w = size
+    out = np.stack([frames[i, t : t + h, x0 : x0 + w] for i, t, x0 in windows])
+    out[flip] = out[flip, :, ::-1]
+    return out
+
+
 def evaluate_arrays(model: RangeNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, object]:
     """Segmentation scores of a torch model on uint8 images (N, H, W, 3) and labels (N, H, W)."""
     model.eval()
@@ -344,27 +353,21 @@ def train(
             top = rng.integers(0, h - ch + 1, len(idx))
             left = rng.integers(0, w - cw + 1, len(idx))
             windows = list(zip(idx, top, left, strict=True))
-            crops = np.stack([train_x[i, t : t + ch, x0 : x0 + cw] for i, t, x0 in windows])
-            crop_labels = np.stack([train_y[i, t : t + ch, x0 : x0 + cw] for i, t, x0 in windows])
             flip = rng.random(len(idx)) < 0.5
-            crops[flip] = crops[flip, :, ::-1]
-            crop_labels[flip] = crop_labels[flip, :, ::-1]
-            if with_range:
-                crop_ranges = np.stack([train_split.log_ranges[i, t : t + ch, x0 : x0 + cw] for i, t, x0 in windows])
-                crop_ranges[flip] = crop_ranges[flip, :, ::-1]
+            crops = _crops(train_x, windows, (ch, cw), flip)
             # A mirrored crop is the crop of the mirrored frame at the mirrored place.
-            origin = np.stack([top, np.where(flip, w - cw - left, left)], axis=1)
+            origin = torch.from_numpy(np.stack([top, np.where(flip, w - cw - left, left)], axis=1))
             x, smoothing = _augment(crops.astype(np.float32) / 255.0, rng)
             x = torch.from_numpy(np.ascontiguousarray(((x - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2)))
-            y = torch.from_numpy(np.ascontiguousarray(crop_labels).astype(np.int64))
+            y = torch.from_numpy(_crops(train_y, windows, (ch, cw), flip).astype(np.int64))
+            range_loss = 0.0
             if with_range:
-                logits, log_range = model.forward_with_log_range(x, torch.from_numpy(origin))
-                target = torch.from_numpy(np.ascontiguousarray(crop_ranges))
+                logits, log_range = model.forward_with_log_range(x, origin)
+                target = torch.from_numpy(_crops(train_split.log_ranges, windows, (ch, cw), flip))
+                range_loss = cfg.range_loss_weight * log_range_loss(log_range, target)
             else:
-                logits = model(x, torch.from_numpy(origin))
-            loss = focal_loss(logits, y, weights, cfg.focal_gamma, torch.from_numpy(smoothing))
-            if with_range:
-                loss = loss + cfg.range_loss_weight * log_range_loss(log_range, target)
+                logits = model(x, origin)
+            loss = focal_loss(logits, y, weights, cfg.focal_gamma, torch.from_numpy(smoothing)) + range_loss
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
