@@ -1,6 +1,6 @@
 """The auxiliary log-range head: target, loss, shared features, training signal and export."""
 
-from dataclasses import asdict
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -118,7 +118,7 @@ def test_tiny_training_learns_the_range_and_exports(tmp_path):
             return model.forward_with_log_range(torch.from_numpy(normalise(images)))[1]
 
     torch.manual_seed(cfg.seed)
-    initial = RangeNet(cfg.model.__class__(**{**asdict(cfg.model), "frame_size_px": (64, 48)}))
+    initial = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
     trained = RangeNet(initial.config)
     trained.load_state_dict(torch.load(tmp_path / "last.pt", weights_only=False)["model"])
     truth = torch.from_numpy(targets)
