@@ -214,3 +214,59 @@ def test_input_stride_keeps_full_resolution_and_exports(tmp_path):
     )
     with pytest.raises(ValueError, match="input_stride"):
         ERFNetConfig(input_stride=3)
+
+
+def test_coarse_output_stride_is_the_logit_grid_before_upsampling():
+    """Logits on a coarser grid (training's `loss_stride_px`): at the input stride they are the network's own
+    grid, and upsampling them the rest of the way gives the full-resolution output exactly."""
+    torch.manual_seed(0)
+    config = ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 1), frame_size_px=(64, 48), input_stride=4)
+    model = RangeNet(config).eval()
+    x = torch.randn(2, 3, 48, 64)
+    full = model(x)
+    coarse = model(x, None, 4)
+    assert coarse.shape == (2, 4, 12, 16) and model(x, None, 2).shape == (2, 4, 24, 32)
+    again = torch.nn.functional.interpolate(coarse, scale_factor=4, mode="bilinear", align_corners=False)
+    torch.testing.assert_close(again, full, atol=1e-5, rtol=0)
+    for bad in (0, 3, 8):
+        with pytest.raises(ValueError, match="output_stride"):
+            model(x, None, bad)
+
+
+def test_loss_stride_must_divide_the_input_stride():
+    with pytest.raises(ValueError, match="loss_stride_px"):
+        TrainConfig(loss_stride_px=2)  # input_stride 1
+    with pytest.raises(ValueError, match="loss_stride_px"):
+        TrainConfig(model=ERFNetConfig(input_stride=4), loss_stride_px=3)
+    assert TrainConfig(model=ERFNetConfig(input_stride=4), loss_stride_px=2).loss_stride_px == 2
+
+
+def test_whole_frame_training_on_a_coarse_loss_grid_lowers_the_loss(tmp_path):
+    """The full-frame recipe (crop = frame, input_stride 4, loss on a 2-px grid) learns the tiny frames: its
+    full-resolution clean loss falls well below that of the initial network."""
+    images, labels = _tiny_frames()
+    cfg = TrainConfig(
+        model=ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 2), position_input=True, input_stride=4),
+        epochs=20,
+        batch_size=2,
+        crop_width_px=64,
+        crop_height_px=48,
+        loss_stride_px=2,
+        learning_rate=3e-3,
+        lr_step_epochs=100,
+        seed=2,
+    )
+    split = SplitArrays(images, labels, [0] * len(images))
+    train(split, SplitArrays(images[:2], labels[:2], [1, 1]), tmp_path, cfg, progress=False)
+
+    def clean_loss(model):
+        model.train()
+        with torch.no_grad():
+            x = torch.from_numpy(normalise(images))
+            return focal_loss(model(x), torch.from_numpy(labels.astype(np.int64)), torch.ones(4), 2.0).item()
+
+    torch.manual_seed(cfg.seed)
+    initial = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
+    trained = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
+    trained.load_state_dict(torch.load(tmp_path / "last.pt", weights_only=False)["model"])
+    assert clean_loss(trained) < 0.8 * clean_loss(initial)

@@ -146,29 +146,37 @@ class RangeNet(nn.Module):
         """Input sizes must be multiples of this."""
         return 2 ** len(self.config.widths) * self.config.input_stride
 
-    def forward(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None) -> torch.Tensor:
-        """Logits (N, C, H, W) of normalised images x (N, 3, H, W).
+    def forward(
+        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None, output_stride: int = 1
+    ) -> torch.Tensor:
+        """Logits (N, C, H / output_stride, W / output_stride) of normalised images x (N, 3, H, W).
 
         Args:
             x: normalised RGB.
             crop_origin_px: (N, 2) int (top row, left column) of each crop in its `frame_size_px` frame;
                 None: x holds whole frames (of any size). Ignored without `position_input`.
-        """
-        return self._full_resolution(self.head(self._features(x, crop_origin_px)))
-
-    def forward_with_log_range(
-        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits (N, C, H, W) and predicted log range (N, H, W), log metres, of the same batch (training).
+            output_stride: 1 (inference): full resolution; a divisor of `input_stride` (training): logits on
+                a coarser grid whose pixel j covers input pixels [j s, (j + 1) s).
 
         Raises:
-            ValueError: the network has no range head.
+            ValueError: an output_stride that does not divide the input stride.
+        """
+        return self._upsampled(self.head(self._features(x, crop_origin_px)), output_stride)
+
+    def forward_with_log_range(
+        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None, output_stride: int = 1
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (N, C, h, w) and predicted log range (N, h, w), log metres, of the same batch (training);
+        h, w as in `forward`.
+
+        Raises:
+            ValueError: the network has no range head, or the output_stride does not divide the input stride.
         """
         if self.log_range_head is None:
             raise ValueError("forward_with_log_range: this network has no range head (ERFNetConfig.range_head)")
         features = self._features(x, crop_origin_px)
-        logits = self._full_resolution(self.head(features))
-        return logits, self._full_resolution(self.log_range_head(features))[:, 0]
+        logits = self._upsampled(self.head(features), output_stride)
+        return logits, self._upsampled(self.log_range_head(features), output_stride)[:, 0]
 
     def _features(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None) -> torch.Tensor:
         if self.config.position_input:
@@ -177,11 +185,15 @@ class RangeNet(nn.Module):
             x = nn.functional.avg_pool2d(x, self.config.input_stride)
         return self.decoder(self.encoder(x))
 
-    def _full_resolution(self, y: torch.Tensor) -> torch.Tensor:
-        stride = self.config.input_stride
-        if stride == 1:
+    def _upsampled(self, y: torch.Tensor, output_stride: int) -> torch.Tensor:
+        if output_stride < 1 or self.config.input_stride % output_stride:
+            raise ValueError(
+                f"RangeNet: output_stride {output_stride} does not divide input_stride {self.config.input_stride}"
+            )
+        factor = self.config.input_stride // output_stride
+        if factor == 1:
             return y
-        return nn.functional.interpolate(y, scale_factor=stride, mode="bilinear", align_corners=False)
+        return nn.functional.interpolate(y, scale_factor=factor, mode="bilinear", align_corners=False)
 
     def _positions(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None) -> torch.Tensor:
         height, width = x.shape[2], x.shape[3]

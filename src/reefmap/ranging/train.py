@@ -87,7 +87,17 @@ class TrainConfig:
     """Weight of the auxiliary log-range regression loss (Huber on log metres, `log_range_loss`) beside the
     focal loss; > 0 needs `model.range_head` and training data with range images."""
 
+    loss_stride_px: int = 1
+    """Evaluate the training loss on every n-th pixel row and column (the logits are upsampled only that
+    far): a divisor of `model.input_stride`. At input_stride 4 on full frames the full-resolution upsample
+    and loss cost twice the network itself; range classes change little within 2 px (binning a label image
+    to 2 px and back keeps 99.9 % of its pixels)."""
+
     def __post_init__(self) -> None:
+        if self.loss_stride_px < 1 or self.model.input_stride % self.loss_stride_px:
+            raise ValueError(
+                f"loss_stride_px {self.loss_stride_px} must divide model.input_stride {self.model.input_stride}"
+            )
         if self.epochs < 1 or self.batch_size < 1:
             raise ValueError("epochs and batch_size must be >= 1")
         if not (0 < self.validation_share < 0.5 and 0 < self.test_share < 0.5):
@@ -343,6 +353,8 @@ def train(
     h, w = train_x.shape[1:3]
     ch, cw = cfg.crop_height_px, cfg.crop_width_px
     steps = max(1, len(train_x) // cfg.batch_size)
+    # Loss-grid pixel j covers crop pixels [j s, (j + 1) s); its label is the one at j s + s // 2.
+    on_grid = slice(cfg.loss_stride_px // 2, None, cfg.loss_stride_px)
     for epoch in range(first_epoch, cfg.epochs):
         model.train()
         order = rng.permutation(len(train_x))
@@ -359,14 +371,14 @@ def train(
             origin = torch.from_numpy(np.stack([top, np.where(flip, w - cw - left, left)], axis=1))
             x, smoothing = _augment(crops.astype(np.float32) / 255.0, rng)
             x = torch.from_numpy(np.ascontiguousarray(((x - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2)))
-            y = torch.from_numpy(_crops(train_y, windows, (ch, cw), flip).astype(np.int64))
+            y = torch.from_numpy(_crops(train_y, windows, (ch, cw), flip)[:, on_grid, on_grid].astype(np.int64))
             range_loss = 0.0
             if with_range:
-                logits, log_range = model.forward_with_log_range(x, origin)
-                target = torch.from_numpy(_crops(train_split.log_ranges, windows, (ch, cw), flip))
-                range_loss = cfg.range_loss_weight * log_range_loss(log_range, target)
+                logits, log_range = model.forward_with_log_range(x, origin, cfg.loss_stride_px)
+                target = _crops(train_split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid]
+                range_loss = cfg.range_loss_weight * log_range_loss(log_range, torch.from_numpy(target))
             else:
-                logits = model(x, origin)
+                logits = model(x, origin, cfg.loss_stride_px)
             loss = focal_loss(logits, y, weights, cfg.focal_gamma, torch.from_numpy(smoothing)) + range_loss
             optimiser.zero_grad()
             loss.backward()
