@@ -1,8 +1,10 @@
 # Candidate recipe (measured in docs/ranging.md): whole frames instead of 256x192 crops, so that every
 # training sample shows the water, the floor and the horizon together (the range of a hazy pixel depends on
 # the attenuation the whole frame shows). input_stride 4 keeps the network's cost that of a 256x192 crop at
-# stride 2; the loss on a 2-px grid (loss_stride_px) halves the step time. Binning a label image to 4 px and
+# stride 2; the loss on a 2-px grid (loss_stride_px) cut a forward-backward step from 0.68 to 0.38 s. Binning a label image to 4 px and
 # back keeps 99.8 % of its pixels, so the coarser grid costs no label detail worth having.
+# Measured: held-out terrains 0.844 / 0.635 (shipped 0.793 / 0.542), blur Spearman 1.00, but worse sim1 / sim2
+# maps than the shipped model (docs/ranging.md), so it is not the shipped recipe.
 model:
   position_input: true
   input_stride: 4

@@ -1,11 +1,12 @@
 """Loading training splits, with and without the range images."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
 
-from reefmap.io.dataset import write_png
+from reefmap.io.dataset import DATASET_FORMAT, write_png
 from reefmap.io.training_data import load_split
 from reefmap.ranging.train import log_range_target, split_of_terrain
 
@@ -57,3 +58,23 @@ def test_a_bad_range_file_is_named(tmp_path, damage, message):
     with pytest.raises(ValueError, match=message) as error:
         load_split([tmp_path], "train", ranges=True)
     assert "000001.npz" in str(error.value)
+
+
+def test_a_scenario_folder_is_one_terrain_evaluated_whole(tmp_path):
+    """`reefmap simulate scenario` writes no frames.csv: its frames load as split 'all' (terrain seed -1), and
+    any other split is a one-line error rather than an empty or arbitrary selection."""
+    rng = np.random.default_rng(1)
+    for sub in ("images", "labels"):
+        (tmp_path / sub).mkdir()
+    for k in range(2):
+        write_png(tmp_path / "images" / f"{k:06d}.png", rng.integers(0, 256, (8, 16, 3), dtype=np.uint8))
+        write_png(tmp_path / "labels" / f"{k:06d}.png", np.full((8, 16), k, np.uint8))
+    (tmp_path / "metadata.json").write_text(json.dumps({"format": DATASET_FORMAT, "frames": 2}))
+    split = load_split([tmp_path], "all")
+    assert split.images.shape == (2, 8, 16, 3) and split.terrain_seeds == [-1, -1]
+    np.testing.assert_array_equal(split.labels[:, 0, 0], [0, 1])
+    with pytest.raises(ValueError, match=r"scenario folder.*'test'"):
+        load_split([tmp_path], "test")
+    (tmp_path / "metadata.json").unlink()
+    with pytest.raises(ValueError, match="not a training dataset"):
+        load_split([tmp_path], "all")

@@ -1,4 +1,5 @@
-"""Loading training splits from simulator dataset folders (frames.csv names each frame's terrain seed)."""
+"""Loading training splits from simulator dataset folders (frames.csv names each frame's terrain seed), and
+all frames of a scenario folder (`reefmap simulate scenario`: one terrain, no frames.csv) for evaluation."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reefmap.io.dataset import read_png, read_range_npz
+from reefmap.io.dataset import DatasetReader, read_png, read_range_npz
 from reefmap.ranging.train import SplitArrays, log_range_target, split_of_terrain
 
 __all__ = ["load_split"]
@@ -25,23 +26,18 @@ def load_split(
     """All frames of the datasets whose terrain falls in `split` ('train', 'val', 'test' or 'all'); with
     `ranges`, also each frame's log-range target from ranges/NNNNNN.npz (`log_range_target`).
 
+    A scenario folder (metadata.json, no frames.csv) is one terrain with no split of its own: it serves
+    `split='all'` only, its frames carrying terrain seed -1.
+
     Raises:
-        ValueError: a folder without frames.csv, unreadable images or range files, or no frame in the split.
+        ValueError: a folder that is neither a training dataset nor a scenario, a scenario asked for a split
+            other than 'all', unreadable images or range files, or no frame in the split.
     """
     images, labels, terrains, log_ranges = [], [], [], []
     for root in map(Path, dataset_dirs):
-        frames = root / "frames.csv"
-        if not frames.exists():
-            raise ValueError(
-                f"{root}: not a training dataset (no frames.csv); make one with `reefmap simulate dataset`"
-            )
-        with open(frames, newline="") as handle:
-            rows = list(csv.DictReader(handle))
-        for row in rows:
-            seed = int(row["terrain_seed"])
+        for seed, name in _frames(root, split):
             if split != "all" and split_of_terrain(seed, validation_share, test_share) != split:
                 continue
-            name = f"{int(row['index']):06d}.png"
             images.append(read_png(root / "images" / name))
             labels.append(read_png(root / "labels" / name))
             terrains.append(seed)
@@ -50,6 +46,19 @@ def load_split(
     if not images:
         raise ValueError(f"no {split} frames in {', '.join(map(str, dataset_dirs))}")
     return SplitArrays(np.stack(images), np.stack(labels), terrains, np.stack(log_ranges) if ranges else None)
+
+
+def _frames(root: Path, split: str) -> list[tuple[int, str]]:
+    """(terrain seed, image file name) of every frame of a training dataset or scenario folder."""
+    frames = root / "frames.csv"
+    if frames.exists():
+        with open(frames, newline="") as handle:
+            return [(int(row["terrain_seed"]), f"{int(row['index']):06d}.png") for row in csv.DictReader(handle)]
+    if not (root / "metadata.json").exists():
+        raise ValueError(f"{root}: not a training dataset (no frames.csv); make one with `reefmap simulate dataset`")
+    if split != "all":
+        raise ValueError(f"{root}: a scenario folder (one terrain, no frames.csv) has no {split!r} split; use 'all'")
+    return [(-1, f"{index:06d}.png") for index in range(len(DatasetReader(root)))]
 
 
 def _log_range(path: Path, shape: tuple[int, ...]) -> np.ndarray:
