@@ -46,6 +46,25 @@ def _tiny_frames(count=8, width=64, height=48, with_ranges=False):
     return np.stack(images), np.stack(labels)
 
 
+def _clean_loss_ratio(cfg, images, labels, run_dir):
+    """Focal loss on the clean training frames (no augmentation, no target smoothing) of RUN/last.pt over that
+    of the same network at its initialisation (train() seeds torch with cfg.seed before building it).
+    Batch statistics (train mode): a few dozen steps do not settle BatchNorm's running averages."""
+    frame_size = (images.shape[2], images.shape[1])
+
+    def clean_loss(model):
+        model.train()
+        with torch.no_grad():
+            x = torch.from_numpy(normalise(images))
+            return focal_loss(model(x), torch.from_numpy(labels.astype(np.int64)), torch.ones(4), 2.0).item()
+
+    torch.manual_seed(cfg.seed)
+    initial = RangeNet(replace(cfg.model, frame_size_px=frame_size))
+    trained = RangeNet(replace(cfg.model, frame_size_px=frame_size))
+    trained.load_state_dict(torch.load(run_dir / "last.pt", weights_only=False)["model"])
+    return clean_loss(trained) / clean_loss(initial)
+
+
 def test_model_is_small_and_full_resolution():
     model = RangeNet()
     assert count_parameters(model) < 1_000_000
@@ -137,20 +156,7 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
     assert summary["epochs_run"] == 15
     assert history[-1]["train_loss"] < history[0]["train_loss"]
 
-    # the loss on the clean training frames (no augmentation, no target smoothing) falls well below the
-    # loss of the same network at its initialisation (train() seeds torch with cfg.seed before building it).
-    # Batch statistics (train mode): twenty steps do not settle BatchNorm's running averages.
-    def clean_loss(model):
-        model.train()
-        with torch.no_grad():
-            x = torch.from_numpy(normalise(images))
-            return focal_loss(model(x), torch.from_numpy(labels.astype(np.int64)), torch.ones(4), 2.0).item()
-
-    torch.manual_seed(cfg.seed)
-    initial = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
-    trained = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
-    trained.load_state_dict(torch.load(tmp_path / "last.pt", weights_only=False)["model"])
-    assert clean_loss(trained) < 0.8 * clean_loss(initial)
+    assert _clean_loss_ratio(cfg, images, labels, tmp_path) < 0.8
     # resume: a second call with more epochs continues from last.pt
     more = train(
         split,
@@ -258,15 +264,4 @@ def test_whole_frame_training_on_a_coarse_loss_grid_lowers_the_loss(tmp_path):
     )
     split = SplitArrays(images, labels, [0] * len(images))
     train(split, SplitArrays(images[:2], labels[:2], [1, 1]), tmp_path, cfg, progress=False)
-
-    def clean_loss(model):
-        model.train()
-        with torch.no_grad():
-            x = torch.from_numpy(normalise(images))
-            return focal_loss(model(x), torch.from_numpy(labels.astype(np.int64)), torch.ones(4), 2.0).item()
-
-    torch.manual_seed(cfg.seed)
-    initial = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
-    trained = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
-    trained.load_state_dict(torch.load(tmp_path / "last.pt", weights_only=False)["model"])
-    assert clean_loss(trained) < 0.8 * clean_loss(initial)
+    assert _clean_loss_ratio(cfg, images, labels, tmp_path) < 0.8
