@@ -339,7 +339,30 @@ def _walls(x, y, res, rng, channel_half_width=None, wall_height=None):
     return h, albedo
 
 
-FAMILIES = ("fractal_seabed", "bommies", "rubble", "walls")
+def _sand_waves(x, y, res, rng):
+    # Sand waves and swales (0.1-0.6 m crest to trough, 1.5-6 m apart, any heading), often crossed by a
+    # longer undulation, with algae, seagrass or rubble settling on the crests: the soft bottoms between reef
+    # patches. Their height is the cue a forward camera has to read from shading and texture alone.
+    heading = rng.uniform(0.0, np.pi)
+    along = x * np.cos(heading) + y * np.sin(heading)
+    across = -x * np.sin(heading) + y * np.cos(heading)
+    amplitude = rng.uniform(0.05, 0.3)
+    wavelength = rng.uniform(1.5, 6.0)
+    wave = np.sin(2 * np.pi * along / wavelength + rng.uniform(0, 2 * np.pi))
+    if rng.random() < 0.6:
+        wave = wave * np.cos(2 * np.pi * across / rng.uniform(3.0, 9.0) + rng.uniform(0, 2 * np.pi))
+    h = amplitude * wave + 0.05 * fractal_noise(x.shape, res, rng, max_wavelength_m=5.0)
+    h = h + 0.01 * fractal_noise(x.shape, res, rng, max_wavelength_m=0.3)
+    albedo = _texture("sand", x.shape, res, rng)
+    if rng.random() < 0.75:
+        cover = _texture(str(rng.choice(["algae", "algae", "rock", "coral_green"])), x.shape, res, rng, 0.4)
+        onset = rng.uniform(-0.3, 0.7) * amplitude
+        width = rng.uniform(0.2, 1.0) * amplitude
+        albedo = _blend(np.clip((h - onset) / width, 0, 1), albedo, cover)
+    return h, albedo
+
+
+FAMILIES = ("fractal_seabed", "bommies", "rubble", "walls", "sand_waves")
 
 
 def make_terrain(
@@ -349,7 +372,7 @@ def make_terrain(
 
     Args:
         family: one of `FAMILIES`: fractal_seabed, bommies (coral bommies on sand), rubble, walls (walls and
-            channels higher than the vehicle).
+            channels higher than the vehicle), sand_waves (undulating sand, cover on the crests).
         seed: random seed; the same seed gives the same terrain.
         extent_m: (x_min, x_max, y_min, y_max), metres.
         resolution_m: vertex spacing (<= 2 cm for the simulator's truth), metres.
@@ -368,6 +391,12 @@ def make_terrain(
         raise ValueError(f"extent_m: need x_max > x_min and y_max > y_min, got {extent_m}")
     rng = np.random.default_rng(np.random.SeedSequence([seed, FAMILIES.index(family)]))
     x, y = _grid(extent_m, resolution_m)
-    builder = {"fractal_seabed": _fractal_seabed, "bommies": _bommies, "rubble": _rubble, "walls": _walls}[family]
+    builder = {
+        "fractal_seabed": _fractal_seabed,
+        "bommies": _bommies,
+        "rubble": _rubble,
+        "walls": _walls,
+        "sand_waves": _sand_waves,
+    }[family]
     h, albedo = builder(x, y, resolution_m, rng, **kwargs)
     return Terrain(h, np.clip(albedo, 0, 1).astype(np.float32), resolution_m, (x0, y0))
