@@ -341,7 +341,7 @@ def _walls(x, y, res, rng, channel_half_width=None, wall_height=None):
 
 def _sand_waves(x, y, res, rng):
     # Sand waves and swales (0.1-0.6 m crest to trough, 1.5-6 m apart, any heading), often crossed by a
-    # longer undulation, with algae, seagrass or rubble settling on the crests: the soft bottoms between reef
+    # longer undulation, with algae, rock or green coral settling on the crests: the soft bottoms between reef
     # patches. Their height is the cue a forward camera has to read from shading and texture alone.
     heading = rng.uniform(0.0, np.pi)
     along = x * np.cos(heading) + y * np.sin(heading)
@@ -362,7 +362,15 @@ def _sand_waves(x, y, res, rng):
     return h, albedo
 
 
-FAMILIES = ("fractal_seabed", "bommies", "rubble", "walls", "sand_waves")
+# One table names the families and builds them; its order is FAMILIES' order, which seeds each family's terrains.
+_BUILDERS = {
+    "fractal_seabed": _fractal_seabed,
+    "bommies": _bommies,
+    "rubble": _rubble,
+    "walls": _walls,
+    "sand_waves": _sand_waves,
+}
+FAMILIES = tuple(_BUILDERS)
 
 
 def make_terrain(
@@ -391,12 +399,5 @@ def make_terrain(
         raise ValueError(f"extent_m: need x_max > x_min and y_max > y_min, got {extent_m}")
     rng = np.random.default_rng(np.random.SeedSequence([seed, FAMILIES.index(family)]))
     x, y = _grid(extent_m, resolution_m)
-    builder = {
-        "fractal_seabed": _fractal_seabed,
-        "bommies": _bommies,
-        "rubble": _rubble,
-        "walls": _walls,
-        "sand_waves": _sand_waves,
-    }[family]
-    h, albedo = builder(x, y, resolution_m, rng, **kwargs)
+    h, albedo = _BUILDERS[family](x, y, resolution_m, rng, **kwargs)
     return Terrain(h, np.clip(albedo, 0, 1).astype(np.float32), resolution_m, (x0, y0))
