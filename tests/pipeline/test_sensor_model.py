@@ -7,27 +7,12 @@ from reefmap.eval.experiment import one_hot
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.pipeline.measurement import height_measurements
-from reefmap.pipeline.sensor_model import SensorModel, SensorModelConfig, top_edge_mask
+from reefmap.pipeline.sensor_model import SensorModel, SensorModelConfig
 from reefmap.ranging.bins import RangeBins, labels_from_range
+from reefmap.ranging.edges import top_edge_mask
 from reefmap.sim.config import CameraConfig
 
 FREE = 3
-
-
-def test_top_edges_end_runs_where_a_farther_class_starts():
-    column = np.array([3, 3, 2, 2, 1, 1, 0, 0])[:, None]  # top row first
-    np.testing.assert_array_equal(np.nonzero(top_edge_mask(column, FREE)[:, 0])[0], [2, 4, 6])
-    # a jump over classes is an edge, unless only adjacent edges are wanted (occlusion boundary)
-    jump = np.array([3, 3, 0, 0])[:, None]
-    assert top_edge_mask(jump, FREE)[2, 0] and not top_edge_mask(jump, FREE, adjacent_only=True).any()
-    # nearer above (an overhanging object) is no edge; the top row never is; free never measures
-    assert not top_edge_mask(np.array([0, 1, 2])[:, None], FREE).any()
-    assert not top_edge_mask(np.array([[0, 1], [3, 3]]), FREE).any()
-    # unknown pixels (negative) neither measure nor make the pixel below them an edge
-    assert not top_edge_mask(np.array([-1, 0])[:, None], FREE).any()
-    assert not top_edge_mask(np.array([1, -1])[:, None], FREE).any()
-    with pytest.raises(ValueError, match="labels"):
-        top_edge_mask(np.zeros(4), FREE)
 
 
 def _flat_floor(height_m=1.0, pitch_down_deg=20.0, width=160, height=120):

@@ -19,8 +19,11 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
         ValueError: bad model, data or split.
     """
     estimator = RangeEstimator(model, backend=backend)
-    frames = load_split(data, split)
-    scores = evaluate_estimator(estimator, frames.images, frames.labels)
+    with_ranges = all((Path(d) / "ranges").is_dir() for d in data)
+    frames = load_split(data, split, ranges=with_ranges)
+    # The log-range targets are the true ranges clipped to [0.1, 6] m, as the edge score caps them anyway.
+    ranges_m = None if frames.log_ranges is None else np.exp(frames.log_ranges.astype(np.float32))
+    scores = evaluate_estimator(estimator, frames.images, frames.labels, ranges_m=ranges_m)
     scores.update(
         {
             "split": split,
@@ -37,6 +40,13 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
         f"{scores['pixel_accuracy']:.3f}, mean IoU {scores['mean_iou']:.3f} (per class {iou}), "
         f"NLL {scores['nll']:.3f}, ECE {scores['ece']:.3f} -> {out}/metrics.json"
     )
+    edges = scores.get("edge_range_error")
+    if edges and edges["count"]:
+        print(
+            f"  edge range error at the {edges['edges_per_frame']:.0f} predicted top edges per frame (truth: "
+            f"{edges['true_edges_per_frame']:.0f}): median {edges['median_abs_m']:.3f} m, "
+            f"90 % {edges['p90_abs_m']:.3f} m, bias {edges['bias_m']:+.3f} m"
+        )
     return scores
 
 

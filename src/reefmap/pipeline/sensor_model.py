@@ -34,6 +34,7 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.pipeline.measurement import height_measurements
 from reefmap.ranging.bins import RangeBins, range_moments
+from reefmap.ranging.edges import top_edge_mask
 
 __all__ = [
     "PIXEL_MODES",
@@ -134,33 +135,6 @@ def labels_of(probabilities: NDArray) -> NDArray[np.int8]:
     if probs.dtype not in (np.float32, np.float64):
         probs = probs.astype(np.float32)
     return _labels(np.ascontiguousarray(probs))
-
-
-def top_edge_mask(labels: NDArray, free_class: int, adjacent_only: bool = False) -> NDArray[np.bool_]:
-    """(H, W) bool: pixels that end a run of a non-free class, scanning up, where a farther class starts.
-
-    Args:
-        labels: (H, W) int class per pixel, 0 = nearest, `free_class` = no surface, negative = unknown (an
-            unknown pixel neither measures nor makes the pixel below it an edge).
-        free_class: the free-space class index.
-        adjacent_only: only edges into the next class (c -> c + 1). A jump of two or more classes is an
-            occlusion boundary (an object's silhouette against a farther background), where the top pixel's
-            range is that of the object, not the class's far edge.
-
-    Raises:
-        ValueError: if labels is not 2-D.
-    """
-    lab = np.asarray(labels)
-    if lab.ndim != 2:
-        raise ValueError(f"labels: expected (H, W), got shape {lab.shape}")
-    mask = np.zeros(lab.shape, dtype=bool)
-    above, here = lab[:-1], lab[1:]
-    # Row r ends its run when the pixel above (row r - 1) is farther; the top row has nothing above it.
-    edge = (above > here) & (here >= 0) & (here < free_class)
-    if adjacent_only:
-        edge &= above == here + 1
-    mask[1:] = edge
-    return mask
 
 
 class SensorModel:

@@ -7,6 +7,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter
 from scipy.stats import spearmanr
 
+from reefmap.ranging.edges import edge_range_errors, edge_range_scores
 from reefmap.ranging.infer import RangeEstimator
 from reefmap.ranging.metrics import calibration, confusion_matrix, segmentation_scores
 
@@ -22,9 +23,10 @@ def evaluate_estimator(
     labels: NDArray[np.uint8],
     batch: int = 4,
     calibration_stride: int = 7,
+    ranges_m: NDArray | None = None,
 ) -> dict[str, object]:
-    """Segmentation scores (pixel / class accuracy, per-class and mean IoU, confusion matrix) and calibration
-    (NLL of the true class, ECE) over all frames.
+    """Segmentation scores (pixel / class accuracy, per-class and mean IoU, confusion matrix), calibration
+    (NLL of the true class, ECE) and, given the true ranges, the edge range error over all frames.
 
     Args:
         estimator: the model.
@@ -32,25 +34,44 @@ def evaluate_estimator(
         labels: (N, H, W) uint8 true classes.
         batch: frames per inference call.
         calibration_stride: calibration uses every k-th pixel (they are strongly correlated anyway).
+        ranges_m: (N, H, W) true ranges, metres (inf: none), or None. With them the scores gain
+            `edge_range_error` (`reefmap.ranging.edges.edge_range_scores` of the predicted top edges) and
+            `truth_edge_range_error` (the same of the true labels: the one-pixel floor of the score).
 
     Raises:
         ValueError: mismatched shapes.
     """
-    if images.shape[:3] != labels.shape:
-        raise ValueError(f"evaluate: images {images.shape} and labels {labels.shape} differ")
+    if images.shape[:3] != labels.shape or (ranges_m is not None and ranges_m.shape != labels.shape):
+        shapes = "" if ranges_m is None else f", ranges {ranges_m.shape}"
+        raise ValueError(f"evaluate: images {images.shape} and labels {labels.shape}{shapes} differ")
     c = estimator.num_classes
+    bins = estimator.bins
     cm = np.zeros((c, c), dtype=np.int64)
     sampled_p, sampled_t = [], []
+    predicted_edges: list[tuple[NDArray, NDArray]] = []
+    true_edges: list[tuple[NDArray, NDArray]] = []
     for start in range(0, len(images), batch):
         probs = estimator.probabilities(images[start : start + batch])
         truth = labels[start : start + batch]
-        cm += confusion_matrix(truth, probs.argmax(axis=1), c)
+        predicted = probs.argmax(axis=1)
+        cm += confusion_matrix(truth, predicted, c)
         flat_p = np.moveaxis(probs, 1, -1).reshape(-1, c)[::calibration_stride]
         sampled_p.append(flat_p)
         sampled_t.append(truth.reshape(-1)[::calibration_stride])
+        if ranges_m is not None:
+            for k in range(len(truth)):
+                true_range = ranges_m[start + k]
+                predicted_edges.append(edge_range_errors(predicted[k], true_range, bins))
+                true_edges.append(edge_range_errors(truth[k], true_range, bins))
     scores = segmentation_scores(cm)
     scores.update(calibration(np.concatenate(sampled_p), np.concatenate(sampled_t)))
     scores["frames"] = int(len(images))
+    if ranges_m is not None:
+        n_true = sum(len(e) for e, _ in true_edges)
+        for key, pooled in (("edge_range_error", predicted_edges), ("truth_edge_range_error", true_edges)):
+            errors = np.concatenate([e for e, _ in pooled])
+            classes = np.concatenate([k for _, k in pooled])
+            scores[key] = edge_range_scores(errors, classes, len(images), n_true, bins)
     return scores
 
 

@@ -14,7 +14,14 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-__all__ = ["ERFNetConfig", "RangeNet", "count_parameters"]
+__all__ = ["CONTEXT_THUMBNAIL_PX", "ERFNetConfig", "RangeNet", "count_parameters"]
+
+CONTEXT_THUMBNAIL_PX = (64, 48)
+"""(width, height) of the frame thumbnail the context branch sees (a 512x384 frame pooled by 8)."""
+_CONTEXT_WIDTHS = (16, 24, 32)
+_CONTEXT_LAYOUT = (3, 4)  # rows, columns of the pooled context features
+_CONTEXT_VECTOR = 64
+_CONTEXT_INPUT_CHANNELS = 4
 
 
 @dataclass(frozen=True)
@@ -48,6 +55,19 @@ class ERFNetConfig:
     (`TrainConfig.range_loss_weight`). Four classes give no gradient inside a correctly labelled region; the
     continuous range does, everywhere, and teaches the geometry the class boundaries follow. Inference and
     the exported graph use only the class logits."""
+    frame_context: bool = False
+    """A context branch that sees the whole frame: a small encoder of the frame average-pooled to
+    CONTEXT_THUMBNAIL_PX (`context_pool_px`; the frame size must be a multiple of it) summarises it in a
+    vector (on a coarse 3x4 layout), which enters the main network as extra input channels and as a
+    per-channel scale and shift of the deepest features. How hazy the open water is and where the floor and
+    the water lie in the frame set the range of a pixel's colour; a training crop alone shows a quarter of
+    that. Training passes the thumbnail of the crop's whole frame (`context`); a whole frame at inference
+    needs nothing (the network pools it itself)."""
+
+    @property
+    def context_pool_px(self) -> int:
+        """Average-pooling factor from the full frame to the context thumbnail."""
+        return self.frame_size_px[0] // CONTEXT_THUMBNAIL_PX[0]
 
     def __post_init__(self) -> None:
         if self.input_stride not in (1, 2, 4):
@@ -56,6 +76,13 @@ class ERFNetConfig:
             raise ValueError("widths and blocks_per_stage: need two or more stages of equal count")
         if min(self.widths) < 1 or self.num_classes < 2:
             raise ValueError("widths must be positive and num_classes >= 2")
+        if self.frame_context:
+            pool = self.context_pool_px
+            if pool < 1 or tuple(pool * t for t in CONTEXT_THUMBNAIL_PX) != tuple(self.frame_size_px):
+                raise ValueError(
+                    f"frame_context: the frame {self.frame_size_px[0]}x{self.frame_size_px[1]} must be a whole "
+                    f"multiple of the {CONTEXT_THUMBNAIL_PX[0]}x{CONTEXT_THUMBNAIL_PX[1]} context thumbnail"
+                )
 
 
 class _Downsampler(nn.Module):
@@ -108,6 +135,33 @@ class _Upsampler(nn.Module):
         return torch.relu(self.bn(self.conv(x)))
 
 
+class _FrameContext(nn.Module):
+    """Frame thumbnail (N, 3, 48, 64) -> context vector (N, _CONTEXT_VECTOR)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        c_prev = 3
+        for width in _CONTEXT_WIDTHS:
+            layers += [nn.Conv2d(c_prev, width, 3, stride=2, padding=1), nn.BatchNorm2d(width, eps=1e-3), nn.ReLU()]
+            c_prev = width
+        self.features = nn.Sequential(*layers)
+        rows, cols = _CONTEXT_LAYOUT
+        self.vector = nn.Sequential(nn.Linear(c_prev * rows * cols, _CONTEXT_VECTOR), nn.ReLU())
+
+    def forward(self, thumbnail: torch.Tensor) -> torch.Tensor:
+        width, height = CONTEXT_THUMBNAIL_PX
+        # (An ONNX export traces whole frames of the model's size: the check holds by construction.)
+        if not torch.jit.is_tracing() and (thumbnail.shape[2] != height or thumbnail.shape[3] != width):
+            raise ValueError(
+                f"RangeNet: the frame context needs {width}x{height} thumbnails, got "
+                f"{thumbnail.shape[3]}x{thumbnail.shape[2]} (whole frames of the model's frame size?)"
+            )
+        # Three stride-2 convolutions leave 8x6 cells, a 2x2 pool the 4x3 layout.
+        f = self.features(thumbnail)
+        return self.vector(torch.flatten(nn.functional.avg_pool2d(f, 2), 1))
+
+
 class RangeNet(nn.Module):
     """Per-pixel class logits (N, C, H, W) of an RGB image batch (N, 3, H, W), H and W multiples of 2^stages.
 
@@ -121,9 +175,10 @@ class RangeNet(nn.Module):
         self.config = cfg = config or ERFNetConfig()
         encoder: list[nn.Module] = []
         c_prev = 3
+        extra_inputs = 2 * cfg.position_input + _CONTEXT_INPUT_CHANNELS * cfg.frame_context
         for stage, (width, blocks) in enumerate(zip(cfg.widths, cfg.blocks_per_stage, strict=True)):
-            if stage == 0 and cfg.position_input:
-                encoder.append(_Downsampler(3 + 2, width, pooled=3))
+            if stage == 0 and extra_inputs:
+                encoder.append(_Downsampler(3 + extra_inputs, width, pooled=3))
             else:
                 encoder.append(_Downsampler(c_prev, width))
             last = stage == len(cfg.widths) - 1
@@ -132,6 +187,15 @@ class RangeNet(nn.Module):
                 encoder.append(_NonBottleneck1D(width, dilation, cfg.dropout if last else 0.0))
             c_prev = width
         self.encoder = nn.Sequential(*encoder)
+        if cfg.frame_context:
+            self.context = _FrameContext()
+            self.context_input = nn.Linear(_CONTEXT_VECTOR, _CONTEXT_INPUT_CHANNELS)
+            # Starts as the identity (zero scale and shift), so the branch only adds what it learns to add.
+            self.context_film = nn.Linear(_CONTEXT_VECTOR, 2 * c_prev)
+            nn.init.zeros_(self.context_film.weight)
+            nn.init.zeros_(self.context_film.bias)
+        else:
+            self.context = None
         decoder: list[nn.Module] = []
         for width in reversed(cfg.widths[:-1]):
             decoder.append(_Upsampler(c_prev, width))
@@ -147,7 +211,11 @@ class RangeNet(nn.Module):
         return 2 ** len(self.config.widths) * self.config.input_stride
 
     def forward(
-        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None, output_stride: int = 1
+        self,
+        x: torch.Tensor,
+        crop_origin_px: torch.Tensor | None = None,
+        output_stride: int = 1,
+        context: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Logits (N, C, H / output_stride, W / output_stride) of normalised images x (N, 3, H, W).
 
@@ -157,33 +225,53 @@ class RangeNet(nn.Module):
                 None: x holds whole frames (of any size). Ignored without `position_input`.
             output_stride: 1 (inference): full resolution; a divisor of `input_stride` (training): logits on
                 a coarser grid whose pixel j covers input pixels [j s, (j + 1) s).
+            context: with `frame_context`, the thumbnails (N, 3, 48, 64) of the whole frames x was cropped
+                from (normalised, average-pooled by `context_pool_px`); None: x holds whole frames of the
+                model's frame size and gives its own. Ignored otherwise.
 
         Raises:
-            ValueError: an output_stride that does not divide the input stride.
+            ValueError: an output_stride that does not divide the input stride; a frame context of the
+                wrong size.
         """
-        return self._upsampled(self.head(self._features(x, crop_origin_px)), output_stride)
+        return self._upsampled(self.head(self._features(x, crop_origin_px, context)), output_stride)
 
     def forward_with_log_range(
-        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None = None, output_stride: int = 1
+        self,
+        x: torch.Tensor,
+        crop_origin_px: torch.Tensor | None = None,
+        output_stride: int = 1,
+        context: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits (N, C, h, w) and predicted log range (N, h, w), log metres, of the same batch (training);
-        h, w as in `forward`.
+        h, w and the arguments as in `forward`.
 
         Raises:
-            ValueError: the network has no range head, or the output_stride does not divide the input stride.
+            ValueError: the network has no range head, or as `forward`.
         """
         if self.log_range_head is None:
             raise ValueError("forward_with_log_range: this network has no range head (ERFNetConfig.range_head)")
-        features = self._features(x, crop_origin_px)
+        features = self._features(x, crop_origin_px, context)
         logits = self._upsampled(self.head(features), output_stride)
         return logits, self._upsampled(self.log_range_head(features), output_stride)[:, 0]
 
-    def _features(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None) -> torch.Tensor:
+    def _features(
+        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None, context: torch.Tensor | None
+    ) -> torch.Tensor:
+        vector = None
+        if self.context is not None:
+            if context is None:
+                context = nn.functional.avg_pool2d(x, self.config.context_pool_px)
+            vector = self.context(context)
         if self.config.position_input:
             x = torch.cat([x, self._positions(x, crop_origin_px)], dim=1)
         if self.config.input_stride > 1:
             x = nn.functional.avg_pool2d(x, self.config.input_stride)
-        return self.decoder(self.encoder(x))
+        if vector is None:
+            return self.decoder(self.encoder(x))
+        channels = self.context_input(vector)[:, :, None, None]
+        x = torch.cat([x, x[:, :1] * 0.0 + channels], dim=1)  # broadcast; keeps ONNX shapes dynamic
+        scale, shift = self.context_film(vector)[:, :, None, None].chunk(2, dim=1)
+        return self.decoder(self.encoder(x) * (1.0 + scale) + shift)
 
     def _upsampled(self, y: torch.Tensor, output_stride: int) -> torch.Tensor:
         if output_stride < 1 or self.config.input_stride % output_stride:

@@ -120,8 +120,12 @@ def split_of_terrain(terrain_seed: int, validation_share: float = 0.1, test_shar
 
 def normalise(images_u8: np.ndarray) -> np.ndarray:
     """(N, H, W, 3) uint8 -> (N, 3, H, W) float32 network input: [0, 1], then (x - 0.5) / 0.25."""
-    x = images_u8.astype(np.float32) / 255.0
-    return np.ascontiguousarray(((x - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2))
+    return _to_input(images_u8.astype(np.float32) / 255.0)
+
+
+def _to_input(images: np.ndarray) -> np.ndarray:
+    """(N, H, W, 3) float in [0, 1] -> (N, 3, H, W) float32 network input."""
+    return np.ascontiguousarray(((images - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2), dtype=np.float32)
 
 
 def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray:
@@ -213,17 +217,24 @@ def degradation_smoothing(blur_kernel_px: int, noise_sigma: float) -> float:
     return 1.0 - (1.0 - eps_blur) * (1.0 - eps_noise)
 
 
-def _augment(batch: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _augment(
+    batch: np.ndarray, rng: np.random.Generator, thumbnails: np.ndarray | None = None, pool_px: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Photometric augmentation on float images in [0, 1] (N, H, W, 3): gamma, colour cast, blur, noise.
 
     Blur and noise reach the strengths of the degradation experiment (kernels to 21 px, sigma to 0.3, both
-    mostly mild). Returns the images and each one's target smoothing (`degradation_smoothing`).
-    """
+    mostly mild). `thumbnails` (N, h, w, 3) in [0, 1], the whole frames average-pooled by `pool_px`, get
+    the same draws as their crops, the blur kernel and noise sigma scaled to the thumbnail's pixels (a box
+    of k / pool_px thumbnail pixels; averaging pool_px² pixels divides independent noise by pool_px).
+    Returns the images, each one's target smoothing (`degradation_smoothing`) and the augmented thumbnails
+    (None without)."""
     out = np.empty_like(batch)
+    thumbs_out = None if thumbnails is None else np.empty_like(thumbnails)
     smoothing = np.zeros(len(batch), dtype=np.float32)
     for k, image in enumerate(batch):
-        x = image ** rng.uniform(0.8, 1.25)
-        x = x * rng.uniform(0.9, 1.1, 3).astype(np.float32)
+        gamma = rng.uniform(0.8, 1.25)
+        cast = rng.uniform(0.9, 1.1, 3).astype(np.float32)
+        x = image**gamma * cast
         size, sigma = 1, 0.0
         if rng.random() < 0.35:
             size = int(rng.choice(BLUR_KERNELS_PX, p=BLUR_KERNEL_SHARES))
@@ -233,7 +244,27 @@ def _augment(batch: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, n
             x = x + rng.normal(0.0, sigma, x.shape).astype(np.float32)
         out[k] = np.clip(x, 0.0, 1.0)
         smoothing[k] = degradation_smoothing(size, sigma)
-    return out, smoothing
+        if thumbs_out is not None:
+            t = thumbnails[k] ** gamma * cast
+            thumb_size = round(size / pool_px)
+            if thumb_size > 1:
+                t = uniform_filter(t, size=(thumb_size, thumb_size, 1), mode="nearest")
+            if sigma > 0:
+                t = t + rng.normal(0.0, sigma / pool_px, t.shape).astype(np.float32)
+            thumbs_out[k] = np.clip(t, 0.0, 1.0)
+    return out, smoothing, thumbs_out
+
+
+def _thumbnails(frames: np.ndarray, p: int, chunk: int = 64) -> np.ndarray:
+    """Whole frames (uint8 (N, H, W, 3)) average-pooled by p as floats in [0, 1] (N, H / p, W / p, 3),
+    computed once for a training run (pooling 12 frames took a fifth of a training step)."""
+    n, h, w, c = frames.shape
+    out = np.empty((n, h // p, w // p, c), dtype=np.float32)
+    for start in range(0, n, chunk):
+        block = frames[start : start + chunk]
+        pooled = block.reshape(len(block), h // p, p, w // p, p, c).mean(axis=(2, 4), dtype=np.float32)
+        out[start : start + chunk] = pooled / 255.0
+    return out
 
 
 def _crops(frames: np.ndarray, windows: list, size: tuple[int, int], flip: np.ndarray) -> np.ndarray:
@@ -352,6 +383,8 @@ def train(
         logger.warning("resuming after epoch %d (best val mIoU %.3f)", first_epoch, best_iou)
     h, w = train_x.shape[1:3]
     ch, cw = cfg.crop_height_px, cfg.crop_width_px
+    pool = model_config.context_pool_px
+    train_thumbs = _thumbnails(train_x, pool) if model_config.frame_context else None
     steps = max(1, len(train_x) // cfg.batch_size)
     # Loss-grid pixel j covers crop pixels [j s, (j + 1) s); its label is the one at j s + s // 2.
     on_grid = slice(cfg.loss_stride_px // 2, None, cfg.loss_stride_px)
@@ -369,16 +402,21 @@ def train(
             crops = _crops(train_x, windows, (ch, cw), flip)
             # A mirrored crop is the crop of the mirrored frame at the mirrored place.
             origin = torch.from_numpy(np.stack([top, np.where(flip, w - cw - left, left)], axis=1))
-            x, smoothing = _augment(crops.astype(np.float32) / 255.0, rng)
-            x = torch.from_numpy(np.ascontiguousarray(((x - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2)))
+            thumbs = None
+            if train_thumbs is not None:
+                thumbs = train_thumbs[idx]
+                thumbs[flip] = thumbs[flip, :, ::-1]  # mirrored with their crops
+            x, smoothing, thumbs = _augment(crops.astype(np.float32) / 255.0, rng, thumbs, pool)
+            x = torch.from_numpy(_to_input(x))
+            context = None if thumbs is None else torch.from_numpy(_to_input(thumbs))
             y = torch.from_numpy(_crops(train_y, windows, (ch, cw), flip)[:, on_grid, on_grid].astype(np.int64))
             range_loss = 0.0
             if with_range:
-                logits, log_range = model.forward_with_log_range(x, origin, cfg.loss_stride_px)
+                logits, log_range = model.forward_with_log_range(x, origin, cfg.loss_stride_px, context)
                 target = _crops(train_split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid]
                 range_loss = cfg.range_loss_weight * log_range_loss(log_range, torch.from_numpy(target))
             else:
-                logits = model(x, origin, cfg.loss_stride_px)
+                logits = model(x, origin, cfg.loss_stride_px, context)
             loss = focal_loss(logits, y, weights, cfg.focal_gamma, torch.from_numpy(smoothing)) + range_loss
             optimiser.zero_grad()
             loss.backward()

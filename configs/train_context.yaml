@@ -1,0 +1,12 @@
+# The shipped recipe (configs/train_shipped.yaml) with the frame-context branch (ERFNetConfig.frame_context):
+# crops at input stride 2 as before, plus a small encoder of the whole frame's 64x48 thumbnail whose summary
+# enters the network as input channels and as a scale and shift of the deepest features.
+model:
+  position_input: true
+  input_stride: 2
+  widths: [12, 24, 48, 96]
+  frame_context: true
+epochs: 48
+lr_step_epochs: 16
+lr_gamma: 0.3
+max_minutes: 60.0
