@@ -6,9 +6,9 @@ import torch
 
 from reefmap.ranging.infer import RangeEstimator, load_torch_model
 from reefmap.ranging.model import CONTEXT_THUMBNAIL_PX, ERFNetConfig, RangeNet
-from reefmap.ranging.train import SplitArrays, TrainConfig, _augment, _thumbnails, train
+from reefmap.ranging.train import _augment, _thumbnails
 from tests.ranging.model_folder import write_model_folder
-from tests.ranging.test_training_and_inference import _clean_loss_ratio, _tiny_frames
+from tests.ranging.test_training_and_inference import _clean_loss_ratio, _tiny_frames, _train_tiny
 
 FRAME = (128, 96)  # two thumbnails' worth: the context pools by 2
 
@@ -73,18 +73,8 @@ def test_tiny_training_with_frame_context_lowers_the_loss_and_exports(tmp_path):
     """Crops a quarter of the frame, each with its frame's thumbnail: the clean whole-frame loss falls, and
     the ONNX graph (which pools its own thumbnail) agrees with PyTorch."""
     images, labels = _tiny_frames(width=FRAME[0], height=FRAME[1])
-    cfg = TrainConfig(
-        model=ERFNetConfig(widths=(8, 16, 32), blocks_per_stage=(0, 1, 2), position_input=True, frame_context=True),
-        epochs=20,
-        batch_size=2,
-        crop_width_px=64,
-        crop_height_px=48,
-        learning_rate=3e-3,
-        lr_step_epochs=100,
-        seed=1,
-    )
-    split = SplitArrays(images, labels, [0] * len(images))
-    train(split, SplitArrays(images[:2], labels[:2], [1, 1]), tmp_path, cfg, progress=False)
+    model = ERFNetConfig(widths=(8, 16, 32), blocks_per_stage=(0, 1, 2), position_input=True, frame_context=True)
+    cfg = _train_tiny(images, labels, tmp_path, model, seed=1)
     assert _clean_loss_ratio(cfg, images, labels, tmp_path) < 0.8
     model = load_torch_model(tmp_path / "best.pt")
     assert model.config.frame_context and tuple(model.config.frame_size_px) == FRAME

@@ -46,6 +46,16 @@ def _tiny_frames(count=8, width=64, height=48, with_ranges=False):
     return np.stack(images), np.stack(labels)
 
 
+def _train_tiny(images, labels, run_dir, model, **overrides):
+    """Train on tiny frames (all in the training split, the first two again as validation) with the small
+    run's defaults (20 epochs of 2 crops of 64x48, lr 3e-3, no decay); returns the TrainConfig used."""
+    settings = dict(epochs=20, batch_size=2, crop_width_px=64, crop_height_px=48, learning_rate=3e-3)
+    cfg = TrainConfig(model=model, lr_step_epochs=100, **{**settings, **overrides})
+    split = SplitArrays(images, labels, [0] * len(images))
+    train(split, SplitArrays(images[:2], labels[:2], [1, 1]), run_dir, cfg, progress=False)
+    return cfg
+
+
 def _clean_loss_ratio(cfg, images, labels, run_dir):
     """Focal loss on the clean training frames (no augmentation, no target smoothing) of RUN/last.pt over that
     of the same network at its initialisation (train() seeds torch with cfg.seed before building it).
@@ -251,17 +261,6 @@ def test_whole_frame_training_on_a_coarse_loss_grid_lowers_the_loss(tmp_path):
     """The full-frame recipe (crop = frame, input_stride 4, loss on a 2-px grid) learns the tiny frames: its
     full-resolution clean loss falls well below that of the initial network."""
     images, labels = _tiny_frames()
-    cfg = TrainConfig(
-        model=ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 2), position_input=True, input_stride=4),
-        epochs=20,
-        batch_size=2,
-        crop_width_px=64,
-        crop_height_px=48,
-        loss_stride_px=2,
-        learning_rate=3e-3,
-        lr_step_epochs=100,
-        seed=2,
-    )
-    split = SplitArrays(images, labels, [0] * len(images))
-    train(split, SplitArrays(images[:2], labels[:2], [1, 1]), tmp_path, cfg, progress=False)
+    model = ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 2), position_input=True, input_stride=4)
+    cfg = _train_tiny(images, labels, tmp_path, model, loss_stride_px=2, seed=2)
     assert _clean_loss_ratio(cfg, images, labels, tmp_path) < 0.8
