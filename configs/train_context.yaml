@@ -10,3 +10,6 @@ epochs: 48
 lr_step_epochs: 16
 lr_gamma: 0.3
 max_minutes: 60.0
+# Measured (2026-12-15, 5-family data, docs/ranging.md "Frame context"): 42 epochs, best validation mIoU 0.588
+# (shipped run 0.553); held-out terrains 0.815 / 0.582, Jerlov I 0.784 / 0.543; sim1 transect 0.292 m (over the
+# 0.25 m target), sim2 0.268 m. Not shipped.
