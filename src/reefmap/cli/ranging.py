@@ -21,8 +21,9 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
     estimator = RangeEstimator(model, backend=backend)
     with_ranges = all((Path(d) / "ranges").is_dir() for d in data)
     frames = load_split(data, split, ranges=with_ranges)
-    # The log-range targets are the true ranges clipped to [0.1, 6] m, as the edge score caps them anyway.
-    ranges_m = None if frames.log_ranges is None else np.exp(frames.log_ranges.astype(np.float32))
+    # The log-range targets are the true ranges clipped to [0.1, 6] m (the edge score caps them there anyway);
+    # kept in float16 (2-4 mm steps at 2-6 m), which holds a whole dataset's ranges in a third of its images' memory.
+    ranges_m = None if frames.log_ranges is None else np.exp(frames.log_ranges)
     scores = evaluate_estimator(estimator, frames.images, frames.labels, ranges_m=ranges_m)
     scores.update(
         {
