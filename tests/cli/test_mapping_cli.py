@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from reefmap.cli import main
 from reefmap.io.map_archive import load_map_npz
@@ -55,3 +56,26 @@ def test_experiment_sim2_writes_metrics_and_figures(tmp_path):
     assert metrics["rmse_m"] == metrics["variants"]["default"]["rmse_m"] > 0  # top level = the default row
     for name in ("map_overview.png", "cross_sections.png", "truth_map.png", "config.yaml", "sim_config.yaml"):
         assert (out / name).stat().st_size > 0, name
+
+
+def test_experiment_on_several_seeds_summarises_them(tmp_path, capsys):
+    out = tmp_path / "seeds"
+    # 30 frames (2.4 m flown): the first cells of the transect are seen, inside the flown span
+    args = ["experiment", "sim2", "--out", str(out), "--frames", "30", "--variants", "oracle", "--no-progress"]
+    assert main([*args, "--seeds", "0,3"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == [0, 3] and set(summary["variants"]) == {"default", "oracle"}
+    transect = summary["variants"]["oracle"]["transect_max_abs_error_m"]
+    per_seed = [json.loads((out / f"seed_{s}" / "metrics.json").read_text()) for s in (0, 3)]
+    assert transect["per_seed"] == [m["variants"]["oracle"]["transect_max_abs_error_m"] for m in per_seed]
+    assert transect["seeds_scored"] == 2 and transect["min"] <= transect["median"] <= transect["max"]
+    assert transect["min"] < transect["max"]  # two terrains, two different maps
+    worst = summary["variants"]["default"]["cross_section_max_abs_error_m"]["per_seed"][0]
+    assert worst == max(c["max_abs_error_m"] for c in per_seed[0]["cross_sections"].values())
+    assert "median [min, max]" in capsys.readouterr().out
+    assert main([*args, "--seeds", "1,1"]) == 2
+    assert "distinct seeds" in capsys.readouterr().err
+    assert main([*args, "--seeds", "1,x"]) == 2
+    assert "comma-separated integers" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # argparse: --seed and --seeds exclude each other
+        main([*args, "--seed", "1", "--seeds", "1,2"])

@@ -174,7 +174,13 @@ def _build_parser() -> argparse.ArgumentParser:
         sim.add_argument("--out", required=True, help="output folder")
         sim.add_argument("--model", help="model folder (default: the shipped model)")
         sim.add_argument("--config", help="YAML pipeline config (map / sensor sections)")
-        sim.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+        seeds = sim.add_mutually_exclusive_group()
+        seeds.add_argument("--seed", type=int, default=0, help="scenario seed (default 0: the paper's runs)")
+        seeds.add_argument(
+            "--seeds",
+            help="comma-separated seeds: one terrain of the scenario each, into OUT/seed_N, summarised "
+            "(median, min, max per variant) in OUT/summary.json",
+        )
         sim.add_argument("--frames", type=int, help="only the first N frames")
         sim.add_argument("--variants", help="comma-separated variants to run (default: all)")
         sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -271,18 +277,23 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             run_evaluate_model(args.model, args.data, args.out, split=args.split, backend=args.backend)
         elif args.command == "experiment" and args.what in ("sim1", "sim2"):
-            from reefmap.cli.mapping import run_experiment_command
+            from reefmap.cli.mapping import run_experiment_command, run_experiment_seeds
 
-            run_experiment_command(
-                args.what,
-                args.out,
+            options = dict(
                 model=args.model,
                 config_path=args.config,
-                seed=args.seed,
                 frames=args.frames,
                 variants=args.variants.split(",") if args.variants else None,
                 progress=not args.no_progress,
             )
+            if args.seeds:
+                try:
+                    seed_list = [int(v) for v in args.seeds.split(",")]
+                except ValueError:
+                    raise ValueError(f"--seeds: comma-separated integers, got {args.seeds!r}") from None
+                run_experiment_seeds(args.what, args.out, seed_list, **options)
+            else:
+                run_experiment_command(args.what, args.out, seed=args.seed, **options)
         elif args.command == "experiment":
             from reefmap.cli.ranging import run_degradation
 

@@ -206,6 +206,66 @@ def run_experiment_command(
     return metrics
 
 
+SEED_SUMMARY_KEYS = (
+    "transect_max_abs_error_m",
+    "transect_bounds_containment",
+    "cross_section_max_abs_error_m",
+    "rmse_m",
+    "mae_m",
+    "bounds_containment",
+    "coverage",
+)
+
+
+def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -> dict:
+    """`reefmap experiment sim1|sim2 --seeds ...`: the experiment on several terrains of the scenario (one per
+    seed, each into OUT/seed_N as `run_experiment_command` writes it) and OUT/summary.json: per variant and
+    key (SEED_SUMMARY_KEYS; `cross_section_max_abs_error_m` is the worst of the cross sections) the value of
+    every seed, their median, minimum and maximum.
+
+    Raises:
+        ValueError: no seeds or a repeated seed, or as `run_experiment_command`.
+        OSError: if the output folder is not writable.
+    """
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds: need distinct seeds, got {seeds}")
+    out = Path(out_dir)
+    per_seed = [run_experiment_command(name, str(out / f"seed_{seed}"), seed=seed, **options) for seed in seeds]
+    summary: dict = {"experiment": name, "seeds": list(seeds), "variants": {}}
+    for variant in per_seed[0]["variants"]:
+        rows = [m["variants"][variant] for m in per_seed]
+        for row in rows:
+            sections = [c["max_abs_error_m"] for c in row["cross_sections"].values()]
+            scored = [v for v in sections if v is not None and np.isfinite(v)]
+            row["cross_section_max_abs_error_m"] = max(scored) if scored else float("nan")
+        summary["variants"][variant] = {key: _spread([row[key] for row in rows]) for key in SEED_SUMMARY_KEYS}
+    write_json(out / "summary.json", summary)
+    print(f"reefmap experiment {name}: seeds {', '.join(map(str, seeds))} (median [min, max])")
+    print(f"  {'variant':<22} {'transect max':>22} {'worst cross section':>22} {'RMSE':>22}")
+    for variant, scores in summary["variants"].items():
+        cells = [
+            "-"
+            if scores[k]["median"] is None
+            else f"{scores[k]['median']:.3f} [{scores[k]['min']:.3f}, {scores[k]['max']:.3f}]"
+            for k in ("transect_max_abs_error_m", "cross_section_max_abs_error_m", "rmse_m")
+        ]
+        print(f"  {variant:<22} " + " ".join(f"{c:>22}" for c in cells))
+    print(f"-> {out}/summary.json")
+    return summary
+
+
+def _spread(values: list[float]) -> dict:
+    """Per-seed values with their median, min and max over the seeds that scored (a short run can leave a
+    line without observed cells: NaN); None where none did."""
+    finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+    stats = (float(np.median(finite)), min(finite), max(finite)) if finite else (None, None, None)
+    return {
+        "per_seed": [float(v) if v is not None and np.isfinite(v) else None for v in values],
+        **dict(zip(("median", "min", "max"), stats, strict=True)),
+        "seeds_scored": len(finite),
+    }
+
+
 def _experiment_metrics(result: ExperimentResult, name: str, seed: int, wall_s: float, estimator) -> dict:
     per_variant = result.metrics()
     return {
