@@ -233,11 +233,7 @@ def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -
     per_seed = [run_experiment_command(name, str(out / f"seed_{seed}"), seed=seed, **options) for seed in seeds]
     summary: dict = {"experiment": name, "seeds": list(seeds), "variants": {}}
     for variant in per_seed[0]["variants"]:
-        rows = [m["variants"][variant] for m in per_seed]
-        for row in rows:
-            sections = [c["max_abs_error_m"] for c in row["cross_sections"].values()]
-            scored = [v for v in sections if v is not None and np.isfinite(v)]
-            row["cross_section_max_abs_error_m"] = max(scored) if scored else float("nan")
+        rows = [_seed_scores(m["variants"][variant]) for m in per_seed]
         summary["variants"][variant] = {key: _spread([row[key] for row in rows]) for key in SEED_SUMMARY_KEYS}
     write_json(out / "summary.json", summary)
     print(f"reefmap experiment {name}: seeds {', '.join(map(str, seeds))} (median [min, max])")
@@ -254,16 +250,24 @@ def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -
     return summary
 
 
-def _spread(values: list[float]) -> dict:
-    """Per-seed values with their median, min and max over the seeds that scored (a short run can leave a
-    line without observed cells: NaN); None where none did."""
-    finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+def _scored(value) -> float | None:
+    """A score as a float; None where the run left it unscored (None, or NaN: a line without observed cells)."""
+    return float(value) if value is not None and np.isfinite(value) else None
+
+
+def _seed_scores(variant_metrics: dict) -> dict[str, float | None]:
+    """SEED_SUMMARY_KEYS of one seed's variant metrics; the worst cross section is the largest scored one."""
+    sections = [_scored(c["max_abs_error_m"]) for c in variant_metrics["cross_sections"].values()]
+    scores = {key: _scored(variant_metrics[key]) for key in SEED_SUMMARY_KEYS if key in variant_metrics}
+    scores["cross_section_max_abs_error_m"] = max((v for v in sections if v is not None), default=None)
+    return scores
+
+
+def _spread(values: list[float | None]) -> dict:
+    """Per-seed values with their median, min and max over the seeds that scored; None where none did."""
+    finite = [v for v in values if v is not None]
     stats = (float(np.median(finite)), min(finite), max(finite)) if finite else (None, None, None)
-    return {
-        "per_seed": [float(v) if v is not None and np.isfinite(v) else None for v in values],
-        **dict(zip(("median", "min", "max"), stats, strict=True)),
-        "seeds_scored": len(finite),
-    }
+    return {"per_seed": values, **dict(zip(("median", "min", "max"), stats, strict=True)), "seeds_scored": len(finite)}
 
 
 def _experiment_metrics(result: ExperimentResult, name: str, seed: int, wall_s: float, estimator) -> dict:
