@@ -262,10 +262,13 @@ class RangeNet(nn.Module):
             if context is None:
                 context = nn.functional.avg_pool2d(x, self.config.context_pool_px)
             vector = self.context(context)
+        step = self.config.input_stride
+        if step > 1:
+            x = nn.functional.avg_pool2d(x, step)
         if self.config.position_input:
-            x = torch.cat([x, self._positions(x, crop_origin_px)], dim=1)
-        if self.config.input_stride > 1:
-            x = nn.functional.avg_pool2d(x, self.config.input_stride)
+            # The block mean of a pixel coordinate is the block centre's: positions made on the pooled grid
+            # equal the pooled full-resolution ones, without concatenating channels at full resolution.
+            x = torch.cat([x, self._positions(x, crop_origin_px, step)], dim=1)
         if vector is None:
             return self.decoder(self.encoder(x))
         channels = self.context_input(vector)[:, :, None, None]
@@ -283,14 +286,16 @@ class RangeNet(nn.Module):
             return y
         return nn.functional.interpolate(y, scale_factor=factor, mode="bilinear", align_corners=False)
 
-    def _positions(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None) -> torch.Tensor:
+    def _positions(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None, step: int) -> torch.Tensor:
+        """(N, 2, h, w) normalised (column, row) in the frame of the centres of x's cells, each cell `step`
+        input pixels wide."""
         height, width = x.shape[2], x.shape[3]
-        rows = torch.arange(height, dtype=x.dtype, device=x.device) + 0.5
-        cols = torch.arange(width, dtype=x.dtype, device=x.device) + 0.5
-        zeros = x[:, :1] * 0.0  # (N, 1, H, W) keeps the batch axis dynamic in an ONNX export
+        rows = (torch.arange(height, dtype=x.dtype, device=x.device) + 0.5) * step
+        cols = (torch.arange(width, dtype=x.dtype, device=x.device) + 0.5) * step
+        zeros = x[:, :1] * 0.0  # (N, 1, h, w) keeps the batch axis dynamic in an ONNX export
         if crop_origin_px is None:
-            v = rows / height * 2.0 - 1.0
-            u = cols / width * 2.0 - 1.0
+            v = rows / (height * step) * 2.0 - 1.0
+            u = cols / (width * step) * 2.0 - 1.0
             return torch.cat([zeros + u.view(1, 1, 1, -1), zeros + v.view(1, 1, -1, 1)], dim=1)
         frame_w, frame_h = self.config.frame_size_px
         origin = crop_origin_px.to(x.dtype)

@@ -231,6 +231,9 @@ def _augment(
     out = np.empty_like(batch)
     thumbs_out = None if thumbnails is None else np.empty_like(thumbnails)
     smoothing = np.zeros(len(batch), dtype=np.float32)
+    # Gaussian noise from a torch generator seeded from `rng` (a run stays reproducible): numpy's normal
+    # draws cost ~9 ms per 512x384 frame, torch's ~1.7 ms (a whole-frame training step 0.445 -> 0.399 s).
+    noise_generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
     for k, image in enumerate(batch):
         gamma = rng.uniform(0.8, 1.25)
         cast = rng.uniform(0.9, 1.1, 3).astype(np.float32)
@@ -241,7 +244,7 @@ def _augment(
             x = uniform_filter(x, size=(size, size, 1), mode="nearest")
         if rng.random() < 0.5:
             sigma = MAX_NOISE_SIGMA * rng.random() ** 2
-            x = x + rng.normal(0.0, sigma, x.shape).astype(np.float32)
+            x = x + sigma * _standard_normal(x.shape, noise_generator)
         out[k] = np.clip(x, 0.0, 1.0)
         smoothing[k] = degradation_smoothing(size, sigma)
         if thumbs_out is not None:
@@ -250,9 +253,14 @@ def _augment(
             if thumb_size > 1:
                 t = uniform_filter(t, size=(thumb_size, thumb_size, 1), mode="nearest")
             if sigma > 0:
-                t = t + rng.normal(0.0, sigma / pool_px, t.shape).astype(np.float32)
+                t = t + (sigma / pool_px) * _standard_normal(t.shape, noise_generator)
             thumbs_out[k] = np.clip(t, 0.0, 1.0)
     return out, smoothing, thumbs_out
+
+
+def _standard_normal(shape: tuple[int, ...], generator: torch.Generator) -> np.ndarray:
+    """float32 standard normal draws of `shape` from a torch generator."""
+    return torch.randn(shape, generator=generator, dtype=torch.float32).numpy()
 
 
 def _thumbnails(frames: np.ndarray, p: int, chunk: int = 64) -> np.ndarray:
@@ -364,7 +372,9 @@ def train(
     num_classes = cfg.model.num_classes
     weights = torch.tensor(median_frequency_weights(train_y, num_classes), dtype=torch.float32)
     model_config = replace(cfg.model, frame_size_px=(int(train_x.shape[2]), int(train_x.shape[1])))
-    model = RangeNet(model_config)
+    # Channels-last tensors let oneDNN pick faster convolution kernels on CPU: a whole-frame step at input
+    # stride 4 (network and loss only) took 0.149 s instead of 0.216 s (batch 12, 2 threads); crops the same.
+    model = RangeNet(model_config).to(memory_format=torch.channels_last)
     optimiser = torch.optim.Adam(
         model.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps, weight_decay=cfg.weight_decay
     )
@@ -407,7 +417,7 @@ def train(
                 thumbs = train_thumbs[idx]
                 thumbs[flip] = thumbs[flip, :, ::-1]  # mirrored with their crops
             x, smoothing, thumbs = _augment(crops.astype(np.float32) / 255.0, rng, thumbs, pool)
-            x = torch.from_numpy(_to_input(x))
+            x = torch.from_numpy(_to_input(x)).contiguous(memory_format=torch.channels_last)
             context = None if thumbs is None else torch.from_numpy(_to_input(thumbs))
             y = torch.from_numpy(_crops(train_y, windows, (ch, cw), flip)[:, on_grid, on_grid].astype(np.int64))
             range_loss = 0.0
