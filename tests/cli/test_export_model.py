@@ -53,3 +53,22 @@ def test_export_model_with_calibration(tmp_path, capsys):
     # no validation frames: one clear line, nothing half-written
     assert main(["export-model", str(ckpt), "--out", str(tmp_path / "m2"), "--calibrate", str(tmp_path)]) == 2
     assert "frames.csv" in capsys.readouterr().err and not (tmp_path / "m2").exists()
+
+
+def test_export_model_with_flip_average(tmp_path):
+    """--flip-average: both files average each image with its mirror image, calibrated so, and say so."""
+    torch.manual_seed(1)
+    net = RangeNet(ERFNetConfig(position_input=True, frame_size_px=(64, 48)))
+    ckpt = tmp_path / "run" / "best.pt"
+    ckpt.parent.mkdir()
+    torch.save({"model": net.state_dict(), "config": asdict(net.config), "epoch": 1}, ckpt)
+    _dataset(tmp_path / "data")
+    out = tmp_path / "model"
+    argv = ["export-model", str(ckpt), "--out", str(out), "--calibrate", str(tmp_path / "data"), "--flip-average"]
+    assert main(argv) == 0
+    assert json.loads((out / "model_card.json").read_text())["architecture"]["flip_average"] is True
+    assert load_checkpoint(out / "range_net.pt")[0].config.flip_average
+    images = np.random.default_rng(2).integers(0, 256, (1, 48, 64, 3), dtype=np.uint8)
+    onnx = RangeEstimator(out).probabilities(images)
+    np.testing.assert_allclose(onnx, RangeEstimator(out, backend="torch").probabilities(images), atol=1e-4)
+    np.testing.assert_allclose(RangeEstimator(out).probabilities(images[:, :, ::-1]), onnx[..., ::-1], atol=1e-4)

@@ -293,3 +293,33 @@ def test_augmentation_is_reproducible_bounded_and_smooths_the_degraded_samples()
     gammas = [f[0] for f in fit]
     np.testing.assert_allclose(gammas, gammas[0], atol=1e-4)
     assert 0.8 <= gammas[0] <= 1.25 and all(0.9 <= np.exp(f[1]) <= 1.1 for f in fit)
+
+
+def test_flip_average_is_mirror_equivariant_for_frames_and_crops_and_exports(tmp_path):
+    """With `flip_average` the output on a mirrored frame is the mirrored output (exactly, by construction),
+    a crop's mirrored crop sits at the mirrored place, the logits are the mean of the two passes, and the
+    ONNX graph computes the same."""
+    torch.manual_seed(0)
+    config = ERFNetConfig(
+        widths=(8, 16, 24), blocks_per_stage=(0, 1, 1), position_input=True, frame_size_px=(64, 48), input_stride=2
+    )
+    plain = RangeNet(config).eval()
+    averaged = RangeNet(replace(config, flip_average=True)).eval()
+    averaged.load_state_dict(plain.state_dict())
+    x = torch.randn(2, 3, 48, 64)
+    with torch.no_grad():
+        out = averaged(x)
+        np.testing.assert_allclose(averaged(x.flip(3)), out.flip(3), atol=1e-5)
+        np.testing.assert_allclose(out, 0.5 * (plain(x) + plain(x.flip(3)).flip(3)), atol=1e-6)
+        assert not torch.allclose(plain(x.flip(3)), plain(x).flip(3), atol=1e-3)  # the plain net is not
+        origin = torch.tensor([[16, 0], [0, 32]])
+        crop = x[:, :, 16:48, :32]
+        crop[1] = x[1, :, :32, 32:]
+        mirrored_origin = torch.tensor([[16, 32], [0, 0]])
+        expected = 0.5 * (plain(crop, origin) + plain(crop.flip(3), mirrored_origin).flip(3))
+        np.testing.assert_allclose(averaged(crop, origin), expected, atol=1e-6)
+    write_model_folder(averaged, tmp_path, 64, 48)
+    images = np.random.default_rng(1).integers(0, 256, (2, 48, 64, 3), dtype=np.uint8)
+    onnx = RangeEstimator(tmp_path).probabilities(images)
+    np.testing.assert_allclose(onnx, RangeEstimator(tmp_path, backend="torch").probabilities(images), atol=1e-4)
+    np.testing.assert_allclose(RangeEstimator(tmp_path).probabilities(images[:, :, ::-1]), onnx[..., ::-1], atol=1e-4)

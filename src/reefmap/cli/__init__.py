@@ -107,6 +107,11 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="DATASET",
         help="calibrate the probabilities (temperature + class bias) on the validation split of these datasets",
     )
+    exm.add_argument(
+        "--flip-average",
+        action="store_true",
+        help="average the logits of each image and of its mirror image (twice the inference cost)",
+    )
 
     mp = sub.add_parser(
         "map",
@@ -247,7 +252,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             from reefmap.cli.export_model import run_export_model
 
             run_export_model(
-                args.checkpoint, args.out, metrics=args.metrics, recipe=args.recipe, calibration_data=args.calibrate
+                args.checkpoint,
+                args.out,
+                metrics=args.metrics,
+                recipe=args.recipe,
+                calibration_data=args.calibrate,
+                flip_average=args.flip_average,
             )
         elif args.command == "map":
             from reefmap.cli.map_command import SourceOptions, run_map

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -49,17 +49,26 @@ def fit_calibration(model: RangeNet, data: list[str]) -> tuple[LogitCalibration,
 
 
 def run_export_model(
-    checkpoint: str, out: str, *, metrics: list[str], recipe: str | None, calibration_data: list[str] | None = None
+    checkpoint: str,
+    out: str,
+    *,
+    metrics: list[str],
+    recipe: str | None,
+    calibration_data: list[str] | None = None,
+    flip_average: bool = False,
 ) -> dict:
     """Export and write the model card (training summary from training.json beside the checkpoint, metrics
     from `NAME=metrics.json` pairs). With `calibration_data`, the probabilities are calibrated
-    (`fit_calibration`) and the calibration is part of both exported files.
+    (`fit_calibration`) and the calibration is part of both exported files. With `flip_average`, both files
+    average each image's logits with its mirror image's (`ERFNetConfig.flip_average`; calibrated so).
 
     Raises:
         ValueError: a missing or corrupt checkpoint, metrics file or calibration data.
     """
     ckpt = Path(checkpoint)
     model = load_torch_model(ckpt)
+    if flip_average:
+        model.config = replace(model.config, flip_average=True)
     # Weights are rounded to float16 precision and stored so (half the size of range_net.pt, keeping the
     # model folder under 5 MB); the ONNX graph is exported from the same rounded weights, so the two
     # backends still compute the same network.

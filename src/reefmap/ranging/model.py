@@ -64,6 +64,11 @@ class ERFNetConfig:
     that. Training passes the thumbnail of the crop's whole frame (`context`); a whole frame at inference
     needs nothing (the network pools it itself)."""
 
+    flip_average: bool = False
+    """Inference option (set at export, `reefmap export-model --flip-average`): the logits are the mean of the
+    network's on the image and, mirrored back, on the mirrored image (test-time augmentation with the flip
+    the network was trained with). Twice the inference cost; the output is exactly mirror-equivariant."""
+
     @property
     def context_pool_px(self) -> int:
         """Average-pooling factor from the full frame to the context thumbnail."""
@@ -233,7 +238,17 @@ class RangeNet(nn.Module):
             ValueError: an output_stride that does not divide the input stride; a frame context of the
                 wrong size.
         """
-        return self._upsampled(self.head(self._features(x, crop_origin_px, context)), output_stride)
+        logits = self._upsampled(self.head(self._features(x, crop_origin_px, context)), output_stride)
+        if not self.config.flip_average:
+            return logits
+        # A mirrored crop is the crop of the mirrored frame at the mirrored place (as in training).
+        mirrored_origin = None
+        if crop_origin_px is not None:
+            frame_w = self.config.frame_size_px[0]
+            mirrored_origin = torch.stack([crop_origin_px[:, 0], frame_w - x.shape[3] - crop_origin_px[:, 1]], dim=1)
+        mirrored_context = None if context is None else context.flip(3)
+        mirrored = self.head(self._features(x.flip(3), mirrored_origin, mirrored_context))
+        return 0.5 * (logits + self._upsampled(mirrored, output_stride).flip(3))
 
     def forward_with_log_range(
         self,
