@@ -30,14 +30,20 @@ def _dataset(root, frames=4):
             writer.writerow([k, k % 2, seeds[k % 2]])
 
 
-def test_export_model_with_calibration(tmp_path, capsys):
-    torch.manual_seed(0)
+def _checkpoint_and_dataset(tmp_path, seed):
+    """An untrained 64x48 position-input network's checkpoint (run/best.pt), a dataset with validation
+    frames (data/) and the model folder to write (model/)."""
+    torch.manual_seed(seed)
     net = RangeNet(ERFNetConfig(position_input=True, frame_size_px=(64, 48)))
     ckpt = tmp_path / "run" / "best.pt"
     ckpt.parent.mkdir()
     torch.save({"model": net.state_dict(), "config": asdict(net.config), "epoch": 3}, ckpt)
     _dataset(tmp_path / "data")
-    out = tmp_path / "model"
+    return ckpt, tmp_path / "model"
+
+
+def test_export_model_with_calibration(tmp_path, capsys):
+    ckpt, out = _checkpoint_and_dataset(tmp_path, seed=0)
     assert main(["export-model", str(ckpt), "--out", str(out), "--calibrate", str(tmp_path / "data")]) == 0
     card = json.loads((out / "model_card.json").read_text())
     cal = card["calibration"]
@@ -57,13 +63,7 @@ def test_export_model_with_calibration(tmp_path, capsys):
 
 def test_export_model_with_flip_average(tmp_path):
     """--flip-average: both files average each image with its mirror image, calibrated so, and say so."""
-    torch.manual_seed(1)
-    net = RangeNet(ERFNetConfig(position_input=True, frame_size_px=(64, 48)))
-    ckpt = tmp_path / "run" / "best.pt"
-    ckpt.parent.mkdir()
-    torch.save({"model": net.state_dict(), "config": asdict(net.config), "epoch": 1}, ckpt)
-    _dataset(tmp_path / "data")
-    out = tmp_path / "model"
+    ckpt, out = _checkpoint_and_dataset(tmp_path, seed=1)
     argv = ["export-model", str(ckpt), "--out", str(out), "--calibrate", str(tmp_path / "data"), "--flip-average"]
     assert main(argv) == 0
     assert json.loads((out / "model_card.json").read_text())["architecture"]["flip_average"] is True
