@@ -313,7 +313,7 @@ def test_flip_average_is_mirror_equivariant_for_frames_and_crops_and_exports(tmp
         np.testing.assert_allclose(out, 0.5 * (plain(x) + plain(x.flip(3)).flip(3)), atol=1e-6)
         assert not torch.allclose(plain(x.flip(3)), plain(x).flip(3), atol=1e-3)  # the plain net is not
         origin = torch.tensor([[16, 0], [0, 32]])
-        crop = x[:, :, 16:48, :32]
+        crop = x[:, :, 16:48, :32].clone()  # a copy: filling it must not write into x
         crop[1] = x[1, :, :32, 32:]
         mirrored_origin = torch.tensor([[16, 32], [0, 0]])
         expected = 0.5 * (plain(crop, origin) + plain(crop.flip(3), mirrored_origin).flip(3))
