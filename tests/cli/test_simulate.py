@@ -186,3 +186,24 @@ def test_negative_altitude_and_camera_below_terrain(tmp_path, capsys):
     cfg.write_text("altitude_m: 0.2\n")  # sim2's crests rise above 0.2 m
     assert main(["simulate", "scenario", "sim2", "--out", str(tmp_path / "b"), "--config", str(cfg)]) == 2
     assert "below the terrain" in capsys.readouterr().err
+
+
+def test_sunless_dataset_records_the_light(tmp_path, small_config):
+    out = tmp_path / "dark"
+    args = ["simulate", "dataset", "--out", str(out), "--images", "3", "--config", small_config]
+    assert main([*args, "--workers", "1", "--sunless-fraction", "1", "--no-progress"]) == 0
+    header, *rows = (out / "frames.csv").read_text().splitlines()
+    sun_column = header.split(",").index("sun")
+    assert [row.split(",")[sun_column] for row in rows] == ["False"] * 3
+    assert json.loads((out / "metadata.json").read_text())["sunless_fraction"] == 1.0
+    # Lamps alone still light the frame: not a black image.
+    image = DatasetReader(out).image(0)
+    assert image.mean() > 5
+
+
+def test_bad_sunless_fraction_is_a_clear_error(tmp_path, small_config, capsys):
+    out = tmp_path / "bad"
+    args = ["simulate", "dataset", "--out", str(out), "--images", "2", "--sunless-fraction", "2"]
+    assert main(args) != 0
+    assert "--sunless-fraction" in capsys.readouterr().err
+    assert not (out / "frames.csv").exists()

@@ -56,6 +56,12 @@ def _build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--images", type=int, required=True, help="number of images")
     ds.add_argument("--workers", type=int, default=2, help="processes (default 2: both cores)")
     ds.add_argument("--preview", action="store_true", help="write preview.png, a contact sheet with label overlays")
+    ds.add_argument(
+        "--sunless-fraction",
+        type=float,
+        default=0.0,
+        help="share of frames without sunlight, lit by the lamps alone (default 0; other frame parameters unchanged)",
+    )
     for p in (scen, ds):
         p.add_argument("--out", required=True, help="output dataset folder")
         p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -235,7 +241,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 simulate.run_simulate_scenario(args.name, args.out, frames=args.frames, stereo=args.stereo, **common)
             else:
                 simulate.run_simulate_dataset(
-                    args.out, images=args.images, workers=args.workers, preview=args.preview, **common
+                    args.out,
+                    images=args.images,
+                    workers=args.workers,
+                    preview=args.preview,
+                    sunless_fraction=args.sunless_fraction,
+                    **common,
                 )
         elif args.command == "train":
             from reefmap.cli.train import run_train

@@ -115,7 +115,9 @@ def run_simulate_scenario(
 _WORKER_STATE: dict = {}
 
 
-def _init_worker(root: str, cfg_dict: dict, seed: int, water: tuple[str, ...], terrain_path: str | None) -> None:
+def _init_worker(
+    root: str, cfg_dict: dict, seed: int, water: tuple[str, ...], sunless_fraction: float, terrain_path: str | None
+) -> None:
     import numba
 
     from reefmap.config import config_from_dict
@@ -126,6 +128,7 @@ def _init_worker(root: str, cfg_dict: dict, seed: int, water: tuple[str, ...], t
         cfg=config_from_dict(SimConfig, cfg_dict),
         seed=seed,
         water=water,
+        sunless_fraction=sunless_fraction,
         terrain=load_terrain(terrain_path) if terrain_path else None,
     )
 
@@ -134,7 +137,7 @@ def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
     _, indices = args
     state = _WORKER_STATE
     root, cfg, seed = state["root"], state["cfg"], state["seed"]
-    plans = [plan_frame(seed, i, state["water"]) for i in indices]
+    plans = [plan_frame(seed, i, state["water"], state["sunless_fraction"]) for i in indices]
     terrain: Terrain = state["terrain"] or make_terrain(plans[0].family, plans[0].terrain_seed, terrain_extent())
     renderer = TerrainRenderer(terrain, cfg.max_range_m)
     rows = []
@@ -172,21 +175,28 @@ def run_simulate_dataset(
     workers: int,
     preview: bool,
     progress: bool,
+    sunless_fraction: float = 0.0,
 ) -> dict:
     """Generate a diverse training set (resumable, deterministic per seed); returns a summary.
+
+    `sunless_fraction` of the frames (drawn per frame) have no sunlight, only the vehicle's lamps.
 
     Raises:
         ValueError / ConfigError: bad arguments or config. OSError: not writable.
     """
     if images < 1:
         raise ValueError(f"--images: must be >= 1, got {images}")
+    if not 0.0 <= sunless_fraction <= 1.0:
+        raise ValueError(f"--sunless-fraction: must be in [0, 1], got {sunless_fraction}")
     if workers < 1:
         raise ValueError(f"--workers: must be >= 1, got {workers}")
     cfg = resolve_config(config_path, water)
     water_types = (water,) if water else None
     root = Path(out)
     writer = DatasetWriter(
-        root, cfg.camera.camera(), _metadata(cfg, generator="dataset", seed=seed, terrain_file=terrain_path)
+        root,
+        cfg.camera.camera(),
+        _metadata(cfg, generator="dataset", seed=seed, terrain_file=terrain_path, sunless_fraction=sunless_fraction),
     )
     save_config(cfg, root / "config.yaml")
     todo: dict[int, list[int]] = {}
@@ -198,7 +208,7 @@ def run_simulate_dataset(
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
     from reefmap.sim.dataset_plan import TRAINING_WATER
 
-    init_args = (str(root), config_to_dict(cfg), seed, water_types or TRAINING_WATER, terrain_path)
+    init_args = (str(root), config_to_dict(cfg), seed, water_types or TRAINING_WATER, sunless_fraction, terrain_path)
     started = time.perf_counter()
     jobs = sorted(todo.items())
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
@@ -215,7 +225,7 @@ def run_simulate_dataset(
             for rows in pool.imap_unordered(_render_terrain_frames, jobs):
                 bar.update(len(rows))
     bar.close()
-    plans = [asdict(plan_frame(seed, i, water_types or TRAINING_WATER)) for i in range(images)]
+    plans = [asdict(plan_frame(seed, i, water_types or TRAINING_WATER, sunless_fraction)) for i in range(images)]
     buffer = io.StringIO()
     table = csv.DictWriter(buffer, fieldnames=list(plans[0]))
     table.writeheader()

@@ -56,6 +56,8 @@ class FramePlan:
     yaw_deg: float
     x_m: float
     y_m: float
+    sun: bool = True
+    """Whether sunlight reaches the frame (off: lit by the vehicle's lamps alone, as at night or deep)."""
 
 
 def terrain_extent() -> tuple[float, float, float, float]:
@@ -63,8 +65,24 @@ def terrain_extent() -> tuple[float, float, float, float]:
     return TERRAIN_EXTENT_M
 
 
-def plan_frame(seed: int, index: int, water_types: tuple[str, ...] = TRAINING_WATER) -> FramePlan:
-    """The parameters of frame `index` of a dataset with `seed` (terrain chosen by index // 10)."""
+def plan_frame(
+    seed: int, index: int, water_types: tuple[str, ...] = TRAINING_WATER, sunless_fraction: float = 0.0
+) -> FramePlan:
+    """The parameters of frame `index` of a dataset with `seed` (terrain chosen by index // 10).
+
+    Args:
+        seed, index: the dataset's seed and the frame's index.
+        water_types: the Jerlov types to draw from (uniformly).
+        sunless_fraction: share of frames without sunlight, in [0, 1]; drawn from a stream of its own, so
+            that every other parameter of a frame is the same whatever the share.
+
+    Raises:
+        ValueError: `sunless_fraction` outside [0, 1] or `water_types` empty.
+    """
+    if not 0.0 <= sunless_fraction <= 1.0:
+        raise ValueError(f"sunless_fraction: must be in [0, 1], got {sunless_fraction}")
+    if not water_types:
+        raise ValueError("water_types: at least one Jerlov type is needed")
     terrain_index = index // FRAMES_PER_TERRAIN
     terrain_rng = np.random.default_rng(np.random.SeedSequence([seed, terrain_index, 11]))
     family = FAMILIES[terrain_index % len(FAMILIES)]
@@ -82,11 +100,15 @@ def plan_frame(seed: int, index: int, water_types: tuple[str, ...] = TRAINING_WA
         yaw_deg=float(rng.uniform(-40.0, 40.0)),
         x_m=float(rng.uniform(0.0, 2.5)),
         y_m=float(rng.uniform(-1.5, 1.5)),
+        sun=not (sunless_fraction > 0.0 and frame_rng(seed, index, 14).random() < sunless_fraction),
     )
 
 
 def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> SimConfig:
-    """The simulator config of a planned frame: water, light, effects varied around `base`."""
+    """The simulator config of a planned frame: water, light, effects varied around `base`.
+
+    A sunless frame (`plan.sun` false) always has its lamps on: without either it would be black.
+    """
     optics = replace(
         base.optics,
         water_type=plan.water_type,
@@ -94,13 +116,15 @@ def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> 
         sun_elevation_deg=float(rng.uniform(25.0, 90.0)),
         sun_azimuth_deg=float(rng.uniform(-180.0, 180.0)),
         sky_fraction=float(rng.uniform(0.2, 0.6)),
-        lamps=bool(rng.random() < 0.6),
+        lamps=bool(rng.random() < 0.6) or not plan.sun,
         lamp_power=float(rng.uniform(0.1, 0.5)),
         snow_per_m3=float(rng.uniform(0.0, 60.0)),
         motion_blur_px=float(rng.choice([0.0, 0.0, 2.0, 3.0])),
         caustic_strength=float(rng.uniform(0.0, 0.9)),
         exposure_target=float(rng.uniform(0.25, 0.5)),
     )
+    if not plan.sun:
+        optics = replace(optics, sun=False, caustics=False)
     camera = replace(base.camera, pitch_down_deg=plan.pitch_down_deg)
     return replace(base, optics=optics, camera=camera)
 
