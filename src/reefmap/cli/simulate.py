@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import logging
 import multiprocessing
 import os
@@ -164,6 +165,28 @@ def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
     return rows
 
 
+_REQUEST_NAME = "generation.json"
+
+
+def _check_resume(path: Path, request: dict) -> None:
+    """Refuse to resume a dataset folder made with other settings: its frames on disk would be kept and
+    mixed with frames of the new settings, and frames.csv would describe the new ones only."""
+    if not path.exists():
+        return
+    try:
+        earlier = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        earlier = exc
+    if not isinstance(earlier, dict):
+        raise ValueError(f"{path}: unreadable record of the earlier run; remove the folder or use another --out")
+    changed = [key for key in request if earlier.get(key) != json.loads(json.dumps(request[key]))]
+    if changed:
+        raise ValueError(
+            f"--out {path.parent}: made earlier with other settings ({', '.join(changed)}); "
+            "rerun with the same ones to resume, or use another --out"
+        )
+
+
 def run_simulate_dataset(
     out: str,
     *,
@@ -182,7 +205,8 @@ def run_simulate_dataset(
     `sunless_fraction` of the frames (drawn per frame) have no sunlight, only the vehicle's lamps.
 
     Raises:
-        ValueError / ConfigError: bad arguments or config. OSError: not writable.
+        ValueError / ConfigError: bad arguments or config, or `out` holds a dataset begun with other settings
+            (seed, water, sunless share, terrain, simulator config). OSError: not writable.
     """
     if images < 1:
         raise ValueError(f"--images: must be >= 1, got {images}")
@@ -193,12 +217,23 @@ def run_simulate_dataset(
     cfg = resolve_config(config_path, water)
     water_types = (water,) if water else None
     root = Path(out)
+    from reefmap.sim.dataset_plan import TRAINING_WATER
+
+    request = {
+        "seed": seed,
+        "water_types": list(water_types or TRAINING_WATER),
+        "sunless_fraction": sunless_fraction,
+        "terrain_file": terrain_path,
+        "config": config_to_dict(cfg),
+    }
+    _check_resume(root / _REQUEST_NAME, request)
     writer = DatasetWriter(
         root,
         cfg.camera.camera(),
         _metadata(cfg, generator="dataset", seed=seed, terrain_file=terrain_path, sunless_fraction=sunless_fraction),
     )
     save_config(cfg, root / "config.yaml")
+    write_atomic(root / _REQUEST_NAME, lambda h: h.write(json.dumps(request, indent=1).encode()))
     todo: dict[int, list[int]] = {}
     for index in range(images):
         if not writer.has_frame(index):
@@ -206,8 +241,6 @@ def run_simulate_dataset(
     skipped = images - sum(len(v) for v in todo.values())
     if skipped:
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
-    from reefmap.sim.dataset_plan import TRAINING_WATER
-
     init_args = (str(root), config_to_dict(cfg), seed, water_types or TRAINING_WATER, sunless_fraction, terrain_path)
     started = time.perf_counter()
     jobs = sorted(todo.items())
