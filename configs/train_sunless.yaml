@@ -3,7 +3,9 @@
 #   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0
 #   reefmap train --data data/train3k --data data/sunless1k --out data/model_sunless --config configs/train_sunless.yaml
 # Why: that model misread sim2 (sunlit) but read the same frames re-rendered without the sun better than the
-# shipped model; every training frame had the sun on. Results in docs/ranging.md.
+# shipped model; every training frame had the sun on. Results in docs/ranging.md. The measured run had an
+# 80-minute budget and took 81 min for the 48 epochs on a VM that slowed from 1.2 to 2.2 min per epoch; at the
+# usual speed the 48 epochs take about an hour, and 75 min keeps the whole recipe inside 90.
 model:
   position_input: true
   input_stride: 4
@@ -16,4 +18,4 @@ loss_stride_px: 2
 epochs: 48
 lr_step_epochs: 16
 lr_gamma: 0.3
-max_minutes: 80.0
+max_minutes: 75.0
