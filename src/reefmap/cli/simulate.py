@@ -23,7 +23,14 @@ from reefmap.io.dataset import DatasetWriter, write_frame_files
 from reefmap.io.terrain_file import load_terrain
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.config import SimConfig
-from reefmap.sim.dataset_plan import FRAMES_PER_TERRAIN, frame_config, frame_pose, plan_frame, terrain_extent
+from reefmap.sim.dataset_plan import (
+    FRAMES_PER_TERRAIN,
+    TRAINING_WATER,
+    frame_config,
+    frame_pose,
+    plan_frame,
+    terrain_extent,
+)
 from reefmap.sim.frames import CoverageAccumulator, frame_rng, simulate_scenario
 from reefmap.sim.optics import form_image
 from reefmap.sim.render import TerrainRenderer
@@ -217,8 +224,6 @@ def run_simulate_dataset(
     cfg = resolve_config(config_path, water)
     water_types = (water,) if water else None
     root = Path(out)
-    from reefmap.sim.dataset_plan import TRAINING_WATER
-
     request = {
         "seed": seed,
         "water_types": list(water_types or TRAINING_WATER),
