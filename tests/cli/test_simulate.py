@@ -212,17 +212,16 @@ def test_bad_sunless_fraction_is_a_clear_error(tmp_path, small_config, capsys):
 def test_resuming_with_other_settings_is_refused(tmp_path, small_config, capsys):
     out = tmp_path / "ds"
     args = ["simulate", "dataset", "--out", str(out), "--images", "2", "--config", small_config, "--workers", "1"]
+
+    def snapshot() -> dict[str, bytes]:
+        return {p.name: p.read_bytes() for p in [*(out / "images").iterdir(), out / "frames.csv"]}
+
     assert main([*args, "--no-progress"]) == 0
-    before = {p.name: p.read_bytes() for p in (out / "images").iterdir()} | {
-        "frames.csv": (out / "frames.csv").read_bytes()
-    }
+    before = snapshot()
     for extra, named in ((["--sunless-fraction", "0.5"], "sunless_fraction"), (["--seed", "4"], "seed")):
         assert main([*args, *extra, "--no-progress"]) != 0
         assert named in capsys.readouterr().err
-    after = {p.name: p.read_bytes() for p in (out / "images").iterdir()} | {
-        "frames.csv": (out / "frames.csv").read_bytes()
-    }
-    assert after == before
+    assert snapshot() == before
     # The same settings resume (nothing left to render).
     assert main([*args, "--no-progress"]) == 0
     (out / "generation.json").write_text("not json")

@@ -182,8 +182,8 @@ def _check_resume(path: Path, request: dict) -> None:
         return
     try:
         earlier = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        earlier = exc
+    except (OSError, ValueError):
+        earlier = None
     if not isinstance(earlier, dict):
         raise ValueError(f"{path}: unreadable record of the earlier run; remove the folder or use another --out")
     changed = [key for key in request if earlier.get(key) != json.loads(json.dumps(request[key]))]
@@ -222,14 +222,15 @@ def run_simulate_dataset(
     if workers < 1:
         raise ValueError(f"--workers: must be >= 1, got {workers}")
     cfg = resolve_config(config_path, water)
-    water_types = (water,) if water else None
+    water_types = (water,) if water else TRAINING_WATER
+    cfg_dict = config_to_dict(cfg)
     root = Path(out)
     request = {
         "seed": seed,
-        "water_types": list(water_types or TRAINING_WATER),
+        "water_types": list(water_types),
         "sunless_fraction": sunless_fraction,
         "terrain_file": terrain_path,
-        "config": config_to_dict(cfg),
+        "config": cfg_dict,
     }
     _check_resume(root / _REQUEST_NAME, request)
     writer = DatasetWriter(
@@ -246,7 +247,7 @@ def run_simulate_dataset(
     skipped = images - sum(len(v) for v in todo.values())
     if skipped:
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
-    init_args = (str(root), config_to_dict(cfg), seed, water_types or TRAINING_WATER, sunless_fraction, terrain_path)
+    init_args = (str(root), cfg_dict, seed, water_types, sunless_fraction, terrain_path)
     started = time.perf_counter()
     jobs = sorted(todo.items())
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
@@ -263,7 +264,7 @@ def run_simulate_dataset(
             for rows in pool.imap_unordered(_render_terrain_frames, jobs):
                 bar.update(len(rows))
     bar.close()
-    plans = [asdict(plan_frame(seed, i, water_types or TRAINING_WATER, sunless_fraction)) for i in range(images)]
+    plans = [asdict(plan_frame(seed, i, water_types, sunless_fraction)) for i in range(images)]
     buffer = io.StringIO()
     table = csv.DictWriter(buffer, fieldnames=list(plans[0]))
     table.writeheader()

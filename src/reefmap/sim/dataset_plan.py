@@ -116,7 +116,7 @@ def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> 
         sun_elevation_deg=float(rng.uniform(25.0, 90.0)),
         sun_azimuth_deg=float(rng.uniform(-180.0, 180.0)),
         sky_fraction=float(rng.uniform(0.2, 0.6)),
-        lamps=bool(rng.random() < 0.6) or not plan.sun,
+        lamps=bool(rng.random() < 0.6),
         lamp_power=float(rng.uniform(0.1, 0.5)),
         snow_per_m3=float(rng.uniform(0.0, 60.0)),
         motion_blur_px=float(rng.choice([0.0, 0.0, 2.0, 3.0])),
@@ -124,7 +124,7 @@ def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> 
         exposure_target=float(rng.uniform(0.25, 0.5)),
     )
     if not plan.sun:
-        optics = replace(optics, sun=False, caustics=False)
+        optics = replace(optics, sun=False, caustics=False, lamps=True)
     camera = replace(base.camera, pitch_down_deg=plan.pitch_down_deg)
     return replace(base, optics=optics, camera=camera)
 
