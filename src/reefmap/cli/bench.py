@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
@@ -11,7 +10,7 @@ from reefmap.bench.pipeline import run_pipeline_bench
 from reefmap.bench.ranging import run_ranging_bench
 from reefmap.bench.sim import run_sim_bench
 from reefmap.bench.timing import environment_record
-from reefmap.io.atomic import write_atomic
+from reefmap.io.atomic import write_json
 
 logger = logging.getLogger(__name__)
 
@@ -45,6 +44,6 @@ def run_bench_command(json_path: str | None, groups: list[str] | None, repeats: 
     for key, value in figures.items():
         print(f"  {key:<{width}}  {value:,.3f}")
     if json_path:
-        write_atomic(Path(json_path), lambda h: h.write(json.dumps(record, indent=2).encode()))
+        write_json(Path(json_path), record)
         print(f"wrote {json_path}")
     return record

@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 
 from reefmap import __version__
-from reefmap.io.atomic import write_atomic
+from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.training_data import load_split
 from reefmap.ranging.calibration import LogitCalibration, fit_logit_calibration, mean_nll
 from reefmap.ranging.infer import export_onnx, load_torch_model
@@ -119,7 +119,7 @@ def run_export_model(
             card["metrics"][name] = json.loads(Path(path).read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"--metrics {item}: cannot read ({exc})") from exc
-    write_atomic(out_dir / "model_card.json", lambda h: h.write(json.dumps(card, indent=2).encode()))
+    write_json(out_dir / "model_card.json", card)
     write_atomic(out_dir / "MODEL_CARD.md", lambda h: h.write(_markdown(card).encode()))
     size = sum((out_dir / n).stat().st_size for n in ("range_net.onnx", "range_net.pt"))
     print(f"reefmap export-model: {card['parameters']} parameters, {size / 1e6:.2f} MB -> {out_dir}")

@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from reefmap import __version__
 from reefmap.config import config_to_dict
-from reefmap.io.atomic import write_atomic
+from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetWriter, write_frame_files
 from reefmap.io.terrain_file import load_terrain
@@ -186,7 +186,9 @@ def _check_resume(path: Path, request: dict) -> None:
         earlier = None
     if not isinstance(earlier, dict):
         raise ValueError(f"{path}: unreadable record of the earlier run; remove the folder or use another --out")
-    changed = [key for key in request if earlier.get(key) != json.loads(json.dumps(request[key]))]
+    # Compared as JSON reads them back (tuples as lists), the form the earlier run's record has.
+    requested = json.loads(json.dumps(request))
+    changed = [key for key, value in requested.items() if earlier.get(key) != value]
     if changed:
         raise ValueError(
             f"--out {path.parent}: made earlier with other settings ({', '.join(changed)}); "
@@ -239,7 +241,7 @@ def run_simulate_dataset(
         _metadata(cfg, generator="dataset", seed=seed, terrain_file=terrain_path, sunless_fraction=sunless_fraction),
     )
     save_config(cfg, root / "config.yaml")
-    write_atomic(root / _REQUEST_NAME, lambda h: h.write(json.dumps(request, indent=1).encode()))
+    write_json(root / _REQUEST_NAME, request)
     todo: dict[int, list[int]] = {}
     for index in range(images):
         if not writer.has_frame(index):

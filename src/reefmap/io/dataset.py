@@ -29,7 +29,7 @@ from PIL import Image
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
-from reefmap.io.atomic import write_atomic
+from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.camera_info import read_camera_info_yaml, write_camera_info_yaml
 
 __all__ = [
@@ -185,7 +185,7 @@ class DatasetWriter:
         if truth is not None:
             write_atomic(self.root / "truth.npz", lambda h: np.savez_compressed(h, **truth))
         meta = {**self.metadata, "frames": frames}
-        write_atomic(self.root / "metadata.json", lambda h: h.write(json.dumps(meta, indent=2).encode()))
+        write_json(self.root / "metadata.json", meta)
 
 
 class DatasetReader:
