@@ -59,12 +59,12 @@ def test_thumbnails_are_block_means():
 def test_thumbnail_augmentation_follows_its_crop():
     """Gamma and colour cast are the crop's; where the crop got no blur or noise, a uniform thumbnail of the
     same grey ends the same colour as the crop."""
-    crops = np.full((40, 8, 8, 3), 0.5, np.float32)
-    thumbs = np.full((40, 4, 4, 3), 0.5, np.float32)
+    crops = np.full((40, 8, 8, 3), 128, np.uint8)
+    thumbs = np.full((40, 4, 4, 3), 128 / 255, np.float32)
     out, smoothing, out_thumbs = _augment(crops, np.random.default_rng(3), thumbs, 8)
     clean = smoothing == 0
     assert 5 < clean.sum() < 40
-    np.testing.assert_allclose(out_thumbs[clean], out[clean, :4, :4], rtol=1e-6)
+    np.testing.assert_allclose(out_thumbs[clean], out[clean, :4, :4] * 0.25 + 0.5, rtol=1e-6)
     assert not np.allclose(out_thumbs[clean][0], out_thumbs[clean][1])  # a new gamma and cast per sample
     assert _augment(crops, np.random.default_rng(3))[2] is None
 

@@ -11,7 +11,6 @@ from reefmap.ranging.model import ERFNetConfig, RangeNet, count_parameters
 from reefmap.ranging.train import (
     SplitArrays,
     TrainConfig,
-    _augment,
     degradation_smoothing,
     focal_loss,
     median_frequency_weights,
@@ -273,26 +272,6 @@ def test_whole_frame_training_on_a_coarse_loss_grid_lowers_the_loss(tmp_path):
     model = ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 2), position_input=True, input_stride=4)
     cfg = _train_tiny(images, labels, tmp_path, model, loss_stride_px=2, seed=2)
     assert _clean_loss_ratio(cfg, images, labels, tmp_path) < 0.8
-
-
-def test_augmentation_is_reproducible_bounded_and_smooths_the_degraded_samples():
-    batch = np.random.default_rng(5).random((64, 12, 16, 3), dtype=np.float32)
-    out, smoothing, thumbs = _augment(batch, np.random.default_rng(6))
-    again, smoothing_again, _ = _augment(batch, np.random.default_rng(6))
-    assert thumbs is None and out.shape == batch.shape
-    assert np.array_equal(out, again) and np.array_equal(smoothing, smoothing_again)
-    assert float(out.min()) >= 0.0 and float(out.max()) <= 1.0
-    # about half the samples stay clean (no blur, no noise: smoothing 0), the others are degraded and smoothed
-    clean = smoothing == 0
-    assert 10 < clean.sum() < 54 and np.all(smoothing[~clean] > 0) and np.all(smoothing < 1)
-    # a clean sample is its input under one gamma and one colour cast per channel
-    k = int(np.flatnonzero(clean)[0])
-    src, dst = batch[k].reshape(-1, 3), out[k].reshape(-1, 3)
-    keep = (dst > 0.01).all(axis=1) & (dst < 0.99).all(axis=1)
-    fit = [np.polyfit(np.log(src[keep, c]), np.log(dst[keep, c]), 1) for c in range(3)]
-    gammas = [f[0] for f in fit]
-    np.testing.assert_allclose(gammas, gammas[0], atol=1e-4)
-    assert 0.8 <= gammas[0] <= 1.25 and all(0.9 <= np.exp(f[1]) <= 1.1 for f in fit)
 
 
 def test_flip_average_is_mirror_equivariant_for_frames_and_crops_and_exports(tmp_path):

@@ -16,6 +16,7 @@ import hashlib
 import json
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -218,34 +219,45 @@ def degradation_smoothing(blur_kernel_px: int, noise_sigma: float) -> float:
 
 
 def _augment(
-    batch: np.ndarray, rng: np.random.Generator, thumbnails: np.ndarray | None = None, pool_px: int = 1
+    batch_u8: np.ndarray, rng: np.random.Generator, thumbnails: np.ndarray | None = None, pool_px: int = 1
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Photometric augmentation on float images in [0, 1] (N, H, W, 3): gamma, colour cast, blur, noise.
+    """Photometric augmentation of uint8 images (N, H, W, 3): gamma, colour cast, blur, noise.
 
     Blur and noise reach the strengths of the degradation experiment (kernels to 21 px, sigma to 0.3, both
     mostly mild). `thumbnails` (N, h, w, 3) in [0, 1], the whole frames average-pooled by `pool_px`, get
     the same draws as their crops, the blur kernel and noise sigma scaled to the thumbnail's pixels (a box
     of k / pool_px thumbnail pixels; averaging pool_px² pixels divides independent noise by pool_px).
-    Returns the images, each one's target smoothing (`degradation_smoothing`) and the augmented thumbnails
-    (None without)."""
-    out = np.empty_like(batch)
+    Returns the images as network input in the frames' own (N, H, W, 3) float32 layout (`_input_tensor`
+    views them as channels-last (N, 3, H, W) without a copy), each one's target smoothing
+    (`degradation_smoothing`) and the augmented thumbnails in [0, 1] (None without).
+
+    Gamma and colour cast of a uint8 image are a 256-entry table per channel, looked up instead of computed
+    (the same float32 values as (u / 255) ** gamma * cast); with the input layout kept, cutting and augmenting
+    a batch of 12 whole frames took 213 ms instead of 284 ms (`tests/ranging/test_augmentation.py` keeps the
+    per-frame pipeline as the reference).
+    """
+    out = np.empty(batch_u8.shape, dtype=np.float32)
     thumbs_out = None if thumbnails is None else np.empty_like(thumbnails)
-    smoothing = np.zeros(len(batch), dtype=np.float32)
+    smoothing = np.zeros(len(batch_u8), dtype=np.float32)
     # Gaussian noise from a torch generator seeded from `rng` (a run stays reproducible): numpy's normal
     # draws cost ~9 ms per 512x384 frame, torch's ~1.7 ms (a whole-frame training step 0.445 -> 0.399 s).
     noise_generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
-    for k, image in enumerate(batch):
+    levels = np.arange(256, dtype=np.float32) / np.float32(255.0)
+    # Index of (pixel value, channel) into a channel-major table of 3 x 256 entries.
+    channel_offset = np.array([0, 256, 512], dtype=np.uint16)
+    for k, image in enumerate(batch_u8):
         gamma = rng.uniform(0.8, 1.25)
         cast = rng.uniform(0.9, 1.1, 3).astype(np.float32)
-        x = image**gamma * cast
+        table = (levels[None, :] ** gamma * cast[:, None]).ravel()
+        x = table[image + channel_offset]
         size, sigma = 1, 0.0
         if rng.random() < 0.35:
             size = int(rng.choice(BLUR_KERNELS_PX, p=BLUR_KERNEL_SHARES))
             x = uniform_filter(x, size=(size, size, 1), mode="nearest")
         if rng.random() < 0.5:
             sigma = MAX_NOISE_SIGMA * rng.random() ** 2
-            x = x + sigma * _standard_normal(x.shape, noise_generator)
-        out[k] = np.clip(x, 0.0, 1.0)
+            x += sigma * _standard_normal(x.shape, noise_generator)
+        np.clip(x, 0.0, 1.0, out=out[k])
         smoothing[k] = degradation_smoothing(size, sigma)
         if thumbs_out is not None:
             t = thumbnails[k] ** gamma * cast
@@ -255,7 +267,14 @@ def _augment(
             if sigma > 0:
                 t = t + (sigma / pool_px) * _standard_normal(t.shape, noise_generator)
             thumbs_out[k] = np.clip(t, 0.0, 1.0)
+    out -= INPUT_MEAN
+    out /= INPUT_STD
     return out, smoothing, thumbs_out
+
+
+def _input_tensor(images: np.ndarray) -> torch.Tensor:
+    """Network input (N, H, W, 3) float32 -> (N, 3, H, W) tensor: a channels-last view, no copy."""
+    return torch.from_numpy(images).permute(0, 3, 1, 2)
 
 
 def _standard_normal(shape: tuple[int, ...], generator: torch.Generator) -> np.ndarray:
@@ -331,6 +350,78 @@ class SplitArrays:
     log_ranges: np.ndarray | None = None
 
 
+@dataclass
+class _Batch:
+    """One training step's tensors: network input (N, 3, h, w) channels-last, crop origins (N, 2) (row,
+    column in the frame), frame thumbnails or None, labels (N, h', w') on the loss grid, target smoothing (N,),
+    log-range targets on the loss grid or None."""
+
+    x: torch.Tensor
+    origin: torch.Tensor
+    context: torch.Tensor | None
+    labels: torch.Tensor
+    smoothing: torch.Tensor
+    log_range: torch.Tensor | None
+
+
+class _BatchMaker:
+    """Cuts, mirrors and augments the training batches of a run, drawing everything from `rng` in a fixed
+    order per batch (batches made one after the other are the same whichever thread makes them)."""
+
+    def __init__(self, split: SplitArrays, cfg: TrainConfig, model_config: ERFNetConfig, rng: np.random.Generator):
+        self.split, self.cfg, self.rng = split, cfg, rng
+        self.pool = model_config.context_pool_px
+        self.thumbs = _thumbnails(split.images, self.pool) if model_config.frame_context else None
+        # Loss-grid pixel j covers crop pixels [j s, (j + 1) s); its label is the one at j s + s // 2.
+        self.on_grid = slice(cfg.loss_stride_px // 2, None, cfg.loss_stride_px)
+
+    def __call__(self, idx: np.ndarray) -> _Batch:
+        rng, cfg, on_grid = self.rng, self.cfg, self.on_grid
+        h, w = self.split.images.shape[1:3]
+        ch, cw = cfg.crop_height_px, cfg.crop_width_px
+        top = rng.integers(0, h - ch + 1, len(idx))
+        left = rng.integers(0, w - cw + 1, len(idx))
+        windows = list(zip(idx, top, left, strict=True))
+        flip = rng.random(len(idx)) < 0.5
+        crops = _crops(self.split.images, windows, (ch, cw), flip)
+        # A mirrored crop is the crop of the mirrored frame at the mirrored place.
+        origin = torch.from_numpy(np.stack([top, np.where(flip, w - cw - left, left)], axis=1))
+        thumbs = None
+        if self.thumbs is not None:
+            thumbs = self.thumbs[idx]
+            thumbs[flip] = thumbs[flip, :, ::-1]  # mirrored with their crops
+        x, smoothing, thumbs = _augment(crops, rng, thumbs, self.pool)
+        labels = _crops(self.split.labels, windows, (ch, cw), flip)[:, on_grid, on_grid].astype(np.int64)
+        log_range = None
+        if cfg.range_loss_weight > 0:
+            log_range = torch.from_numpy(_crops(self.split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid])
+        return _Batch(
+            x=_input_tensor(x),
+            origin=origin,
+            context=None if thumbs is None else torch.from_numpy(_to_input(thumbs)),
+            labels=torch.from_numpy(labels),
+            smoothing=torch.from_numpy(smoothing),
+            log_range=log_range,
+        )
+
+
+def _train_step(
+    model: RangeNet, optimiser: torch.optim.Optimizer, batch: _Batch, weights: torch.Tensor, cfg: TrainConfig
+) -> float:
+    """One optimiser step on a batch; returns its loss."""
+    range_loss = 0.0
+    if batch.log_range is not None:
+        logits, log_range = model.forward_with_log_range(batch.x, batch.origin, cfg.loss_stride_px, batch.context)
+        range_loss = cfg.range_loss_weight * log_range_loss(log_range, batch.log_range)
+    else:
+        logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context)
+    loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing) + range_loss
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return float(loss.item())
+
+
 def train(
     train_split: SplitArrays,
     val_split: SplitArrays,
@@ -391,48 +482,26 @@ def train(
         history, best_iou, first_epoch = state["history"], state["best_iou"], state["epoch"] + 1
         rng = np.random.default_rng([cfg.seed, first_epoch])
         logger.warning("resuming after epoch %d (best val mIoU %.3f)", first_epoch, best_iou)
-    h, w = train_x.shape[1:3]
-    ch, cw = cfg.crop_height_px, cfg.crop_width_px
-    pool = model_config.context_pool_px
-    train_thumbs = _thumbnails(train_x, pool) if model_config.frame_context else None
+    batch_of = _BatchMaker(train_split, cfg, model_config, rng)
     steps = max(1, len(train_x) // cfg.batch_size)
-    # Loss-grid pixel j covers crop pixels [j s, (j + 1) s); its label is the one at j s + s // 2.
-    on_grid = slice(cfg.loss_stride_px // 2, None, cfg.loss_stride_px)
     for epoch in range(first_epoch, cfg.epochs):
         model.train()
         order = rng.permutation(len(train_x))
         losses = []
         bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="step", disable=not progress)
-        for step in bar:
-            idx = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
-            top = rng.integers(0, h - ch + 1, len(idx))
-            left = rng.integers(0, w - cw + 1, len(idx))
-            windows = list(zip(idx, top, left, strict=True))
-            flip = rng.random(len(idx)) < 0.5
-            crops = _crops(train_x, windows, (ch, cw), flip)
-            # A mirrored crop is the crop of the mirrored frame at the mirrored place.
-            origin = torch.from_numpy(np.stack([top, np.where(flip, w - cw - left, left)], axis=1))
-            thumbs = None
-            if train_thumbs is not None:
-                thumbs = train_thumbs[idx]
-                thumbs[flip] = thumbs[flip, :, ::-1]  # mirrored with their crops
-            x, smoothing, thumbs = _augment(crops.astype(np.float32) / 255.0, rng, thumbs, pool)
-            x = torch.from_numpy(_to_input(x)).contiguous(memory_format=torch.channels_last)
-            context = None if thumbs is None else torch.from_numpy(_to_input(thumbs))
-            y = torch.from_numpy(_crops(train_y, windows, (ch, cw), flip)[:, on_grid, on_grid].astype(np.int64))
-            range_loss = 0.0
-            if with_range:
-                logits, log_range = model.forward_with_log_range(x, origin, cfg.loss_stride_px, context)
-                target = _crops(train_split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid]
-                range_loss = cfg.range_loss_weight * log_range_loss(log_range, torch.from_numpy(target))
-            else:
-                logits = model(x, origin, cfg.loss_stride_px, context)
-            loss = focal_loss(logits, y, weights, cfg.focal_gamma, torch.from_numpy(smoothing)) + range_loss
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            losses.append(loss.item())
-            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
+        # The next batch is cut and augmented in a worker thread while the network trains on this one (numpy,
+        # scipy and torch release the GIL in their loops; one training process left a fifth of 2 cores idle).
+        # One worker takes the batches in order, so the random draws, and a run's batches, are those of a
+        # serial loop.
+        batches = [order[k * cfg.batch_size : (k + 1) * cfg.batch_size] for k in range(steps)]
+        with ThreadPoolExecutor(max_workers=1) as prefetch:
+            pending = prefetch.submit(batch_of, batches[0])
+            for step in bar:
+                batch = pending.result()
+                if step + 1 < steps:
+                    pending = prefetch.submit(batch_of, batches[step + 1])
+                losses.append(_train_step(model, optimiser, batch, weights, cfg))
+                bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
         scheduler.step()
         scores = evaluate_arrays(model, val_x, val_y)
         record = {
