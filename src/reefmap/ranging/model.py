@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-__all__ = ["CONTEXT_THUMBNAIL_PX", "ERFNetConfig", "RangeNet", "count_parameters"]
+__all__ = ["CONTEXT_THUMBNAIL_PX", "ERFNetConfig", "RangeNet", "block_statistics", "count_parameters"]
 
 CONTEXT_THUMBNAIL_PX = (64, 48)
 """(width, height) of the frame thumbnail the context branch sees (a 512x384 frame pooled by 8)."""
@@ -22,6 +22,7 @@ _CONTEXT_WIDTHS = (16, 24, 32)
 _CONTEXT_LAYOUT = (3, 4)  # rows, columns of the pooled context features
 _CONTEXT_VECTOR = 64
 _CONTEXT_INPUT_CHANNELS = 4
+_CONTRAST_EPS = 1e-6  # a variance of the normalised input, whose unit is (1 / 0.25)^2 of the image's
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,11 @@ class ERFNetConfig:
     """Average-pool the input (image and position channels) by this factor before the encoder and upsample
     the logits bilinearly back to full resolution. Range classes are smooth at this scale, and a stride of 2
     makes every layer 4x cheaper, which buys width or training epochs on a CPU."""
+    contrast_input: bool = False
+    """With `input_stride` > 1, feed each pooled cell's per-channel standard deviation over its block as three
+    more input channels. Average pooling keeps a block's colour and drops its detail, yet detail is a range
+    cue of its own: texture contrast falls with range (attenuation, backscatter and forward-scatter blur) and
+    the texture's image scale shrinks. The block statistics keep some of it at almost no cost."""
     range_head: bool = False
     """A second head predicting log range per pixel, trained as an auxiliary regression target
     (`TrainConfig.range_loss_weight`). Four classes give no gradient inside a correctly labelled region; the
@@ -77,6 +83,8 @@ class ERFNetConfig:
     def __post_init__(self) -> None:
         if self.input_stride not in (1, 2, 4):
             raise ValueError(f"input_stride must be 1, 2 or 4, got {self.input_stride}")
+        if self.contrast_input and self.input_stride == 1:
+            raise ValueError("contrast_input needs input_stride 2 or 4 (the statistics are over a pooled block)")
         if len(self.widths) < 2 or len(self.widths) != len(self.blocks_per_stage):
             raise ValueError("widths and blocks_per_stage: need two or more stages of equal count")
         if min(self.widths) < 1 or self.num_classes < 2:
@@ -180,7 +188,7 @@ class RangeNet(nn.Module):
         self.config = cfg = config or ERFNetConfig()
         encoder: list[nn.Module] = []
         c_prev = 3
-        extra_inputs = 2 * cfg.position_input + _CONTEXT_INPUT_CHANNELS * cfg.frame_context
+        extra_inputs = 3 * cfg.contrast_input + 2 * cfg.position_input + _CONTEXT_INPUT_CHANNELS * cfg.frame_context
         for stage, (width, blocks) in enumerate(zip(cfg.widths, cfg.blocks_per_stage, strict=True)):
             if stage == 0 and extra_inputs:
                 encoder.append(_Downsampler(3 + extra_inputs, width, pooled=3))
@@ -279,7 +287,7 @@ class RangeNet(nn.Module):
             vector = self.context(context)
         step = self.config.input_stride
         if step > 1:
-            x = nn.functional.avg_pool2d(x, step)
+            x = block_statistics(x, step, self.config.contrast_input)
         if self.config.position_input:
             # The block mean of a pixel coordinate is the block centre's: positions made on the pooled grid
             # equal the pooled full-resolution ones, without concatenating channels at full resolution.
@@ -317,6 +325,24 @@ class RangeNet(nn.Module):
         v = (origin[:, 0:1] + rows.view(1, -1)) / frame_h * 2.0 - 1.0  # (N, H)
         u = (origin[:, 1:2] + cols.view(1, -1)) / frame_w * 2.0 - 1.0  # (N, W)
         return torch.cat([zeros + u[:, None, None, :], zeros + v[:, None, :, None]], dim=1)
+
+
+def block_statistics(x: torch.Tensor, step: int, with_spread: bool) -> torch.Tensor:
+    """The mean (N, C, H / step, W / step) of each step x step block of x (N, C, H, W), and with `with_spread`
+    after it the blocks' standard deviations, (N, 2C, H / step, W / step); x's units. H and W are multiples of
+    step (a remainder would be dropped, as by average pooling).
+
+    The deviation is sqrt(max(E[x^2] - E[x]^2, 0) + 1e-6): the difference can round below zero in a flat block,
+    and the epsilon keeps the square root's slope finite there.
+
+    Raises:
+        RuntimeError: (torch) x is not a 4-D tensor.
+    """
+    mean = nn.functional.avg_pool2d(x, step)
+    if not with_spread:
+        return mean
+    spread = nn.functional.avg_pool2d(x * x, step) - mean * mean
+    return torch.cat([mean, torch.sqrt(torch.clamp(spread, min=0.0) + _CONTRAST_EPS)], dim=1)
 
 
 def count_parameters(model: nn.Module) -> int:
