@@ -5,15 +5,8 @@ import numpy as np
 import torch
 from scipy.ndimage import uniform_filter
 
-from reefmap.ranging.train import (
-    BLUR_KERNEL_SHARES,
-    BLUR_KERNELS_PX,
-    MAX_NOISE_SIGMA,
-    _augment,
-    _input_tensor,
-    degradation_smoothing,
-    normalise,
-)
+from reefmap.ranging.degradation import BLUR_KERNEL_SHARES, BLUR_KERNELS_PX, MAX_NOISE_SIGMA, degradation_smoothing
+from reefmap.ranging.train import _augment, _input_tensor, normalise
 
 
 def _reference_augment(batch_u8, rng):

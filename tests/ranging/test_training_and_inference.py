@@ -6,12 +6,12 @@ import pytest
 import torch
 
 from reefmap.ranging.bins import labels_from_range
+from reefmap.ranging.degradation import degradation_smoothing
 from reefmap.ranging.infer import RangeEstimator, load_torch_model
 from reefmap.ranging.model import ERFNetConfig, RangeNet, count_parameters
 from reefmap.ranging.train import (
     SplitArrays,
     TrainConfig,
-    degradation_smoothing,
     focal_loss,
     median_frequency_weights,
     normalise,

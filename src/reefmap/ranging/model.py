@@ -229,6 +229,7 @@ class RangeNet(nn.Module):
         crop_origin_px: torch.Tensor | None = None,
         output_stride: int = 1,
         context: torch.Tensor | None = None,
+        pooled_input: bool = False,
     ) -> torch.Tensor:
         """Logits (N, C, H / output_stride, W / output_stride) of normalised images x (N, 3, H, W).
 
@@ -241,21 +242,26 @@ class RangeNet(nn.Module):
             context: with `frame_context`, the thumbnails (N, 3, 48, 64) of the whole frames x was cropped
                 from (normalised, average-pooled by `context_pool_px`); None: x holds whole frames of the
                 model's frame size and gives its own. Ignored otherwise.
+            pooled_input: x (N, 3, H / input_stride, W / input_stride) is already average-pooled by the
+                input stride (training on pooled frames, `TrainConfig.pooled_augmentation`); crop origins
+                and the output grid stay in full-resolution pixels.
 
         Raises:
             ValueError: an output_stride that does not divide the input stride; a frame context of the
-                wrong size.
+                wrong size; pooled input to a network that needs the full-resolution image (frame context,
+                contrast input).
         """
-        logits = self._upsampled(self.head(self._features(x, crop_origin_px, context)), output_stride)
+        logits = self._upsampled(self.head(self._features(x, crop_origin_px, context, pooled_input)), output_stride)
         if not self.config.flip_average:
             return logits
         # A mirrored crop is the crop of the mirrored frame at the mirrored place (as in training).
         mirrored_origin = None
         if crop_origin_px is not None:
             frame_w = self.config.frame_size_px[0]
-            mirrored_origin = torch.stack([crop_origin_px[:, 0], frame_w - x.shape[3] - crop_origin_px[:, 1]], dim=1)
+            crop_w = x.shape[3] * (self.config.input_stride if pooled_input else 1)
+            mirrored_origin = torch.stack([crop_origin_px[:, 0], frame_w - crop_w - crop_origin_px[:, 1]], dim=1)
         mirrored_context = None if context is None else context.flip(3)
-        mirrored = self.head(self._features(x.flip(3), mirrored_origin, mirrored_context))
+        mirrored = self.head(self._features(x.flip(3), mirrored_origin, mirrored_context, pooled_input))
         return 0.5 * (logits + self._upsampled(mirrored, output_stride).flip(3))
 
     def forward_with_log_range(
@@ -264,6 +270,7 @@ class RangeNet(nn.Module):
         crop_origin_px: torch.Tensor | None = None,
         output_stride: int = 1,
         context: torch.Tensor | None = None,
+        pooled_input: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits (N, C, h, w) and predicted log range (N, h, w), log metres, of the same batch (training);
         h, w and the arguments as in `forward`.
@@ -273,20 +280,28 @@ class RangeNet(nn.Module):
         """
         if self.log_range_head is None:
             raise ValueError("forward_with_log_range: this network has no range head (ERFNetConfig.range_head)")
-        features = self._features(x, crop_origin_px, context)
+        features = self._features(x, crop_origin_px, context, pooled_input)
         logits = self._upsampled(self.head(features), output_stride)
         return logits, self._upsampled(self.log_range_head(features), output_stride)[:, 0]
 
     def _features(
-        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None, context: torch.Tensor | None
+        self,
+        x: torch.Tensor,
+        crop_origin_px: torch.Tensor | None,
+        context: torch.Tensor | None,
+        pooled_input: bool = False,
     ) -> torch.Tensor:
+        if pooled_input and (self.context is not None or self.config.contrast_input or self.config.input_stride == 1):
+            raise ValueError(
+                "RangeNet: pooled input needs input_stride > 1 and neither frame_context nor contrast_input"
+            )
         vector = None
         if self.context is not None:
             if context is None:
                 context = nn.functional.avg_pool2d(x, self.config.context_pool_px)
             vector = self.context(context)
         step = self.config.input_stride
-        if step > 1:
+        if step > 1 and not pooled_input:
             x = block_statistics(x, step, self.config.contrast_input)
         if self.config.position_input:
             # The block mean of a pixel coordinate is the block centre's: positions made on the pooled grid

@@ -26,13 +26,14 @@ from scipy.ndimage import uniform_filter
 from torch.nn import functional
 from tqdm import tqdm
 
+from reefmap.ranging.degradation import degradation_smoothing, draw_degradation
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
+from reefmap.ranging.pooled_augmentation import augment_pooled
 
 __all__ = [
     "SplitArrays",
     "TrainConfig",
-    "degradation_smoothing",
     "focal_loss",
     "log_range_loss",
     "log_range_target",
@@ -94,7 +95,22 @@ class TrainConfig:
     and loss cost twice the network itself; range classes change little within 2 px (binning a label image
     to 2 px and back keeps 99.9 % of its pixels)."""
 
+    pooled_augmentation: bool = False
+    """Average-pool the frames by `model.input_stride` once per run and augment the pooled frames
+    (`reefmap.ranging.pooled_augmentation`), which the network then takes without pooling them itself: the
+    network sees what it would see of the augmented full-resolution frames (exactly for flips, colour cast and
+    blur of block-constant images; gamma of each block's mean), for a sixteenth of the work at stride 4. Crop
+    corners fall on the pooled grid. Needs input_stride > 1, and neither frame_context nor contrast_input
+    (they read the full-resolution frame). Validation and inference always run on full-resolution frames."""
+
     def __post_init__(self) -> None:
+        if self.pooled_augmentation and (
+            self.model.input_stride == 1 or self.model.frame_context or self.model.contrast_input
+        ):
+            raise ValueError(
+                "pooled_augmentation needs model.input_stride > 1 and neither model.frame_context nor "
+                "model.contrast_input (they read the full-resolution frame)"
+            )
         if self.loss_stride_px < 1 or self.model.input_stride % self.loss_stride_px:
             raise ValueError(
                 f"loss_stride_px {self.loss_stride_px} must divide model.input_stride {self.model.input_stride}"
@@ -196,28 +212,6 @@ def log_range_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tenso
     return functional.smooth_l1_loss(predicted, target.to(predicted.dtype), beta=0.1)
 
 
-BLUR_KERNELS_PX = (3, 5, 9, 15, 21)
-BLUR_KERNEL_SHARES = (0.3, 0.25, 0.2, 0.15, 0.1)
-MAX_NOISE_SIGMA = 0.3
-# Target smoothing at the strongest blur and noise: the label of a badly degraded pixel is uncertain, and
-# saying so in the targets is what makes the range variance rise with degradation (trained with the labels
-# unchanged, the network learned to be blur-invariant instead: the variance stayed flat over the blur sweep).
-MAX_BLUR_SMOOTHING = 0.6
-MAX_NOISE_SMOOTHING = 0.6
-
-
-def degradation_smoothing(blur_kernel_px: int, noise_sigma: float) -> float:
-    """Target smoothing eps for an image blurred with a box kernel and with Gaussian noise of this sigma.
-
-    Grows linearly from 0 (kernel 1, sigma 0) to MAX_BLUR_SMOOTHING at 21 px and MAX_NOISE_SMOOTHING at
-    sigma 0.3; the two combine as independent corruptions: 1 - (1 - eps_blur)(1 - eps_noise). (A square-root
-    blur ramp, more smoothing for 3- and 5-pixel kernels, was tried and left the blur sweep as it was.)
-    """
-    eps_blur = MAX_BLUR_SMOOTHING * min(max(blur_kernel_px - 1, 0) / (BLUR_KERNELS_PX[-1] - 1), 1.0)
-    eps_noise = MAX_NOISE_SMOOTHING * min(max(noise_sigma, 0.0) / MAX_NOISE_SIGMA, 1.0)
-    return 1.0 - (1.0 - eps_blur) * (1.0 - eps_noise)
-
-
 def _augment(
     batch_u8: np.ndarray, rng: np.random.Generator, thumbnails: np.ndarray | None = None, pool_px: int = 1
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -250,12 +244,10 @@ def _augment(
         cast = rng.uniform(0.9, 1.1, 3).astype(np.float32)
         table = (levels[None, :] ** gamma * cast[:, None]).ravel()
         x = table[image + channel_offset]
-        size, sigma = 1, 0.0
-        if rng.random() < 0.35:
-            size = int(rng.choice(BLUR_KERNELS_PX, p=BLUR_KERNEL_SHARES))
+        size, sigma = draw_degradation(rng)
+        if size > 1:
             x = uniform_filter(x, size=(size, size, 1), mode="nearest")
-        if rng.random() < 0.5:
-            sigma = MAX_NOISE_SIGMA * rng.random() ** 2
+        if sigma > 0:
             x += sigma * _standard_normal(x.shape, noise_generator)
         np.clip(x, 0.0, 1.0, out=out[k])
         smoothing[k] = degradation_smoothing(size, sigma)
@@ -372,29 +364,58 @@ class _BatchMaker:
         self.split, self.cfg, self.rng = split, cfg, rng
         self.pool = model_config.context_pool_px
         self.thumbs = _thumbnails(split.images, self.pool) if model_config.frame_context else None
+        self.stride = model_config.input_stride if cfg.pooled_augmentation else 1
+        self.pooled = _thumbnails(split.images, self.stride) if cfg.pooled_augmentation else None
         # Loss-grid pixel j covers crop pixels [j s, (j + 1) s); its label is the one at j s + s // 2.
         self.on_grid = slice(cfg.loss_stride_px // 2, None, cfg.loss_stride_px)
+        if self.pooled is not None:
+            # The frames' own loss-grid samples, cut once: a mirrored crop then takes the same pixel of each
+            # cell as the unmirrored one (as its pooled image takes the same block mean).
+            self.grid_labels = np.ascontiguousarray(split.labels[:, self.on_grid, self.on_grid])
+            with_range = cfg.range_loss_weight > 0 and split.log_ranges is not None
+            self.grid_log_ranges = (
+                np.ascontiguousarray(split.log_ranges[:, self.on_grid, self.on_grid]) if with_range else None
+            )
 
     def __call__(self, idx: np.ndarray) -> _Batch:
         rng, cfg, on_grid = self.rng, self.cfg, self.on_grid
         h, w = self.split.images.shape[1:3]
         ch, cw = cfg.crop_height_px, cfg.crop_width_px
-        top = rng.integers(0, h - ch + 1, len(idx))
-        left = rng.integers(0, w - cw + 1, len(idx))
+        s = self.stride  # crop corners on the grid of the pooled frames (every pixel without them)
+        top = rng.integers(0, (h - ch) // s + 1, len(idx)) * s
+        left = rng.integers(0, (w - cw) // s + 1, len(idx)) * s
         windows = list(zip(idx, top, left, strict=True))
         flip = rng.random(len(idx)) < 0.5
-        crops = _crops(self.split.images, windows, (ch, cw), flip)
         # A mirrored crop is the crop of the mirrored frame at the mirrored place.
         origin = torch.from_numpy(np.stack([top, np.where(flip, w - cw - left, left)], axis=1))
         thumbs = None
         if self.thumbs is not None:
             thumbs = self.thumbs[idx]
             thumbs[flip] = thumbs[flip, :, ::-1]  # mirrored with their crops
-        x, smoothing, thumbs = _augment(crops, rng, thumbs, self.pool)
-        labels = _crops(self.split.labels, windows, (ch, cw), flip)[:, on_grid, on_grid].astype(np.int64)
-        log_range = None
-        if cfg.range_loss_weight > 0:
-            log_range = torch.from_numpy(_crops(self.split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid])
+        if self.pooled is None:
+            x, smoothing, thumbs = _augment(_crops(self.split.images, windows, (ch, cw), flip), rng, thumbs, self.pool)
+        else:
+            pooled_windows = [(i, t // s, x0 // s) for i, t, x0 in windows]
+            x, smoothing = augment_pooled(_crops(self.pooled, pooled_windows, (ch // s, cw // s), flip), rng, s)
+            x -= INPUT_MEAN
+            x /= INPUT_STD
+        if self.pooled is None:
+            labels = _crops(self.split.labels, windows, (ch, cw), flip)[:, on_grid, on_grid]
+            log_range = None
+            if cfg.range_loss_weight > 0:
+                log_range = _crops(self.split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid]
+        else:
+            # Crop corners are multiples of the loss stride here: the crops of the frames' loss-grid samples.
+            g = cfg.loss_stride_px
+            grid_windows = [(i, t // g, x0 // g) for i, t, x0 in windows]
+            labels = _crops(self.grid_labels, grid_windows, (ch // g, cw // g), flip)
+            log_range = (
+                None
+                if self.grid_log_ranges is None
+                else _crops(self.grid_log_ranges, grid_windows, (ch // g, cw // g), flip)
+            )
+        labels = labels.astype(np.int64)
+        log_range = None if log_range is None else torch.from_numpy(log_range)
         return _Batch(
             x=_input_tensor(x),
             origin=origin,
@@ -410,11 +431,14 @@ def _train_step(
 ) -> float:
     """One optimiser step on a batch; returns its loss."""
     range_loss = 0.0
+    pooled = cfg.pooled_augmentation
     if batch.log_range is not None:
-        logits, log_range = model.forward_with_log_range(batch.x, batch.origin, cfg.loss_stride_px, batch.context)
+        logits, log_range = model.forward_with_log_range(
+            batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled
+        )
         range_loss = cfg.range_loss_weight * log_range_loss(log_range, batch.log_range)
     else:
-        logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context)
+        logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled)
     loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing) + range_loss
     optimiser.zero_grad()
     loss.backward()
