@@ -6,7 +6,8 @@
 #       --config configs/train_contrast.yaml
 # Why: the whole-frame networks underfit (as good on training frames as on validation ones), and the 4x4 input
 # pooling throws away the image detail, which is a range cue of its own (contrast falls and texture shrinks
-# with range). The statistics cost 0.03 s of a 0.41 s step. Results in docs/ranging.md.
+# with range). The statistics cost 0.03 s of a 0.41 s step. Measured 2026-12-16 (docs/ranging.md, "Block contrast
+# channels"): stopped after 11 epochs, training loss and validation scores those of the recipe without them.
 model:
   position_input: true
   input_stride: 4

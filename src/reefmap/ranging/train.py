@@ -405,7 +405,7 @@ class _BatchMaker:
             if cfg.range_loss_weight > 0:
                 log_range = _crops(self.split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid]
         else:
-            # Crop corners are multiples of the loss stride here: the crops of the frames' loss-grid samples.
+            # Crop corners are multiples of the loss stride (it divides s): crops of the loss-grid samples.
             g = cfg.loss_stride_px
             grid_windows = [(i, t // g, x0 // g) for i, t, x0 in windows]
             labels = _crops(self.grid_labels, grid_windows, (ch // g, cw // g), flip)
