@@ -476,6 +476,10 @@ def train(
     if with_range and train_split.log_ranges is None:
         raise ValueError("train: range_loss_weight > 0 needs the training split's range images (log_ranges)")
     torch.set_num_threads(cfg.threads)
+    # Denormal floats appear in the network as it trains and make CPU arithmetic slow: a whole-frame step of
+    # the network trained 29 epochs took 0.59 s against 0.21 s at initialisation, 0.30 s with them flushed to
+    # zero (2026-12-16, this VM; its epochs had grown from 1.6 to 4.0 min). Process-wide, and left on.
+    torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     out = Path(out_dir)
