@@ -1,11 +1,12 @@
 # Candidate recipe (2026-12-16): configs/train_sunless_clear.yaml trained on pooled frames
 # (`pooled_augmentation`: the frames pooled by the input stride once, augmented at 128x96), which makes a
-# whole-frame step 1.4x faster (0.37 -> 0.26 s, batch 12, this VM) and buys 39 epochs instead of 27 in the budget:
+# whole-frame step 1.4x faster (0.37 -> 0.26 s, batch 12, this VM); 39 epochs planned (27 in the full-frame recipe):
 #   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0
 #   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA
 #   reefmap train --data data/train3k --data data/sunless1k --data data/clear1k --out data/model_pooled \
 #       --config configs/train_pooled.yaml
-# Results in docs/ranging.md.
+# Measured 2026-12-16 (docs/ranging.md, "Pooled frames"): 29 epochs in the budget (denormals, since flushed),
+# held-out 0.841 / 0.632, Jerlov I 0.839 / 0.635; not shipped.
 model:
   position_input: true
   input_stride: 4
