@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy.ndimage import convolve1d, uniform_filter
 
-from reefmap.ranging.degradation import BLUR_KERNELS_PX, draw_degradation
+from reefmap.ranging.degradation import BLUR_KERNELS_PX, draw_degradation, draw_tone
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.pooled_augmentation import augment_pooled, clipped_noise_moments, pooled_box_kernel
 from reefmap.ranging.train import SplitArrays, TrainConfig, _augment, _BatchMaker, _thumbnails
@@ -77,8 +77,7 @@ def _replayed_degradations(count, seed):
     rng.integers(2**62)  # the noise generator's seed
     draws = []
     for _ in range(count):
-        rng.uniform(0.8, 1.25)
-        rng.uniform(0.9, 1.1, 3)
+        draw_tone(rng)
         draws.append(draw_degradation(rng))
     return draws
 

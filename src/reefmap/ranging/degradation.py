@@ -1,9 +1,11 @@
-"""The degradations of training images (blur and noise, up to the strengths of the degradation experiment)
-and the target smoothing they earn, shared by the full-resolution and the pooled augmentation."""
+"""The random draws of the training augmentation — tone (gamma, colour cast) and degradations (blur and noise,
+up to the strengths of the degradation experiment) — and the target smoothing the degradations earn, shared
+by the full-resolution and the pooled augmentation so that both draw the same in the same order."""
 
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 __all__ = [
     "BLUR_KERNELS_PX",
@@ -11,6 +13,9 @@ __all__ = [
     "MAX_NOISE_SIGMA",
     "degradation_smoothing",
     "draw_degradation",
+    "draw_tone",
+    "noise_generator",
+    "standard_normal",
 ]
 
 BLUR_KERNELS_PX = (3, 5, 9, 15, 21)
@@ -48,3 +53,32 @@ def draw_degradation(rng: np.random.Generator) -> tuple[int, float]:
     if rng.random() < 0.5:
         sigma = MAX_NOISE_SIGMA * rng.random() ** 2
     return size, sigma
+
+
+def draw_tone(rng: np.random.Generator) -> tuple[float, np.ndarray]:
+    """(gamma in [0.8, 1.25], colour cast (3,) float32 in [0.9, 1.1] per channel) of one training image.
+
+    Raises:
+        nothing: every draw is valid.
+    """
+    gamma = rng.uniform(0.8, 1.25)
+    return gamma, rng.uniform(0.9, 1.1, 3).astype(np.float32)
+
+
+def noise_generator(rng: np.random.Generator) -> torch.Generator:
+    """A torch generator for a batch's Gaussian noise, seeded from `rng` (a run stays reproducible): numpy's
+    normal draws cost ~9 ms per 512x384 frame, torch's ~1.7 ms (a whole-frame training step 0.445 -> 0.399 s).
+
+    Raises:
+        nothing.
+    """
+    return torch.Generator().manual_seed(int(rng.integers(2**62)))
+
+
+def standard_normal(shape: tuple[int, ...], generator: torch.Generator) -> np.ndarray:
+    """float32 standard normal draws of `shape` from a torch generator.
+
+    Raises:
+        RuntimeError: (torch) a negative size in `shape`.
+    """
+    return torch.randn(shape, generator=generator, dtype=torch.float32).numpy()

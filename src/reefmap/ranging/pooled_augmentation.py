@@ -24,11 +24,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 from scipy.ndimage import convolve1d, uniform_filter1d
 from scipy.special import ndtr
 
-from reefmap.ranging.degradation import degradation_smoothing, draw_degradation
+from reefmap.ranging.degradation import (
+    degradation_smoothing,
+    draw_degradation,
+    draw_tone,
+    noise_generator,
+    standard_normal,
+)
 
 __all__ = ["augment_pooled", "clipped_noise_moments", "pooled_box_kernel"]
 
@@ -97,10 +102,9 @@ def augment_pooled(pooled: np.ndarray, rng: np.random.Generator, stride: int) ->
         raise ValueError(f"augment_pooled: frames must be (N, h, w, 3) and stride >= 1, got {pooled.shape}, {stride}")
     out = np.empty(pooled.shape, dtype=np.float32)
     smoothing = np.zeros(len(pooled), dtype=np.float32)
-    noise_generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+    noise = noise_generator(rng)
     for k, image in enumerate(pooled):
-        gamma = rng.uniform(0.8, 1.25)
-        cast = rng.uniform(0.9, 1.1, 3).astype(np.float32)
+        gamma, cast = draw_tone(rng)
         x = image ** np.float32(gamma) * cast
         size, sigma = draw_degradation(rng)
         if size > 1:
@@ -108,8 +112,7 @@ def augment_pooled(pooled: np.ndarray, rng: np.random.Generator, stride: int) ->
             x = convolve1d(convolve1d(x, kernel, axis=0, mode="nearest"), kernel, axis=1, mode="nearest")
         if sigma > 0:
             mean, var = clipped_noise_moments(x, sigma)
-            deviation = torch.randn(x.shape, generator=noise_generator, dtype=torch.float32).numpy()
-            x = mean + np.sqrt(var) / stride * deviation
+            x = mean + np.sqrt(var) / stride * standard_normal(x.shape, noise)
         np.clip(x, 0.0, 1.0, out=out[k])
         smoothing[k] = degradation_smoothing(size, sigma)
     return out, smoothing

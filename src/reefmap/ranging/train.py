@@ -26,7 +26,13 @@ from scipy.ndimage import uniform_filter
 from torch.nn import functional
 from tqdm import tqdm
 
-from reefmap.ranging.degradation import degradation_smoothing, draw_degradation
+from reefmap.ranging.degradation import (
+    degradation_smoothing,
+    draw_degradation,
+    draw_tone,
+    noise_generator,
+    standard_normal,
+)
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.pooled_augmentation import augment_pooled
@@ -233,22 +239,19 @@ def _augment(
     out = np.empty(batch_u8.shape, dtype=np.float32)
     thumbs_out = None if thumbnails is None else np.empty_like(thumbnails)
     smoothing = np.zeros(len(batch_u8), dtype=np.float32)
-    # Gaussian noise from a torch generator seeded from `rng` (a run stays reproducible): numpy's normal
-    # draws cost ~9 ms per 512x384 frame, torch's ~1.7 ms (a whole-frame training step 0.445 -> 0.399 s).
-    noise_generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+    noise = noise_generator(rng)
     levels = np.arange(256, dtype=np.float32) / np.float32(255.0)
     # Index of (pixel value, channel) into a channel-major table of 3 x 256 entries.
     channel_offset = np.array([0, 256, 512], dtype=np.uint16)
     for k, image in enumerate(batch_u8):
-        gamma = rng.uniform(0.8, 1.25)
-        cast = rng.uniform(0.9, 1.1, 3).astype(np.float32)
+        gamma, cast = draw_tone(rng)
         table = (levels[None, :] ** gamma * cast[:, None]).ravel()
         x = table[image + channel_offset]
         size, sigma = draw_degradation(rng)
         if size > 1:
             x = uniform_filter(x, size=(size, size, 1), mode="nearest")
         if sigma > 0:
-            x += sigma * _standard_normal(x.shape, noise_generator)
+            x += sigma * standard_normal(x.shape, noise)
         np.clip(x, 0.0, 1.0, out=out[k])
         smoothing[k] = degradation_smoothing(size, sigma)
         if thumbs_out is not None:
@@ -257,7 +260,7 @@ def _augment(
             if thumb_size > 1:
                 t = uniform_filter(t, size=(thumb_size, thumb_size, 1), mode="nearest")
             if sigma > 0:
-                t = t + (sigma / pool_px) * _standard_normal(t.shape, noise_generator)
+                t = t + (sigma / pool_px) * standard_normal(t.shape, noise)
             thumbs_out[k] = np.clip(t, 0.0, 1.0)
     out -= INPUT_MEAN
     out /= INPUT_STD
@@ -267,11 +270,6 @@ def _augment(
 def _input_tensor(images: np.ndarray) -> torch.Tensor:
     """Network input (N, H, W, 3) float32 -> (N, 3, H, W) tensor: a channels-last view, no copy."""
     return torch.from_numpy(images).permute(0, 3, 1, 2)
-
-
-def _standard_normal(shape: tuple[int, ...], generator: torch.Generator) -> np.ndarray:
-    """float32 standard normal draws of `shape` from a torch generator."""
-    return torch.randn(shape, generator=generator, dtype=torch.float32).numpy()
 
 
 def _thumbnails(frames: np.ndarray, p: int, chunk: int = 64) -> np.ndarray:
@@ -372,9 +370,10 @@ class _BatchMaker:
             # The frames' own loss-grid samples, cut once: a mirrored crop then takes the same pixel of each
             # cell as the unmirrored one (as its pooled image takes the same block mean).
             self.grid_labels = np.ascontiguousarray(split.labels[:, self.on_grid, self.on_grid])
-            with_range = cfg.range_loss_weight > 0 and split.log_ranges is not None
             self.grid_log_ranges = (
-                np.ascontiguousarray(split.log_ranges[:, self.on_grid, self.on_grid]) if with_range else None
+                np.ascontiguousarray(split.log_ranges[:, self.on_grid, self.on_grid])
+                if cfg.range_loss_weight > 0
+                else None
             )
 
     def __call__(self, idx: np.ndarray) -> _Batch:
@@ -394,17 +393,15 @@ class _BatchMaker:
             thumbs[flip] = thumbs[flip, :, ::-1]  # mirrored with their crops
         if self.pooled is None:
             x, smoothing, thumbs = _augment(_crops(self.split.images, windows, (ch, cw), flip), rng, thumbs, self.pool)
-        else:
-            pooled_windows = [(i, t // s, x0 // s) for i, t, x0 in windows]
-            x, smoothing = augment_pooled(_crops(self.pooled, pooled_windows, (ch // s, cw // s), flip), rng, s)
-            x -= INPUT_MEAN
-            x /= INPUT_STD
-        if self.pooled is None:
             labels = _crops(self.split.labels, windows, (ch, cw), flip)[:, on_grid, on_grid]
             log_range = None
             if cfg.range_loss_weight > 0:
                 log_range = _crops(self.split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid]
         else:
+            pooled_windows = [(i, t // s, x0 // s) for i, t, x0 in windows]
+            x, smoothing = augment_pooled(_crops(self.pooled, pooled_windows, (ch // s, cw // s), flip), rng, s)
+            x -= INPUT_MEAN
+            x /= INPUT_STD
             # Crop corners are multiples of the loss stride (it divides s): crops of the loss-grid samples.
             g = cfg.loss_stride_px
             grid_windows = [(i, t // g, x0 // g) for i, t, x0 in windows]
