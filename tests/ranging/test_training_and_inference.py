@@ -302,3 +302,34 @@ def test_flip_average_is_mirror_equivariant_for_frames_and_crops_and_exports(tmp
     onnx = RangeEstimator(tmp_path).probabilities(images)
     np.testing.assert_allclose(onnx, RangeEstimator(tmp_path, backend="torch").probabilities(images), atol=1e-4)
     np.testing.assert_allclose(RangeEstimator(tmp_path).probabilities(images[:, :, ::-1]), onnx[..., ::-1], atol=1e-4)
+
+
+def test_channel_softmax_is_the_softmax_and_exports_without_a_softmax_node(tmp_path):
+    """The decomposed softmax equals torch's (large logits included: no overflow), and the exported graph
+    holds no Softmax node (ONNX Runtime's kernel for it is the slow one, infer.channel_softmax)."""
+    import onnx
+
+    from reefmap.ranging.infer import channel_softmax
+
+    logits = torch.randn(2, 4, 6, 5) * 5.0
+    logits[0, 2, 0, 0] = 1000.0
+    logits[1, :, 1, 1] = -1000.0
+    p = channel_softmax(logits)
+    assert torch.isfinite(p).all()
+    torch.testing.assert_close(p, torch.softmax(logits, dim=1), atol=1e-6, rtol=0)
+    torch.testing.assert_close(p.sum(dim=1), torch.ones(2, 6, 5))
+
+    torch.manual_seed(0)
+    model = RangeNet(ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 1), frame_size_px=(32, 32)))
+    folder = write_model_folder(model.eval(), tmp_path, 32, 32)
+    ops = {node.op_type for node in onnx.load(str(folder / "range_net.onnx")).graph.node}
+    assert "Softmax" not in ops and {"Exp", "ReduceSum"} <= ops
+
+
+def test_the_shipped_onnx_graph_has_no_softmax_node():
+    import onnx
+
+    from reefmap.ranging.infer import SHIPPED_MODEL_DIR
+
+    ops = {node.op_type for node in onnx.load(str(SHIPPED_MODEL_DIR / "range_net.onnx")).graph.node}
+    assert "Softmax" not in ops

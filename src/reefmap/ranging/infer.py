@@ -14,6 +14,7 @@ import logging
 import os
 from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,7 +24,17 @@ from reefmap.ranging.calibration import LogitCalibration
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.train import normalise
 
-__all__ = ["SHIPPED_MODEL_DIR", "RangeEstimator", "export_onnx", "load_checkpoint", "load_torch_model"]
+if TYPE_CHECKING:
+    import torch
+
+__all__ = [
+    "SHIPPED_MODEL_DIR",
+    "RangeEstimator",
+    "channel_softmax",
+    "export_onnx",
+    "load_checkpoint",
+    "load_torch_model",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -64,6 +75,25 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[RangeNet, LogitCalibration
     return model, calibration
 
 
+def channel_softmax(logits: torch.Tensor) -> torch.Tensor:
+    """Softmax over the classes (axis 1) of (N, C, H, W) logits, written as max, exp, sum and divide.
+
+    The same values as `torch.softmax(logits, dim=1)` (to float32 rounding), but it exports to elementwise and
+    reduction ONNX nodes instead of one Softmax node: ONNX Runtime 1.32's Softmax kernel treats every pixel as
+    a separate 4-element row, and on a 512x384 frame it took 65 of the shipped model's 98 ms a frame (one
+    thread, this 2-core VM, 2026-12-16; the decomposed form 9 ms).
+
+    Returns:
+        (N, C, H, W) probabilities, the dtype of `logits`; each pixel's sum to 1.
+
+    Raises:
+        IndexError: if `logits` has fewer than two axes.
+    """
+    shifted = logits - logits.amax(dim=1, keepdim=True)  # exp never overflows; the largest term is 1
+    exp = shifted.exp()
+    return exp / exp.sum(dim=1, keepdim=True)
+
+
 def _probability_head(net: RangeNet, calibration: LogitCalibration):
     """torch module: image batch -> calibrated softmax probabilities (what the ONNX file computes)."""
     import torch
@@ -78,7 +108,7 @@ def _probability_head(net: RangeNet, calibration: LogitCalibration):
             self.register_buffer("bias", bias.view(1, -1, 1, 1))
 
         def forward(self, x: torch.Tensor) -> torch.Tensor:
-            return torch.softmax(self.net(x) * scale + self.bias, dim=1)
+            return channel_softmax(self.net(x) * scale + self.bias)
 
     return _Probabilities().eval()
 
