@@ -50,7 +50,8 @@ def table(record: dict) -> str:
     lines.append("")
     lines.append(
         f"From `reefmap bench` at commit {str(record.get('commit'))[:10]}, {record.get('repeats')} repeats, "
-        f"{machine.get('cpu_count', '?')} cores ({machine.get('processor') or machine.get('platform', '?')}), "
+        f"{machine.get('cpu_count', '?')} cores "
+        f"({machine.get('cpu_model') or machine.get('processor') or machine.get('platform', '?')}), "
         + ", ".join(f"{k} {v}" for k, v in sorted(versions.items()))
         + "."
     )

@@ -103,7 +103,7 @@ def test_readme_table_is_regenerated_from_a_bench_record(tmp_path):
         "commit": "abc",
         "repeats": 3,
         "versions": {"numpy": "2.4.6"},
-        "machine": {"cpu_count": 2, "processor": "x86_64"},
+        "machine": {"cpu_count": 2, "processor": "x86_64", "cpu_model": "Xeon Test @ 2.00GHz"},
     }
     (tmp_path / "bench.json").write_text(json.dumps(record))
     readme = tmp_path / "README.md"
@@ -112,6 +112,7 @@ def test_readme_table_is_regenerated_from_a_bench_record(tmp_path):
     text = readme.read_text()
     assert "old" not in text and text.startswith("intro") and text.rstrip().endswith("rest")
     assert "| `end_to_end_fps`" in text and "17.2 fps" in text and "0.159" in text and "numpy 2.4.6" in text
+    assert "2 cores (Xeon Test @ 2.00GHz)" in text
     readme.write_text("no markers")
     assert module.main([str(tmp_path / "bench.json"), str(readme)]) == 2
 
@@ -122,3 +123,14 @@ def test_help_explains_commands(capsys):
     assert exc.value.code == 0
     text = capsys.readouterr().out
     assert "demo" in text and "bench" in text
+
+
+def test_cpu_model_name_reads_cpuinfo(tmp_path):
+    from reefmap.bench.timing import cpu_model_name
+
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Intel(R) Xeon(R) Processor @ 2.00GHz\n")
+    assert cpu_model_name(info) == "Intel(R) Xeon(R) Processor @ 2.00GHz"
+    info.write_text("processor\t: 0\n")
+    assert cpu_model_name(info) is None
+    assert cpu_model_name(tmp_path / "missing") is None

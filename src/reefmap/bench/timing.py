@@ -54,6 +54,22 @@ def _git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
+def cpu_model_name(cpuinfo: str | os.PathLike = "/proc/cpuinfo") -> str | None:
+    """The CPU's model name from Linux's /proc/cpuinfo, None where there is none (other systems).
+
+    Speed figures are only comparable on the same CPU model: platform.processor() says just "x86_64" on
+    Linux, and this VM has moved between hosts about 3x apart in speed (a Xeon with AMX, a Skylake at 2 GHz).
+    """
+    try:
+        for line in Path(cpuinfo).read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and value.strip():
+                return value.strip()
+    except OSError:
+        return None
+    return None
+
+
 def environment_record() -> dict[str, object]:
     """Machine, versions and commit for a benchmark JSON."""
     versions = {}
@@ -75,6 +91,7 @@ def environment_record() -> dict[str, object]:
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor() or platform.machine(),
+            "cpu_model": cpu_model_name(),
             "cpu_count": os.cpu_count(),
             "python": platform.python_version(),
         },
