@@ -50,6 +50,34 @@ def test_index_position_round_trip_after_moves(x, y, move_rows, move_cols):
     assert g.index_from_position(centre) == index
 
 
+@given(
+    st.lists(
+        st.tuples(st.floats(-0.8, 0.8) | st.sampled_from([np.nan, np.inf, -np.inf]), st.floats(-0.5, 0.5)),
+        min_size=1,
+        max_size=40,
+    ),
+    st.integers(-30, 30),
+    st.integers(-30, 30),
+)
+def test_compiled_buffer_indices_are_the_numpy_ones(offsets, move_rows, move_cols):
+    """`buffer_indices` (one numba pass) against its slow reference, `unwrapped_indices` then
+    `buffer_from_unwrapped`: the same inside mask, the same cell for every inside point, cell edges and
+    non-finite coordinates included, after moves that wrap the buffer."""
+    g = _grid()
+    g.move((move_rows * 0.1 + 0.03, move_cols * 0.1 - 0.02))
+    points = g.position_m + np.asarray(offsets, dtype=np.float64)
+    # exact cell edges of the moved window too
+    edges = g.position_m + np.array([[0.5, 0.3], [-0.5, -0.3], [0.4, 0.0], [0.0, -0.2]])
+    points = np.vstack([points, edges])
+    buffer_idx, inside = g.buffer_indices(points)
+    unwrapped, inside_ref = g.unwrapped_indices(points)
+    np.testing.assert_array_equal(inside, inside_ref)
+    np.testing.assert_array_equal(buffer_idx[inside], g.buffer_from_unwrapped(unwrapped[inside_ref]))
+    assert np.all((buffer_idx >= 0) & (buffer_idx < np.asarray(g.size)))
+    with pytest.raises(ValueError, match="N, 2"):
+        g.buffer_indices(np.zeros((3, 3)))
+
+
 def test_layers_and_validity():
     g = _grid(basic_layers=("elevation",))
     g["elevation"][3, 2] = 1.0

@@ -134,8 +134,8 @@ class ElevationMap:
                 raise ValueError(f"stamp_s: must be finite, got {stamp_s}")
         else:
             stamp_s = self.last_stamp_s
-        idx, inside = self.grid.unwrapped_indices(points[:, :2])
-        buffer_idx = self.grid.buffer_from_unwrapped(idx[inside])
+        buffer_idx, inside = self.grid.buffer_indices(points[:, :2])
+        buffer_idx = buffer_idx[inside]
         self._scan_id += 1
         self.last_stamp_s = stamp_s
         cfg = self.config

@@ -16,6 +16,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -190,6 +191,29 @@ class GridMap:
         idx = np.clip(idx, 0, np.asarray(self._size) - 1)
         return idx, inside
 
+    def buffer_indices(self, positions_m: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Buffer (row, col) of many positions and whether each is inside: `unwrapped_indices` followed by
+        `buffer_from_unwrapped`, in one compiled pass (the same arithmetic, so the same cells; tested).
+
+        The per-scan hot path of `ElevationMap.add`: for 2,000 points the two numpy passes with their
+        temporaries took longer than the measurement update itself.
+
+        Args:
+            positions_m: (N, 2) map-frame (x, y), metres.
+
+        Returns:
+            ((N, 2) int64 buffer indices, (N,) bool inside mask); the indices of outside points are clipped
+            into the window and mean nothing.
+
+        Raises:
+            ValueError: if the input is not (N, 2).
+        """
+        p = np.ascontiguousarray(positions_m, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ValueError(f"positions_m: expected shape (N, 2), got {p.shape}")
+        corner = self._position_m + 0.5 * np.asarray(self.length_m)
+        return _buffer_indices(p, corner[0], corner[1], self._resolution_m, *self._size, *self._start_index)
+
     def buffer_from_unwrapped(self, unwrapped_index: ArrayLike) -> NDArray[np.int64]:
         """Buffer index of unwrapped indices (..., 2)."""
         u = np.asarray(unwrapped_index, dtype=np.int64)
@@ -347,3 +371,37 @@ class GridMap:
         out._layers = {name: data.copy() for name, data in self._layers.items()}
         out._basic_layers = self._basic_layers
         return out
+
+
+@numba.njit(cache=True)
+def _buffer_indices(
+    positions: NDArray[np.float64],
+    corner_x: float,
+    corner_y: float,
+    resolution: float,
+    rows: int,
+    cols: int,
+    start_row: int,
+    start_col: int,
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Kernel of `GridMap.buffer_indices`; the expressions of `unwrapped_indices` per point."""
+    n = positions.shape[0]
+    out = np.empty((n, 2), dtype=np.int64)
+    inside = np.empty(n, dtype=np.bool_)
+    size = (rows, cols)
+    start = (start_row, start_col)
+    corner = (corner_x, corner_y)
+    for i in range(n):
+        ok = True
+        for axis in range(2):
+            f = np.floor((corner[axis] - positions[i, axis]) / resolution)
+            if not math.isfinite(f):
+                ok = False
+                u = 0
+            else:
+                if f < 0 or f >= size[axis]:
+                    ok = False
+                u = int(min(max(f, 0.0), size[axis] - 1.0))
+            out[i, axis] = (u + start[axis]) % size[axis]
+        inside[i] = ok
+    return out, inside
