@@ -165,7 +165,7 @@ class GridMap:
             ValueError: if the position is not two finite numbers.
         """
         p = self._checked_position(position_m, "position_m")
-        return bool(self.unwrapped_indices(p[None, :])[1][0])
+        return bool(self.buffer_indices(p[None, :])[1][0])
 
     def unwrapped_indices(self, positions_m: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         """Vectorised unwrapped (row, col) of many positions and whether each is inside.
@@ -182,7 +182,7 @@ class GridMap:
         p = np.asarray(positions_m, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 2:
             raise ValueError(f"positions_m: expected shape (N, 2), got {p.shape}")
-        corner_offset = (self._position_m + 0.5 * np.asarray(self.length_m)) - p
+        corner_offset = self._corner_m() - p
         with np.errstate(invalid="ignore"):
             idx_float = np.floor(corner_offset / self._resolution_m)
         inside = np.all(np.isfinite(idx_float), axis=1)
@@ -191,12 +191,17 @@ class GridMap:
         idx = np.clip(idx, 0, np.asarray(self._size) - 1)
         return idx, inside
 
+    def _corner_m(self) -> NDArray[np.float64]:
+        """(x, y) of the window's +x/+y corner, metres: the origin of the unwrapped index."""
+        return self._position_m + 0.5 * np.asarray(self.length_m)
+
     def buffer_indices(self, positions_m: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         """Buffer (row, col) of many positions and whether each is inside: `unwrapped_indices` followed by
         `buffer_from_unwrapped`, in one compiled pass (the same arithmetic, so the same cells; tested).
 
-        The per-scan hot path of `ElevationMap.add`: for 2,000 points the two numpy passes with their
-        temporaries took longer than the measurement update itself.
+        The cell lookup of `ElevationMap.add`, `index_from_position` and `is_inside` (one mechanism, so a point
+        lands where the map says it does); for a 2,000-point scan the two numpy passes with their temporaries
+        took longer than the measurement update itself. `unwrapped_indices` stays as its numpy form.
 
         Args:
             positions_m: (N, 2) map-frame (x, y), metres.
@@ -211,7 +216,7 @@ class GridMap:
         p = np.ascontiguousarray(positions_m, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 2:
             raise ValueError(f"positions_m: expected shape (N, 2), got {p.shape}")
-        corner = self._position_m + 0.5 * np.asarray(self.length_m)
+        corner = self._corner_m()
         return _buffer_indices(p, corner[0], corner[1], self._resolution_m, *self._size, *self._start_index)
 
     def buffer_from_unwrapped(self, unwrapped_index: ArrayLike) -> NDArray[np.int64]:
@@ -231,10 +236,10 @@ class GridMap:
             ValueError: if the position is not finite or lies outside the window.
         """
         p = self._checked_position(position_m, "position_m")
-        idx, inside = self.unwrapped_indices(p[None, :])
+        idx, inside = self.buffer_indices(p[None, :])
         if not inside[0]:
             raise ValueError(f"position {tuple(p)} lies outside the map window {self.describe()}")
-        row, col = self.buffer_from_unwrapped(idx[0])
+        row, col = idx[0]
         return int(row), int(col)
 
     def position_from_index(self, index: tuple[int, int]) -> NDArray[np.float64]:
