@@ -32,12 +32,8 @@ def run_train(data: list[str], out: str, *, config_path: str | None, epochs: int
         progress=progress,
         on_epoch=lambda history: plot_training_curve(history, out_dir / "training_curve.png"),
     )
-    averaged = ""
-    if "averaged_epochs" in summary:
-        first, last = summary["averaged_epochs"]
-        averaged = f", epochs {first}-{last} averaged {summary['averaged_val_mean_iou']:.3f} (averaged.pt)"
     print(
-        f"reefmap train: {summary['epochs_run']} epochs, best validation mIoU {summary['best_val_mean_iou']:.3f}"
-        f"{averaged}, {summary['wall_min']:.1f} min -> {out_dir}"
+        f"reefmap train: {summary['epochs_run']} epochs, best validation mIoU {summary['best_val_mean_iou']:.3f}, "
+        f"{summary['wall_min']:.1f} min -> {out_dir}"
     )
     return summary

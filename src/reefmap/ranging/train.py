@@ -36,7 +36,6 @@ from reefmap.ranging.degradation import (
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.pooled_augmentation import augment_pooled
-from reefmap.ranging.weight_averaging import fold_into_average
 
 __all__ = [
     "SplitArrays",
@@ -110,14 +109,7 @@ class TrainConfig:
     corners fall on the pooled grid. Needs input_stride > 1, and neither frame_context nor contrast_input
     (they read the full-resolution frame). Validation and inference always run on full-resolution frames."""
 
-    average_from_epoch: int = 0
-    """Keep the mean of the weights after each epoch from this one (1-based) on and save it, scored on the
-    validation split, as OUT/averaged.pt (`reefmap.ranging.weight_averaging`; meant for the epochs at the
-    lowest learning rate); 0: off. A run the time budget stops averages the epochs it ran."""
-
     def __post_init__(self) -> None:
-        if self.average_from_epoch < 0:
-            raise ValueError(f"average_from_epoch must be >= 0, got {self.average_from_epoch}")
         if self.pooled_augmentation and (
             self.model.input_stride == 1 or self.model.frame_context or self.model.contrast_input
         ):
@@ -506,7 +498,6 @@ def train(
     history: list[dict] = []
     best_iou = -1.0
     first_epoch = 0
-    averaged, averaged_count = None, 0
     last_path = out / "last.pt"
     if last_path.exists():
         state = torch.load(last_path, weights_only=False)
@@ -514,7 +505,6 @@ def train(
         optimiser.load_state_dict(state["optimiser"])
         scheduler.load_state_dict(state["scheduler"])
         history, best_iou, first_epoch = state["history"], state["best_iou"], state["epoch"] + 1
-        averaged, averaged_count = state.get("averaged"), state.get("averaged_count", 0)
         rng = np.random.default_rng([cfg.seed, first_epoch])
         logger.warning("resuming after epoch %d (best val mIoU %.3f)", first_epoch, best_iou)
     batch_of = _BatchMaker(train_split, cfg, model_config, rng)
@@ -555,9 +545,6 @@ def train(
                 {"model": model.state_dict(), "config": asdict(model_config), "epoch": epoch + 1, "val": scores},
                 out / "best.pt",
             )
-        if cfg.average_from_epoch and epoch + 1 >= cfg.average_from_epoch:
-            averaged_count += 1
-            averaged = fold_into_average(averaged, model.state_dict(), averaged_count)
         torch.save(
             {
                 "model": model.state_dict(),
@@ -566,8 +553,6 @@ def train(
                 "history": history,
                 "best_iou": best_iou,
                 "epoch": epoch,
-                "averaged": averaged,
-                "averaged_count": averaged_count,
             },
             last_path,
         )
@@ -580,7 +565,6 @@ def train(
     summary = {
         "epochs_run": len(history),
         "best_val_mean_iou": best_iou,
-        **_save_averaged(model, averaged, averaged_count, history, val_x, val_y, model_config, out),
         "train_frames": int(len(train_x)),
         "train_terrains": len(set(train_terrains)),
         "val_frames": int(len(val_x)),
@@ -590,41 +574,6 @@ def train(
     }
     (out / "training.json").write_text(json.dumps({"summary": summary, "history": history}, indent=2))
     return summary
-
-
-def _save_averaged(
-    model: RangeNet,
-    averaged: dict | None,
-    count: int,
-    history: list[dict],
-    val_x: np.ndarray,
-    val_y: np.ndarray,
-    model_config: ERFNetConfig,
-    out: Path,
-) -> dict[str, object]:
-    """Score the averaged weights on the validation split and save them as OUT/averaged.pt (the layout of
-    best.pt, so `reefmap export-model` takes either); the summary's entries for them (none without)."""
-    if averaged is None:
-        return {}
-    model.load_state_dict(averaged)
-    scores = evaluate_arrays(model, val_x, val_y)
-    first = len(history) - count + 1
-    torch.save(
-        {
-            "model": averaged,
-            "config": asdict(model_config),
-            "epoch": len(history),
-            "val": scores,
-            "averaged_epochs": [first, len(history)],
-        },
-        out / "averaged.pt",
-    )
-    logger.info("weights of epochs %d-%d averaged: validation mIoU %.3f", first, len(history), scores["mean_iou"])
-    return {
-        "averaged_epochs": [first, len(history)],
-        "averaged_val_pixel_accuracy": scores["pixel_accuracy"],
-        "averaged_val_mean_iou": scores["mean_iou"],
-    }
 
 
 def _write_history(out: Path, history: list[dict]) -> None:
