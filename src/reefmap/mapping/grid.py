@@ -94,6 +94,14 @@ class GridMap:
             raise ValueError(f"{name}: expected two finite coordinates (x, y), got {position_m!r}")
         return p
 
+    @staticmethod
+    def _checked_positions(positions_m: ArrayLike) -> NDArray[np.float64]:
+        """(N, 2) positions as a contiguous float64 array (non-finite rows are allowed: they lie outside)."""
+        p = np.ascontiguousarray(positions_m, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ValueError(f"positions_m: expected shape (N, 2), got {p.shape}")
+        return p
+
     # --- geometry -----------------------------------------------------------------------------------------
     @property
     def resolution_m(self) -> float:
@@ -179,9 +187,7 @@ class GridMap:
         Raises:
             ValueError: if the input is not (N, 2).
         """
-        p = np.asarray(positions_m, dtype=np.float64)
-        if p.ndim != 2 or p.shape[1] != 2:
-            raise ValueError(f"positions_m: expected shape (N, 2), got {p.shape}")
+        p = self._checked_positions(positions_m)
         corner_offset = self._corner_m() - p
         with np.errstate(invalid="ignore"):
             idx_float = np.floor(corner_offset / self._resolution_m)
@@ -213,9 +219,7 @@ class GridMap:
         Raises:
             ValueError: if the input is not (N, 2).
         """
-        p = np.ascontiguousarray(positions_m, dtype=np.float64)
-        if p.ndim != 2 or p.shape[1] != 2:
-            raise ValueError(f"positions_m: expected shape (N, 2), got {p.shape}")
+        p = self._checked_positions(positions_m)
         corner = self._corner_m()
         return _buffer_indices(p, corner[0], corner[1], self._resolution_m, *self._size, *self._start_index)
 
