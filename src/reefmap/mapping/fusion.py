@@ -236,6 +236,70 @@ def _quantile_select(values: NDArray[np.float64], weights: NDArray[np.float64], 
         prev_p = p
 
 
+@numba.njit(cache=True)
+def _row_largest_eigenvalue(
+    i: int,
+    elevation: NDArray[np.float64],
+    variance: NDArray[np.float64],
+    hvar_x: NDArray[np.float64],
+    hvar_y: NDArray[np.float64],
+    hvar_xy: NDArray[np.float64],
+    min_hvar: float,
+) -> float:
+    """The largest eigenvalue of the horizontal covariances of buffer row i's valid cells (0 if none)."""
+    largest = 0.0
+    for j in range(elevation.shape[1]):
+        if math.isfinite(elevation[i, j]) and math.isfinite(variance[i, j]):
+            vx = hvar_x[i, j] if math.isfinite(hvar_x[i, j]) else min_hvar
+            vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
+            vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
+            largest = max(largest, 0.5 * (vx + vy) + math.sqrt(max(0.25 * (vx - vy) ** 2 + vxy * vxy, 0.0)))
+    return largest
+
+
+@numba.njit(cache=True)
+def _pad_row(
+    ui: int,
+    i: int,
+    col_of: NDArray[np.int64],
+    pad: int,
+    elevation: NDArray[np.float64],
+    variance: NDArray[np.float64],
+    bound_sigmas: float,
+    low: NDArray[np.float64],
+    high: NDArray[np.float64],
+    height: NDArray[np.float64],
+) -> None:
+    """Write map-ordered row ui (buffer row i), with its left and right border, into the NaN-bordered flat
+    copies (see `_fuse_kernel`)."""
+    cols = col_of.shape[0]
+    width = cols + 2 * pad
+    row_start = (ui + pad) * width
+    for flat in range(row_start, row_start + width):
+        low[flat] = math.nan
+        high[flat] = math.nan
+        height[flat] = math.nan
+    for uj in range(cols):
+        j = col_of[uj]
+        h = elevation[i, j]
+        var = variance[i, j]
+        if math.isfinite(h) and math.isfinite(var):
+            sigma = math.sqrt(max(var, 0.0))
+            flat = (ui + pad) * width + uj + pad
+            low[flat] = h - bound_sigmas * sigma
+            high[flat] = h + bound_sigmas * sigma
+            height[flat] = h
+
+
+@numba.njit(cache=True)
+def _unwrapped_order(size: int, start: int) -> NDArray[np.int64]:
+    """Buffer index of each map-ordered index of a circular buffer axis starting at `start`."""
+    order = np.empty(size, dtype=np.int64)
+    for k in range(size):
+        order[k] = (k + start) % size
+    return order
+
+
 @numba.njit(cache=True, parallel=True)
 def _fuse_kernel(
     elevation: NDArray[np.float64],
@@ -256,138 +320,185 @@ def _fuse_kernel(
     out_lower: NDArray[np.float64],
     out_upper: NDArray[np.float64],
 ) -> None:
+    # Each parallel loop's body is one call to a serial function, and no array expression appears here (numba
+    # would turn each into another parallel loop): numba's parallel passes then have little to compile. The
+    # loop index is cast to int64 because numba types it int64 in one pass and uint64 in the next, which
+    # would compile each function twice. With
+    # the whole fusion written inside the loops, they took 28 s of a fresh demo's first-call compile on a 2 GHz
+    # Xeon.
     rows, cols = elevation.shape
-    # Buffer index of each unwrapped (map-ordered) index.
-    row_of = (np.arange(rows) + start_row) % rows
-    col_of = (np.arange(cols) + start_col) % cols
+    row_of = _unwrapped_order(rows, start_row)
+    col_of = _unwrapped_order(cols, start_col)
 
-    # 1. How far any ellipse reaches (a square on the major semi-axis, no trigonometry).
-    row_reach = np.zeros(rows, dtype=np.int64)
+    # 1. How far any ellipse reaches: a square on the largest major semi-axis, no trigonometry.
+    row_largest = np.empty(rows)
     for i in numba.prange(rows):
-        largest = 0.0
-        for j in range(cols):
-            if math.isfinite(elevation[i, j]) and math.isfinite(variance[i, j]):
-                vx = hvar_x[i, j] if math.isfinite(hvar_x[i, j]) else min_hvar
-                vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
-                vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
-                largest = max(largest, 0.5 * (vx + vy) + math.sqrt(max(0.25 * (vx - vy) ** 2 + vxy * vxy, 0.0)))
-        reach = factor * math.sqrt(max(largest, _MIN_EIGENVALUE)) + 0.5 * resolution_m
-        row_reach[i] = min(int(reach / resolution_m) + 2, max(rows, cols))
-    pad = row_reach.max()
+        row_largest[i] = _row_largest_eigenvalue(np.int64(i), elevation, variance, hvar_x, hvar_y, hvar_xy, min_hvar)
+    largest = 0.0
+    for i in range(rows):
+        largest = max(largest, row_largest[i])
+    reach = factor * math.sqrt(max(largest, _MIN_EIGENVALUE)) + 0.5 * resolution_m
+    pad = min(int(reach / resolution_m) + 2, max(rows, cols))
     width = cols + 2 * pad
     capacity = (2 * pad + 1) * (2 * pad + 1)
 
-    # 2. Map-ordered copies with a NaN border of `pad` cells: neighbour lookups need neither bounds checks nor
-    #    ring-buffer arithmetic. `low` is NaN exactly where a cell is invalid.
+    # 2. Map-ordered flat copies with a NaN border of `pad` cells: neighbour lookups need neither bounds checks
+    #    nor ring-buffer arithmetic. `low` is NaN exactly where a cell is invalid.
     size = (rows + 2 * pad) * width
-    low = np.full(size, math.nan)
-    high = np.full(size, math.nan)
-    height = np.full(size, math.nan)
+    low = np.empty(size)
+    high = np.empty(size)
+    height = np.empty(size)
+    for k in range(pad * width):
+        for flat in (k, size - 1 - k):
+            low[flat] = math.nan
+            high[flat] = math.nan
+            height[flat] = math.nan
     for ui in numba.prange(rows):
-        i = row_of[ui]
-        for uj in range(cols):
-            j = col_of[uj]
-            h = elevation[i, j]
-            var = variance[i, j]
-            if math.isfinite(h) and math.isfinite(var):
-                sigma = math.sqrt(max(var, 0.0))
-                flat = (ui + pad) * width + uj + pad
-                low[flat] = h - bound_sigmas * sigma
-                high[flat] = h + bound_sigmas * sigma
-                height[flat] = h
+        _pad_row(np.int64(ui), row_of[ui], col_of, pad, elevation, variance, bound_sigmas, low, high, height)
 
     # 3. Per cell: gather the ellipse, weighted mean, quantiles.
     for ui in numba.prange(rows):
-        i = row_of[ui]
-        d_row = np.empty(capacity, dtype=np.int64)
-        d_col = np.empty(capacity, dtype=np.int64)
-        offset = np.empty(capacity, dtype=np.int64)
-        weight = np.empty(capacity, dtype=np.float64)
-        buf_lo = np.empty(capacity, dtype=np.float64)
-        buf_hi = np.empty(capacity, dtype=np.float64)
-        buf_w = np.empty(capacity, dtype=np.float64)
-        # Neighbouring cells mostly share one horizontal covariance: the stencil is rebuilt only on change.
-        last_x = math.nan
-        last_y = math.nan
-        last_xy = math.nan
-        count = 0
-        for uj in range(cols):
-            j = col_of[uj]
-            base = (ui + pad) * width + uj + pad
-            if math.isnan(low[base]):
-                out_elevation[i, j] = math.nan
-                out_lower[i, j] = math.nan
-                out_upper[i, j] = math.nan
-                continue
-            vx = hvar_x[i, j] if math.isfinite(hvar_x[i, j]) else min_hvar
-            vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
-            vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
-            if vx != last_x or vy != last_y or vxy != last_xy:
-                count = _stencil_into(vx, vy, vxy, resolution_m, factor, min_weight, pad, pad, d_row, d_col, weight)
-                for k in range(count):
-                    offset[k] = d_row[k] * width + d_col[k]
-                last_x, last_y, last_xy = vx, vy, vxy
-            n = 0
-            sum_w = 0.0
-            sum_wh = 0.0
-            lo1 = math.inf
-            hmin = math.inf
-            hi1 = -math.inf
+        _fuse_row(
+            np.int64(ui),
+            row_of[ui],
+            col_of,
+            pad,
+            width,
+            capacity,
+            low,
+            high,
+            height,
+            hvar_x,
+            hvar_y,
+            hvar_xy,
+            resolution_m,
+            factor,
+            min_weight,
+            q_lower,
+            q_upper,
+            min_hvar,
+            out_elevation,
+            out_lower,
+            out_upper,
+        )
+
+
+@numba.njit(cache=True)
+def _fuse_row(
+    ui: int,
+    i: int,
+    col_of: NDArray[np.int64],
+    pad: int,
+    width: int,
+    capacity: int,
+    low: NDArray[np.float64],
+    high: NDArray[np.float64],
+    height: NDArray[np.float64],
+    hvar_x: NDArray[np.float64],
+    hvar_y: NDArray[np.float64],
+    hvar_xy: NDArray[np.float64],
+    resolution_m: float,
+    factor: float,
+    min_weight: float,
+    q_lower: float,
+    q_upper: float,
+    min_hvar: float,
+    out_elevation: NDArray[np.float64],
+    out_lower: NDArray[np.float64],
+    out_upper: NDArray[np.float64],
+) -> None:
+    """Gather each cell's ellipse, weighted mean and quantiles for map-ordered row `ui` (buffer row `i`),
+    from the padded copies of `_fuse_kernel`."""
+    cols = col_of.shape[0]
+    d_row = np.empty(capacity, dtype=np.int64)
+    d_col = np.empty(capacity, dtype=np.int64)
+    offset = np.empty(capacity, dtype=np.int64)
+    weight = np.empty(capacity, dtype=np.float64)
+    buf_lo = np.empty(capacity, dtype=np.float64)
+    buf_hi = np.empty(capacity, dtype=np.float64)
+    buf_w = np.empty(capacity, dtype=np.float64)
+    # Neighbouring cells mostly share one horizontal covariance: the stencil is rebuilt only on change.
+    last_x = math.nan
+    last_y = math.nan
+    last_xy = math.nan
+    count = 0
+    for uj in range(cols):
+        j = col_of[uj]
+        base = (ui + pad) * width + uj + pad
+        if math.isnan(low[base]):
+            out_elevation[i, j] = math.nan
+            out_lower[i, j] = math.nan
+            out_upper[i, j] = math.nan
+            continue
+        vx = hvar_x[i, j] if math.isfinite(hvar_x[i, j]) else min_hvar
+        vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
+        vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
+        if vx != last_x or vy != last_y or vxy != last_xy:
+            count = _stencil_into(vx, vy, vxy, resolution_m, factor, min_weight, pad, pad, d_row, d_col, weight)
             for k in range(count):
-                flat = base + offset[k]
-                lo = low[flat]
-                if math.isnan(lo):
-                    continue
-                hi = high[flat]
-                w = weight[k]
-                buf_lo[n] = lo
-                buf_hi[n] = hi
-                buf_w[n] = w
-                sum_w += w
-                sum_wh += w * height[flat]
-                lo1 = min(lo1, lo)
-                hmin = min(hmin, hi)
-                hi1 = max(hi1, hi)
-                n += 1
-            # Merged weights of the extremes and the next distinct values: enough for the 1 % / 99 %
-            # quantiles in nearly every cell; otherwise the general selection.
-            lo1_w = 0.0
-            hmin_w = 0.0
-            hi1_w = 0.0
-            lo2 = math.inf
-            hi2 = -math.inf
+                offset[k] = d_row[k] * width + d_col[k]
+            last_x, last_y, last_xy = vx, vy, vxy
+        n = 0
+        sum_w = 0.0
+        sum_wh = 0.0
+        lo1 = math.inf
+        hmin = math.inf
+        hi1 = -math.inf
+        for k in range(count):
+            flat = base + offset[k]
+            lo = low[flat]
+            if math.isnan(lo):
+                continue
+            hi = high[flat]
+            w = weight[k]
+            buf_lo[n] = lo
+            buf_hi[n] = hi
+            buf_w[n] = w
+            sum_w += w
+            sum_wh += w * height[flat]
+            lo1 = min(lo1, lo)
+            hmin = min(hmin, hi)
+            hi1 = max(hi1, hi)
+            n += 1
+        # Merged weights of the extremes and the next distinct values: enough for the 1 % / 99 %
+        # quantiles in nearly every cell; otherwise the general selection.
+        lo1_w = 0.0
+        hmin_w = 0.0
+        hi1_w = 0.0
+        lo2 = math.inf
+        hi2 = -math.inf
+        for k in range(n):
+            lo = buf_lo[k]
+            hi = buf_hi[k]
+            w = buf_w[k]
+            lo1_w += w if lo == lo1 else 0.0
+            hmin_w += w if hi == hmin else 0.0
+            hi1_w += w if hi == hi1 else 0.0
+            lo2 = min(lo2, lo if lo > lo1 else math.inf)
+            hi2 = max(hi2, hi if hi < hi1 else -math.inf)
+        mean = sum_wh / sum_w
+        if lo2 == math.inf or q_lower <= 0.0:
+            lower = lo1
+        else:
+            lo2_w = 0.0
             for k in range(n):
-                lo = buf_lo[k]
-                hi = buf_hi[k]
-                w = buf_w[k]
-                lo1_w += w if lo == lo1 else 0.0
-                hmin_w += w if hi == hmin else 0.0
-                hi1_w += w if hi == hi1 else 0.0
-                lo2 = min(lo2, lo if lo > lo1 else math.inf)
-                hi2 = max(hi2, hi if hi < hi1 else -math.inf)
-            mean = sum_wh / sum_w
-            if lo2 == math.inf or q_lower <= 0.0:
-                lower = lo1
+                lo2_w += buf_w[k] if buf_lo[k] == lo2 else 0.0
+            p = lo2_w / (sum_w - lo1_w)
+            if p >= q_lower:
+                lower = lo1 + q_lower / p * (lo2 - lo1)
             else:
-                lo2_w = 0.0
-                for k in range(n):
-                    lo2_w += buf_w[k] if buf_lo[k] == lo2 else 0.0
-                p = lo2_w / (sum_w - lo1_w)
-                if p >= q_lower:
-                    lower = lo1 + q_lower / p * (lo2 - lo1)
-                else:
-                    lower = _quantile_select(buf_lo, buf_w, n, q_lower)
-            if hi2 == -math.inf or q_upper >= 1.0:
-                upper = hi1
+                lower = _quantile_select(buf_lo, buf_w, n, q_lower)
+        if hi2 == -math.inf or q_upper >= 1.0:
+            upper = hi1
+        else:
+            p = (sum_w - hi1_w - hmin_w) / (sum_w - hmin_w)
+            if p <= q_upper:
+                upper = hi2 + (q_upper - p) / (1.0 - p) * (hi1 - hi2)
             else:
-                p = (sum_w - hi1_w - hmin_w) / (sum_w - hmin_w)
-                if p <= q_upper:
-                    upper = hi2 + (q_upper - p) / (1.0 - p) * (hi1 - hi2)
-                else:
-                    upper = _quantile_select(buf_hi, buf_w, n, q_upper)
-            out_elevation[i, j] = mean
-            out_lower[i, j] = min(lower, mean)
-            out_upper[i, j] = max(upper, mean)
+                upper = _quantile_select(buf_hi, buf_w, n, q_upper)
+        out_elevation[i, j] = mean
+        out_lower[i, j] = min(lower, mean)
+        out_upper[i, j] = max(upper, mean)
 
 
 def fuse_layers(

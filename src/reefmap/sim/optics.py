@@ -302,82 +302,154 @@ def _shade(
 ):
     """Per pixel: light at the surface (sun + caustics + lamps), the radiance leaving it, and what reaches the
     camera directly, forward-scattered and as backscatter."""
-    rows, cols = range_m.shape
-    size = direct_t.shape[0]
-    n_lamps = lamp_pos.shape[0]
+    rows = range_m.shape[0]
     integer_beam = beam_exponent == math.floor(beam_exponent) and beam_exponent <= 16
     stride = 7919  # visit rows in a scattered order: open-water rows are cheap, the threads stay balanced
     while math.gcd(stride, rows) != 1:
         stride += 2
+    # The loop body is one call to a serial function: numba's parallel passes then compile a small function
+    # (with the shading written inside the loop they took 12 s of a fresh demo's first-call compile).
     for row in numba.prange(rows):
-        i = (row * stride) % rows
-        lamp_gain = np.empty(n_lamps)
-        lamp_index = np.empty(n_lamps, dtype=np.int64)
-        lamp_frac = np.empty(n_lamps)
-        for j in range(cols):
-            if not hit[i, j]:
-                # Open water: backscatter at infinity, the forward-scatter halo around the sun, and the
-                # sparkling Snell's window for rays that look up through the surface.
-                halo = 0.0
-                sparkle = 0.0
-                if sun_on:
-                    rx, ry, rz = rays[i, j, 0], rays[i, j, 1], rays[i, j, 2]
-                    if glare:
-                        cos_to_sun = min(max(-(rx * sun_dir[0] + ry * sun_dir[1] + rz * sun_dir[2]), -1.0), 1.0)
-                        halo = 3.0 * math.exp(-(1.0 - cos_to_sun) * 12.0)
-                    if glint and rz > _SNELL_COS:
-                        bright = math.sin(rx * 90 + time_s * 3) * math.sin(ry * 85 - time_s * 2) > 0.9
-                        sparkle = 0.5 * (0.2 + 0.8 * bright)
-                for ch in range(3):
-                    out_image[i, j, ch] = b_inf[ch] * (1.0 + halo) + sparkle * e_cam[ch]
-                    out_scattered[i, j, ch] = 0.0
-                continue
-            px, py, pz = points[i, j, 0], points[i, j, 1], points[i, j, 2]
-            nx_, ny_, nz_ = normal[i, j, 0], normal[i, j, 1], normal[i, j, 2]
-            sun_term = 0.0
-            depth = max(cam_depth_m + cam_z_m - pz, 0.0)
+        _shade_row(
+            (row * stride) % rows,
+            integer_beam,
+            range_m,
+            hit,
+            points,
+            normal,
+            albedo,
+            cam_depth_m,
+            cam_z_m,
+            sun_on,
+            sun_dir,
+            sky_fraction,
+            kd,
+            caustic_fade,
+            time_s,
+            lamp_pos,
+            lamp_axis,
+            lamp_power,
+            beam_exponent,
+            direct_t,
+            forward_t,
+            back_t,
+            table_scale,
+            b_inf,
+            out_image,
+            out_scattered,
+            rays,
+            glare,
+            glint,
+            e_cam,
+            caustic_tile,
+        )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _shade_row(
+    i,
+    integer_beam,
+    range_m,
+    hit,
+    points,
+    normal,
+    albedo,
+    cam_depth_m,
+    cam_z_m,
+    sun_on,
+    sun_dir,
+    sky_fraction,
+    kd,
+    caustic_fade,
+    time_s,
+    lamp_pos,
+    lamp_axis,
+    lamp_power,
+    beam_exponent,
+    direct_t,
+    forward_t,
+    back_t,
+    table_scale,
+    b_inf,
+    out_image,
+    out_scattered,
+    rays,
+    glare,
+    glint,
+    e_cam,
+    caustic_tile,
+):
+    """Shade image row i (see `_shade`)."""
+    cols = range_m.shape[1]
+    size = direct_t.shape[0]
+    n_lamps = lamp_pos.shape[0]
+    lamp_gain = np.empty(n_lamps)
+    lamp_index = np.empty(n_lamps, dtype=np.int64)
+    lamp_frac = np.empty(n_lamps)
+    for j in range(cols):
+        if not hit[i, j]:
+            # Open water: backscatter at infinity, the forward-scatter halo around the sun, and the
+            # sparkling Snell's window for rays that look up through the surface.
+            halo = 0.0
+            sparkle = 0.0
             if sun_on:
-                cos_sun = max(-(nx_ * sun_dir[0] + ny_ * sun_dir[1] + nz_ * sun_dir[2]), 0.0)
-                direct = (1.0 - sky_fraction) * cos_sun
-                if caustic_fade > 0.0 and direct > 0.0:
-                    # Caustic network fixed to the light field: project the point along the sunlight, then two
-                    # drifting samples of a tileable pattern (cheaper than evaluating the waves per pixel).
-                    dot = px * sun_dir[0] + py * sun_dir[1] + pz * sun_dir[2]
-                    x = (px - dot * sun_dir[0]) * _CAUSTIC_INV_PERIOD
-                    y = (py - dot * sun_dir[1]) * _CAUSTIC_INV_PERIOD
-                    pattern = _sample_tile(caustic_tile, x + 0.031 * time_s, y - 0.017 * time_s) + _sample_tile(
-                        caustic_tile, 0.73 * y - 0.023 * time_s + 0.37, 0.73 * x + 0.029 * time_s + 0.11
-                    )
-                    direct *= 1.0 + caustic_fade * pattern
-                sun_term = direct + sky_fraction * (0.5 + 0.5 * nz_)
-            for lamp in range(n_lamps):
-                dx = px - lamp_pos[lamp, 0]
-                dy = py - lamp_pos[lamp, 1]
-                dz = pz - lamp_pos[lamp, 2]
-                dist = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-6
-                cos_beam = max((dx * lamp_axis[0] + dy * lamp_axis[1] + dz * lamp_axis[2]) / dist, 0.0)
-                cos_surface = max(-(dx * nx_ + dy * ny_ + dz * nz_) / dist, 0.0)
-                beam = 1.0
-                if integer_beam:
-                    for _ in range(int(beam_exponent)):
-                        beam *= cos_beam
-                else:
-                    beam = cos_beam**beam_exponent
-                lamp_gain[lamp] = lamp_power * beam * cos_surface / (dist * dist)
-                lamp_index[lamp], lamp_frac[lamp] = _table_position(table_scale, size, dist)
-            zi, zf = _table_position(table_scale, size, range_m[i, j])
+                rx, ry, rz = rays[i, j, 0], rays[i, j, 1], rays[i, j, 2]
+                if glare:
+                    cos_to_sun = min(max(-(rx * sun_dir[0] + ry * sun_dir[1] + rz * sun_dir[2]), -1.0), 1.0)
+                    halo = 3.0 * math.exp(-(1.0 - cos_to_sun) * 12.0)
+                if glint and rz > _SNELL_COS:
+                    bright = math.sin(rx * 90 + time_s * 3) * math.sin(ry * 85 - time_s * 2) > 0.9
+                    sparkle = 0.5 * (0.2 + 0.8 * bright)
             for ch in range(3):
-                e = math.exp(-kd[ch] * depth) * sun_term if sun_on else 0.0
-                for lamp in range(n_lamps):
-                    li = lamp_index[lamp]
-                    lf = lamp_frac[lamp]
-                    e += lamp_gain[lamp] * (direct_t[li, ch] * (1.0 - lf) + direct_t[li + 1, ch] * lf)
-                radiance = albedo[i, j, ch] * e / math.pi
-                direct_share = direct_t[zi, ch] * (1.0 - zf) + direct_t[zi + 1, ch] * zf
-                forward_share = forward_t[zi, ch] * (1.0 - zf) + forward_t[zi + 1, ch] * zf
-                back_share = back_t[zi, ch] * (1.0 - zf) + back_t[zi + 1, ch] * zf
-                out_image[i, j, ch] = radiance * direct_share + b_inf[ch] * back_share
-                out_scattered[i, j, ch] = radiance * forward_share
+                out_image[i, j, ch] = b_inf[ch] * (1.0 + halo) + sparkle * e_cam[ch]
+                out_scattered[i, j, ch] = 0.0
+            continue
+        px, py, pz = points[i, j, 0], points[i, j, 1], points[i, j, 2]
+        nx_, ny_, nz_ = normal[i, j, 0], normal[i, j, 1], normal[i, j, 2]
+        sun_term = 0.0
+        depth = max(cam_depth_m + cam_z_m - pz, 0.0)
+        if sun_on:
+            cos_sun = max(-(nx_ * sun_dir[0] + ny_ * sun_dir[1] + nz_ * sun_dir[2]), 0.0)
+            direct = (1.0 - sky_fraction) * cos_sun
+            if caustic_fade > 0.0 and direct > 0.0:
+                # Caustic network fixed to the light field: project the point along the sunlight, then two
+                # drifting samples of a tileable pattern (cheaper than evaluating the waves per pixel).
+                dot = px * sun_dir[0] + py * sun_dir[1] + pz * sun_dir[2]
+                x = (px - dot * sun_dir[0]) * _CAUSTIC_INV_PERIOD
+                y = (py - dot * sun_dir[1]) * _CAUSTIC_INV_PERIOD
+                pattern = _sample_tile(caustic_tile, x + 0.031 * time_s, y - 0.017 * time_s) + _sample_tile(
+                    caustic_tile, 0.73 * y - 0.023 * time_s + 0.37, 0.73 * x + 0.029 * time_s + 0.11
+                )
+                direct *= 1.0 + caustic_fade * pattern
+            sun_term = direct + sky_fraction * (0.5 + 0.5 * nz_)
+        for lamp in range(n_lamps):
+            dx = px - lamp_pos[lamp, 0]
+            dy = py - lamp_pos[lamp, 1]
+            dz = pz - lamp_pos[lamp, 2]
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-6
+            cos_beam = max((dx * lamp_axis[0] + dy * lamp_axis[1] + dz * lamp_axis[2]) / dist, 0.0)
+            cos_surface = max(-(dx * nx_ + dy * ny_ + dz * nz_) / dist, 0.0)
+            beam = 1.0
+            if integer_beam:
+                for _ in range(int(beam_exponent)):
+                    beam *= cos_beam
+            else:
+                beam = cos_beam**beam_exponent
+            lamp_gain[lamp] = lamp_power * beam * cos_surface / (dist * dist)
+            lamp_index[lamp], lamp_frac[lamp] = _table_position(table_scale, size, dist)
+        zi, zf = _table_position(table_scale, size, range_m[i, j])
+        for ch in range(3):
+            e = math.exp(-kd[ch] * depth) * sun_term if sun_on else 0.0
+            for lamp in range(n_lamps):
+                li = lamp_index[lamp]
+                lf = lamp_frac[lamp]
+                e += lamp_gain[lamp] * (direct_t[li, ch] * (1.0 - lf) + direct_t[li + 1, ch] * lf)
+            radiance = albedo[i, j, ch] * e / math.pi
+            direct_share = direct_t[zi, ch] * (1.0 - zf) + direct_t[zi + 1, ch] * zf
+            forward_share = forward_t[zi, ch] * (1.0 - zf) + forward_t[zi + 1, ch] * zf
+            back_share = back_t[zi, ch] * (1.0 - zf) + back_t[zi + 1, ch] * zf
+            out_image[i, j, ch] = radiance * direct_share + b_inf[ch] * back_share
+            out_scattered[i, j, ch] = radiance * forward_share
 
 
 def form_image(
@@ -500,7 +572,9 @@ def form_image(
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _weighted_mean(image: NDArray[np.float32], weight: NDArray[np.float32]) -> float:
     rows, cols, channels = image.shape
-    row_sums = np.zeros(rows)
+    # np.empty and a plain loop for the sum: np.zeros and .sum() would each become one more parallel loop for
+    # numba to compile.
+    row_sums = np.empty(rows)
     for i in numba.prange(rows):
         total = 0.0
         for j in range(cols):
@@ -508,7 +582,10 @@ def _weighted_mean(image: NDArray[np.float32], weight: NDArray[np.float32]) -> f
             for c in range(channels):
                 total += image[i, j, c] * w
         row_sums[i] = total
-    return row_sums.sum() / (rows * cols * channels)
+    total = 0.0
+    for i in range(rows):
+        total += row_sums[i]
+    return total / (rows * cols * channels)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")

@@ -39,13 +39,13 @@ def block_maxima(
     return np.ascontiguousarray(cell_max), block_max, reduce(block_max)
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _cell_index(p: float, direction: float) -> int:
     # The cell the ray is entering: on a boundary, the one ahead in the direction of travel.
     return int(math.floor(p)) if direction >= 0.0 else int(math.ceil(p)) - 1
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _first_root(a2: float, a1: float, a0: float, s_end: float) -> float:
     """Smallest s in [0, s_end] with a2 s^2 + a1 s + a0 = 0, given a0 < 0; inf if none."""
     if abs(a2) < 1e-12:
@@ -122,40 +122,99 @@ def cast_rays(
     stride = _coprime_stride(n_chunks)
     for c in numba.prange(n_chunks):
         start = ((c * stride) % n_chunks) * _CHUNK
-        direction = np.empty((_CHUNK, 3))
-        for k in range(start, min(start + _CHUNK, n_rays)):
-            d = direction[k - start]
-            for row in range(3):
-                d[row] = (
-                    rotation[row, 0] * rays_sensor[k, 0]
-                    + rotation[row, 1] * rays_sensor[k, 1]
-                    + rotation[row, 2] * rays_sensor[k, 2]
-                )
-                out_rays[k, row] = d[row]
-            _cast_one(
-                k,
-                k - start,
-                origin_m,
-                direction,
-                heights_m,
-                albedo,
-                cell_max,
-                block_max,
-                super_max,
-                block,
-                h_min,
-                h_max,
-                inv_res,
-                gx0,
-                gy0,
-                max_range_m,
-                out_range,
-                out_normal,
-                out_albedo,
+        _cast_chunk(
+            start,
+            min(start + _CHUNK, n_rays),
+            origin_m,
+            rotation,
+            rays_sensor,
+            heights_m,
+            albedo,
+            cell_max,
+            block_max,
+            super_max,
+            block,
+            h_min,
+            h_max,
+            inv_res,
+            gx0,
+            gy0,
+            max_range_m,
+            out_range,
+            out_normal,
+            out_albedo,
+            out_rays,
+            out_points,
+        )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _cast_chunk(
+    start,
+    stop,
+    origin_m,
+    rotation,
+    rays_sensor,
+    heights_m,
+    albedo,
+    cell_max,
+    block_max,
+    super_max,
+    block,
+    h_min,
+    h_max,
+    inv_res,
+    gx0,
+    gy0,
+    max_range_m,
+    out_range,
+    out_normal,
+    out_albedo,
+    out_rays,
+    out_points,
+):
+    """Cast rays start..stop-1 (see `cast_rays`).
+
+    Compile time: a serial function called from the parallel loop, so that numba's parallel passes see a
+    one-call loop body rather than the whole traversal; and only the three large steps (`_cast_one`, `_march`,
+    `_hit_cell`) are inlined in numba's IR, which deep-copies a callee's IR at every call site, while LLVM
+    inlines the small helpers by itself. The first call compiled in 43-54 s before, 12-14 s after, with
+    identical outputs and the same speed (2 GHz Xeon, empty cache; docs/performance.md). Without the three
+    IR inlines the traversal runs 1.3-2x slower."""
+    direction = np.empty((_CHUNK, 3))
+    for k in range(start, stop):
+        d = direction[k - start]
+        for row in range(3):
+            d[row] = (
+                rotation[row, 0] * rays_sensor[k, 0]
+                + rotation[row, 1] * rays_sensor[k, 1]
+                + rotation[row, 2] * rays_sensor[k, 2]
             )
-            r = out_range[k]
-            for row in range(3):
-                out_points[k, row] = origin_m[row] + r * d[row] if r < math.inf else math.nan
+            out_rays[k, row] = d[row]
+        _cast_one(
+            k,
+            k - start,
+            origin_m,
+            direction,
+            heights_m,
+            albedo,
+            cell_max,
+            block_max,
+            super_max,
+            block,
+            h_min,
+            h_max,
+            inv_res,
+            gx0,
+            gy0,
+            max_range_m,
+            out_range,
+            out_normal,
+            out_albedo,
+        )
+        r = out_range[k]
+        for row in range(3):
+            out_points[k, row] = origin_m[row] + r * d[row] if r < math.inf else math.nan
 
 
 @numba.njit(cache=True)
@@ -239,7 +298,7 @@ def _cast_one(
     )
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _clip_axis(p0: float, d: float, size: float, t0: float, t1: float) -> tuple[float, float]:
     if d == 0.0:
         if p0 < 0.0 or p0 > size:
@@ -250,12 +309,12 @@ def _clip_axis(p0: float, d: float, size: float, t0: float, t1: float) -> tuple[
     return max(t0, min(ta, tb)), min(t1, max(ta, tb))
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _index_at(p0: float, d: float, t: float, inv_size: float, low: int, high: int) -> int:
     return min(max(_cell_index((p0 + t * d) * inv_size, d), low), high)
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _exit_at(p0: float, d: float, inv_d: float, index: int, size: int) -> float:
     if d == 0.0:
         return math.inf
