@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -89,3 +91,34 @@ def test_growth_beyond_max_variance_makes_cells_unknown():
     invalidated = emap.apply_motion((0.0, 0.0), covariance_increase(_cov(), _cov(z=10.0)))
     assert invalidated == emap.grid.size[0] * emap.grid.size[1]
     assert not emap.grid.valid_mask().any()
+
+
+def test_compiled_update_equals_numpy_increments_on_a_wrapped_window(rng):
+    """`apply_motion` (one compiled pass) against the numpy `motion_increments` on full-map cell positions,
+    after the window has moved so that the buffer wraps: the same values, bit for bit; and only the cells
+    pushed past max_variance become unknown."""
+    emap = _filled((0.6, 0.4))
+    emap.move((0.23, -0.11))
+    g = emap.grid
+    assert all(g.start_index)
+    g["variance"][...] = rng.uniform(1e-5, 1e-3, g.size)
+    g["variance"][:3] = np.nan
+    a = rng.normal(size=(4, 4)) * np.array([0.02, 0.03, 0.01, 0.05])
+    increase = a @ a.T
+    robot = np.array([0.31, -0.05])
+    x, y = g.cell_positions()
+    dvar_z, dvar_x, dvar_y, dvar_xy = motion_increments(x, y, robot, increase)
+    expected = {
+        "variance": g["variance"] + dvar_z,
+        "horizontal_variance_x": g["horizontal_variance_x"] + dvar_x,
+        "horizontal_variance_y": g["horizontal_variance_y"] + dvar_y,
+        "horizontal_variance_xy": g["horizontal_variance_xy"] + dvar_xy,
+    }
+    threshold = float(np.nanquantile(expected["variance"], 0.9))
+    emap.config = replace(emap.config, max_variance_m2=threshold)
+    over = np.nan_to_num(expected["variance"], nan=0.0) > threshold
+    invalidated = emap.apply_motion(robot, increase)
+    assert invalidated == np.count_nonzero(over) > 0
+    for name, values in expected.items():
+        np.testing.assert_array_equal(g[name][~over], values[~over], err_msg=name)
+        assert np.all(np.isnan(g[name][over])), name

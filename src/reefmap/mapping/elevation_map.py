@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.fusion import fuse_layers
 from reefmap.mapping.grid import BufferRegion, GridMap
-from reefmap.mapping.motion import motion_increments
+from reefmap.mapping.motion import add_motion_increments
 from reefmap.mapping.update import UPDATE_COUNTERS, add_points
 from reefmap.mapping.visibility import cells_seen_through
 
@@ -221,14 +221,21 @@ class ElevationMap:
             raise ValueError("covariance_increase: expected a finite 4x4 matrix")
         if not np.any(increase):
             return 0
-        x, y = self.grid.cell_positions()
-        dvar_z, dvar_x, dvar_y, dvar_xy = motion_increments(x, y, robot, increase)
         g = self.grid
-        g["variance"][...] += dvar_z
-        g["horizontal_variance_x"][...] += dvar_x
-        g["horizontal_variance_y"][...] += dvar_y
-        g["horizontal_variance_xy"][...] += dvar_xy
-        return self._invalidate_uncertain()
+        x, y = g.cell_axes()
+        over = add_motion_increments(
+            g["variance"],
+            g["horizontal_variance_x"],
+            g["horizontal_variance_y"],
+            g["horizontal_variance_xy"],
+            x,
+            y,
+            float(robot[0]),
+            float(robot[1]),
+            increase,
+            float(self.config.max_variance_m2),
+        )
+        return self._invalidate_uncertain() if over else 0
 
     def _invalidate_uncertain(self) -> int:
         with np.errstate(invalid="ignore"):

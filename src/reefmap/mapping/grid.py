@@ -259,14 +259,20 @@ class GridMap:
         offset = 0.5 * np.asarray(self.length_m) - (u + 0.5) * self._resolution_m
         return self._position_m + offset
 
-    def cell_positions(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(x, y) of every buffer cell's centre, each (rows, cols), metres."""
+    def cell_axes(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """x of the cell centres of each buffer row, (rows,), and y of each buffer column, (cols,); metres,
+        map frame (the grid is axis-aligned: a row shares one x, a column one y)."""
         rows = np.arange(self._size[0])
         cols = np.arange(self._size[1])
         urow = (rows - self._start_index[0]) % self._size[0]
         ucol = (cols - self._start_index[1]) % self._size[1]
         x = self._position_m[0] + 0.5 * self.length_m[0] - (urow + 0.5) * self._resolution_m
         y = self._position_m[1] + 0.5 * self.length_m[1] - (ucol + 0.5) * self._resolution_m
+        return x, y
+
+    def cell_positions(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(x, y) of every buffer cell's centre, each (rows, cols), metres."""
+        x, y = self.cell_axes()
         return np.broadcast_to(x[:, None], self._size).copy(), np.broadcast_to(y[None, :], self._size).copy()
 
     def is_valid(self, index: tuple[int, int]) -> bool:

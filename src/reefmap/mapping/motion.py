@@ -13,12 +13,13 @@ positive semi-definite cone first, so variances never fall and never become NaN.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reefmap.geometry.transform import validate_covariance
 
-__all__ = ["REDUCED_POSE_INDICES", "covariance_increase", "motion_increments"]
+__all__ = ["REDUCED_POSE_INDICES", "add_motion_increments", "covariance_increase", "motion_increments"]
 
 # Indices of (x, y, z, yaw) in the (x, y, z, roll, pitch, yaw) pose covariance.
 REDUCED_POSE_INDICES = (0, 1, 2, 5)
@@ -75,3 +76,47 @@ def motion_increments(
     dvar_y = dyy + 2.0 * rx * dyw + rx * rx * dww
     dvar_xy = dxy + rx * dxw - ry * dyw - rx * ry * dww
     return float(d[2, 2]), dvar_x, dvar_y, dvar_xy
+
+
+@numba.njit(cache=True)
+def add_motion_increments(
+    variance: NDArray[np.float64],
+    hvar_x: NDArray[np.float64],
+    hvar_y: NDArray[np.float64],
+    hvar_xy: NDArray[np.float64],
+    cell_x_m: NDArray[np.float64],
+    cell_y_m: NDArray[np.float64],
+    robot_x_m: float,
+    robot_y_m: float,
+    increase: NDArray[np.float64],
+    max_variance_m2: float,
+) -> int:
+    """Add `motion_increments` to the layers in place, in one pass over the cells (the same expressions, so the
+    same values; numpy's version makes a dozen full-map temporaries: 19 ms a frame on a 1300 x 400 map).
+
+    Args:
+        variance, hvar_x, hvar_y, hvar_xy: (rows, cols) float64 layers, m^2; updated in place.
+        cell_x_m: (rows,) x of each row's cell centres; cell_y_m: (cols,) y of each column's (`GridMap.cell_axes`).
+        robot_x_m, robot_y_m: robot position, metres, map frame.
+        increase: (4, 4) finite PSD increase of (x, y, z, yaw) (the caller checks it).
+        max_variance_m2: the count threshold.
+
+    Returns:
+        The number of cells whose height variance now exceeds max_variance_m2 (NaN cells never do).
+    """
+    rows, cols = variance.shape
+    dzz = increase[2, 2]
+    dxx, dyy, dxy = increase[0, 0], increase[1, 1], increase[0, 1]
+    dxw, dyw, dww = increase[0, 3], increase[1, 3], increase[3, 3]
+    over = 0
+    for i in range(rows):
+        rx = cell_x_m[i] - robot_x_m
+        for j in range(cols):
+            ry = cell_y_m[j] - robot_y_m
+            variance[i, j] += dzz
+            hvar_x[i, j] += dxx - 2.0 * ry * dxw + ry * ry * dww
+            hvar_y[i, j] += dyy + 2.0 * rx * dyw + rx * rx * dww
+            hvar_xy[i, j] += dxy + rx * dxw - ry * dyw - rx * ry * dww
+            if variance[i, j] > max_variance_m2:
+                over += 1
+    return over
