@@ -1,6 +1,8 @@
 """The shipped model on scenes with known answers."""
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 
@@ -40,3 +42,17 @@ def test_both_backends_agree_on_the_shipped_model():
     np.testing.assert_allclose(a, b, atol=1e-4)
     card = RangeEstimator().card
     assert card["input_size"] == [512, 384] and card["parameters"] < 1_000_000
+
+
+def test_onnx_inference_path_needs_no_torch():
+    """Mapping a log with the shipped ONNX model imports no PyTorch (a vehicle's computer may not have it, and
+    importing it costs seconds): the estimator, the demo and the map command, then an inference."""
+    code = (
+        "import sys, numpy as np\n"
+        "import reefmap.cli.demo, reefmap.cli.map_command\n"
+        "from reefmap.ranging.infer import RangeEstimator\n"
+        "est = RangeEstimator()\n"
+        "est.probabilities(np.zeros((est.height_px, est.width_px, 3), np.uint8))\n"
+        "assert 'torch' not in sys.modules, 'torch was imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)

@@ -21,11 +21,13 @@ from numpy.typing import NDArray
 
 from reefmap.ranging.bins import RangeBins, range_moments
 from reefmap.ranging.calibration import LogitCalibration
-from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.train import normalise
+from reefmap.ranging.network_config import ERFNetConfig
+from reefmap.ranging.network_input import normalise
 
 if TYPE_CHECKING:
     import torch
+
+    from reefmap.ranging.model import RangeNet
 
 __all__ = [
     "SHIPPED_MODEL_DIR",
@@ -59,6 +61,8 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[RangeNet, LogitCalibration
         ValueError: missing or corrupt file, naming it.
     """
     import torch
+
+    from reefmap.ranging.model import RangeNet
 
     p = Path(path)
     if not p.exists():

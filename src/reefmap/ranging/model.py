@@ -9,93 +9,18 @@ ERFNet's [16, 64, 128], which keeps the model far below 1 M parameters.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import nn
 
+from reefmap.ranging.network_config import CONTEXT_THUMBNAIL_PX, ERFNetConfig
+
 __all__ = ["CONTEXT_THUMBNAIL_PX", "ERFNetConfig", "RangeNet", "block_statistics", "count_parameters"]
 
-CONTEXT_THUMBNAIL_PX = (64, 48)
-"""(width, height) of the frame thumbnail the context branch sees (a 512x384 frame pooled by 8)."""
 _CONTEXT_WIDTHS = (16, 24, 32)
 _CONTEXT_LAYOUT = (3, 4)  # rows, columns of the pooled context features
 _CONTEXT_VECTOR = 64
 _CONTEXT_INPUT_CHANNELS = 4
 _CONTRAST_EPS = 1e-6  # a variance of the normalised input, whose unit is (1 / 0.25)^2 of the image's
-
-
-@dataclass(frozen=True)
-class ERFNetConfig:
-    """Architecture of the range network."""
-
-    widths: tuple[int, ...] = (8, 16, 32, 64)
-    """Channels after the input downsampler and each later stage (the paper's K)."""
-    blocks_per_stage: tuple[int, ...] = (0, 2, 2, 4)
-    """Non-bottleneck-1D blocks after each downsampler."""
-    dilations: tuple[int, ...] = (2, 4, 8, 16)
-    """Dilations cycled through the blocks of the deepest stage (context without more layers)."""
-    decoder_blocks: int = 1
-    """Non-bottleneck-1D blocks after each upsampler."""
-    num_classes: int = 4
-    """near, mid, far, free."""
-    dropout: float = 0.05
-    """Dropout in the deepest stage's blocks."""
-    position_input: bool = False
-    """Feed each pixel's normalised position in the full frame (column, row in [-1, 1]) as two extra input
-    channels. Training crops keep their place in the frame this way: the image row is a strong range cue
-    (the floor recedes toward the top of the frame) that random crops would otherwise hide."""
-    frame_size_px: tuple[int, int] = (512, 384)
-    """Full frame (width, height) that crop positions are relative to (used with `position_input`)."""
-    input_stride: int = 1
-    """Average-pool the input (image and position channels) by this factor before the encoder and upsample
-    the logits bilinearly back to full resolution. Range classes are smooth at this scale, and a stride of 2
-    makes every layer 4x cheaper, which buys width or training epochs on a CPU."""
-    contrast_input: bool = False
-    """With `input_stride` > 1, feed each pooled cell's per-channel standard deviation over its block as three
-    more input channels. Average pooling keeps a block's colour and drops its detail, yet detail is a range
-    cue of its own: texture contrast falls with range (attenuation, backscatter and forward-scatter blur) and
-    the texture's image scale shrinks. The block statistics keep some of it at almost no cost."""
-    range_head: bool = False
-    """A second head predicting log range per pixel, trained as an auxiliary regression target
-    (`TrainConfig.range_loss_weight`). Four classes give no gradient inside a correctly labelled region; the
-    continuous range does, everywhere, and teaches the geometry the class boundaries follow. Inference and
-    the exported graph use only the class logits."""
-    frame_context: bool = False
-    """A context branch that sees the whole frame: a small encoder of the frame average-pooled to
-    CONTEXT_THUMBNAIL_PX (`context_pool_px`; the frame size must be a multiple of it) summarises it in a
-    vector (on a coarse 3x4 layout), which enters the main network as extra input channels and as a
-    per-channel scale and shift of the deepest features. How hazy the open water is and where the floor and
-    the water lie in the frame set the range of a pixel's colour; a training crop alone shows a quarter of
-    that. Training passes the thumbnail of the crop's whole frame (`context`); a whole frame at inference
-    needs nothing (the network pools it itself)."""
-
-    flip_average: bool = False
-    """Inference option (set at export, `reefmap export-model --flip-average`): the logits are the mean of the
-    network's on the image and, mirrored back, on the mirrored image (test-time augmentation with the flip
-    the network was trained with). Twice the inference cost; the output is exactly mirror-equivariant."""
-
-    @property
-    def context_pool_px(self) -> int:
-        """Average-pooling factor from the full frame to the context thumbnail."""
-        return self.frame_size_px[0] // CONTEXT_THUMBNAIL_PX[0]
-
-    def __post_init__(self) -> None:
-        if self.input_stride not in (1, 2, 4):
-            raise ValueError(f"input_stride must be 1, 2 or 4, got {self.input_stride}")
-        if self.contrast_input and self.input_stride == 1:
-            raise ValueError("contrast_input needs input_stride 2 or 4 (the statistics are over a pooled block)")
-        if len(self.widths) < 2 or len(self.widths) != len(self.blocks_per_stage):
-            raise ValueError("widths and blocks_per_stage: need two or more stages of equal count")
-        if min(self.widths) < 1 or self.num_classes < 2:
-            raise ValueError("widths must be positive and num_classes >= 2")
-        if self.frame_context:
-            pool = self.context_pool_px
-            if pool < 1 or tuple(pool * t for t in CONTEXT_THUMBNAIL_PX) != tuple(self.frame_size_px):
-                raise ValueError(
-                    f"frame_context: the frame {self.frame_size_px[0]}x{self.frame_size_px[1]} must be a whole "
-                    f"multiple of the {CONTEXT_THUMBNAIL_PX[0]}x{CONTEXT_THUMBNAIL_PX[1]} context thumbnail"
-                )
 
 
 class _Downsampler(nn.Module):

@@ -35,6 +35,7 @@ from reefmap.ranging.degradation import (
 )
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
+from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, _to_input, normalise
 from reefmap.ranging.pooled_augmentation import augment_pooled
 
 __all__ = [
@@ -50,9 +51,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
-
-INPUT_MEAN = 0.5
-INPUT_STD = 0.25
 
 
 @dataclass(frozen=True)
@@ -139,16 +137,6 @@ def split_of_terrain(terrain_seed: int, validation_share: float = 0.1, test_shar
     if h < test_share + validation_share:
         return "val"
     return "train"
-
-
-def normalise(images_u8: np.ndarray) -> np.ndarray:
-    """(N, H, W, 3) uint8 -> (N, 3, H, W) float32 network input: [0, 1], then (x - 0.5) / 0.25."""
-    return _to_input(images_u8.astype(np.float32) / 255.0)
-
-
-def _to_input(images: np.ndarray) -> np.ndarray:
-    """(N, H, W, 3) float in [0, 1] -> (N, 3, H, W) float32 network input."""
-    return np.ascontiguousarray(((images - INPUT_MEAN) / INPUT_STD).transpose(0, 3, 1, 2), dtype=np.float32)
 
 
 def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray:
