@@ -321,11 +321,10 @@ def _fuse_kernel(
     out_upper: NDArray[np.float64],
 ) -> None:
     # Each parallel loop's body is one call to a serial function, and no array expression appears here (numba
-    # would turn each into another parallel loop): numba's parallel passes then have little to compile. The
-    # loop index is cast to int64 because numba types it int64 in one pass and uint64 in the next, which
-    # would compile each function twice. With
-    # the whole fusion written inside the loops, they took 28 s of a fresh demo's first-call compile on a 2 GHz
-    # Xeon.
+    # would turn each into another parallel loop): numba's parallel passes then have little to compile (with the
+    # whole fusion written inside the loops they took 28 s of a fresh demo's first-call compile on a 2 GHz Xeon).
+    # The loop index is cast to int64 because numba types it int64 in one pass and uint64 in the next, which
+    # would compile each callee twice.
     rows, cols = elevation.shape
     row_of = _unwrapped_order(rows, start_row)
     col_of = _unwrapped_order(cols, start_col)
