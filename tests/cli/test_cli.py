@@ -1,4 +1,6 @@
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -134,3 +136,20 @@ def test_cpu_model_name_reads_cpuinfo(tmp_path):
     info.write_text("processor\t: 0\n")
     assert cpu_model_name(info) is None
     assert cpu_model_name(tmp_path / "missing") is None
+
+
+def test_training_without_torch_says_which_extra_to_install(tmp_path):
+    """A base install (no PyTorch) maps and runs the demo; `reefmap train` then fails with one line naming the
+    `train` extra rather than a traceback. PyTorch is hidden from a fresh interpreter to stand in for it."""
+    code = (
+        "import sys\n"
+        "sys.modules['torch'] = None\n"
+        "from reefmap.cli import main\n"
+        f"sys.exit(main(['train', '--data', {str(tmp_path)!r}, '--out', {str(tmp_path / 'm')!r}]))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "reefmap train: error: this needs torch, which the base install leaves out (mapping and the demo run on "
+        "ONNX Runtime): pip install 'reefmap[train]'"
+    ]

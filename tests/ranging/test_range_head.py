@@ -9,7 +9,6 @@ import torch
 from reefmap.ranging.infer import RangeEstimator
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.train import (
-    RANGE_TARGET_MAX_M,
     SplitArrays,
     TrainConfig,
     log_range_loss,
@@ -17,6 +16,7 @@ from reefmap.ranging.train import (
     normalise,
     train,
 )
+from reefmap.ranging.training_split import RANGE_TARGET_MAX_M
 from tests.ranging.model_folder import write_model_folder
 from tests.ranging.test_training_and_inference import _tiny_frames
 

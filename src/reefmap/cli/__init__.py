@@ -209,6 +209,10 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# What the `train` extra adds: training, model export and the torch inference backend import these.
+_TRAIN_EXTRA_MODULES = ("torch", "onnx")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `reefmap` console script; returns the exit status."""
     parser = _build_parser()
@@ -325,6 +329,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             run_bench_command(args.json_path, groups=args.only, repeats=args.repeats)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"reefmap {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in _TRAIN_EXTRA_MODULES:
+            raise
+        print(
+            f"reefmap {args.command}: error: this needs {exc.name}, which the base install leaves out "
+            "(mapping and the demo run on ONNX Runtime): pip install 'reefmap[train]'",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print(f"reefmap {args.command}: interrupted", file=sys.stderr)

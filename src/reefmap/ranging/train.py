@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import logging
 import time
@@ -37,6 +36,7 @@ from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, _to_input, normalise
 from reefmap.ranging.pooled_augmentation import augment_pooled
+from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
 
 __all__ = [
     "SplitArrays",
@@ -129,16 +129,6 @@ class TrainConfig:
             raise ValueError("range_loss_weight must be >= 0, and > 0 only with model.range_head: true")
 
 
-def split_of_terrain(terrain_seed: int, validation_share: float = 0.1, test_share: float = 0.1) -> str:
-    """'train', 'val' or 'test' for a terrain, from a hash of its seed (stable across runs and tools)."""
-    h = int.from_bytes(hashlib.sha256(str(int(terrain_seed)).encode()).digest()[:8], "little") / 2**64
-    if h < test_share:
-        return "test"
-    if h < test_share + validation_share:
-        return "val"
-    return "train"
-
-
 def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray:
     """w_c = median(f) / f_c with f_c the pixel share of class c (absent classes weigh 0).
 
@@ -182,23 +172,6 @@ def focal_loss(
         per_pixel = (1 - eps) * per_pixel + eps * focal.mean(dim=1)
     w = weights[labels]
     return (w * per_pixel).sum() / w.sum().clamp_min(1e-12)
-
-
-# Ranges beyond this are all "free" to the classes; the regression target stops here instead of at infinity.
-RANGE_TARGET_MAX_M = 6.0
-RANGE_TARGET_MIN_M = 0.1
-
-
-def log_range_target(range_m: np.ndarray) -> np.ndarray:
-    """Regression target log(range) of range images (..., H, W) metres (inf: no surface), clipped to
-    [RANGE_TARGET_MIN_M, RANGE_TARGET_MAX_M], as float16.
-
-    Raises:
-        ValueError: NaN ranges.
-    """
-    if np.isnan(range_m).any():
-        raise ValueError("log_range_target: NaN in the range image")
-    return np.log(np.clip(range_m, RANGE_TARGET_MIN_M, RANGE_TARGET_MAX_M)).astype(np.float16)
 
 
 def log_range_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -315,17 +288,6 @@ def pixel_logits(
             out_z.append(np.moveaxis(sampled, 1, -1).reshape(-1, num_classes))
             out_y.append(labels[start : start + batch, ::stride_px, ::stride_px].reshape(-1))
     return np.concatenate(out_z), np.concatenate(out_y)
-
-
-@dataclass
-class SplitArrays:
-    """Images (N, H, W, 3) uint8, labels (N, H, W) uint8, the terrain seed of each frame and, where loaded,
-    log-range targets (N, H, W) float16 (`log_range_target`)."""
-
-    images: np.ndarray
-    labels: np.ndarray
-    terrain_seeds: list[int]
-    log_ranges: np.ndarray | None = None
 
 
 @dataclass
