@@ -34,7 +34,7 @@ from reefmap.ranging.degradation import (
 )
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, _to_input, normalise
+from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, float_images_to_input, normalise
 from reefmap.ranging.pooled_augmentation import augment_pooled
 from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
 
@@ -366,7 +366,7 @@ class _BatchMaker:
         return _Batch(
             x=_input_tensor(x),
             origin=origin,
-            context=None if thumbs is None else torch.from_numpy(_to_input(thumbs)),
+            context=None if thumbs is None else torch.from_numpy(float_images_to_input(thumbs)),
             labels=torch.from_numpy(labels),
             smoothing=torch.from_numpy(smoothing),
             log_range=log_range,
