@@ -86,14 +86,38 @@ def cell_mass_1d(offset_m: float, std_m: float, resolution_m: float) -> float:
 
 
 @numba.njit(cache=True)
+def _eigenvalues(var_x: float, var_y: float, cov_xy: float) -> tuple[float, float]:
+    """(larger, smaller) eigenvalue of the 2x2 covariance [[var_x, cov_xy], [cov_xy, var_y]]."""
+    half_tr = 0.5 * (var_x + var_y)
+    disc = math.sqrt(max(0.25 * (var_x - var_y) ** 2 + cov_xy * cov_xy, 0.0))
+    return half_tr + disc, half_tr - disc
+
+
+@numba.njit(cache=True)
+def _cell_covariance(
+    hvar_x: NDArray[np.float64],
+    hvar_y: NDArray[np.float64],
+    hvar_xy: NDArray[np.float64],
+    i: int,
+    j: int,
+    min_hvar: float,
+) -> tuple[float, float, float]:
+    """(var_x, var_y, cov_xy) of a valid buffer cell (i, j): min_hvar for a missing variance, 0 for a missing
+    covariance."""
+    vx = hvar_x[i, j] if math.isfinite(hvar_x[i, j]) else min_hvar
+    vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
+    vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
+    return vx, vy, vxy
+
+
+@numba.njit(cache=True)
 def _ellipse_axes(
     var_x: float, var_y: float, cov_xy: float, resolution_m: float, factor: float
 ) -> tuple[float, float, float, float, float, float]:
     """(cos a, sin a, s1, s2, semi-axis 1, semi-axis 2) of a horizontal covariance's fusion ellipse."""
-    half_tr = 0.5 * (var_x + var_y)
-    disc = math.sqrt(max(0.25 * (var_x - var_y) ** 2 + cov_xy * cov_xy, 0.0))
-    l1 = max(half_tr + disc, _MIN_EIGENVALUE)
-    l2 = max(half_tr - disc, _MIN_EIGENVALUE)
+    larger, smaller = _eigenvalues(var_x, var_y, cov_xy)
+    l1 = max(larger, _MIN_EIGENVALUE)
+    l2 = max(smaller, _MIN_EIGENVALUE)
     angle = 0.5 * math.atan2(2.0 * cov_xy, var_x - var_y)
     s1 = math.sqrt(l1)
     s2 = math.sqrt(l2)
@@ -250,10 +274,8 @@ def _row_largest_eigenvalue(
     largest = 0.0
     for j in range(elevation.shape[1]):
         if math.isfinite(elevation[i, j]) and math.isfinite(variance[i, j]):
-            vx = hvar_x[i, j] if math.isfinite(hvar_x[i, j]) else min_hvar
-            vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
-            vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
-            largest = max(largest, 0.5 * (vx + vy) + math.sqrt(max(0.25 * (vx - vy) ** 2 + vxy * vxy, 0.0)))
+            vx, vy, vxy = _cell_covariance(hvar_x, hvar_y, hvar_xy, i, j, min_hvar)
+            largest = max(largest, _eigenvalues(vx, vy, vxy)[0])
     return largest
 
 
@@ -285,7 +307,7 @@ def _pad_row(
         var = variance[i, j]
         if math.isfinite(h) and math.isfinite(var):
             sigma = math.sqrt(max(var, 0.0))
-            flat = (ui + pad) * width + uj + pad
+            flat = row_start + pad + uj
             low[flat] = h - bound_sigmas * sigma
             high[flat] = h + bound_sigmas * sigma
             height[flat] = h
@@ -429,9 +451,7 @@ def _fuse_row(
             out_lower[i, j] = math.nan
             out_upper[i, j] = math.nan
             continue
-        vx = hvar_x[i, j] if math.isfinite(hvar_x[i, j]) else min_hvar
-        vy = hvar_y[i, j] if math.isfinite(hvar_y[i, j]) else min_hvar
-        vxy = hvar_xy[i, j] if math.isfinite(hvar_xy[i, j]) else 0.0
+        vx, vy, vxy = _cell_covariance(hvar_x, hvar_y, hvar_xy, i, j, min_hvar)
         if vx != last_x or vy != last_y or vxy != last_xy:
             count = _stencil_into(vx, vy, vxy, resolution_m, factor, min_weight, pad, pad, d_row, d_col, weight)
             for k in range(count):

@@ -92,7 +92,8 @@ def add_motion_increments(
     max_variance_m2: float,
 ) -> int:
     """Add `motion_increments` to the layers in place, in one pass over the cells (the same expressions, so the
-    same values; numpy's version makes a dozen full-map temporaries: 19 ms a frame on a 1300 x 400 map).
+    same values; the numpy form with its full-map temporaries took 65.8 ms on the demo's 1300 x 400 map, this
+    2.9 ms, alternating in one process on a 2 GHz Xeon).
 
     Args:
         variance, hvar_x, hvar_y, hvar_xy: (rows, cols) float64 layers, m^2; updated in place.
