@@ -5,6 +5,7 @@ import pytest
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
+from reefmap.sim.raycast import coprime_stride
 from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.terrain import Terrain
 
@@ -126,3 +127,12 @@ def test_camera_below_terrain_is_an_error():
     terrain = _plane(0.0, 0.0, 0.0, extent=(-2, 2, -2, 2))
     with pytest.raises(ValueError, match="below the terrain"):
         TerrainRenderer(terrain).render(CAMERA, _looking(10.0, [0, 0, -0.5]))
+
+
+@pytest.mark.parametrize("n", [1, 2, 7919, 15838, 384, 768])
+def test_coprime_stride_visits_every_index_once(n):
+    """The scattered orders of the parallel ray chunks and shaded rows are permutations (n = 7919 and its
+    multiples force the stride past its start)."""
+    stride = coprime_stride(n)
+    assert math.gcd(stride, n) == 1
+    assert sorted((k * stride) % n for k in range(n)) == list(range(n))

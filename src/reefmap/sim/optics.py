@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter1d
 
 from reefmap.geometry.camera import PinholeCamera
+from reefmap.sim.raycast import coprime_stride
 from reefmap.sim.render import GeometryImage
 from reefmap.sim.water import JERLOV_TYPES, RANGE_TABLE_M, WaterOptics, water_optics
 
@@ -304,9 +305,7 @@ def _shade(
     camera directly, forward-scattered and as backscatter."""
     rows = range_m.shape[0]
     integer_beam = beam_exponent == math.floor(beam_exponent) and beam_exponent <= 16
-    stride = 7919  # visit rows in a scattered order: open-water rows are cheap, the threads stay balanced
-    while math.gcd(stride, rows) != 1:
-        stride += 2
+    stride = coprime_stride(rows)  # rows in a scattered order: open-water rows are cheap, the threads stay balanced
     # The loop body is one call to a serial function: numba's parallel passes then compile a small function
     # (with the shading written inside the loop they took 12 s of a fresh demo's first-call compile).
     for row in numba.prange(rows):

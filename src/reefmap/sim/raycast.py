@@ -14,7 +14,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BLOCK_CELLS", "block_maxima", "cast_rays"]
+__all__ = ["BLOCK_CELLS", "block_maxima", "cast_rays", "coprime_stride"]
 
 BLOCK_CELLS = 8
 _CHUNK = 256
@@ -119,7 +119,7 @@ def cast_rays(
     n_chunks = (n_rays + _CHUNK - 1) // _CHUNK
     # prange splits its range into one contiguous run per thread; image rows differ a lot in cost (open water
     # above, short rays below), so chunks of rays are visited in a scattered order to balance the threads.
-    stride = _coprime_stride(n_chunks)
+    stride = coprime_stride(n_chunks)
     for c in numba.prange(n_chunks):
         start = ((c * stride) % n_chunks) * _CHUNK
         _cast_chunk(
@@ -218,8 +218,10 @@ def _cast_chunk(
 
 
 @numba.njit(cache=True)
-def _coprime_stride(n: int) -> int:
-    stride = 7919  # a prime; any stride coprime to n visits every chunk once
+def coprime_stride(n: int) -> int:
+    """A stride coprime to n (from the prime 7919 up): (k * stride) % n for k = 0..n-1 visits every index once,
+    in a scattered order, so that a parallel loop's contiguous runs per thread mix cheap and costly items."""
+    stride = 7919
     while math.gcd(stride, n) != 1:
         stride += 2
     return stride
