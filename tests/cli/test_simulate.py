@@ -201,6 +201,45 @@ def test_sunless_dataset_records_the_light(tmp_path, small_config):
     assert image.mean() > 5
 
 
+def test_hazy_dataset_records_each_frames_haze(tmp_path, small_config):
+    out = tmp_path / "hazy"
+    args = ["simulate", "dataset", "--out", str(out), "--images", "3", "--config", small_config, "--workers", "1"]
+    assert main([*args, "--backscatter-gain", "0.5", "2", "--no-progress"]) == 0
+    header, *rows = (out / "frames.csv").read_text().splitlines()
+    column = header.split(",").index("backscatter_gain")
+    gains = [float(row.split(",")[column]) for row in rows]
+    assert all(0.5 <= g <= 2.0 for g in gains) and len(set(gains)) == 3
+    assert json.loads((out / "metadata.json").read_text())["backscatter_gain_range"] == [0.5, 2.0]
+    # Resuming with another range is refused; a folder made without the option keeps resuming without it.
+    assert main([*args, "--backscatter-gain", "0.5", "1", "--no-progress"]) != 0
+    plain = tmp_path / "plain"
+    plain_args = [
+        "simulate",
+        "dataset",
+        "--out",
+        str(plain),
+        "--images",
+        "2",
+        "--config",
+        small_config,
+        "--workers",
+        "1",
+    ]
+    assert main([*plain_args, "--no-progress"]) == 0
+    assert "backscatter_gain_range" not in json.loads((plain / "generation.json").read_text())
+    assert main([*plain_args, "--backscatter-gain", "1", "1", "--no-progress"]) == 0
+
+
+@pytest.mark.parametrize("gain", [["0", "1"], ["2", "1"], ["nan", "1"]])
+def test_bad_haze_range_is_a_clear_error(tmp_path, small_config, capsys, gain):
+    out = tmp_path / "bad"
+    args = ["simulate", "dataset", "--out", str(out), "--images", "2", "--backscatter-gain", *gain]
+    assert main(args) != 0
+    err = capsys.readouterr().err
+    assert "--backscatter-gain" in err and len(err.strip().splitlines()) == 1
+    assert not (out / "frames.csv").exists()
+
+
 def test_bad_sunless_fraction_is_a_clear_error(tmp_path, small_config, capsys):
     out = tmp_path / "bad"
     args = ["simulate", "dataset", "--out", str(out), "--images", "2", "--sunless-fraction", "2"]

@@ -1,4 +1,4 @@
-"""The training-frame planner: per-frame parameters follow from (seed, index), and the sunless share."""
+"""The training-frame planner: per-frame parameters follow from (seed, index), the sunless share and the haze range."""
 
 from dataclasses import asdict
 
@@ -50,3 +50,30 @@ def test_sunless_frame_is_lit_by_its_lamps_alone():
 def test_bad_sunless_share_is_refused(share):
     with pytest.raises(ValueError, match="sunless_fraction"):
         plan_frame(1, 0, sunless_fraction=share)
+
+
+def test_haze_range_changes_nothing_but_the_haze():
+    gains = []
+    for index in range(200):
+        plain, hazy = asdict(plan_frame(1, index)), asdict(plan_frame(1, index, backscatter_gain_range=(0.5, 2.0)))
+        assert plain.pop("backscatter_gain") == 1.0
+        gains.append(hazy.pop("backscatter_gain"))
+        assert plain == hazy
+    gains = np.array(gains)
+    assert np.all((gains >= 0.5) & (gains <= 2.0))
+    # Log-uniform on [0.5, 2]: log2 of the gain uniform on [-1, 1] (mean 0, sd 0.577; 200 draws: sd of mean 0.04).
+    assert abs(np.log2(gains).mean()) < 0.15
+    assert abs(np.log2(gains).std() - 1 / np.sqrt(3)) < 0.1
+    assert plan_frame(1, 5, backscatter_gain_range=(0.7, 0.7)).backscatter_gain == 0.7
+
+
+def test_planned_haze_reaches_the_optics():
+    plan = plan_frame(2, 3, backscatter_gain_range=(0.5, 2.0))
+    cfg = frame_config(SimConfig(), plan, frame_rng(2, 3, 13))
+    assert cfg.optics.backscatter_gain == plan.backscatter_gain != 1.0
+
+
+@pytest.mark.parametrize("gain_range", [(0.0, 1.0), (2.0, 1.0), (-1.0, 1.0), (1.0, float("inf")), (float("nan"), 1.0)])
+def test_bad_haze_range_is_refused(gain_range):
+    with pytest.raises(ValueError, match="backscatter_gain_range"):
+        plan_frame(1, 0, backscatter_gain_range=gain_range)

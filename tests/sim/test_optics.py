@@ -68,6 +68,40 @@ def test_infinite_range_returns_backscatter_at_infinity():
     np.testing.assert_allclose(_srgb_to_linear(image).reshape(-1, 3).mean(axis=0), expected, rtol=0.05, atol=2e-4)
 
 
+@pytest.mark.parametrize("gain", [0.5, 2.0])
+def test_backscatter_gain_scales_the_veiling_light(gain):
+    water = water_optics("IB")
+    # Nothing within reach: every pixel is veiling light alone, so its linear value scales with the gain.
+    geometry = TerrainRenderer(_floor(level=-50.0), max_range_m=20.0).render(CAMERA, _down())
+    plain, _ = form_image(geometry, CAMERA, replace(PLAIN, water_type="IB"), np.random.default_rng(0))
+    scaled, _ = form_image(
+        geometry, CAMERA, replace(PLAIN, water_type="IB", backscatter_gain=gain), np.random.default_rng(0)
+    )
+    expected = gain * water.backscatter_inf * np.exp(-water.kd_per_m * PLAIN.depth_m)
+    np.testing.assert_allclose(_srgb_to_linear(scaled).reshape(-1, 3).mean(axis=0), expected, rtol=0.05, atol=2e-4)
+    # A gain of one is the water type's own haze, to the byte.
+    same, _ = form_image(
+        geometry, CAMERA, replace(PLAIN, water_type="IB", backscatter_gain=1.0), np.random.default_rng(0)
+    )
+    assert np.array_equal(same, plain)
+
+
+def test_backscatter_gain_hazes_a_far_floor_more_than_a_near_one():
+    cfg = replace(PLAIN, water_type="IB", sun_elevation_deg=90.0)
+    for level in (-0.5, -4.0):
+        geometry = TerrainRenderer(_floor(level=level)).render(CAMERA, _down())
+        lows, highs = (
+            _srgb_to_linear(form_image(geometry, CAMERA, replace(cfg, backscatter_gain=g), np.random.default_rng(0))[0])
+            for g in (0.5, 2.0)
+        )
+        added = float((highs - lows).mean())
+        assert added > 0
+        if level == -0.5:
+            near_added = added
+    # The veiling light grows with range, so the same gain adds more to the far floor.
+    assert added > 3 * near_added
+
+
 @pytest.mark.parametrize("water_type", JERLOV_TYPES)
 def test_contrast_falls_monotonically_with_range(water_type):
     water = water_optics(water_type)
@@ -118,7 +152,13 @@ def test_every_effect_can_be_switched_and_all_water_types_load():
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"water_type": "IV"}, "Jerlov"), ({"depth_m": -1.0}, "depth_m"), ({"max_fish": -1}, "max_fish")],
+    [
+        ({"water_type": "IV"}, "Jerlov"),
+        ({"depth_m": -1.0}, "depth_m"),
+        ({"max_fish": -1}, "max_fish"),
+        ({"backscatter_gain": -0.5}, "backscatter_gain"),
+        ({"backscatter_gain": float("nan")}, "backscatter_gain"),
+    ],
 )
 def test_bad_optics_config(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -62,6 +62,15 @@ def _build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="share of frames without sunlight, lit by the lamps alone (default 0; other frame parameters unchanged)",
     )
+    ds.add_argument(
+        "--backscatter-gain",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        default=(1.0, 1.0),
+        help="draw each frame's haze scale (B-infinity times this) log-uniformly in [LO, HI] (default 1 1: the "
+        "water types' own haze; other frame parameters unchanged)",
+    )
     for p in (scen, ds):
         p.add_argument("--out", required=True, help="output dataset folder")
         p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -250,6 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     workers=args.workers,
                     preview=args.preview,
                     sunless_fraction=args.sunless_fraction,
+                    backscatter_gain_range=tuple(args.backscatter_gain),
                     **common,
                 )
         elif args.command == "train":

@@ -26,6 +26,7 @@ from reefmap.sim.config import SimConfig
 from reefmap.sim.dataset_plan import (
     FRAMES_PER_TERRAIN,
     TRAINING_WATER,
+    check_backscatter_gain_range,
     frame_config,
     frame_pose,
     plan_frame,
@@ -124,7 +125,13 @@ _WORKER_STATE: dict = {}
 
 
 def _init_worker(
-    root: str, cfg_dict: dict, seed: int, water: tuple[str, ...], sunless_fraction: float, terrain_path: str | None
+    root: str,
+    cfg_dict: dict,
+    seed: int,
+    water: tuple[str, ...],
+    sunless_fraction: float,
+    backscatter_gain_range: tuple[float, float],
+    terrain_path: str | None,
 ) -> None:
     import numba
 
@@ -137,6 +144,7 @@ def _init_worker(
         seed=seed,
         water=water,
         sunless_fraction=sunless_fraction,
+        backscatter_gain_range=backscatter_gain_range,
         terrain=load_terrain(terrain_path) if terrain_path else None,
     )
 
@@ -145,7 +153,9 @@ def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
     _, indices = args
     state = _WORKER_STATE
     root, cfg, seed = state["root"], state["cfg"], state["seed"]
-    plans = [plan_frame(seed, i, state["water"], state["sunless_fraction"]) for i in indices]
+    plans = [
+        plan_frame(seed, i, state["water"], state["sunless_fraction"], state["backscatter_gain_range"]) for i in indices
+    ]
     terrain: Terrain = state["terrain"] or make_terrain(plans[0].family, plans[0].terrain_seed, terrain_extent())
     renderer = TerrainRenderer(terrain, cfg.max_range_m)
     rows = []
@@ -208,19 +218,22 @@ def run_simulate_dataset(
     preview: bool,
     progress: bool,
     sunless_fraction: float = 0.0,
+    backscatter_gain_range: tuple[float, float] = (1.0, 1.0),
 ) -> dict:
     """Generate a diverse training set (resumable, deterministic per seed); returns a summary.
 
-    `sunless_fraction` of the frames (drawn per frame) have no sunlight, only the vehicle's lamps.
+    `sunless_fraction` of the frames (drawn per frame) have no sunlight, only the vehicle's lamps; each
+    frame's haze scale (`OpticsConfig.backscatter_gain`) is drawn log-uniformly from `backscatter_gain_range`.
 
     Raises:
         ValueError / ConfigError: bad arguments or config, or `out` holds a dataset begun with other settings
-            (seed, water, sunless share, terrain, simulator config). OSError: not writable.
+            (seed, water, sunless share, haze range, terrain, simulator config). OSError: not writable.
     """
     if images < 1:
         raise ValueError(f"--images: must be >= 1, got {images}")
     if not 0.0 <= sunless_fraction <= 1.0:
         raise ValueError(f"--sunless-fraction: must be in [0, 1], got {sunless_fraction}")
+    backscatter_gain_range = check_backscatter_gain_range(backscatter_gain_range, "--backscatter-gain")
     if workers < 1:
         raise ValueError(f"--workers: must be >= 1, got {workers}")
     cfg = resolve_config(config_path, water)
@@ -234,11 +247,21 @@ def run_simulate_dataset(
         "terrain_file": terrain_path,
         "config": cfg_dict,
     }
+    varied_haze = backscatter_gain_range != (1.0, 1.0)
+    if varied_haze:  # recorded only when used, so that folders made before the option still resume
+        request["backscatter_gain_range"] = list(backscatter_gain_range)
     _check_resume(root / _REQUEST_NAME, request)
     writer = DatasetWriter(
         root,
         cfg.camera.camera(),
-        _metadata(cfg, generator="dataset", seed=seed, terrain_file=terrain_path, sunless_fraction=sunless_fraction),
+        _metadata(
+            cfg,
+            generator="dataset",
+            seed=seed,
+            terrain_file=terrain_path,
+            sunless_fraction=sunless_fraction,
+            **({"backscatter_gain_range": list(backscatter_gain_range)} if varied_haze else {}),
+        ),
     )
     save_config(cfg, root / "config.yaml")
     write_json(root / _REQUEST_NAME, request)
@@ -249,7 +272,7 @@ def run_simulate_dataset(
     skipped = images - sum(len(v) for v in todo.values())
     if skipped:
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
-    init_args = (str(root), cfg_dict, seed, water_types, sunless_fraction, terrain_path)
+    init_args = (str(root), cfg_dict, seed, water_types, sunless_fraction, backscatter_gain_range, terrain_path)
     started = time.perf_counter()
     jobs = sorted(todo.items())
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
@@ -266,7 +289,7 @@ def run_simulate_dataset(
             for rows in pool.imap_unordered(_render_terrain_frames, jobs):
                 bar.update(len(rows))
     bar.close()
-    plans = [asdict(plan_frame(seed, i, water_types, sunless_fraction)) for i in range(images)]
+    plans = [asdict(plan_frame(seed, i, water_types, sunless_fraction, backscatter_gain_range)) for i in range(images)]
     buffer = io.StringIO()
     table = csv.DictWriter(buffer, fieldnames=list(plans[0]))
     table.writeheader()

@@ -23,6 +23,7 @@ __all__ = [
     "PITCH_DOWN_RANGE_DEG",
     "TRAINING_WATER",
     "FramePlan",
+    "check_backscatter_gain_range",
     "frame_config",
     "frame_pose",
     "plan_frame",
@@ -58,6 +59,8 @@ class FramePlan:
     y_m: float
     sun: bool = True
     """Whether sunlight reaches the frame (off: lit by the vehicle's lamps alone, as at night or deep)."""
+    backscatter_gain: float = 1.0
+    """Scale on the water type's veiling haze (`OpticsConfig.backscatter_gain`)."""
 
 
 def terrain_extent() -> tuple[float, float, float, float]:
@@ -66,7 +69,11 @@ def terrain_extent() -> tuple[float, float, float, float]:
 
 
 def plan_frame(
-    seed: int, index: int, water_types: tuple[str, ...] = TRAINING_WATER, sunless_fraction: float = 0.0
+    seed: int,
+    index: int,
+    water_types: tuple[str, ...] = TRAINING_WATER,
+    sunless_fraction: float = 0.0,
+    backscatter_gain_range: tuple[float, float] = (1.0, 1.0),
 ) -> FramePlan:
     """The parameters of frame `index` of a dataset with `seed` (terrain chosen by index // 10).
 
@@ -75,12 +82,16 @@ def plan_frame(
         water_types: the Jerlov types to draw from (uniformly).
         sunless_fraction: share of frames without sunlight, in [0, 1]; drawn from a stream of its own, so
             that every other parameter of a frame is the same whatever the share.
+        backscatter_gain_range: (low, high) of the haze scale, drawn log-uniformly per frame from a stream of
+            its own (every other parameter stays the same); (1, 1), the default, draws nothing.
 
     Raises:
-        ValueError: `sunless_fraction` outside [0, 1] or `water_types` empty.
+        ValueError: `sunless_fraction` outside [0, 1], `water_types` empty, or `backscatter_gain_range` not
+            0 < low <= high (finite).
     """
     if not 0.0 <= sunless_fraction <= 1.0:
         raise ValueError(f"sunless_fraction: must be in [0, 1], got {sunless_fraction}")
+    check_backscatter_gain_range(backscatter_gain_range)
     if not water_types:
         raise ValueError("water_types: at least one Jerlov type is needed")
     terrain_index = index // FRAMES_PER_TERRAIN
@@ -101,7 +112,29 @@ def plan_frame(
         x_m=float(rng.uniform(0.0, 2.5)),
         y_m=float(rng.uniform(-1.5, 1.5)),
         sun=not (sunless_fraction > 0.0 and frame_rng(seed, index, 14).random() < sunless_fraction),
+        backscatter_gain=_draw_log_uniform(frame_rng(seed, index, 15), backscatter_gain_range),
     )
+
+
+def check_backscatter_gain_range(
+    gain_range: tuple[float, float], name: str = "backscatter_gain_range"
+) -> tuple[float, float]:
+    """`gain_range` as two floats (low, high).
+
+    Raises:
+        ValueError: naming `name`, unless 0 < low <= high, both finite.
+    """
+    low, high = (float(v) for v in gain_range)
+    if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low <= high):
+        raise ValueError(f"{name}: needs 0 < low <= high, got {low} {high}")
+    return low, high
+
+
+def _draw_log_uniform(rng: np.random.Generator, value_range: tuple[float, float]) -> float:
+    low, high = (float(v) for v in value_range)
+    if low == high:
+        return low
+    return float(math.exp(rng.uniform(math.log(low), math.log(high))))
 
 
 def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> SimConfig:
@@ -113,6 +146,7 @@ def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> 
         base.optics,
         water_type=plan.water_type,
         depth_m=plan.depth_m,
+        backscatter_gain=plan.backscatter_gain,
         sun_elevation_deg=float(rng.uniform(25.0, 90.0)),
         sun_azimuth_deg=float(rng.uniform(-180.0, 180.0)),
         sky_fraction=float(rng.uniform(0.2, 0.6)),

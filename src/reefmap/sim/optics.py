@@ -39,6 +39,10 @@ class OpticsConfig:
     """Jerlov water type: I, IA, IB, II, III (oceanic), 1C, 3C, 5C, 7C, 9C (coastal)."""
     depth_m: float = 5.0
     """Camera depth below the surface, metres (sunlight falls off with depth)."""
+    backscatter_gain: float = 1.0
+    """Scale on the water type's B-infinity (the veiling haze). The path-radiance gain behind B-infinity
+    (k = 3 in `reefmap.sim.water`) is an assumed value, not a measurement, and real water of one Jerlov type
+    hazes more or less with its particles; training sets draw this per frame (`--backscatter-gain LO HI`)."""
     sun: bool = True
     """Sunlight (direct + sky), attenuated with depth by Kd."""
     sun_elevation_deg: float = 60.0
@@ -110,6 +114,7 @@ class OpticsConfig:
             "lamp_beam_exponent",
             "lamp_separation_m",
             "snow_per_m3",
+            "backscatter_gain",
             "read_noise",
             "motion_blur_px",
             "exposure_gain",
@@ -485,7 +490,7 @@ def form_image(
     sun_dir = _sun_direction(cfg)
 
     e_cam = np.exp(-water.kd_per_m * cfg.depth_m).astype(np.float32) if cfg.sun else np.zeros(3, np.float32)
-    b_inf = (water.backscatter_inf * e_cam).astype(np.float32)
+    b_inf = (water.backscatter_inf * e_cam * cfg.backscatter_gain).astype(np.float32)
     lamp_positions = (
         np.array([cam_pos + rot @ np.array([side * cfg.lamp_separation_m, -0.05, 0.0]) for side in (-0.5, 0.5)])
         if cfg.lamps
