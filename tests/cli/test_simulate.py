@@ -230,6 +230,23 @@ def test_hazy_dataset_records_each_frames_haze(tmp_path, small_config):
     assert main([*plain_args, "--backscatter-gain", "1", "1", "--no-progress"]) == 0
 
 
+def test_folder_made_before_a_config_field_existed_still_resumes(tmp_path, small_config, capsys):
+    out = tmp_path / "old"
+    args = ["simulate", "dataset", "--out", str(out), "--images", "2", "--config", small_config, "--workers", "1"]
+    assert main([*args, "--no-progress"]) == 0
+    record = out / "generation.json"
+    request = json.loads(record.read_text())
+    # As a version before `backscatter_gain` existed wrote it: the frames are those of the default, 1.
+    del request["config"]["optics"]["backscatter_gain"]
+    record.write_text(json.dumps(request))
+    assert main([*args, "--no-progress"]) == 0
+    # A field this version does not know is another config, refused.
+    request["config"]["optics"]["haze_from_the_future"] = 1.0
+    record.write_text(json.dumps(request))
+    assert main([*args, "--no-progress"]) != 0
+    assert "config" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("gain", [["0", "1"], ["2", "1"], ["nan", "1"]])
 def test_bad_haze_range_is_a_clear_error(tmp_path, small_config, capsys, gain):
     out = tmp_path / "bad"

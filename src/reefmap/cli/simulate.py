@@ -16,7 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from reefmap import __version__
-from reefmap.config import config_to_dict
+from reefmap.config import config_from_dict, config_to_dict
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetWriter, write_frame_files
@@ -135,8 +135,6 @@ def _init_worker(
 ) -> None:
     import numba
 
-    from reefmap.config import config_from_dict
-
     numba.set_num_threads(1)  # the pool's processes share the cores
     _WORKER_STATE.update(
         root=Path(root),
@@ -198,6 +196,13 @@ def _check_resume(path: Path, request: dict) -> None:
         raise ValueError(f"{path}: unreadable record of the earlier run; remove the folder or use another --out")
     # Compared as JSON reads them back (tuples as lists), the form the earlier run's record has.
     requested = json.loads(json.dumps(request))
+    # A config recorded before a field was added to SimConfig lacks it: read back with today's defaults it is
+    # the same config if the new field is at its default (its frames were rendered exactly so).
+    if isinstance(earlier.get("config"), dict):
+        try:
+            earlier["config"] = json.loads(json.dumps(config_to_dict(config_from_dict(SimConfig, earlier["config"]))))
+        except (ValueError, TypeError):
+            pass  # left as recorded (a key this version does not know), so that it compares as changed
     changed = [key for key, value in requested.items() if earlier.get(key) != value]
     if changed:
         raise ValueError(
