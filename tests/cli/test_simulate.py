@@ -210,8 +210,10 @@ def test_hazy_dataset_records_each_frames_haze(tmp_path, small_config):
     gains = [float(row.split(",")[column]) for row in rows]
     assert all(0.5 <= g <= 2.0 for g in gains) and len(set(gains)) == 3
     assert json.loads((out / "metadata.json").read_text())["backscatter_gain_range"] == [0.5, 2.0]
-    # Resuming with another range is refused; a folder made without the option keeps resuming without it.
+    # Resuming with another range, or without the option, is refused; a folder made without the option keeps
+    # resuming without it.
     assert main([*args, "--backscatter-gain", "0.5", "1", "--no-progress"]) != 0
+    assert main([*args, "--no-progress"]) != 0
     plain = tmp_path / "plain"
     plain_args = [
         "simulate",

@@ -203,7 +203,9 @@ def _check_resume(path: Path, request: dict) -> None:
             earlier["config"] = json.loads(json.dumps(config_to_dict(config_from_dict(SimConfig, earlier["config"]))))
         except (ValueError, TypeError):
             pass  # left as recorded (a key this version does not know), so that it compares as changed
-    changed = [key for key, value in requested.items() if earlier.get(key) != value]
+    # Over the keys of both records: a setting recorded only when used (the haze range) is a change when
+    # either run used it.
+    changed = [key for key in {**earlier, **requested} if earlier.get(key) != requested.get(key)]
     if changed:
         raise ValueError(
             f"--out {path.parent}: made earlier with other settings ({', '.join(changed)}); "
