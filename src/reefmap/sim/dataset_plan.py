@@ -112,7 +112,7 @@ def plan_frame(
         x_m=float(rng.uniform(0.0, 2.5)),
         y_m=float(rng.uniform(-1.5, 1.5)),
         sun=not (sunless_fraction > 0.0 and frame_rng(seed, index, 14).random() < sunless_fraction),
-        backscatter_gain=_draw_log_uniform(frame_rng(seed, index, 15), backscatter_gain_range),
+        backscatter_gain=_draw_haze_gain(seed, index, backscatter_gain_range),
     )
 
 
@@ -130,11 +130,11 @@ def check_backscatter_gain_range(
     return low, high
 
 
-def _draw_log_uniform(rng: np.random.Generator, value_range: tuple[float, float]) -> float:
-    low, high = (float(v) for v in value_range)
-    if low == high:
+def _draw_haze_gain(seed: int, index: int, gain_range: tuple[float, float]) -> float:
+    low, high = (float(v) for v in gain_range)
+    if low == high:  # nothing to draw: no generator made (plan_frame runs twice per frame of a dataset)
         return low
-    return float(math.exp(rng.uniform(math.log(low), math.log(high))))
+    return float(math.exp(frame_rng(seed, index, 15).uniform(math.log(low), math.log(high))))
 
 
 def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> SimConfig:
