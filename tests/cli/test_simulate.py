@@ -7,6 +7,7 @@ from reefmap.cli import main
 from reefmap.io.dataset import DatasetReader
 from reefmap.io.terrain_file import load_terrain, save_terrain_npz
 from reefmap.ranging.bins import labels_from_range
+from reefmap.sim.dataset_plan import terrain_extent
 from reefmap.sim.terrain import make_terrain
 
 SMALL = "camera:\n  width_px: 64\n  height_px: 48\n"
@@ -247,6 +248,22 @@ def test_folder_made_before_a_config_field_existed_still_resumes(tmp_path, small
     record.write_text(json.dumps(request))
     assert main([*args, "--no-progress"]) != 0
     assert "config" in capsys.readouterr().err
+
+
+def test_folder_made_on_the_old_smaller_terrains_is_not_resumed(tmp_path, small_config, capsys):
+    out = tmp_path / "small_terrains"
+    args = ["simulate", "dataset", "--out", str(out), "--images", "2", "--config", small_config, "--workers", "1"]
+    assert main([*args, "--no-progress"]) == 0
+    record = out / "generation.json"
+    request = json.loads(record.read_text())
+    assert request["terrain_extent_m"] == list(terrain_extent())
+    # As versions before the extent was recorded wrote it: their frames are of 10 x 8 m terrains, which
+    # resuming with today's terrains would mix in.
+    del request["terrain_extent_m"]
+    record.write_text(json.dumps(request))
+    assert main([*args, "--no-progress"]) != 0
+    err = capsys.readouterr().err
+    assert "terrain_extent_m" in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("gain", [["0", "1"], ["2", "1"], ["nan", "1"]])

@@ -1,13 +1,22 @@
 """The training-frame planner: per-frame parameters follow from (seed, index), the sunless share and the haze range."""
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
 
 from reefmap.sim.config import SimConfig
-from reefmap.sim.dataset_plan import frame_config, plan_frame
+from reefmap.sim.dataset_plan import (
+    ALTITUDE_RANGE_M,
+    PITCH_DOWN_RANGE_DEG,
+    frame_config,
+    frame_pose,
+    plan_frame,
+    terrain_extent,
+)
 from reefmap.sim.frames import frame_rng
+from reefmap.sim.render import TerrainRenderer
+from reefmap.sim.terrain import Terrain
 
 
 def test_plan_is_deterministic_per_seed_and_index():
@@ -77,3 +86,24 @@ def test_planned_haze_reaches_the_optics():
 def test_bad_haze_range_is_refused(gain_range):
     with pytest.raises(ValueError, match="backscatter_gain_range"):
         plan_frame(1, 0, backscatter_gain_range=gain_range)
+
+
+@pytest.mark.parametrize("y_m, yaw_deg, reach_m", [(0.0, 0.0, 14.0), (1.5, 40.0, 9.5), (-1.5, -40.0, 9.5)])
+def test_training_floor_does_not_end_in_view(y_m, yaw_deg, reach_m):
+    """From the planner's farthest-forward place, highest and least pitched, the training terrain still has
+    floor wherever an endless flat floor would be seen within 6.5 m, and along the camera's axis within
+    `reach_m` (14 m looking straight ahead, 9.5 m at the largest yaw from the side): its cut edge must not be
+    a cue the network can learn (docs/dataset.md, "Terrain extent")."""
+    camera_cfg = replace(SimConfig().camera, pitch_down_deg=PITCH_DOWN_RANGE_DEG[0], width_px=128, height_px=96)
+    plan = replace(plan_frame(1, 0), x_m=2.5, y_m=y_m, yaw_deg=yaw_deg, altitude_m=ALTITUDE_RANGE_M[1])
+    map_from_sensor = frame_pose(plan, 0.0) @ camera_cfg.base_from_sensor()
+    x0, x1, y0, y1 = terrain_extent()
+    training = Terrain.from_array(np.zeros((int((x1 - x0) / 0.25) + 1, int((y1 - y0) / 0.25) + 1)), 0.25, (x0, y0))
+    endless = Terrain.from_array(np.zeros((481, 481)), 0.25, (-60.0, -60.0))
+    seen = TerrainRenderer(training, 20.0).render(camera_cfg.camera(), map_from_sensor).range_m
+    floor = TerrainRenderer(endless, 20.0).render(camera_cfg.camera(), map_from_sensor).range_m
+    near = floor <= 6.5
+    assert near.any() and np.allclose(seen[near], floor[near], atol=1e-3)
+    column = floor[:, camera_cfg.width_px // 2]
+    ahead = column <= reach_m
+    assert column[ahead].max() > reach_m - 2.0 and np.allclose(seen[:, camera_cfg.width_px // 2][ahead], column[ahead], atol=1e-3)

@@ -252,6 +252,9 @@ def run_simulate_dataset(
         "water_types": list(water_types),
         "sunless_fraction": sunless_fraction,
         "terrain_file": terrain_path,
+        # The generated terrains' size changed once (dataset_plan.TERRAIN_EXTENT_M); a folder begun with other
+        # terrains must not be resumed with these.
+        "terrain_extent_m": None if terrain_path else list(terrain_extent()),
         "config": cfg_dict,
     }
     varied_haze = backscatter_gain_range != (1.0, 1.0)
@@ -266,6 +269,7 @@ def run_simulate_dataset(
             generator="dataset",
             seed=seed,
             terrain_file=terrain_path,
+            terrain_extent_m=None if terrain_path else list(terrain_extent()),
             sunless_fraction=sunless_fraction,
             **({"backscatter_gain_range": list(backscatter_gain_range)} if varied_haze else {}),
         ),

@@ -269,7 +269,8 @@ def _fractal_seabed(x, y, res, rng):
 def _bommies(x, y, res, rng, count=None, keep_clear_y=None):
     ripples = 0.015 * np.sin(2 * np.pi * (x * 0.9 + 0.3 * y) / 0.35 + rng.uniform(0, 6.3))
     h = ripples + 0.03 * fractal_noise(x.shape, res, rng, max_wavelength_m=3.0)
-    area = (x.max() - x.min()) * (y.max() - y.min())
+    x_lo, x_hi, y_lo, y_hi = x.min(), x.max(), y.min(), y.max()
+    area = (x_hi - x_lo) * (y_hi - y_lo)
     count = count if count is not None else int(rng.integers(max(2, int(area / 12)), max(3, int(area / 5))))
     albedo = _texture("sand", x.shape, res, rng)
     rough = fractal_noise(x.shape, res, rng, max_wavelength_m=0.4)
@@ -277,8 +278,8 @@ def _bommies(x, y, res, rng, count=None, keep_clear_y=None):
     textures = {}
     xs, ys = x[:, 0], y[0, :]
     for _ in range(count):
-        cx = rng.uniform(x.min(), x.max())
-        cy = rng.uniform(y.min(), y.max())
+        cx = rng.uniform(x_lo, x_hi)
+        cy = rng.uniform(y_lo, y_hi)
         radius = rng.uniform(0.3, 1.4)
         if keep_clear_y is not None and abs(cy) < keep_clear_y + radius:
             # keep the band |y| < keep_clear_y free (a path for the vehicle)
@@ -307,9 +308,11 @@ def _rubble(x, y, res, rng):
     rock = _texture("rock", x.shape, res, rng, 0.4)
     algae = _texture("algae", x.shape, res, rng, 0.4)
     blocks = np.zeros_like(h)
-    area = (x.max() - x.min()) * (y.max() - y.min())
+    # The grid's bounds once: a full-grid min / max per block cost most of a large terrain's generation.
+    x_lo, x_hi, y_lo, y_hi = x.min(), x.max(), y.min(), y.max()
+    area = (x_hi - x_lo) * (y_hi - y_lo)
     for _ in range(int(area * 6)):
-        cx, cy = rng.uniform(x.min(), x.max()), rng.uniform(y.min(), y.max())
+        cx, cy = rng.uniform(x_lo, x_hi), rng.uniform(y_lo, y_hi)
         size = rng.uniform(0.05, 0.3)
         sl = (np.abs(x[:, 0] - cx) < 2 * size, np.abs(y[0, :] - cy) < 2 * size)
         if not sl[0].any() or not sl[1].any():
