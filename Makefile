@@ -39,7 +39,7 @@ bench: $(VENV)/.installed-dev
 	$(VENV)/bin/reefmap bench --json out/bench.json
 	$(PY) benchmarks/readme_table.py out/bench.json README.md
 
-# The recipe of the shipped range model (about 70 min on 2 cores): data, training, export, evaluation, card.
+# The recipe of the shipped range model (about 80 min on 2 cores, the datasets 16 of them): data, training, export, evaluation, card.
 model: $(VENV)/.installed-dev
 	$(R) simulate dataset --out $(MODEL_DATA)/train3k --images 3000 --seed 1 --no-progress
 	$(R) simulate dataset --out $(MODEL_DATA)/test_water_I --images 200 --seed 99 --water I --no-progress
