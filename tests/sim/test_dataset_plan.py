@@ -106,4 +106,5 @@ def test_training_floor_does_not_end_in_view(y_m, yaw_deg, reach_m):
     assert near.any() and np.allclose(seen[near], floor[near], atol=1e-3)
     column = floor[:, camera_cfg.width_px // 2]
     ahead = column <= reach_m
-    assert column[ahead].max() > reach_m - 2.0 and np.allclose(seen[:, camera_cfg.width_px // 2][ahead], column[ahead], atol=1e-3)
+    centre = seen[:, camera_cfg.width_px // 2]
+    assert column[ahead].max() > reach_m - 2.0 and np.allclose(centre[ahead], column[ahead], atol=1e-3)

@@ -38,13 +38,13 @@ FRAMES_PER_TERRAIN = 10
 ALTITUDE_RANGE_M = (0.4, 1.6)
 PITCH_DOWN_RANGE_DEG = (10.0, 30.0)
 # Each training terrain reaches at least 14.5 m ahead of the vehicle (x 0-2.5 m, y +-1.5 m, looking along +x
-# within +-40 deg of yaw) and 6.5 m to its sides: along the camera's axis at least 9.7 m at the largest yaw. On the 10 x 8 m terrains used until 2026-12-16 the floor ended
-# 6.5-9 m ahead, in plain view: every training frame showed the seabed's cut edge against open water, and the
-# networks learned the edge's row in the frame as a cue to the camera's height. Over a floor that goes on
-# (the sim1 / sim2 scenarios, any real seabed) the edge lies near the horizon and they read the floor as
-# nearer than it is: on frames of the dataset planner on sim2's terrain both the shipped and the whole-frame
-# model labelled 46-54 % of the true mid pixels near, against 20-30 % on the planner's own terrains, and 47 %
-# on the planner's terrains made 26 x 24 m (docs/dataset.md, "Terrain extent").
+# within +-40 deg of yaw) and 6.5 m to its sides: along the camera's axis at least 9.7 m at the largest yaw.
+# On the 10 x 8 m terrains used until 2026-12-16 the floor ended 6.5-9 m ahead, in plain view: every training
+# frame showed the seabed's cut edge against open water, and the networks read floors that go on (the sim1 /
+# sim2 scenarios, any real seabed) as nearer than they are. On frames of the dataset planner both the shipped
+# and a whole-frame model labelled 46-54 % of the true mid pixels near over sim2's terrain and 47-48 % over
+# the planner's own terrains made 26 x 24 m, against 20-30 % over them at 10 x 8 m (docs/dataset.md,
+# "Terrain extent").
 TERRAIN_EXTENT_M = (-1.0, 17.0, -8.0, 8.0)
 # Clear oceanic reef water most often (the defaults), murkier and coastal types less often.
 TRAINING_WATER = ("IB", "II", "IB", "II", "IA", "III", "1C", "3C")
