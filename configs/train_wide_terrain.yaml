@@ -1,7 +1,7 @@
 # Candidate recipe (2026-12-16): the pooled whole-frame recipe (configs/train_pooled36.yaml) on datasets made
 # since the training terrains grew to 18 x 16 m (reefmap.sim.dataset_plan.TERRAIN_EXTENT_M: the floor no longer
-# ends in view). The larger terrains take the three datasets about 32 minutes instead of 16, so the schedule is
-# sized to what is left of the 90: 27 epochs, lr x0.3 every 9, 58 minutes.
+# ends in view). The larger terrains take the three datasets about 26 minutes instead of 16 (measured on this
+# VM), so the schedule is sized to what is left of the 90: 27 epochs, lr x0.3 every 9, 58 minutes.
 #   reefmap simulate dataset --out data/x_train3k --images 3000 --seed 1
 #   reefmap simulate dataset --out data/x_sunless1k --images 1000 --seed 3 --sunless-fraction 1.0
 #   reefmap simulate dataset --out data/x_clear1k --images 1000 --seed 4 --water IA

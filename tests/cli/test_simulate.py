@@ -233,12 +233,17 @@ def test_hazy_dataset_records_each_frames_haze(tmp_path, small_config):
     assert main([*plain_args, "--backscatter-gain", "1", "1", "--no-progress"]) == 0
 
 
-def test_folder_made_before_a_config_field_existed_still_resumes(tmp_path, small_config, capsys):
-    out = tmp_path / "old"
+def _made_dataset(out, small_config):
+    """Make a two-frame dataset at `out`; returns its command (without --no-progress), its generation.json
+    and that record as read back, to be edited as an earlier version would have written it."""
     args = ["simulate", "dataset", "--out", str(out), "--images", "2", "--config", small_config, "--workers", "1"]
     assert main([*args, "--no-progress"]) == 0
     record = out / "generation.json"
-    request = json.loads(record.read_text())
+    return args, record, json.loads(record.read_text())
+
+
+def test_folder_made_before_a_config_field_existed_still_resumes(tmp_path, small_config, capsys):
+    args, record, request = _made_dataset(tmp_path / "old", small_config)
     # As a version before `backscatter_gain` existed wrote it: the frames are those of the default, 1.
     del request["config"]["optics"]["backscatter_gain"]
     record.write_text(json.dumps(request))
@@ -251,11 +256,7 @@ def test_folder_made_before_a_config_field_existed_still_resumes(tmp_path, small
 
 
 def test_folder_made_on_the_old_smaller_terrains_is_not_resumed(tmp_path, small_config, capsys):
-    out = tmp_path / "small_terrains"
-    args = ["simulate", "dataset", "--out", str(out), "--images", "2", "--config", small_config, "--workers", "1"]
-    assert main([*args, "--no-progress"]) == 0
-    record = out / "generation.json"
-    request = json.loads(record.read_text())
+    args, record, request = _made_dataset(tmp_path / "small_terrains", small_config)
     assert request["terrain_extent_m"] == list(terrain_extent())
     # As versions before the extent was recorded wrote it: their frames are of 10 x 8 m terrains, which
     # resuming with today's terrains would mix in.

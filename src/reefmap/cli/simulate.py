@@ -247,14 +247,15 @@ def run_simulate_dataset(
     water_types = (water,) if water else TRAINING_WATER
     cfg_dict = config_to_dict(cfg)
     root = Path(out)
+    # The generated terrains' size changed once (dataset_plan.TERRAIN_EXTENT_M); a folder begun with other
+    # terrains must not be resumed with these. A user terrain is its file's.
+    extent_m = None if terrain_path else list(terrain_extent())
     request = {
         "seed": seed,
         "water_types": list(water_types),
         "sunless_fraction": sunless_fraction,
         "terrain_file": terrain_path,
-        # The generated terrains' size changed once (dataset_plan.TERRAIN_EXTENT_M); a folder begun with other
-        # terrains must not be resumed with these.
-        "terrain_extent_m": None if terrain_path else list(terrain_extent()),
+        "terrain_extent_m": extent_m,
         "config": cfg_dict,
     }
     varied_haze = backscatter_gain_range != (1.0, 1.0)
@@ -269,7 +270,7 @@ def run_simulate_dataset(
             generator="dataset",
             seed=seed,
             terrain_file=terrain_path,
-            terrain_extent_m=None if terrain_path else list(terrain_extent()),
+            terrain_extent_m=extent_m,
             sunless_fraction=sunless_fraction,
             **({"backscatter_gain_range": list(backscatter_gain_range)} if varied_haze else {}),
         ),
