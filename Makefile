@@ -40,9 +40,12 @@ bench: $(VENV)/.installed-dev
 	$(PY) benchmarks/readme_table.py out/bench.json README.md
 
 # The recipe of the shipped range model (about 80 min on 2 cores, the datasets 16 of them): data, training, export, evaluation, card.
+# Its terrains are 10 x 8 m, not the generator's default 18 x 16 m: trained on those the same recipe mapped sim1 and
+# sim2 worse (docs/ranging.md, "Larger training terrains").
+SHIPPED_TERRAIN_EXTENT = -1 9 -4 4
 model: $(VENV)/.installed-dev
-	$(R) simulate dataset --out $(MODEL_DATA)/train3k --images 3000 --seed 1 --no-progress
-	$(R) simulate dataset --out $(MODEL_DATA)/test_water_I --images 200 --seed 99 --water I --no-progress
+	$(R) simulate dataset --out $(MODEL_DATA)/train3k --images 3000 --seed 1 --terrain-extent $(SHIPPED_TERRAIN_EXTENT) --no-progress
+	$(R) simulate dataset --out $(MODEL_DATA)/test_water_I --images 200 --seed 99 --water I --terrain-extent $(SHIPPED_TERRAIN_EXTENT) --no-progress
 	$(R) train --data $(MODEL_DATA)/train3k --out $(MODEL_DATA)/model_run --config configs/train_shipped.yaml --no-progress
 	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out $(MODEL_DATA)/model --calibrate $(MODEL_DATA)/train3k
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/train3k --split test --out $(MODEL_DATA)/eval_test

@@ -7,7 +7,7 @@ from reefmap.cli import main
 from reefmap.io.dataset import DatasetReader
 from reefmap.io.terrain_file import load_terrain, save_terrain_npz
 from reefmap.ranging.bins import labels_from_range
-from reefmap.sim.dataset_plan import terrain_extent
+from reefmap.sim.dataset_plan import EARLIER_TERRAIN_EXTENT_M, TERRAIN_EXTENT_M, terrain_extent
 from reefmap.sim.terrain import make_terrain
 
 SMALL = "camera:\n  width_px: 64\n  height_px: 48\n"
@@ -255,16 +255,73 @@ def test_folder_made_before_a_config_field_existed_still_resumes(tmp_path, small
     assert "config" in capsys.readouterr().err
 
 
-def test_folder_made_on_the_old_smaller_terrains_is_not_resumed(tmp_path, small_config, capsys):
+def test_folder_made_before_the_extent_was_recorded_resumes_only_on_its_terrains(tmp_path, small_config, capsys):
     args, record, request = _made_dataset(tmp_path / "small_terrains", small_config)
     assert request["terrain_extent_m"] == list(terrain_extent())
     # As versions before the extent was recorded wrote it: their frames are of 10 x 8 m terrains, which
-    # resuming with today's terrains would mix in.
+    # resuming with today's default terrains would mix in.
     del request["terrain_extent_m"]
     record.write_text(json.dumps(request))
     assert main([*args, "--no-progress"]) != 0
     err = capsys.readouterr().err
     assert "terrain_extent_m" in err and len(err.strip().splitlines()) == 1
+    assert main([*args, "--terrain-extent", *(f"{v:g}" for v in EARLIER_TERRAIN_EXTENT_M), "--no-progress"]) == 0
+
+
+def test_terrain_extent_option_sizes_the_generated_terrains(tmp_path, small_config, capsys, monkeypatch):
+    import reefmap.cli.simulate as simulate
+
+    extents = []
+    make = simulate.make_terrain
+
+    def recording_make_terrain(family, seed, extent_m, *args, **kwargs):
+        extents.append(tuple(extent_m))
+        return make(family, seed, extent_m, *args, **kwargs)
+
+    monkeypatch.setattr(simulate, "make_terrain", recording_make_terrain)
+    out = tmp_path / "small_terrains"
+    args = ["simulate", "dataset", "--out", str(out), "--images", "11", "--config", small_config, "--workers", "1"]
+    assert main([*args, "--terrain-extent", "-1", "9", "-4", "4", "--no-progress"]) == 0
+    assert extents == [(-1.0, 9.0, -4.0, 4.0)] * 2  # two terrains of ten frames
+    assert json.loads((out / "generation.json").read_text())["terrain_extent_m"] == [-1.0, 9.0, -4.0, 4.0]
+    assert DatasetReader(out).metadata["terrain_extent_m"] == [-1.0, 9.0, -4.0, 4.0]
+    capsys.readouterr()
+    # Resuming on the default terrains would mix two terrain sizes in one folder.
+    assert main([*args, "--no-progress"]) != 0
+    err = capsys.readouterr().err
+    assert "terrain_extent_m" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "extent, words",
+    [
+        (["0", "9", "-4", "4"], "vehicle's area"),
+        (["9", "-1", "-4", "4"], "X0 < X1"),
+        (["-1", "9", "-4", "inf"], "finite"),
+    ],
+)
+def test_bad_terrain_extent_is_a_clear_error(tmp_path, capsys, extent, words):
+    out = tmp_path / "bad"
+    assert main(["simulate", "dataset", "--out", str(out), "--images", "2", "--terrain-extent", *extent]) != 0
+    err = capsys.readouterr().err
+    assert "--terrain-extent" in err and words in err and len(err.strip().splitlines()) == 1
+    assert not (out / "frames.csv").exists()
+
+
+def test_terrain_extent_and_terrain_file_exclude_each_other(tmp_path, capsys):
+    terrain = tmp_path / "t.npz"
+    save_terrain_npz(make_terrain("fractal_seabed", 0, (-1.0, 9.0, -4.0, 4.0), 0.1), terrain)
+    args = ["simulate", "dataset", "--out", str(tmp_path / "d"), "--images", "1", "--terrain", str(terrain)]
+    assert main([*args, "--terrain-extent", "-1", "9", "-4", "4"]) != 0
+    err = capsys.readouterr().err
+    assert "--terrain-extent" in err and "--terrain" in err and len(err.strip().splitlines()) == 1
+
+
+def test_terrain_extent_help_gives_the_default(capsys):
+    with pytest.raises(SystemExit):
+        main(["simulate", "dataset", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "default " + " ".join(f"{v:g}" for v in TERRAIN_EXTENT_M) in help_text
 
 
 @pytest.mark.parametrize("gain", [["0", "1"], ["2", "1"], ["nan", "1"]])

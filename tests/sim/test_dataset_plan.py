@@ -9,6 +9,8 @@ from reefmap.sim.config import SimConfig
 from reefmap.sim.dataset_plan import (
     ALTITUDE_RANGE_M,
     PITCH_DOWN_RANGE_DEG,
+    VEHICLE_AREA_M,
+    check_terrain_extent,
     frame_config,
     frame_pose,
     plan_frame,
@@ -108,3 +110,27 @@ def test_training_floor_does_not_end_in_view(y_m, yaw_deg, reach_m):
     ahead = column <= reach_m
     centre = seen[:, camera_cfg.width_px // 2]
     assert column[ahead].max() > reach_m - 2.0 and np.allclose(centre[ahead], column[ahead], atol=1e-3)
+
+
+def test_planned_places_lie_in_the_vehicle_area():
+    x0, x1, y0, y1 = VEHICLE_AREA_M
+    plans = [plan_frame(1, i) for i in range(200)]
+    assert all(x0 <= p.x_m <= x1 and y0 <= p.y_m <= y1 for p in plans)
+    assert max(p.x_m for p in plans) > x1 - 0.1 and min(p.y_m for p in plans) < y0 + 0.1
+
+
+def test_terrain_extent_must_hold_the_vehicle_area():
+    assert check_terrain_extent(terrain_extent()) == terrain_extent()
+    assert check_terrain_extent([-1, 9, -4, 4]) == (-1.0, 9.0, -4.0, 4.0)  # the shipped model's terrains
+    x0, x1, y0, y1 = VEHICLE_AREA_M
+    assert check_terrain_extent((x0 - 0.5, x1 + 0.5, y0 - 0.5, y1 + 0.5))  # just enough
+    for bad, words in [
+        ((x0 - 0.4, 9, -4, 4), "vehicle's area"),
+        ((-1, 9, -4, y1 + 0.4), "vehicle's area"),
+        ((9, -1, -4, 4), "X0 < X1"),
+        ((-1, 9, 4, -4), "X0 < X1"),
+        ((-1, 9, -4, float("nan")), "four finite"),
+        ((-1, 9, -4), "four finite"),
+    ]:
+        with pytest.raises(ValueError, match=words):
+            check_terrain_extent(bad, "extent")

@@ -71,6 +71,14 @@ def _build_parser() -> argparse.ArgumentParser:
         help="draw each frame's haze scale (B-infinity times this) log-uniformly in [LO, HI] (default 1 1: the "
         "water types' own haze; other frame parameters unchanged)",
     )
+    ds.add_argument(
+        "--terrain-extent",
+        type=float,
+        nargs=4,
+        metavar=("X0", "X1", "Y0", "Y1"),
+        help="size of each generated terrain, metres, the vehicle near the origin looking along +x (default "
+        "-1 17 -8 8: the floor goes on beyond what the camera sees; the shipped model's recipe uses -1 9 -4 4)",
+    )
     for p in (scen, ds):
         p.add_argument("--out", required=True, help="output dataset folder")
         p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -260,6 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     preview=args.preview,
                     sunless_fraction=args.sunless_fraction,
                     backscatter_gain_range=tuple(args.backscatter_gain),
+                    terrain_extent_m=None if args.terrain_extent is None else tuple(args.terrain_extent),
                     **common,
                 )
         elif args.command == "train":

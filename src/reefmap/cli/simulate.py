@@ -24,9 +24,11 @@ from reefmap.io.terrain_file import load_terrain
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.config import SimConfig
 from reefmap.sim.dataset_plan import (
+    EARLIER_TERRAIN_EXTENT_M,
     FRAMES_PER_TERRAIN,
     TRAINING_WATER,
     check_backscatter_gain_range,
+    check_terrain_extent,
     frame_config,
     frame_pose,
     plan_frame,
@@ -132,6 +134,7 @@ def _init_worker(
     sunless_fraction: float,
     backscatter_gain_range: tuple[float, float],
     terrain_path: str | None,
+    terrain_extent_m: tuple[float, float, float, float] | None,
 ) -> None:
     import numba
 
@@ -144,6 +147,7 @@ def _init_worker(
         sunless_fraction=sunless_fraction,
         backscatter_gain_range=backscatter_gain_range,
         terrain=load_terrain(terrain_path) if terrain_path else None,
+        terrain_extent_m=terrain_extent_m,
     )
 
 
@@ -154,7 +158,9 @@ def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
     plans = [
         plan_frame(seed, i, state["water"], state["sunless_fraction"], state["backscatter_gain_range"]) for i in indices
     ]
-    terrain: Terrain = state["terrain"] or make_terrain(plans[0].family, plans[0].terrain_seed, terrain_extent())
+    terrain: Terrain = state["terrain"] or make_terrain(
+        plans[0].family, plans[0].terrain_seed, state["terrain_extent_m"]
+    )
     renderer = TerrainRenderer(terrain, cfg.max_range_m)
     rows = []
     for plan in plans:
@@ -203,6 +209,9 @@ def _check_resume(path: Path, request: dict) -> None:
             earlier["config"] = json.loads(json.dumps(config_to_dict(config_from_dict(SimConfig, earlier["config"]))))
         except (ValueError, TypeError):
             pass  # left as recorded (a key this version does not know), so that it compares as changed
+    # Records from before the extent was recorded are of the terrains every generated folder had then.
+    if "terrain_extent_m" not in earlier and not earlier.get("terrain_file"):
+        earlier["terrain_extent_m"] = list(EARLIER_TERRAIN_EXTENT_M)
     # Over the keys of both records: a setting recorded only when used (the haze range) is a change when
     # either run used it.
     changed = [key for key in {**earlier, **requested} if earlier.get(key) != requested.get(key)]
@@ -226,15 +235,19 @@ def run_simulate_dataset(
     progress: bool,
     sunless_fraction: float = 0.0,
     backscatter_gain_range: tuple[float, float] = (1.0, 1.0),
+    terrain_extent_m: tuple[float, float, float, float] | None = None,
 ) -> dict:
     """Generate a diverse training set (resumable, deterministic per seed); returns a summary.
 
     `sunless_fraction` of the frames (drawn per frame) have no sunlight, only the vehicle's lamps; each
     frame's haze scale (`OpticsConfig.backscatter_gain`) is drawn log-uniformly from `backscatter_gain_range`.
+    Each generated terrain spans `terrain_extent_m` (x0, x1, y0, y1), metres (default
+    `dataset_plan.TERRAIN_EXTENT_M`); a `terrain_path` terrain is its file's.
 
     Raises:
-        ValueError / ConfigError: bad arguments or config, or `out` holds a dataset begun with other settings
-            (seed, water, sunless share, haze range, terrain, simulator config). OSError: not writable.
+        ValueError / ConfigError: bad arguments or config (a terrain extent with a terrain file among them), or
+            `out` holds a dataset begun with other settings (seed, water, sunless share, haze range, terrain,
+            terrain extent, simulator config). OSError: not writable.
     """
     if images < 1:
         raise ValueError(f"--images: must be >= 1, got {images}")
@@ -243,13 +256,17 @@ def run_simulate_dataset(
     backscatter_gain_range = check_backscatter_gain_range(backscatter_gain_range, "--backscatter-gain")
     if workers < 1:
         raise ValueError(f"--workers: must be >= 1, got {workers}")
+    if terrain_path and terrain_extent_m is not None:
+        raise ValueError("--terrain-extent: not with --terrain (a terrain file has its own extent)")
     cfg = resolve_config(config_path, water)
     water_types = (water,) if water else TRAINING_WATER
     cfg_dict = config_to_dict(cfg)
     root = Path(out)
-    # The generated terrains' size changed once (dataset_plan.TERRAIN_EXTENT_M); a folder begun with other
-    # terrains must not be resumed with these. A user terrain is its file's.
-    extent_m = None if terrain_path else list(terrain_extent())
+    # A folder begun on terrains of another size (the default changed once, dataset_plan.TERRAIN_EXTENT_M)
+    # must not be resumed with these. A user terrain is its file's.
+    extent_m = None
+    if not terrain_path:
+        extent_m = list(check_terrain_extent(terrain_extent_m or terrain_extent(), "--terrain-extent"))
     request = {
         "seed": seed,
         "water_types": list(water_types),
@@ -284,7 +301,16 @@ def run_simulate_dataset(
     skipped = images - sum(len(v) for v in todo.values())
     if skipped:
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
-    init_args = (str(root), cfg_dict, seed, water_types, sunless_fraction, backscatter_gain_range, terrain_path)
+    init_args = (
+        str(root),
+        cfg_dict,
+        seed,
+        water_types,
+        sunless_fraction,
+        backscatter_gain_range,
+        terrain_path,
+        None if extent_m is None else tuple(extent_m),
+    )
     started = time.perf_counter()
     jobs = sorted(todo.items())
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)

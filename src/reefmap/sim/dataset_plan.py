@@ -19,11 +19,14 @@ from reefmap.sim.terrain import FAMILIES
 
 __all__ = [
     "ALTITUDE_RANGE_M",
+    "EARLIER_TERRAIN_EXTENT_M",
     "FRAMES_PER_TERRAIN",
     "PITCH_DOWN_RANGE_DEG",
     "TRAINING_WATER",
+    "VEHICLE_AREA_M",
     "FramePlan",
     "check_backscatter_gain_range",
+    "check_terrain_extent",
     "frame_config",
     "frame_pose",
     "plan_frame",
@@ -37,15 +40,21 @@ FRAMES_PER_TERRAIN = 10
 # exists for a known mounting, so the training poses follow the deployment's instead of any pose at all.
 ALTITUDE_RANGE_M = (0.4, 1.6)
 PITCH_DOWN_RANGE_DEG = (10.0, 30.0)
-# Each training terrain reaches at least 14.5 m ahead of the vehicle (x 0-2.5 m, y +-1.5 m, looking along +x
+# Where the vehicle is put on each terrain (x0, x1, y0, y1), metres: looking along +x within +-40 deg of yaw.
+VEHICLE_AREA_M = (0.0, 2.5, -1.5, 1.5)
+# By default each training terrain reaches at least 14.5 m ahead of the vehicle (x 0-2.5 m, y +-1.5 m, looking along +x
 # within +-40 deg of yaw) and 6.5 m to its sides: along the camera's axis at least 9.7 m at the largest yaw.
 # On the 10 x 8 m terrains used until 2026-12-16 the floor ended 6.5-9 m ahead, in plain view: every training
 # frame showed the seabed's cut edge against open water, and the networks read floors that go on (the sim1 /
 # sim2 scenarios, any real seabed) as nearer than they are. On frames of the dataset planner both the shipped
 # and a whole-frame model labelled 46-54 % of the true mid pixels near over sim2's terrain and 47-48 % over
 # the planner's own terrains made 26 x 24 m, against 20-30 % over them at 10 x 8 m (docs/dataset.md,
-# "Terrain extent").
+# "Terrain extent"). The shipped model was trained on the 10 x 8 m terrains all the same (`make model` passes
+# --terrain-extent -1 9 -4 4): on the larger ones its recipe scored better on held-out frames and worse on the
+# scenarios' maps (docs/ranging.md, "Larger training terrains").
 TERRAIN_EXTENT_M = (-1.0, 17.0, -8.0, 8.0)
+# The extent of every generated terrain until 2026-12-16 (folders made then do not record it).
+EARLIER_TERRAIN_EXTENT_M = (-1.0, 9.0, -4.0, 4.0)
 # Clear oceanic reef water most often (the defaults), murkier and coastal types less often.
 TRAINING_WATER = ("IB", "II", "IB", "II", "IA", "III", "1C", "3C")
 
@@ -72,8 +81,33 @@ class FramePlan:
 
 
 def terrain_extent() -> tuple[float, float, float, float]:
-    """Extent of each training terrain, metres."""
+    """The default extent (x0, x1, y0, y1) of each training terrain, metres."""
     return TERRAIN_EXTENT_M
+
+
+def check_terrain_extent(
+    extent_m: tuple[float, ...] | list[float], name: str = "terrain_extent_m"
+) -> tuple[float, float, float, float]:
+    """`extent_m` as four floats (x0, x1, y0, y1), metres.
+
+    Raises:
+        ValueError: not four finite numbers, x0 >= x1 or y0 >= y1, or an extent that does not hold the
+            vehicle's area (`VEHICLE_AREA_M`) with 0.5 m to spare on each side.
+    """
+    values = tuple(float(v) for v in extent_m)
+    if len(values) != 4 or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{name}: expected four finite numbers X0 X1 Y0 Y1 (metres), got {list(extent_m)}")
+    x0, x1, y0, y1 = values
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"{name}: needs X0 < X1 and Y0 < Y1, got {list(values)}")
+    ax0, ax1, ay0, ay1 = VEHICLE_AREA_M
+    margin = 0.5
+    if x0 > ax0 - margin or x1 < ax1 + margin or y0 > ay0 - margin or y1 < ay1 + margin:
+        raise ValueError(
+            f"{name}: {list(values)} must hold the vehicle's area x {ax0:g}..{ax1:g} m, y {ay0:g}..{ay1:g} m "
+            f"with {margin:g} m to spare"
+        )
+    return x0, x1, y0, y1
 
 
 def plan_frame(
@@ -117,8 +151,8 @@ def plan_frame(
         altitude_m=float(rng.uniform(*ALTITUDE_RANGE_M)),
         pitch_down_deg=float(rng.uniform(*PITCH_DOWN_RANGE_DEG)),
         yaw_deg=float(rng.uniform(-40.0, 40.0)),
-        x_m=float(rng.uniform(0.0, 2.5)),
-        y_m=float(rng.uniform(-1.5, 1.5)),
+        x_m=float(rng.uniform(VEHICLE_AREA_M[0], VEHICLE_AREA_M[1])),
+        y_m=float(rng.uniform(VEHICLE_AREA_M[2], VEHICLE_AREA_M[3])),
         sun=not (sunless_fraction > 0.0 and frame_rng(seed, index, 14).random() < sunless_fraction),
         backscatter_gain=_draw_haze_gain(seed, index, backscatter_gain_range),
     )
