@@ -97,7 +97,7 @@ def test_training_floor_does_not_end_in_view(y_m, yaw_deg, reach_m):
     `reach_m` (14 m looking straight ahead, 9.5 m at the largest yaw from the side): its cut edge must not be
     a cue the network can learn (docs/dataset.md, "Terrain extent")."""
     camera_cfg = replace(SimConfig().camera, pitch_down_deg=PITCH_DOWN_RANGE_DEG[0], width_px=128, height_px=96)
-    plan = replace(plan_frame(1, 0), x_m=2.5, y_m=y_m, yaw_deg=yaw_deg, altitude_m=ALTITUDE_RANGE_M[1])
+    plan = replace(plan_frame(1, 0), x_m=VEHICLE_AREA_M[1], y_m=y_m, yaw_deg=yaw_deg, altitude_m=ALTITUDE_RANGE_M[1])
     map_from_sensor = frame_pose(plan, 0.0) @ camera_cfg.base_from_sensor()
     x0, x1, y0, y1 = terrain_extent()
     training = Terrain.from_array(np.zeros((int((x1 - x0) / 0.25) + 1, int((y1 - y0) / 0.25) + 1)), 0.25, (x0, y0))
