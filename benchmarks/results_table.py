@@ -12,6 +12,7 @@ from pathlib import Path
 COLUMNS = [
     ("transect_max_abs_error_m", "transect max [m]"),
     ("transect_bounds_containment", "transect in bounds"),
+    ("transect_relief_gain", "transect relief gain"),
     ("max_abs_error_m", "max [m]"),
     ("rmse_m", "RMSE [m]"),
     ("mae_m", "MAE [m]"),
@@ -29,7 +30,7 @@ def rows(metrics: dict) -> list[str]:
     lines = [f"### {name} ({metrics['frames']} frames)", "", "| " + " | ".join(head) + " |"]
     lines.append("|" + " --- |" * len(head))
     for variant, m in metrics["variants"].items():
-        cells = [f"`{variant}`", *(f"{m[key]:.3f}" for key, _ in COLUMNS)]
+        cells = [f"`{variant}`", *(f"{m[key]:.3f}" if key in m else "—" for key, _ in COLUMNS)]
         cells += [f"{m['cross_sections'][s]['max_abs_error_m']:.3f}" for s in SECTIONS]
         cells.append(f"{m['wall_s']:.1f}")
         lines.append("| " + " | ".join(cells) + " |")

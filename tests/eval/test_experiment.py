@@ -33,6 +33,9 @@ def test_oracle_labels_map_the_transect_within_centimetres(small_run):
     assert metrics["oracle_true_pose"]["transect_max_abs_error_m"] < 0.02
     assert metrics["oracle"]["transect_max_abs_error_m"] < 0.05
     assert metrics["oracle"]["transect_bounds_containment"] > 0.95
+    # and they reproduce the swell's relief along it, not a flat floor (measured 0.90 and 1.01 here)
+    assert metrics["oracle"]["transect_relief_gain"] > 0.8
+    assert metrics["oracle_true_pose"]["transect_relief_gain"] == pytest.approx(1.0, abs=0.05)
     for name in ("oracle", "oracle_true_pose"):
         m = metrics[name]
         assert m["frames"] == 40 and m["frames_skipped"] == 0

@@ -2,8 +2,10 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from reefmap.eval.map_scores import experiment_scores, line_scores
+from reefmap.eval.map_scores import experiment_scores, line_scores, relief_gain
 from reefmap.eval.truth import anchor_world_from_map, truth_on_grid
 from reefmap.geometry.rotations import matrix_from_ypr
 from reefmap.geometry.transform import Transform
@@ -74,6 +76,40 @@ def test_line_and_experiment_scores_by_hand():
     assert scores["transect_max_abs_error_m"] == pytest.approx(0.2)
     assert scores["cross_sections"]["y=-0.5"]["max_abs_error_m"] == pytest.approx(0.3)
     assert scores["cross_sections"]["y=2.0"]["cells"] == 0
+    assert math.isnan(scores["transect_relief_gain"])  # a flat truth has no relief to reproduce
     assert scores["observed_cells"] == 10 and scores["coverage"] == pytest.approx(10 / 12)
     with pytest.raises(ValueError, match="y_m"):
         experiment_scores(elevation, lower, upper, truth, np.ones((4, 3), bool), y[:2], 0.04)
+
+
+def test_relief_gain_on_a_sine_world():
+    x = np.linspace(0.0, 12.0, 601)
+    truth = 0.15 + 0.2 * np.sin(2 * np.pi * x / 3.1)
+    assert relief_gain(truth, truth) == pytest.approx(1.0)
+    assert relief_gain(truth + 0.4, truth) == pytest.approx(1.0)  # an offset is the error scores' business
+    assert relief_gain(np.full_like(truth, truth.mean()), truth) == pytest.approx(0.0, abs=1e-12)
+    assert relief_gain(0.1 + 0.3 * truth, truth) == pytest.approx(0.3)
+    assert relief_gain(-truth, truth) == pytest.approx(-1.0)  # crests mapped as troughs
+    # Half the crest height, with the unobserved cells (NaN) left out.
+    half = 0.5 * truth
+    half[::3] = np.nan
+    assert relief_gain(half, truth) == pytest.approx(0.5)
+
+
+def test_relief_gain_undefined_cases():
+    assert math.isnan(relief_gain(np.array([0.1, 0.2]), np.array([0.0, 0.3])))  # under 3 cells
+    assert math.isnan(relief_gain(np.array([0.1, 0.2, 0.3]), np.full(3, 0.7)))  # flat truth
+    assert math.isnan(relief_gain(np.full(4, np.nan), np.arange(4.0)))
+    with pytest.raises(ValueError, match="relief_gain"):
+        relief_gain(np.zeros(3), np.zeros(4))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.floats(-3.0, 3.0),
+    st.floats(-2.0, 2.0),
+)
+def test_relief_gain_recovers_the_slope_of_any_linear_map(seed, gain, offset):
+    truth = np.random.default_rng(seed).normal(0.0, 0.2, 50)
+    assert relief_gain(offset + gain * truth, truth) == pytest.approx(gain, abs=1e-9)

@@ -37,6 +37,7 @@ logger = logging.getLogger(__name__)
 METRIC_ROWS = (
     ("transect_max_abs_error_m", "transect max |error| [m]"),
     ("transect_bounds_containment", "transect containment"),
+    ("transect_relief_gain", "transect relief gain"),
     ("max_abs_error_m", "max |error| [m]"),
     ("rmse_m", "RMSE [m]"),
     ("mae_m", "MAE [m]"),
@@ -209,6 +210,7 @@ def run_experiment_command(
 SEED_SUMMARY_KEYS = (
     "transect_max_abs_error_m",
     "transect_bounds_containment",
+    "transect_relief_gain",
     "cross_section_max_abs_error_m",
     "rmse_m",
     "mae_m",

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MapScores", "experiment_scores", "line_scores", "score_map"]
+__all__ = ["MapScores", "experiment_scores", "line_scores", "relief_gain", "score_map"]
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,34 @@ def line_scores(
     }
 
 
+def relief_gain(elevation_m: NDArray[np.float64], truth_m: NDArray[np.float64]) -> float:
+    """How much of the true relief a map reproduces: the least-squares slope of its heights on the true ones
+    over the cells where both are finite (1: the relief in full; 0: a flat map at any height; it ignores a
+    constant offset, which the error scores catch).
+
+    Args:
+        elevation_m, truth_m: same-shape arrays of map and true heights, metres (NaN = unobserved).
+
+    Returns:
+        The slope, or NaN with fewer than 3 such cells or a flat truth (no relief to reproduce).
+
+    Raises:
+        ValueError: if the shapes differ.
+    """
+    elevation, truth = np.asarray(elevation_m, dtype=np.float64), np.asarray(truth_m, dtype=np.float64)
+    if elevation.shape != truth.shape:
+        raise ValueError(f"relief_gain: elevation {elevation.shape} and truth {truth.shape} differ")
+    both = np.isfinite(elevation) & np.isfinite(truth)
+    if np.count_nonzero(both) < 3:
+        return float("nan")
+    true_relief = truth[both] - truth[both].mean()
+    spread = float(np.dot(true_relief, true_relief))
+    # a truth flat to well below a millimetre over the line has no relief to reproduce
+    if spread <= 1e-8 * true_relief.size:
+        return float("nan")
+    return float(np.dot(true_relief, elevation[both] - elevation[both].mean()) / spread)
+
+
 def experiment_scores(
     elevation_m: NDArray[np.float64],
     lower_m: NDArray[np.float64],
@@ -128,7 +156,8 @@ def experiment_scores(
 
     Returns:
         dict with the keys of `MapScores`, `transect_max_abs_error_m`, `transect_bounds_containment`,
-        `transect_cells` and `cross_sections` ({"y=0.0": line_scores, ...}).
+        `transect_cells`, `transect_relief_gain` (`relief_gain` on the transect's cells) and `cross_sections`
+        ({"y=0.0": line_scores, ...}).
 
     Raises:
         ValueError: if the shapes differ.
@@ -143,7 +172,8 @@ def experiment_scores(
             raise ValueError("experiment_scores: transect_x_range_m needs x_m of the layers' shape")
         x_start, x_end = sorted(transect_x_range_m)
         span = (x_m >= x_start) & (x_m <= x_end)
-    transect = line_scores(*layers, _line_cells(y_m, 0.0, resolution_m) & span)
+    on_transect = _line_cells(y_m, 0.0, resolution_m) & span
+    transect = line_scores(*layers, on_transect)
     sections = {
         f"y={y:.1f}": line_scores(*layers, _line_cells(y_m, y, resolution_m) & span) for y in cross_sections_y_m
     }
@@ -152,5 +182,6 @@ def experiment_scores(
         "transect_max_abs_error_m": transect["max_abs_error_m"],
         "transect_bounds_containment": transect["bounds_containment"],
         "transect_cells": transect["cells"],
+        "transect_relief_gain": relief_gain(elevation_m[on_transect], truth_m[on_transect]),
         "cross_sections": sections,
     }
