@@ -27,6 +27,7 @@ from reefmap.sim.dataset_plan import (
     EARLIER_TERRAIN_EXTENT_M,
     FRAMES_PER_TERRAIN,
     TRAINING_WATER,
+    VEHICLE_EDGE_MARGIN_M,
     check_backscatter_gain_range,
     check_terrain_extent,
     frame_config,
@@ -166,8 +167,9 @@ def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
     for plan in plans:
         rng = frame_rng(seed, plan.index, 13)
         frame_cfg = frame_config(cfg, plan, rng)
-        x = float(np.clip(plan.x_m, terrain.extent_m[0] + 0.5, terrain.extent_m[1] - 0.5))
-        y = float(np.clip(plan.y_m, terrain.extent_m[2] + 0.5, terrain.extent_m[3] - 0.5))
+        edge = VEHICLE_EDGE_MARGIN_M
+        x = float(np.clip(plan.x_m, terrain.extent_m[0] + edge, terrain.extent_m[1] - edge))
+        y = float(np.clip(plan.y_m, terrain.extent_m[2] + edge, terrain.extent_m[3] - edge))
         plan = replace(plan, x_m=x, y_m=y)
         # Altitude above the highest ground under the vehicle and under the camera ahead of it, so that the
         # camera never starts inside a wall.
@@ -264,9 +266,7 @@ def run_simulate_dataset(
     root = Path(out)
     # A folder begun on terrains of another size (the default changed once, dataset_plan.TERRAIN_EXTENT_M)
     # must not be resumed with these. A user terrain is its file's.
-    extent_m = None
-    if not terrain_path:
-        extent_m = list(check_terrain_extent(terrain_extent_m or terrain_extent(), "--terrain-extent"))
+    extent_m = None if terrain_path else check_terrain_extent(terrain_extent_m or terrain_extent(), "--terrain-extent")
     request = {
         "seed": seed,
         "water_types": list(water_types),
@@ -309,7 +309,7 @@ def run_simulate_dataset(
         sunless_fraction,
         backscatter_gain_range,
         terrain_path,
-        None if extent_m is None else tuple(extent_m),
+        extent_m,
     )
     started = time.perf_counter()
     jobs = sorted(todo.items())

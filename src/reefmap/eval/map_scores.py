@@ -118,12 +118,13 @@ def relief_gain(elevation_m: NDArray[np.float64], truth_m: NDArray[np.float64]) 
     both = np.isfinite(elevation) & np.isfinite(truth)
     if np.count_nonzero(both) < 3:
         return float("nan")
-    true_relief = truth[both] - truth[both].mean()
+    truth, elevation = truth[both], elevation[both]
+    true_relief = truth - truth.mean()
     spread = float(np.dot(true_relief, true_relief))
     # a truth flat to well below a millimetre over the line has no relief to reproduce
     if spread <= 1e-8 * true_relief.size:
         return float("nan")
-    return float(np.dot(true_relief, elevation[both] - elevation[both].mean()) / spread)
+    return float(np.dot(true_relief, elevation - elevation.mean()) / spread)
 
 
 def experiment_scores(

@@ -24,6 +24,7 @@ __all__ = [
     "PITCH_DOWN_RANGE_DEG",
     "TRAINING_WATER",
     "VEHICLE_AREA_M",
+    "VEHICLE_EDGE_MARGIN_M",
     "FramePlan",
     "check_backscatter_gain_range",
     "check_terrain_extent",
@@ -42,6 +43,8 @@ ALTITUDE_RANGE_M = (0.4, 1.6)
 PITCH_DOWN_RANGE_DEG = (10.0, 30.0)
 # Where the vehicle is put on each terrain (x0, x1, y0, y1), metres: looking along +x within +-40 deg of yaw.
 VEHICLE_AREA_M = (0.0, 2.5, -1.5, 1.5)
+# The vehicle is kept this far inside a terrain's edge (a user terrain's too), metres.
+VEHICLE_EDGE_MARGIN_M = 0.5
 # By default each training terrain reaches at least 14.5 m ahead of the vehicle (x 0-2.5 m, y +-1.5 m, looking along +x
 # within +-40 deg of yaw) and 6.5 m to its sides: along the camera's axis at least 9.7 m at the largest yaw.
 # On the 10 x 8 m terrains used until 2026-12-16 the floor ended 6.5-9 m ahead, in plain view: every training
@@ -92,7 +95,7 @@ def check_terrain_extent(
 
     Raises:
         ValueError: not four finite numbers, x0 >= x1 or y0 >= y1, or an extent that does not hold the
-            vehicle's area (`VEHICLE_AREA_M`) with 0.5 m to spare on each side.
+            vehicle's area (`VEHICLE_AREA_M`) with `VEHICLE_EDGE_MARGIN_M` to spare on each side.
     """
     values = tuple(float(v) for v in extent_m)
     if len(values) != 4 or not all(math.isfinite(v) for v in values):
@@ -101,7 +104,7 @@ def check_terrain_extent(
     if not (x0 < x1 and y0 < y1):
         raise ValueError(f"{name}: needs X0 < X1 and Y0 < Y1, got {list(values)}")
     ax0, ax1, ay0, ay1 = VEHICLE_AREA_M
-    margin = 0.5
+    margin = VEHICLE_EDGE_MARGIN_M
     if x0 > ax0 - margin or x1 < ax1 + margin or y0 > ay0 - margin or y1 < ay1 + margin:
         raise ValueError(
             f"{name}: {list(values)} must hold the vehicle's area x {ax0:g}..{ax1:g} m, y {ay0:g}..{ay1:g} m "
