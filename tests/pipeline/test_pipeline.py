@@ -84,3 +84,33 @@ def test_images_through_the_shipped_model(tmp_path):
     assert pipeline.frames_skipped == 2
     with pytest.raises(RuntimeError, match="estimator"):
         Pipeline(None, cam_cfg.camera(), cam_cfg.base_from_sensor()).process(image, 1, pose)
+
+
+class _TiltRecorder:
+    """An estimator that records the down directions it is given (and labels every pixel near)."""
+
+    bins = RangeEstimator().bins
+
+    def __init__(self):
+        self.downs = []
+
+    def probabilities(self, images, down_sensor=None):
+        self.downs.append(np.asarray(down_sensor))
+        probs = np.zeros((1, 4, *np.asarray(images).shape[:2]), np.float32)
+        probs[:, 0] = 1.0
+        return probs
+
+
+def test_the_pipeline_tells_the_estimator_which_way_is_down():
+    """From the estimated pose and the mounting: a tilt-aware model gets the camera's down direction (the
+    vehicle rolled and pitched here); a pose without covariance is skipped before the estimator runs."""
+    estimator = _TiltRecorder()
+    cam_cfg = CameraConfig(width_px=64, height_px=48)
+    mount = cam_cfg.base_from_sensor()
+    pipeline = Pipeline(estimator, cam_cfg.camera(), mount, MapConfig())
+    vehicle = Transform.from_ypr(0.3, 0.1, -0.2, [0.0, 0.0, 1.0])
+    result = pipeline.process(np.zeros((48, 64, 3), np.uint8), 1, PoseWithCovariance(vehicle, np.eye(6) * 1e-6))
+    assert result.accepted
+    np.testing.assert_allclose(estimator.downs[0], (vehicle @ mount).rotation.T @ [0.0, 0.0, -1.0])
+    skipped = pipeline.process(np.zeros((48, 64, 3), np.uint8), 2, vehicle)
+    assert not skipped.accepted and "PoseWithCovariance" in skipped.reason and len(estimator.downs) == 1

@@ -19,6 +19,7 @@ from reefmap.mapping.config import MapConfig
 from reefmap.peers.stereo import SgbmStereo
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.tilt import down_in_sensor
 from reefmap.sim.config import SimConfig
 from reefmap.sim.frames import simulate_scenario
 from reefmap.sim.scenarios import make_scenario
@@ -35,7 +36,9 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     count = min(max(repeats, 10), len(scenario.path))
     frames = list(simulate_scenario(scenario, sim, stereo=True, frames=range(count)))
     estimator = RangeEstimator()
-    estimator.probabilities(frames[0].image)  # warm the session
+    estimator.probabilities(
+        frames[0].image, down_in_sensor(frames[0].estimate.transform @ sim.camera.base_from_sensor())
+    )  # warm
     pipeline = Pipeline(estimator, sim.camera.camera(), sim.camera.base_from_sensor(), MapConfig())
     frame_s, inference_s, fuse_s = [], [], []
     for frame in frames:

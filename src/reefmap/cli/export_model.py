@@ -32,7 +32,9 @@ def fit_calibration(model: RangeNet, data: list[str]) -> tuple[LogitCalibration,
         ValueError: unreadable data or an empty validation split.
     """
     frames = load_split(data, "val")
-    logits, labels = pixel_logits(model, frames.images, frames.labels, stride_px=4)
+    if model.config.tilt_input and frames.down_sensor is None:
+        raise ValueError(f"{', '.join(data)}: the model takes the camera's tilt; the frames do not give their pitch")
+    logits, labels = pixel_logits(model, frames.images, frames.labels, stride_px=4, down_sensor=frames.down_sensor)
     calibration = fit_logit_calibration(logits, labels)
     identity = LogitCalibration()
     record = {

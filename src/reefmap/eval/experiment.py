@@ -25,6 +25,7 @@ from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.bins import RangeBins, labels_from_range
+from reefmap.ranging.tilt import down_in_sensor
 from reefmap.sim.config import SimConfig
 from reefmap.sim.frames import CoverageAccumulator, SimFrame, simulate_scenario
 from reefmap.sim.render import TerrainRenderer
@@ -219,7 +220,9 @@ def run_experiment(
         sources: dict[str, NDArray[np.float32]] = {}
         if "model" in uses or frame.index in wanted_samples:
             t = time.perf_counter()
-            sources["model"] = estimator.probabilities(frame.image)[0]
+            # As the pipeline: the estimated pose tells a tilt-aware model which way is down.
+            down_sensor = down_in_sensor(frame.estimate.transform @ mount)
+            sources["model"] = estimator.probabilities(frame.image, down_sensor)[0]
             timings["inference_s"] += time.perf_counter() - t
         if "oracle" in uses:
             sources["oracle"] = one_hot(frame.labels, bins.num_classes)

@@ -24,6 +24,7 @@ from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mapper import ElevationMapper
 from reefmap.pipeline.sensor_model import SensorMeasurements, SensorModel, SensorModelConfig
 from reefmap.ranging.bins import RangeBins
+from reefmap.ranging.tilt import down_in_sensor
 
 __all__ = ["FrameResult", "Pipeline", "ProbabilityEstimator"]
 
@@ -35,8 +36,9 @@ class ProbabilityEstimator(Protocol):
 
     bins: RangeBins
 
-    def probabilities(self, images: NDArray) -> NDArray[np.float32]:
-        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images."""
+    def probabilities(self, images: NDArray, down_sensor: NDArray | None = None) -> NDArray[np.float32]:
+        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images; `down_sensor` (3,) is the
+        camera's down direction in its sensor frame (for models that take the camera's tilt)."""
         ...
 
 
@@ -88,6 +90,7 @@ class Pipeline:
         self.estimator = estimator
         self.camera = camera
         self.bins = bins or (estimator.bins if estimator is not None else RangeBins())
+        self.base_from_sensor = base_from_sensor
         self.sensor = SensorModel(camera, base_from_sensor, self.bins, sensor_config)
         self.mapper = ElevationMapper(map_config)
         self.frames_accepted = 0
@@ -122,8 +125,14 @@ class Pipeline:
         expected = (self.camera.height_px, self.camera.width_px, 3)
         if img.shape != expected or img.dtype != np.uint8:
             return self._skip(stamp_ns, f"image: expected {expected} uint8, got {img.shape} {img.dtype}")
+        if not isinstance(pose, PoseWithCovariance):
+            return self._skip(stamp_ns, f"map_from_base: expected a PoseWithCovariance, got {type(pose).__name__}")
+        # The estimated pose's roll and pitch (an IMU's) tell a tilt-aware model which way is down.
+        down_sensor = down_in_sensor(pose.transform @ self.base_from_sensor)
+        if not np.isfinite(down_sensor).all():
+            return self._skip(stamp_ns, "map_from_base: non-finite rotation")
         try:
-            probabilities = self.estimator.probabilities(img)[0]
+            probabilities = self.estimator.probabilities(img, down_sensor)[0]
         except ValueError as exc:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started

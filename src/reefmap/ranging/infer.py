@@ -23,6 +23,7 @@ from reefmap.ranging.bins import RangeBins, range_moments
 from reefmap.ranging.calibration import LogitCalibration
 from reefmap.ranging.network_config import ERFNetConfig
 from reefmap.ranging.network_input import normalise
+from reefmap.ranging.tilt import check_down_sensor
 
 if TYPE_CHECKING:
     import torch
@@ -111,8 +112,8 @@ def _probability_head(net: RangeNet, calibration: LogitCalibration):
             self.net = net
             self.register_buffer("bias", bias.view(1, -1, 1, 1))
 
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            return channel_softmax(self.net(x) * scale + self.bias)
+        def forward(self, x: torch.Tensor, down_sensor: torch.Tensor | None = None) -> torch.Tensor:
+            return channel_softmax(self.net(x, down_sensor=down_sensor) * scale + self.bias)
 
     return _Probabilities().eval()
 
@@ -125,7 +126,8 @@ def export_onnx(
     calibration: LogitCalibration | None = None,
 ) -> Path:
     """Export to ONNX (opset 17) with a dynamic batch axis; the output is softmax probabilities of the
-    calibrated logits (`calibration`, default identity).
+    calibrated logits (`calibration`, default identity). The graph's inputs are `image` (N, 3, H, W) and, for
+    a network with `tilt_input`, `down_sensor` (N, 3) float32.
 
     Raises:
         ValueError: if the size is not a multiple of the network's stride.
@@ -136,16 +138,20 @@ def export_onnx(
         raise ValueError(f"export_onnx: size {width_px}x{height_px} must be a multiple of {model.stride}")
 
     wrapper = _probability_head(model.eval(), calibration or LogitCalibration())
-    dummy = torch.zeros(1, 3, height_px, width_px)
+    inputs: tuple[torch.Tensor, ...] = (torch.zeros(1, 3, height_px, width_px),)
+    names = ["image"]
+    if model.config.tilt_input:
+        inputs += (torch.tensor([[0.0, 0.94, 0.34]]),)
+        names.append("down_sensor")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.onnx.export(
         wrapper,
-        dummy,
+        inputs,
         str(out),
-        input_names=["image"],
+        input_names=names,
         output_names=["probabilities"],
-        dynamic_axes={"image": {0: "batch"}, "probabilities": {0: "batch"}},
+        dynamic_axes={**{name: {0: "batch"} for name in names}, "probabilities": {0: "batch"}},
         opset_version=17,
         dynamo=False,
     )
@@ -197,6 +203,7 @@ class RangeEstimator:
             except Exception as exc:  # onnxruntime raises its own exception types for unreadable models
                 raise ValueError(f"{path}: corrupt ONNX model ({type(exc).__name__}: {exc})") from exc
             self.num_classes = int(self._session.get_outputs()[0].shape[1])
+            needs_down = "down_sensor" in {node.name for node in self._session.get_inputs()}
         elif backend == "torch":
             import torch
 
@@ -204,10 +211,13 @@ class RangeEstimator:
             net, calibration = load_checkpoint(self.model_dir / _TORCH_NAME)
             self._model = _probability_head(net, calibration)
             self.num_classes = net.config.num_classes
+            needs_down = net.config.tilt_input
         else:
             raise ValueError(f"backend {backend!r} unknown; use 'onnxruntime' or 'torch'")
         if self.num_classes != self.bins.num_classes:
             raise ValueError(f"model has {self.num_classes} classes but the bins define {self.bins.num_classes}")
+        self.needs_down_sensor = bool(needs_down)
+        """Whether the model takes the camera's down direction beside each image (`ERFNetConfig.tilt_input`)."""
 
     def _check(self, images: NDArray) -> NDArray[np.uint8]:
         a = np.asarray(images)
@@ -223,27 +233,45 @@ class RangeEstimator:
             )
         return a
 
-    def probabilities(self, images: NDArray) -> NDArray[np.float32]:
+    def probabilities(self, images: NDArray, down_sensor: NDArray | None = None) -> NDArray[np.float32]:
         """(N, C, H, W) float32 class probabilities of uint8 RGB images (H, W, 3) or (N, H, W, 3).
 
+        Args:
+            images: the camera images.
+            down_sensor: the camera's down direction in its sensor frame (x right, y down, z forward), (3,)
+                for every image or (N, 3) (`reefmap.ranging.tilt.down_in_sensor` of map_from_sensor); needed
+                by a model with `needs_down_sensor`, ignored by the others.
+
         Raises:
-            ValueError: wrong shape, size, dtype or channel count.
+            ValueError: wrong shape, size, dtype or channel count; a model that needs `down_sensor` without it,
+                or a malformed one.
         """
         batch = normalise(self._check(images))
+        feeds = {"image": batch}
+        if self.needs_down_sensor:
+            if down_sensor is None:
+                raise ValueError(
+                    f"{self.model_dir}: this model takes the camera's tilt; pass down_sensor (its down direction)"
+                )
+            feeds["down_sensor"] = check_down_sensor(down_sensor, len(batch))
         if self.backend == "onnxruntime":
-            return self._session.run(None, {"image": batch})[0]
+            return self._session.run(None, feeds)[0]
         import torch
 
         with torch.no_grad():
-            return self._model(torch.from_numpy(batch)).numpy()
+            down = torch.from_numpy(feeds["down_sensor"]) if self.needs_down_sensor else None
+            return self._model(torch.from_numpy(batch), down).numpy()
 
-    def estimate(self, images: NDArray) -> tuple[NDArray[np.float32], NDArray, NDArray]:
-        """(probabilities (N, C, H, W), range mean (N, H, W) m, range variance (N, H, W) m^2).
+    def estimate(
+        self, images: NDArray, down_sensor: NDArray | None = None
+    ) -> tuple[NDArray[np.float32], NDArray, NDArray]:
+        """(probabilities (N, C, H, W), range mean (N, H, W) m, range variance (N, H, W) m^2); arguments as
+        `probabilities`.
 
         Raises:
             ValueError: as `probabilities`.
         """
-        probs = self.probabilities(images)
+        probs = self.probabilities(images, down_sensor)
         mu, var = range_moments(np.moveaxis(probs, 1, 0), self.bins)
         return probs, mu, var
 

@@ -21,6 +21,8 @@ _CONTEXT_LAYOUT = (3, 4)  # rows, columns of the pooled context features
 _CONTEXT_VECTOR = 64
 _CONTEXT_INPUT_CHANNELS = 4
 _CONTRAST_EPS = 1e-6  # a variance of the normalised input, whose unit is (1 / 0.25)^2 of the image's
+# A mirrored image is the image of a camera mirrored in its x axis: its down direction's x flips sign.
+_MIRROR_DOWN = torch.tensor([-1.0, 1.0, 1.0])
 
 
 class _Downsampler(nn.Module):
@@ -105,7 +107,8 @@ class RangeNet(nn.Module):
 
     Input normalisation (documented for every backend): float32 RGB in [0, 1], then (x - 0.5) / 0.25.
     With `position_input` the network adds the pixel-position channels itself: a full frame needs nothing
-    more; a crop passes its top-left corner in the frame (`crop_origin_px`).
+    more; a crop passes its top-left corner in the frame (`crop_origin_px`). With `tilt_input` every call
+    passes the camera's down direction (`down_sensor`).
     """
 
     def __init__(self, config: ERFNetConfig | None = None) -> None:
@@ -113,7 +116,16 @@ class RangeNet(nn.Module):
         self.config = cfg = config or ERFNetConfig()
         encoder: list[nn.Module] = []
         c_prev = 3
-        extra_inputs = 3 * cfg.contrast_input + 2 * cfg.position_input + _CONTEXT_INPUT_CHANNELS * cfg.frame_context
+        if cfg.tilt_input and not (cfg.intrinsics_px[0] > 0 and cfg.intrinsics_px[1] > 0):
+            raise ValueError(
+                f"RangeNet: tilt_input needs the camera's intrinsics_px (fx, fy, cx, cy), got {cfg.intrinsics_px}"
+            )
+        extra_inputs = (
+            3 * cfg.contrast_input
+            + 2 * cfg.position_input
+            + cfg.tilt_input
+            + _CONTEXT_INPUT_CHANNELS * cfg.frame_context
+        )
         for stage, (width, blocks) in enumerate(zip(cfg.widths, cfg.blocks_per_stage, strict=True)):
             if stage == 0 and extra_inputs:
                 encoder.append(_Downsampler(3 + extra_inputs, width, pooled=3))
@@ -155,6 +167,7 @@ class RangeNet(nn.Module):
         output_stride: int = 1,
         context: torch.Tensor | None = None,
         pooled_input: bool = False,
+        down_sensor: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Logits (N, C, H / output_stride, W / output_stride) of normalised images x (N, 3, H, W).
 
@@ -170,13 +183,16 @@ class RangeNet(nn.Module):
             pooled_input: x (N, 3, H / input_stride, W / input_stride) is already average-pooled by the
                 input stride (training on pooled frames, `TrainConfig.pooled_augmentation`); crop origins
                 and the output grid stay in full-resolution pixels.
+            down_sensor: with `tilt_input`, (N, 3) unit down direction of each image's camera in its sensor
+                frame (x right, y down, z forward); ignored otherwise.
 
         Raises:
             ValueError: an output_stride that does not divide the input stride; a frame context of the
                 wrong size; pooled input to a network that needs the full-resolution image (frame context,
-                contrast input).
+                contrast input); no down_sensor for a network with tilt_input.
         """
-        logits = self._upsampled(self.head(self._features(x, crop_origin_px, context, pooled_input)), output_stride)
+        features = self._features(x, crop_origin_px, context, pooled_input, down_sensor)
+        logits = self._upsampled(self.head(features), output_stride)
         if not self.config.flip_average:
             return logits
         # A mirrored crop is the crop of the mirrored frame at the mirrored place (as in training).
@@ -186,7 +202,8 @@ class RangeNet(nn.Module):
             crop_w = x.shape[3] * (self.config.input_stride if pooled_input else 1)
             mirrored_origin = torch.stack([crop_origin_px[:, 0], frame_w - crop_w - crop_origin_px[:, 1]], dim=1)
         mirrored_context = None if context is None else context.flip(3)
-        mirrored = self.head(self._features(x.flip(3), mirrored_origin, mirrored_context, pooled_input))
+        mirrored_down = None if down_sensor is None else down_sensor * _MIRROR_DOWN.to(down_sensor.dtype)
+        mirrored = self.head(self._features(x.flip(3), mirrored_origin, mirrored_context, pooled_input, mirrored_down))
         return 0.5 * (logits + self._upsampled(mirrored, output_stride).flip(3))
 
     def forward_with_log_range(
@@ -196,6 +213,7 @@ class RangeNet(nn.Module):
         output_stride: int = 1,
         context: torch.Tensor | None = None,
         pooled_input: bool = False,
+        down_sensor: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits (N, C, h, w) and predicted log range (N, h, w), log metres, of the same batch (training);
         h, w and the arguments as in `forward`.
@@ -205,7 +223,7 @@ class RangeNet(nn.Module):
         """
         if self.log_range_head is None:
             raise ValueError("forward_with_log_range: this network has no range head (ERFNetConfig.range_head)")
-        features = self._features(x, crop_origin_px, context, pooled_input)
+        features = self._features(x, crop_origin_px, context, pooled_input, down_sensor)
         logits = self._upsampled(self.head(features), output_stride)
         return logits, self._upsampled(self.log_range_head(features), output_stride)[:, 0]
 
@@ -215,6 +233,7 @@ class RangeNet(nn.Module):
         crop_origin_px: torch.Tensor | None,
         context: torch.Tensor | None,
         pooled_input: bool = False,
+        down_sensor: torch.Tensor | None = None,
     ) -> torch.Tensor:
         if pooled_input and (self.context is not None or self.config.contrast_input or self.config.input_stride == 1):
             raise ValueError(
@@ -232,6 +251,8 @@ class RangeNet(nn.Module):
             # The block mean of a pixel coordinate is the block centre's: positions made on the pooled grid
             # equal the pooled full-resolution ones, without concatenating channels at full resolution.
             x = torch.cat([x, self._positions(x, crop_origin_px, step)], dim=1)
+        if self.config.tilt_input:
+            x = torch.cat([x, self._ray_depression(x, crop_origin_px, step, down_sensor)], dim=1)
         if vector is None:
             return self.decoder(self.encoder(x))
         channels = self.context_input(vector)[:, :, None, None]
@@ -265,6 +286,30 @@ class RangeNet(nn.Module):
         v = (origin[:, 0:1] + rows.view(1, -1)) / frame_h * 2.0 - 1.0  # (N, H)
         u = (origin[:, 1:2] + cols.view(1, -1)) / frame_w * 2.0 - 1.0  # (N, W)
         return torch.cat([zeros + u[:, None, None, :], zeros + v[:, None, :, None]], dim=1)
+
+    def _ray_depression(
+        self, x: torch.Tensor, crop_origin_px: torch.Tensor | None, step: int, down_sensor: torch.Tensor | None
+    ) -> torch.Tensor:
+        """(N, 1, h, w) sine of the depression of the ray through the centre of each of x's cells (`step`
+        input pixels wide), `reefmap.ranging.tilt.ray_depression_sines` in the graph."""
+        if down_sensor is None:
+            raise ValueError("RangeNet: this network takes the camera's tilt (tilt_input); pass down_sensor (N, 3)")
+        if not torch.jit.is_tracing() and (down_sensor.dim() != 2 or down_sensor.shape[1] != 3):
+            raise ValueError(f"RangeNet: down_sensor must be (N, 3), got {tuple(down_sensor.shape)}")
+        fx, fy, cx, cy = self.config.intrinsics_px
+        height, width = x.shape[2], x.shape[3]
+        # A cell's pixels j s ... j s + s - 1 have their mean (the pooled cell's centre) at j s + (s - 1) / 2.
+        rows = torch.arange(height, dtype=x.dtype, device=x.device) * step + (step - 1) / 2
+        cols = torch.arange(width, dtype=x.dtype, device=x.device) * step + (step - 1) / 2
+        if crop_origin_px is None:
+            v, u = rows.view(1, 1, -1, 1), cols.view(1, 1, 1, -1)
+        else:
+            origin = crop_origin_px.to(x.dtype)
+            v = origin[:, 0].view(-1, 1, 1, 1) + rows.view(1, 1, -1, 1)
+            u = origin[:, 1].view(-1, 1, 1, 1) + cols.view(1, 1, 1, -1)
+        ray_x, ray_y = (u - cx) / fx, (v - cy) / fy
+        d = down_sensor.to(x.dtype).view(-1, 3, 1, 1)
+        return (d[:, 0:1] * ray_x + d[:, 1:2] * ray_y + d[:, 2:3]) / torch.sqrt(ray_x * ray_x + ray_y * ray_y + 1.0)
 
 
 def block_statistics(x: torch.Tensor, step: int, with_spread: bool) -> torch.Tensor:

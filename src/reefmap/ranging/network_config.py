@@ -56,6 +56,17 @@ class ERFNetConfig:
     that. Training passes the thumbnail of the crop's whole frame (`context`); a whole frame at inference
     needs nothing (the network pools it itself)."""
 
+    tilt_input: bool = False
+    """Feed each pixel's ray depression, the sine of its ray's angle below the horizontal, as one more input
+    channel (`reefmap.ranging.tilt`): computed in the network from the camera's down direction in the sensor
+    frame (`down_sensor`, from the IMU's roll and pitch or the pose and the mounting), which every caller then
+    passes beside the image, and the pinhole `intrinsics_px`. Over a flat floor at altitude A a pixel's range is
+    A over its ray's depression: with the tilt given, the network need not guess it from the image."""
+    intrinsics_px: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    """(fx, fy, cx, cy) of the `frame_size_px` frame, pixels, for `tilt_input` (training sets them from the
+    dataset's camera_info.yaml). Mirrored frames (flip augmentation, `flip_average`) keep cx, exact for a
+    principal point on the centre column as the simulator's."""
+
     flip_average: bool = False
     """Inference option (set at export, `reefmap export-model --flip-average`): the logits are the mean of the
     network's on the image and, mirrored back, on the mirrored image (test-time augmentation with the flip

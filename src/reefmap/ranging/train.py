@@ -254,24 +254,39 @@ def _crops(frames: np.ndarray, windows: list, size: tuple[int, int], flip: np.nd
     return out
 
 
-def evaluate_arrays(model: RangeNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, object]:
-    """Segmentation scores of a torch model on uint8 images (N, H, W, 3) and labels (N, H, W)."""
+def _down_batch(down_sensor: np.ndarray | None, start: int, stop: int) -> torch.Tensor | None:
+    return None if down_sensor is None else torch.from_numpy(np.ascontiguousarray(down_sensor[start:stop]))
+
+
+def evaluate_arrays(
+    model: RangeNet, images: np.ndarray, labels: np.ndarray, batch: int = 8, down_sensor: np.ndarray | None = None
+) -> dict[str, object]:
+    """Segmentation scores of a torch model on uint8 images (N, H, W, 3) and labels (N, H, W); `down_sensor`
+    (N, 3): each camera's down direction, for a network with `tilt_input`."""
     model.eval()
     num_classes = model.config.num_classes
     cm = np.zeros((num_classes, num_classes), dtype=np.int64)
     with torch.no_grad():
         for start in range(0, len(images), batch):
-            logits = model(torch.from_numpy(normalise(images[start : start + batch])))
+            down = _down_batch(down_sensor, start, start + batch)
+            logits = model(torch.from_numpy(normalise(images[start : start + batch])), down_sensor=down)
             pred = logits.argmax(dim=1).numpy()
             cm += confusion_matrix(labels[start : start + batch], pred, num_classes)
     return segmentation_scores(cm)
 
 
 def pixel_logits(
-    model: RangeNet, images: np.ndarray, labels: np.ndarray, *, stride_px: int = 2, batch: int = 4
+    model: RangeNet,
+    images: np.ndarray,
+    labels: np.ndarray,
+    *,
+    stride_px: int = 2,
+    batch: int = 4,
+    down_sensor: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Logits (M, C) float32 and true classes (M,) of every `stride_px`-th pixel (rows and columns) of full
-    frames (N, H, W, 3) uint8 with labels (N, H, W): the held-out samples a calibration is fitted on.
+    frames (N, H, W, 3) uint8 with labels (N, H, W): the held-out samples a calibration is fitted on
+    (`down_sensor` (N, 3) for a network with `tilt_input`).
 
     Raises:
         ValueError: mismatched shapes or a stride below 1.
@@ -283,7 +298,8 @@ def pixel_logits(
     out_z, out_y = [], []
     with torch.no_grad():
         for start in range(0, len(images), batch):
-            logits = model(torch.from_numpy(normalise(images[start : start + batch]))).numpy()
+            down = _down_batch(down_sensor, start, start + batch)
+            logits = model(torch.from_numpy(normalise(images[start : start + batch])), down_sensor=down).numpy()
             sampled = logits[:, :, ::stride_px, ::stride_px]
             out_z.append(np.moveaxis(sampled, 1, -1).reshape(-1, num_classes))
             out_y.append(labels[start : start + batch, ::stride_px, ::stride_px].reshape(-1))
@@ -294,7 +310,8 @@ def pixel_logits(
 class _Batch:
     """One training step's tensors: network input (N, 3, h, w) channels-last, crop origins (N, 2) (row,
     column in the frame), frame thumbnails or None, labels (N, h', w') on the loss grid, target smoothing (N,),
-    log-range targets on the loss grid or None."""
+    log-range targets on the loss grid or None, camera down directions (N, 3) (mirrored with their crops) or
+    None."""
 
     x: torch.Tensor
     origin: torch.Tensor
@@ -302,6 +319,7 @@ class _Batch:
     labels: torch.Tensor
     smoothing: torch.Tensor
     log_range: torch.Tensor | None
+    down: torch.Tensor | None = None
 
 
 class _BatchMaker:
@@ -310,6 +328,7 @@ class _BatchMaker:
 
     def __init__(self, split: SplitArrays, cfg: TrainConfig, model_config: ERFNetConfig, rng: np.random.Generator):
         self.split, self.cfg, self.rng = split, cfg, rng
+        self.down = split.down_sensor if model_config.tilt_input else None
         self.pool = model_config.context_pool_px
         self.thumbs = _thumbnails(split.images, self.pool) if model_config.frame_context else None
         self.stride = model_config.input_stride if cfg.pooled_augmentation else 1
@@ -363,6 +382,11 @@ class _BatchMaker:
             )
         labels = labels.astype(np.int64)
         log_range = None if log_range is None else torch.from_numpy(log_range)
+        down = None
+        if self.down is not None:
+            down = self.down[idx].copy()
+            down[flip, 0] *= -1.0  # the mirrored frame's camera
+            down = torch.from_numpy(down)
         return _Batch(
             x=_input_tensor(x),
             origin=origin,
@@ -370,6 +394,7 @@ class _BatchMaker:
             labels=torch.from_numpy(labels),
             smoothing=torch.from_numpy(smoothing),
             log_range=log_range,
+            down=down,
         )
 
 
@@ -381,11 +406,11 @@ def _train_step(
     pooled = cfg.pooled_augmentation
     if batch.log_range is not None:
         logits, log_range = model.forward_with_log_range(
-            batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled
+            batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled, batch.down
         )
         range_loss = cfg.range_loss_weight * log_range_loss(log_range, batch.log_range)
     else:
-        logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled)
+        logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled, batch.down)
     loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing) + range_loss
     optimiser.zero_grad()
     loss.backward()
@@ -438,6 +463,10 @@ def train(
     num_classes = cfg.model.num_classes
     weights = torch.tensor(median_frequency_weights(train_y, num_classes), dtype=torch.float32)
     model_config = replace(cfg.model, frame_size_px=(int(train_x.shape[2]), int(train_x.shape[1])))
+    if model_config.tilt_input:
+        if train_split.intrinsics_px is None or train_split.down_sensor is None or val_split.down_sensor is None:
+            raise ValueError("train: model.tilt_input needs the datasets' camera_info.yaml and camera pitches")
+        model_config = replace(model_config, intrinsics_px=tuple(float(v) for v in train_split.intrinsics_px))
     # Channels-last tensors let oneDNN pick faster convolution kernels on CPU: a whole-frame step at input
     # stride 4 (network and loss only) took 0.149 s instead of 0.216 s (batch 12, 2 threads); crops the same.
     model = RangeNet(model_config).to(memory_format=torch.channels_last)
@@ -478,7 +507,7 @@ def train(
                 losses.append(_train_step(model, optimiser, batch, weights, cfg))
                 bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
         scheduler.step()
-        scores = evaluate_arrays(model, val_x, val_y)
+        scores = evaluate_arrays(model, val_x, val_y, down_sensor=val_split.down_sensor)
         record = {
             "epoch": epoch + 1,
             "train_loss": float(np.mean(losses)),
