@@ -97,7 +97,12 @@ def run_export_model(
         "reefmap_version": __version__,
         "input_size": [width_px, height_px],
         "input": "RGB uint8 -> float [0, 1] -> (x - 0.5) / 0.25, NCHW"
-        + (" (the network adds the pixel-position channels itself)" if model.config.position_input else ""),
+        + (" (the network adds the pixel-position channels itself)" if model.config.position_input else "")
+        + (
+            "; second input down_sensor (N, 3) float32: the camera's unit down direction in its sensor frame"
+            if model.config.tilt_input
+            else ""
+        ),
         "training_envelope": {
             "altitude_m": list(ALTITUDE_RANGE_M),
             "camera_pitch_down_deg": list(PITCH_DOWN_RANGE_DEG),
