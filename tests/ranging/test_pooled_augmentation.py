@@ -131,5 +131,5 @@ def test_tiny_whole_frame_training_on_pooled_frames_lowers_the_loss(tmp_path):
     model = ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 2), position_input=True, input_stride=4)
     cfg = _train_tiny(images, labels, tmp_path, model, loss_stride_px=4, seed=2, pooled_augmentation=True)
     assert _clean_loss_ratio(cfg, images, labels, tmp_path) < 0.8
-    # train() flushes denormal floats to zero (they slow a trained network's CPU arithmetic down 2x)
-    assert float(torch.tensor([1e-39], dtype=torch.float32)[0] * 1.0) == 0.0
+    # train() flushes denormal floats to zero while it runs (tests/ranging/test_tilt.py), not after it
+    assert float(torch.tensor([1e-39], dtype=torch.float32)[0] * 1.0) > 0.0

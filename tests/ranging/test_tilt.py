@@ -144,9 +144,11 @@ def test_tiny_training_with_the_tilt_exports_and_the_estimator_asks_for_it(tmp_p
         model=ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 1), position_input=True, tilt_input=True),
         epochs=2, batch_size=2, crop_width_px=32, crop_height_px=32, lr_step_epochs=100,
     )  # fmt: skip
-    train(split, split, tmp_path, cfg, progress=False)
-    # Training flushes denormal floats to zero while it runs, and only then (a process-wide CPU setting).
-    assert np.float64(1e-310) * np.float64(1.0) > 0.0
+    during = []
+    train(split, split, tmp_path, cfg, progress=False, on_epoch=lambda _: during.append(np.float64(1e-310) * 1.0))
+    # Training flushes denormal floats to zero (they slowed a trained network's CPU arithmetic 2x) while it
+    # runs, and only then: the setting is process-wide.
+    assert during == [0.0, 0.0] and np.float64(1e-310) * np.float64(1.0) > 0.0
     model = load_torch_model(tmp_path / "best.pt")
     assert model.config.tilt_input and model.config.intrinsics_px == pytest.approx(INTRINSICS)
     model_dir = write_model_folder(model, tmp_path / "model", *FRAME)
