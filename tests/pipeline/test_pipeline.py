@@ -90,6 +90,7 @@ class _TiltRecorder:
     """An estimator that records the down directions it is given (and labels every pixel near)."""
 
     bins = RangeEstimator().bins
+    needs_down_sensor = True
 
     def __init__(self):
         self.downs = []
@@ -114,3 +115,20 @@ def test_the_pipeline_tells_the_estimator_which_way_is_down():
     np.testing.assert_allclose(estimator.downs[0], (vehicle @ mount).rotation.T @ [0.0, 0.0, -1.0])
     skipped = pipeline.process(np.zeros((48, 64, 3), np.uint8), 2, vehicle)
     assert not skipped.accepted and "PoseWithCovariance" in skipped.reason and len(estimator.downs) == 1
+
+
+def test_an_estimator_without_the_tilt_gets_the_images_alone():
+    """Estimators written to the plain protocol (`probabilities(images)`) keep working."""
+
+    class _Plain:
+        bins = RangeEstimator().bins
+
+        def probabilities(self, images):
+            probs = np.zeros((1, 4, *np.asarray(images).shape[:2]), np.float32)
+            probs[:, 0] = 1.0
+            return probs
+
+    cam_cfg = CameraConfig(width_px=64, height_px=48)
+    pipeline = Pipeline(_Plain(), cam_cfg.camera(), cam_cfg.base_from_sensor(), MapConfig())
+    pose = PoseWithCovariance(Transform.from_ypr(0.0, 0.0, 0.0, [0.0, 0.0, 1.0]), np.eye(6) * 1e-6)
+    assert pipeline.process(np.zeros((48, 64, 3), np.uint8), 1, pose).accepted

@@ -22,7 +22,7 @@ from reefmap.eval.truth import TruthGrid, anchor_world_from_map, truth_on_grid
 from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
-from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator
+from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator, estimate_probabilities
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.ranging.tilt import down_in_sensor
@@ -222,7 +222,7 @@ def run_experiment(
             t = time.perf_counter()
             # As the pipeline: the estimated pose tells a tilt-aware model which way is down.
             down_sensor = down_in_sensor(frame.estimate.transform @ mount)
-            sources["model"] = estimator.probabilities(frame.image, down_sensor)[0]
+            sources["model"] = estimate_probabilities(estimator, frame.image, down_sensor)[0]
             timings["inference_s"] += time.perf_counter() - t
         if "oracle" in uses:
             sources["oracle"] = one_hot(frame.labels, bins.num_classes)

@@ -26,7 +26,7 @@ from reefmap.pipeline.sensor_model import SensorMeasurements, SensorModel, Senso
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.tilt import down_in_sensor
 
-__all__ = ["FrameResult", "Pipeline", "ProbabilityEstimator"]
+__all__ = ["FrameResult", "Pipeline", "ProbabilityEstimator", "estimate_probabilities"]
 
 logger = logging.getLogger(__name__)
 
@@ -36,10 +36,25 @@ class ProbabilityEstimator(Protocol):
 
     bins: RangeBins
 
-    def probabilities(self, images: NDArray, down_sensor: NDArray | None = None) -> NDArray[np.float32]:
-        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images; `down_sensor` (3,) is the
-        camera's down direction in its sensor frame (for models that take the camera's tilt)."""
+    def probabilities(self, images: NDArray) -> NDArray[np.float32]:
+        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images. An estimator whose
+        `needs_down_sensor` attribute is true (a model that takes the camera's tilt) is called as
+        `probabilities(images, down_sensor)` instead (`estimate_probabilities`)."""
         ...
+
+
+def estimate_probabilities(
+    estimator: ProbabilityEstimator, images: NDArray, down_sensor: NDArray
+) -> NDArray[np.float32]:
+    """`estimator`'s class probabilities of `images`, with the camera's down direction `down_sensor` (3,) in its
+    sensor frame for an estimator that needs it (`needs_down_sensor`); other estimators get the images alone.
+
+    Raises:
+        ValueError: whatever the estimator raises for bad input.
+    """
+    if getattr(estimator, "needs_down_sensor", False):
+        return estimator.probabilities(images, down_sensor)  # type: ignore[call-arg]
+    return estimator.probabilities(images)
 
 
 @dataclass(frozen=True)
@@ -132,7 +147,7 @@ class Pipeline:
         if not np.isfinite(down_sensor).all():
             return self._skip(stamp_ns, "map_from_base: non-finite rotation")
         try:
-            probabilities = self.estimator.probabilities(img, down_sensor)[0]
+            probabilities = estimate_probabilities(self.estimator, img, down_sensor)[0]
         except ValueError as exc:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started
