@@ -12,7 +12,7 @@ import torch
 
 from reefmap import __version__
 from reefmap.io.atomic import write_atomic, write_json
-from reefmap.io.training_data import load_split
+from reefmap.io.training_data import load_split, require_down_sensor
 from reefmap.ranging.calibration import LogitCalibration, fit_logit_calibration, mean_nll
 from reefmap.ranging.infer import export_onnx, load_torch_model
 from reefmap.ranging.model import RangeNet, count_parameters
@@ -32,8 +32,8 @@ def fit_calibration(model: RangeNet, data: list[str]) -> tuple[LogitCalibration,
         ValueError: unreadable data or an empty validation split.
     """
     frames = load_split(data, "val")
-    if model.config.tilt_input and frames.down_sensor is None:
-        raise ValueError(f"{', '.join(data)}: the model takes the camera's tilt; the frames do not give their pitch")
+    if model.config.tilt_input:
+        require_down_sensor(frames, data)
     logits, labels = pixel_logits(model, frames.images, frames.labels, stride_px=4, down_sensor=frames.down_sensor)
     calibration = fit_logit_calibration(logits, labels)
     identity = LogitCalibration()

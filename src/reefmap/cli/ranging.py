@@ -7,10 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from reefmap.io.atomic import write_json
-from reefmap.io.training_data import load_split
+from reefmap.io.training_data import load_split, require_down_sensor
 from reefmap.ranging.evaluate import degradation_sweep, evaluate_estimator
 from reefmap.ranging.infer import RangeEstimator
-from reefmap.ranging.training_split import SplitArrays
 
 
 def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: str, backend: str) -> dict:
@@ -22,7 +21,8 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
     estimator = RangeEstimator(model, backend=backend)
     with_ranges = all((Path(d) / "ranges").is_dir() for d in data)
     frames = load_split(data, split, ranges=with_ranges)
-    _check_tilt(estimator, frames, data)
+    if estimator.needs_down_sensor:
+        require_down_sensor(frames, data)
     # The log-range targets are the true ranges clipped to [0.1, 6] m (the edge score caps them there anyway);
     # kept in float16 (2-4 mm steps at 2-6 m), which holds a whole dataset's ranges in a third of its images' memory.
     ranges_m = None if frames.log_ranges is None else np.exp(frames.log_ranges)
@@ -82,7 +82,8 @@ def run_degradation(model: str | None, data: list[str] | None, out: str, *, spli
         split = "all"
     estimator = RangeEstimator(model)
     split_data = load_split(data, split)
-    _check_tilt(estimator, split_data, data)
+    if estimator.needs_down_sensor:
+        require_down_sensor(split_data, data)
     rng = np.random.default_rng(seed)
     pick = rng.choice(len(split_data.images), size=min(frames, len(split_data.images)), replace=False)
     chosen = np.sort(pick)
@@ -104,11 +105,3 @@ def run_degradation(model: str | None, data: list[str] | None, out: str, *, spli
         f"blur {result['blur']['spearman']:.3f} ({len(pick)} frames) -> {out_dir}"
     )
     return result
-
-
-def _check_tilt(estimator: RangeEstimator, frames: SplitArrays, data: list[str]) -> None:
-    if estimator.needs_down_sensor and frames.down_sensor is None:
-        raise ValueError(
-            f"{', '.join(data)}: the model takes the camera's tilt, but the frames do not say it "
-            "(no pitch_down_deg in frames.csv, or a scenario folder without poses.csv)"
-        )

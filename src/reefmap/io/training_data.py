@@ -14,7 +14,7 @@ from reefmap.io.dataset import DatasetReader, read_png, read_range_npz
 from reefmap.ranging.tilt import down_for_camera_pitch, down_in_sensor
 from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
 
-__all__ = ["load_split"]
+__all__ = ["load_split", "require_down_sensor"]
 
 
 def load_split(
@@ -64,6 +64,19 @@ def load_split(
         None if any(d is None for d in downs) else np.stack(downs).astype(np.float32),
         intrinsics,
     )
+
+
+def require_down_sensor(frames: SplitArrays, dataset_dirs: list[str | os.PathLike]) -> None:
+    """Refuse, for a model that takes the camera's tilt, frames loaded without their down direction.
+
+    Raises:
+        ValueError: naming the folders, when `frames.down_sensor` is None.
+    """
+    if frames.down_sensor is None:
+        raise ValueError(
+            f"{', '.join(map(str, dataset_dirs))}: the model takes the camera's tilt, but the frames do not say it "
+            "(no pitch_down_deg in frames.csv, or a scenario folder without poses.csv)"
+        )
 
 
 def _intrinsics(root: Path) -> tuple[float, float, float, float] | None:

@@ -22,7 +22,7 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mapper import ElevationMapper
-from reefmap.pipeline.sensor_model import SensorMeasurements, SensorModel, SensorModelConfig
+from reefmap.pipeline.sensor_model import SensorMeasurements, SensorModel, SensorModelConfig, check_pose
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.tilt import down_in_sensor
 
@@ -140,12 +140,13 @@ class Pipeline:
         expected = (self.camera.height_px, self.camera.width_px, 3)
         if img.shape != expected or img.dtype != np.uint8:
             return self._skip(stamp_ns, f"image: expected {expected} uint8, got {img.shape} {img.dtype}")
-        if not isinstance(pose, PoseWithCovariance):
-            return self._skip(stamp_ns, f"map_from_base: expected a PoseWithCovariance, got {type(pose).__name__}")
-        # The estimated pose's roll and pitch (an IMU's) tell a tilt-aware model which way is down.
+        try:
+            check_pose(pose)
+        except ValueError as exc:
+            return self._skip(stamp_ns, str(exc))
+        # The estimated pose's roll and pitch (an IMU's) tell a tilt-aware model which way is down (a
+        # Transform's rotation is a checked rotation matrix, so the direction is a finite unit vector).
         down_sensor = down_in_sensor(pose.transform @ self.base_from_sensor)
-        if not np.isfinite(down_sensor).all():
-            return self._skip(stamp_ns, "map_from_base: non-finite rotation")
         try:
             probabilities = estimate_probabilities(self.estimator, img, down_sensor)[0]
         except ValueError as exc:

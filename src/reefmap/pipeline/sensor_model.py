@@ -42,6 +42,7 @@ __all__ = [
     "SensorMeasurements",
     "SensorModel",
     "SensorModelConfig",
+    "check_pose",
     "labels_of",
     "top_edge_mask",
 ]
@@ -121,6 +122,17 @@ def _labels(probs: NDArray) -> NDArray[np.int8]:  # pragma: no cover - compiled
                     best = k
             out[r, c] = best
     return out
+
+
+def check_pose(map_from_base: object) -> PoseWithCovariance:
+    """`map_from_base` itself, checked to be a pose with its covariance.
+
+    Raises:
+        ValueError: naming map_from_base, for anything else (a bare Transform, say).
+    """
+    if not isinstance(map_from_base, PoseWithCovariance):
+        raise ValueError(f"map_from_base: expected a PoseWithCovariance, got {type(map_from_base).__name__}")
+    return map_from_base
 
 
 def labels_of(probabilities: NDArray) -> NDArray[np.int8]:
@@ -203,8 +215,7 @@ class SensorModel:
         expected = (self.bins.num_classes, self.camera.height_px, self.camera.width_px)
         if probs.shape != expected:
             raise ValueError(f"probabilities: expected shape {expected} (classes, rows, cols), got {probs.shape}")
-        if not isinstance(map_from_base, PoseWithCovariance):
-            raise ValueError(f"map_from_base: expected a PoseWithCovariance, got {type(map_from_base).__name__}")
+        check_pose(map_from_base)
         if self.config.smoothing_px > 1:
             finite = np.all(np.isfinite(probs), axis=0)
             size = self.config.smoothing_px
