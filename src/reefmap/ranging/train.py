@@ -2,7 +2,8 @@
 
 - split train / validation / test by terrain seed (no terrain leaks across): a terrain's split follows from
   its seed alone, so every tool agrees on it (`split_of_terrain`);
-- loss: class weights by median frequency (w_c = median(f) / f_c) times a focal term (gamma = 2);
+- loss: class weights by median frequency (w_c = median(f) / f_c) times a focal term (gamma = 2); optionally
+  an ordinal term beside it (`ordinal_loss_weight`, `reefmap.ranging.ordinal_loss`);
 - Adam (lr 1e-3, eps 1e-8) with step decay; random crops at native scale; augmentation: flips, gamma,
   blur, noise, colour cast;
 - the best-validation-mIoU checkpoint is kept; training resumes from the last checkpoint; per-epoch metrics
@@ -35,6 +36,7 @@ from reefmap.ranging.degradation import (
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, float_images_to_input, normalise
+from reefmap.ranging.ordinal_loss import ordinal_loss
 from reefmap.ranging.pooled_augmentation import augment_pooled
 from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
 
@@ -93,6 +95,11 @@ class TrainConfig:
     """Weight of the auxiliary log-range regression loss (Huber on log metres, `log_range_loss`) beside the
     focal loss; > 0 needs `model.range_head` and training data with range images."""
 
+    ordinal_loss_weight: float = 0.0
+    """Weight of the ordinal loss (`reefmap.ranging.ordinal_loss`: focal binary cross-entropy of P(range beyond
+    each inner class edge), the classes' order taken into account) beside the focal loss; 0: off. The network
+    and its outputs are unchanged, only the training signal: a pixel read two classes off fails two edges."""
+
     loss_stride_px: int = 1
     """Evaluate the training loss on every n-th pixel row and column (the logits are upsampled only that
     far): a divisor of `model.input_stride`. At input_stride 4 on full frames the full-resolution upsample
@@ -125,6 +132,8 @@ class TrainConfig:
             raise ValueError("validation_share and test_share must be in (0, 0.5)")
         if self.crop_width_px % 16 or self.crop_height_px % 16:
             raise ValueError("crop sizes must be multiples of 16 (the network's stride)")
+        if not (self.ordinal_loss_weight >= 0 and np.isfinite(self.ordinal_loss_weight)):
+            raise ValueError(f"ordinal_loss_weight must be finite and >= 0, got {self.ordinal_loss_weight}")
         if self.range_loss_weight < 0 or (self.range_loss_weight > 0 and not self.model.range_head):
             raise ValueError("range_loss_weight must be >= 0, and > 0 only with model.range_head: true")
 
@@ -412,6 +421,10 @@ def _train_step(
     else:
         logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled, batch.down)
     loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing) + range_loss
+    if cfg.ordinal_loss_weight > 0:
+        loss = loss + cfg.ordinal_loss_weight * ordinal_loss(
+            logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing
+        )
     optimiser.zero_grad()
     loss.backward()
     optimiser.step()
