@@ -1,5 +1,5 @@
 # The shipped recipe (`configs/train_shipped.yaml`: same data, seeds, widths, 60-minute budget) with the ordinal
-# loss beside the focal loss (`ordinal_loss_weight`, `reefmap.ranging.ordinal_loss`): the focal binary
+# loss beside the focal loss (`ordinal_loss_weight`, `reefmap.ranging.losses`): the focal binary
 # cross-entropy of P(range beyond each of the 2, 3 and 4 m edges), so that a pixel read two classes off costs
 # two edges. The network, its export and calibration are unchanged. See docs/ranging.md, "Ordinal loss".
 model:

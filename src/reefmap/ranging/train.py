@@ -3,7 +3,7 @@
 - split train / validation / test by terrain seed (no terrain leaks across): a terrain's split follows from
   its seed alone, so every tool agrees on it (`split_of_terrain`);
 - loss: class weights by median frequency (w_c = median(f) / f_c) times a focal term (gamma = 2); optionally
-  an ordinal term beside it (`ordinal_loss_weight`, `reefmap.ranging.ordinal_loss`);
+  an ordinal term beside it (`ordinal_loss_weight`, `reefmap.ranging.losses`);
 - Adam (lr 1e-3, eps 1e-8) with step decay; random crops at native scale; augmentation: flips, gamma,
   blur, noise, colour cast;
 - the best-validation-mIoU checkpoint is kept; training resumes from the last checkpoint; per-epoch metrics
@@ -33,10 +33,10 @@ from reefmap.ranging.degradation import (
     noise_generator,
     standard_normal,
 )
+from reefmap.ranging.losses import focal_loss, ordinal_loss
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, float_images_to_input, normalise
-from reefmap.ranging.ordinal_loss import ordinal_loss
 from reefmap.ranging.pooled_augmentation import augment_pooled
 from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
 
@@ -96,7 +96,7 @@ class TrainConfig:
     focal loss; > 0 needs `model.range_head` and training data with range images."""
 
     ordinal_loss_weight: float = 0.0
-    """Weight of the ordinal loss (`reefmap.ranging.ordinal_loss`: focal binary cross-entropy of P(range beyond
+    """Weight of the ordinal loss (`reefmap.ranging.losses`: focal binary cross-entropy of P(range beyond
     each inner class edge), the classes' order taken into account) beside the focal loss; 0: off. The network
     and its outputs are unchanged, only the training signal: a pixel read two classes off fails two edges."""
 
@@ -152,35 +152,6 @@ def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray
     weights = np.zeros(num_classes)
     weights[present] = np.median(freq[present]) / freq[present]
     return weights
-
-
-def focal_loss(
-    logits: torch.Tensor,
-    labels: torch.Tensor,
-    weights: torch.Tensor,
-    gamma: float,
-    smoothing: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """Class-weighted focal loss (Lin et al. 2017), mean over pixels weighted by w_label.
-
-    Per pixel: -sum_c q_c (1 - p_c)^gamma log p_c with targets q = (1 - eps) onehot(label) + eps / C, eps the
-    sample's `smoothing` ((N,) in [0, 1), default 0: the plain focal loss -(1 - p_t)^gamma log p_t).
-
-    Raises:
-        ValueError: smoothing of the wrong length.
-    """
-    log_p = functional.log_softmax(logits, dim=1)
-    focal = -((1 - log_p.exp()) ** gamma) * log_p  # (N, C, H, W)
-    per_pixel = focal.gather(1, labels.unsqueeze(1)).squeeze(1)
-    if smoothing is not None:
-        if smoothing.shape != (logits.shape[0],):
-            raise ValueError(
-                f"focal_loss: smoothing must have shape ({logits.shape[0]},), got {tuple(smoothing.shape)}"
-            )
-        eps = smoothing.view(-1, 1, 1).to(logits.dtype)
-        per_pixel = (1 - eps) * per_pixel + eps * focal.mean(dim=1)
-    w = weights[labels]
-    return (w * per_pixel).sum() / w.sum().clamp_min(1e-12)
 
 
 def log_range_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -6,9 +6,9 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from reefmap.ranging.losses import cumulative_log_probabilities, focal_loss, ordinal_loss
 from reefmap.ranging.model import ERFNetConfig
-from reefmap.ranging.ordinal_loss import cumulative_log_probabilities, ordinal_loss
-from reefmap.ranging.train import TrainConfig, focal_loss
+from reefmap.ranging.train import TrainConfig
 from tests.ranging.test_training_and_inference import _clean_loss_ratio, _tiny_frames, _train_tiny
 
 ONES = torch.ones(4)

@@ -1,0 +1,128 @@
+"""The training losses of the range network, both class-weighted and with per-sample target smoothing (the
+degradation-aware targets of `reefmap.ranging.degradation`).
+
+- `focal_loss`: the class-weighted focal loss (Lin et al., "Focal Loss for Dense Object Detection", ICCV 2017).
+- `ordinal_loss`: the classes near < mid < far < free are ordered ranges, and a categorical loss charges
+  reading a mid pixel as free no more than reading it as far. The class probabilities P (softmax of the
+  logits, so nothing about the network, its export or its calibration changes) give, for each inner class
+  edge k = 1 .. C-1, the probability that the range lies beyond it, P(c >= k) = sum_{c >= k} P_c. Each edge is
+  a binary question with its own target 1[label >= k], and the loss is the mean of the edges' (focal) binary
+  cross-entropies: a prediction two classes off fails two edges. This is the threshold decomposition of
+  ordinal regression as DORN uses it for monocular depth (Fu et al., "Deep Ordinal Regression Network for
+  Monocular Depth Estimation", CVPR 2018), here on the cumulative sums of a softmax so that the probabilities
+  stay a distribution; without the focal term each edge's score is a proper one (its minimum lies at the true
+  cumulative probability). The mapper reads the class edges (pipeline sensor model), which are exactly these
+  binary decisions.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch.nn import functional
+
+__all__ = ["cumulative_log_probabilities", "focal_loss", "ordinal_loss"]
+
+
+def _sample_smoothing(smoothing: torch.Tensor, logits: torch.Tensor, caller: str) -> torch.Tensor:
+    """The per-sample smoothing eps as (N, 1, 1) in the logits' dtype; a one-line error names the caller."""
+    if smoothing.shape != (logits.shape[0],):
+        raise ValueError(f"{caller}: smoothing must have shape ({logits.shape[0]},), got {tuple(smoothing.shape)}")
+    return smoothing.view(-1, 1, 1).to(logits.dtype)
+
+
+def _class_weighted_mean(per_pixel: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Mean of (N, H, W) per-pixel losses, each pixel weighted by its class's weight."""
+    w = weights[labels]
+    return (w * per_pixel).sum() / w.sum().clamp_min(1e-12)
+
+
+def focal_loss(
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    weights: torch.Tensor,
+    gamma: float,
+    smoothing: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Class-weighted focal loss, mean over pixels weighted by w_label.
+
+    Per pixel: -sum_c q_c (1 - p_c)^gamma log p_c with targets q = (1 - eps) onehot(label) + eps / C, eps the
+    sample's `smoothing` ((N,) in [0, 1), default 0: the plain focal loss -(1 - p_t)^gamma log p_t).
+
+    Args:
+        logits: (N, C, H, W) class logits.
+        labels: (N, H, W) int64 class indices in [0, C).
+        weights: (C,) class weights.
+        gamma: focal exponent (0: cross-entropy).
+        smoothing: (N,) per-sample eps in [0, 1), or None.
+
+    Raises:
+        ValueError: smoothing of the wrong length.
+    """
+    log_p = functional.log_softmax(logits, dim=1)
+    focal = -((1 - log_p.exp()) ** gamma) * log_p  # (N, C, H, W)
+    per_pixel = focal.gather(1, labels.unsqueeze(1)).squeeze(1)
+    if smoothing is not None:
+        eps = _sample_smoothing(smoothing, logits, "focal_loss")
+        per_pixel = (1 - eps) * per_pixel + eps * focal.mean(dim=1)
+    return _class_weighted_mean(per_pixel, labels, weights)
+
+
+def cumulative_log_probabilities(logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """log P(c < k) and log P(c >= k) for the inner edges k = 1 .. C-1 of softmax(logits).
+
+    Args:
+        logits: (N, C, H, W) class logits, C >= 2.
+
+    Returns:
+        (log_below, log_above), each (N, C-1, H, W); exp(log_below) + exp(log_above) = 1 at every edge.
+
+    Raises:
+        ValueError: fewer than two classes or not 4-D.
+    """
+    if logits.ndim != 4 or logits.shape[1] < 2:
+        raise ValueError(f"cumulative_log_probabilities: expected (N, C>=2, H, W) logits, got {tuple(logits.shape)}")
+    log_p = functional.log_softmax(logits, dim=1)
+    log_below = torch.logcumsumexp(log_p, dim=1)[:, :-1]
+    log_above = torch.logcumsumexp(log_p.flip(1), dim=1).flip(1)[:, 1:]
+    return log_below, log_above
+
+
+def ordinal_loss(
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    weights: torch.Tensor,
+    gamma: float,
+    smoothing: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Class-weighted mean over the inner class edges of the focal binary cross-entropy of P(c >= k).
+
+    Per pixel and edge k: -[q_k (1 - a_k)^gamma log a_k + (1 - q_k) a_k^gamma log(1 - a_k)] with a_k =
+    P(c >= k) and the target q_k = (1 - eps) 1[label >= k] + eps (C - k) / C, the edge's share of the uniform
+    distribution (eps the sample's `smoothing`, as in `focal_loss`: a degraded crop is trained toward
+    uncertainty at every edge). The pixels are weighted by w_label, as in `focal_loss`.
+
+    Args:
+        logits: (N, C, H, W) class logits.
+        labels: (N, H, W) int64 class indices in [0, C).
+        weights: (C,) class weights.
+        gamma: focal exponent (0: plain binary cross-entropy).
+        smoothing: (N,) per-sample eps in [0, 1), or None.
+
+    Raises:
+        ValueError: logits, labels, weights or smoothing of mismatched shapes.
+    """
+    num_classes = logits.shape[1] if logits.ndim == 4 else 0
+    if labels.shape != (logits.shape[0], *logits.shape[2:]) or weights.shape != (num_classes,):
+        raise ValueError(
+            f"ordinal_loss: logits {tuple(logits.shape)}, labels {tuple(labels.shape)} and weights "
+            f"{tuple(weights.shape)} do not match"
+        )
+    log_below, log_above = cumulative_log_probabilities(logits)
+    edges = torch.arange(1, num_classes, device=logits.device).view(1, -1, 1, 1)
+    target = (labels.unsqueeze(1) >= edges).to(logits.dtype)  # (N, C-1, H, W)
+    if smoothing is not None:
+        eps = _sample_smoothing(smoothing, logits, "ordinal_loss").unsqueeze(1)
+        target = (1 - eps) * target + eps * (num_classes - edges).to(logits.dtype) / num_classes
+    above, below = log_above.exp(), log_below.exp()
+    per_edge = -(target * below**gamma * log_above + (1 - target) * above**gamma * log_below)
+    return _class_weighted_mean(per_edge.mean(dim=1), labels, weights)
