@@ -82,8 +82,11 @@ def cumulative_log_probabilities(logits: torch.Tensor) -> tuple[torch.Tensor, to
     if logits.ndim != 4 or logits.shape[1] < 2:
         raise ValueError(f"cumulative_log_probabilities: expected (N, C>=2, H, W) logits, got {tuple(logits.shape)}")
     log_p = functional.log_softmax(logits, dim=1)
-    log_below = torch.logcumsumexp(log_p, dim=1)[:, :-1]
-    log_above = torch.logcumsumexp(log_p.flip(1), dim=1).flip(1)[:, 1:]
+    # one logsumexp per edge: torch.logcumsumexp gives the same values but its CPU kernel made the loss cost
+    # 0.5 s of a 12-crop training step (7x these slices), which tripled the step
+    edges = range(1, logits.shape[1])
+    log_below = torch.cat([torch.logsumexp(log_p[:, :k], dim=1, keepdim=True) for k in edges], dim=1)
+    log_above = torch.cat([torch.logsumexp(log_p[:, k:], dim=1, keepdim=True) for k in edges], dim=1)
     return log_below, log_above
 
 
