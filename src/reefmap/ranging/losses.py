@@ -112,15 +112,15 @@ def ordinal_loss(
         smoothing: (N,) per-sample eps in [0, 1), or None.
 
     Raises:
-        ValueError: logits, labels, weights or smoothing of mismatched shapes.
+        ValueError: logits not (N, C>=2, H, W), or labels, weights or smoothing of mismatched shapes.
     """
-    num_classes = logits.shape[1] if logits.ndim == 4 else 0
+    log_below, log_above = cumulative_log_probabilities(logits)  # checks the logits' shape
+    num_classes = logits.shape[1]
     if labels.shape != (logits.shape[0], *logits.shape[2:]) or weights.shape != (num_classes,):
         raise ValueError(
             f"ordinal_loss: logits {tuple(logits.shape)}, labels {tuple(labels.shape)} and weights "
             f"{tuple(weights.shape)} do not match"
         )
-    log_below, log_above = cumulative_log_probabilities(logits)
     edges = torch.arange(1, num_classes, device=logits.device).view(1, -1, 1, 1)
     target = (labels.unsqueeze(1) >= edges).to(logits.dtype)  # (N, C-1, H, W)
     if smoothing is not None:
