@@ -61,8 +61,9 @@ def test_range_head_shares_the_class_logits():
 def test_range_loss_needs_the_head_and_the_targets(tmp_path):
     with pytest.raises(ValueError, match="range_head"):
         TrainConfig(range_loss_weight=0.5)
-    with pytest.raises(ValueError, match="range_loss_weight"):
-        TrainConfig(model=ERFNetConfig(range_head=True), range_loss_weight=-1.0)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="range_loss_weight must be finite"):
+            TrainConfig(model=ERFNetConfig(range_head=True), range_loss_weight=bad)
     images, labels = _tiny_frames(count=2)
     cfg = TrainConfig(
         model=ERFNetConfig(range_head=True),

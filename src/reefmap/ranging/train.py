@@ -134,8 +134,10 @@ class TrainConfig:
             raise ValueError("crop sizes must be multiples of 16 (the network's stride)")
         if not (self.ordinal_loss_weight >= 0 and np.isfinite(self.ordinal_loss_weight)):
             raise ValueError(f"ordinal_loss_weight must be finite and >= 0, got {self.ordinal_loss_weight}")
-        if self.range_loss_weight < 0 or (self.range_loss_weight > 0 and not self.model.range_head):
-            raise ValueError("range_loss_weight must be >= 0, and > 0 only with model.range_head: true")
+        if not (self.range_loss_weight >= 0 and np.isfinite(self.range_loss_weight)):
+            raise ValueError(f"range_loss_weight must be finite and >= 0, got {self.range_loss_weight}")
+        if self.range_loss_weight > 0 and not self.model.range_head:
+            raise ValueError("range_loss_weight > 0 needs model.range_head: true")
 
 
 def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray:
