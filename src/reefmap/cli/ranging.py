@@ -52,6 +52,15 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
             f"{edges['true_edges_per_frame']:.0f}): median {edges['median_abs_m']:.3f} m, "
             f"90 % {edges['p90_abs_m']:.3f} m, bias {edges['bias_m']:+.3f} m"
         )
+    gains = scores["edge_row_gain"]
+
+    def listed(key: str) -> str:
+        return " / ".join("-" if g[key] is None else f"{g[key]:.2f}" for g in gains.values())
+
+    print(
+        f"  edge row gain at the {' / '.join(gains)} m edges: within frames {listed('within_frame_gain')}, "
+        f"across frames {listed('across_frame_gain')} (1: the true edges' shape in full, 0: straight bands)"
+    )
     return scores
 
 

@@ -7,6 +7,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter
 from scipy.stats import spearmanr
 
+from reefmap.ranging.edge_shape import column_edge_rows, edge_row_gains
 from reefmap.ranging.edges import edge_range_errors, edge_range_scores
 from reefmap.ranging.infer import RangeEstimator
 from reefmap.ranging.metrics import calibration, confusion_matrix, segmentation_scores
@@ -27,7 +28,9 @@ def evaluate_estimator(
     down_sensor: NDArray | None = None,
 ) -> dict[str, object]:
     """Segmentation scores (pixel / class accuracy, per-class and mean IoU, confusion matrix), calibration
-    (NLL of the true class, ECE) and, given the true ranges, the edge range error over all frames.
+    (NLL of the true class, ECE), the edge row gains of each inner class edge (`edge_row_gain`, keyed by the
+    edge's range in metres: `reefmap.ranging.edge_shape`) and, given the true ranges, the edge range error over
+    all frames.
 
     Args:
         estimator: the model.
@@ -53,6 +56,8 @@ def evaluate_estimator(
     sampled_p, sampled_t = [], []
     predicted_edges: list[tuple[NDArray, NDArray]] = []
     true_edges: list[tuple[NDArray, NDArray]] = []
+    edge_classes = range(1, bins.free_class + 1)
+    edge_rows: dict[int, tuple[list[NDArray], list[NDArray]]] = {k: ([], []) for k in edge_classes}
     for start in range(0, len(images), batch):
         down = None if down_sensor is None else down_sensor[start : start + batch]
         probs = estimator.probabilities(images[start : start + batch], down)
@@ -62,6 +67,9 @@ def evaluate_estimator(
         flat_p = np.moveaxis(probs, 1, -1).reshape(-1, c)[::calibration_stride]
         sampled_p.append(flat_p)
         sampled_t.append(truth.reshape(-1)[::calibration_stride])
+        for k, (predicted_rows, true_rows) in edge_rows.items():
+            predicted_rows.append(column_edge_rows(predicted, k))
+            true_rows.append(column_edge_rows(truth, k))
         if ranges_m is not None:
             for k in range(len(truth)):
                 true_range = ranges_m[start + k]
@@ -70,6 +78,10 @@ def evaluate_estimator(
     scores = segmentation_scores(cm)
     scores.update(calibration(np.concatenate(sampled_p), np.concatenate(sampled_t)))
     scores["frames"] = int(len(images))
+    scores["edge_row_gain"] = {
+        f"{bins.edges_m[k - 1]:g}": edge_row_gains(np.concatenate(p), np.concatenate(t))
+        for k, (p, t) in edge_rows.items()
+    }
     if ranges_m is not None:
         n_true = sum(len(e) for e, _ in true_edges)
         for key, pooled in (("edge_range_error", predicted_edges), ("truth_edge_range_error", true_edges)):
