@@ -6,7 +6,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reefmap.ranging.losses import cumulative_log_probabilities, focal_loss, ordinal_loss
+from reefmap.ranging.losses import cumulative_log_probabilities, edge_pixel_weights, focal_loss, ordinal_loss
 from reefmap.ranging.model import ERFNetConfig
 from reefmap.ranging.train import TrainConfig
 from tests.ranging.test_training_and_inference import _clean_loss_ratio, _tiny_frames, _train_tiny
@@ -91,6 +91,76 @@ def test_mismatched_inputs_are_refused():
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="ordinal_loss_weight"):
             TrainConfig(ordinal_loss_weight=bad)
+
+
+def _slow_edge_weights(labels: torch.Tensor, radius_px: int, gain: float) -> torch.Tensor:
+    """The obvious reference: a pixel is near where any pixel within radius_px rows and columns has a
+    neighbour (up, down, left or right) of another class."""
+    lab = labels.numpy()
+    n, h, w = lab.shape
+    change = np.zeros(lab.shape, bool)
+    change[:, 1:] |= lab[:, 1:] != lab[:, :-1]
+    change[:, :-1] |= lab[:, 1:] != lab[:, :-1]
+    change[:, :, 1:] |= lab[:, :, 1:] != lab[:, :, :-1]
+    change[:, :, :-1] |= lab[:, :, 1:] != lab[:, :, :-1]
+    out = np.ones(lab.shape)
+    for k in range(n):
+        for r in range(h):
+            for c in range(w):
+                window = change[k, max(r - radius_px, 0) : r + radius_px + 1, max(c - radius_px, 0) : c + radius_px + 1]
+                out[k, r, c] += gain * window.any()
+    return torch.from_numpy(out)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**16), radius=st.integers(0, 3), gain=st.floats(0.0, 5.0))
+def test_edge_weights_below_the_block_size_match_the_reference(seed, radius, gain):
+    labels = torch.from_numpy(np.random.default_rng(seed).integers(0, 2, (2, 9, 11)))
+    labels[:, :, 5:] = 1  # regions as well as speckle
+    np.testing.assert_allclose(edge_pixel_weights(labels, radius, gain), _slow_edge_weights(labels, radius, gain))
+
+
+def test_edge_weights_from_the_block_size_round_the_band_out_to_blocks():
+    labels = torch.zeros(1, 40, 8, dtype=torch.int64)
+    labels[:, :20] = 1  # one horizontal edge between rows 19 and 20
+    rows = edge_pixel_weights(labels, 8, 3.0)[0, :, 0]
+    exact = _slow_edge_weights(labels, 8, 3.0)[0, :, 0]
+    # every row the exact band holds is in; the rim reaches out to whole 4-row blocks (rows 8 .. 31 here)
+    assert bool((rows[exact > 1] == 4.0).all())
+    np.testing.assert_array_equal(torch.nonzero(rows > 1)[:, 0].numpy(), np.arange(8, 32))
+    assert edge_pixel_weights(torch.zeros(2, 5, 5, dtype=torch.int64), 8, 3.0).eq(1.0).all()  # no edge
+    for bad in ((-1, 1.0), (2, -1.0), (2, float("nan")), (2, float("inf"))):
+        with pytest.raises(ValueError, match="radius_px"):
+            edge_pixel_weights(labels, *bad)
+    with pytest.raises(ValueError, match=r"\(N, H, W\)"):
+        edge_pixel_weights(labels[0], 2, 1.0)
+
+
+def test_pixel_weights_weigh_both_losses_and_are_checked():
+    logits = torch.cat([_confident(0), _confident(3)], dim=3)  # read near, read free
+    labels = torch.tensor([[[0, 1]]])  # right, then wrong
+    for loss in (focal_loss, ordinal_loss):
+        plain = loss(logits, labels, ONES, 2.0).item()
+        assert loss(logits, labels, ONES, 2.0, None, torch.ones(1, 1, 2)).item() == pytest.approx(plain)
+        wrong = loss(_confident(3), _pixel(1), ONES, 2.0).item()
+        # the wrong pixel weighs 3: 3 wrong / (1 + 3)
+        heavy = loss(logits, labels, ONES, 2.0, None, torch.tensor([[[1.0, 3.0]]])).item()
+        assert heavy == pytest.approx(0.75 * wrong, rel=1e-6)
+        with pytest.raises(ValueError, match="pixel_weights"):
+            loss(logits, labels, ONES, 2.0, None, torch.ones(1, 2, 1))
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="edge_loss_gain"):
+            TrainConfig(edge_loss_gain=bad)
+    with pytest.raises(ValueError, match="edge_loss_radius_px"):
+        TrainConfig(edge_loss_radius_px=0)
+
+
+@pytest.mark.slow
+def test_tiny_training_with_edge_weights_lowers_the_loss(tmp_path):
+    images, labels = _tiny_frames()
+    model = ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 2), position_input=True)
+    cfg = _train_tiny(images, labels, tmp_path, model, edge_loss_gain=3.0, edge_loss_radius_px=4, seed=3)
+    assert _clean_loss_ratio(cfg, images, labels, tmp_path) < 0.8
 
 
 @pytest.mark.slow

@@ -33,7 +33,7 @@ from reefmap.ranging.degradation import (
     noise_generator,
     standard_normal,
 )
-from reefmap.ranging.losses import focal_loss, ordinal_loss
+from reefmap.ranging.losses import edge_pixel_weights, focal_loss, ordinal_loss
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, float_images_to_input, normalise
@@ -100,6 +100,15 @@ class TrainConfig:
     each inner class edge), the classes' order taken into account) beside the focal loss; 0: off. The network
     and its outputs are unchanged, only the training signal: a pixel read two classes off fails two edges."""
 
+    edge_loss_gain: float = 0.0
+    """Extra weight of the pixels near a true class change in both losses (`reefmap.ranging.losses.
+    edge_pixel_weights`): they weigh 1 + this; 0: off. The losses are means over pixels, which region interiors
+    dominate, while the mapper reads only where the bands end."""
+
+    edge_loss_radius_px: int = 16
+    """Half-width of the band around each true class change that `edge_loss_gain` weighs, in full-resolution
+    pixels (on the loss grid: divided by `loss_stride_px`, at least 1)."""
+
     loss_stride_px: int = 1
     """Evaluate the training loss on every n-th pixel row and column (the logits are upsampled only that
     far): a divisor of `model.input_stride`. At input_stride 4 on full frames the full-resolution upsample
@@ -136,6 +145,10 @@ class TrainConfig:
             raise ValueError(f"ordinal_loss_weight must be finite and >= 0, got {self.ordinal_loss_weight}")
         if not (self.range_loss_weight >= 0 and np.isfinite(self.range_loss_weight)):
             raise ValueError(f"range_loss_weight must be finite and >= 0, got {self.range_loss_weight}")
+        if not (self.edge_loss_gain >= 0 and np.isfinite(self.edge_loss_gain)):
+            raise ValueError(f"edge_loss_gain must be finite and >= 0, got {self.edge_loss_gain}")
+        if self.edge_loss_radius_px < 1:
+            raise ValueError(f"edge_loss_radius_px must be >= 1, got {self.edge_loss_radius_px}")
         if self.range_loss_weight > 0 and not self.model.range_head:
             raise ValueError("range_loss_weight > 0 needs model.range_head: true")
 
@@ -393,10 +406,14 @@ def _train_step(
         range_loss = cfg.range_loss_weight * log_range_loss(log_range, batch.log_range)
     else:
         logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled, batch.down)
-    loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing) + range_loss
+    pixel_weights = None
+    if cfg.edge_loss_gain > 0:
+        radius = max(1, round(cfg.edge_loss_radius_px / cfg.loss_stride_px))
+        pixel_weights = edge_pixel_weights(batch.labels, radius, cfg.edge_loss_gain)
+    loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing, pixel_weights) + range_loss
     if cfg.ordinal_loss_weight > 0:
         loss = loss + cfg.ordinal_loss_weight * ordinal_loss(
-            logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing
+            logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing, pixel_weights
         )
     optimiser.zero_grad()
     loss.backward()
