@@ -70,4 +70,6 @@ def test_nested_and_optional_fields():
 @pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "configs").glob("train_*.yaml")), ids=str)
 def test_shipped_training_configs_load(path):
     cfg = load_config(TrainConfig, path)
-    assert cfg.model.position_input and cfg.max_minutes <= 75  # the recipe must fit its 90-minute budget
+    assert cfg.max_minutes <= 75  # the recipe must fit its 90-minute budget
+    # every recipe but the one that measures the channels' absence keeps the pixel-position input
+    assert cfg.model.position_input == (path.name != "train_no_position.yaml")
