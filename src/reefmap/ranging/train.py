@@ -306,7 +306,7 @@ class _Batch:
     """One training step's tensors: network input (N, 3, h, w) channels-last, crop origins (N, 2) (row,
     column in the frame), frame thumbnails or None, labels (N, h', w') on the loss grid, target smoothing (N,),
     log-range targets on the loss grid or None, camera down directions (N, 3) (mirrored with their crops) or
-    None."""
+    None, per-pixel loss weights on the loss grid (`edge_pixel_weights`) or None."""
 
     x: torch.Tensor
     origin: torch.Tensor
@@ -315,6 +315,7 @@ class _Batch:
     smoothing: torch.Tensor
     log_range: torch.Tensor | None
     down: torch.Tensor | None = None
+    pixel_weights: torch.Tensor | None = None
 
 
 class _BatchMaker:
@@ -382,14 +383,21 @@ class _BatchMaker:
             down = self.down[idx].copy()
             down[flip, 0] *= -1.0  # the mirrored frame's camera
             down = torch.from_numpy(down)
+        label_tensor = torch.from_numpy(labels)
+        pixel_weights = None
+        if self.cfg.edge_loss_gain > 0:
+            # made with the batch (in the batch worker, off the training step), from the labels alone
+            radius = max(1, round(self.cfg.edge_loss_radius_px / self.cfg.loss_stride_px))
+            pixel_weights = edge_pixel_weights(label_tensor, radius, self.cfg.edge_loss_gain)
         return _Batch(
             x=_input_tensor(x),
             origin=origin,
             context=None if thumbs is None else torch.from_numpy(float_images_to_input(thumbs)),
-            labels=torch.from_numpy(labels),
+            labels=label_tensor,
             smoothing=torch.from_numpy(smoothing),
             log_range=log_range,
             down=down,
+            pixel_weights=pixel_weights,
         )
 
 
@@ -406,10 +414,7 @@ def _train_step(
         range_loss = cfg.range_loss_weight * log_range_loss(log_range, batch.log_range)
     else:
         logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled, batch.down)
-    pixel_weights = None
-    if cfg.edge_loss_gain > 0:
-        radius = max(1, round(cfg.edge_loss_radius_px / cfg.loss_stride_px))
-        pixel_weights = edge_pixel_weights(batch.labels, radius, cfg.edge_loss_gain)
+    pixel_weights = batch.pixel_weights
     loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing, pixel_weights) + range_loss
     if cfg.ordinal_loss_weight > 0:
         loss = loss + cfg.ordinal_loss_weight * ordinal_loss(
