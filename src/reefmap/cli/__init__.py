@@ -15,6 +15,18 @@ __all__ = ["main"]
 logger = logging.getLogger("reefmap")
 
 
+def _int_list(text: str, option: str) -> list[int]:
+    """Comma-separated integers of a command-line option.
+
+    Raises:
+        ValueError: naming the option, for anything else.
+    """
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{option}: comma-separated integers, got {text!r}") from None
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="reefmap",
@@ -182,6 +194,17 @@ def _build_parser() -> argparse.ArgumentParser:
     evmap.add_argument("--truth", required=True, help="dataset folder with truth.npz and poses.csv")
     evmap.add_argument("--out", required=True, help="output folder for metrics.json and figures")
 
+    evms = ev_sub.add_parser(
+        "motion-stereo",
+        help="ranges from the camera's motion (plane sweep) against a frame sequence's true ranges",
+        description="Plane-sweep each reference frame against earlier frames with the true and with the "
+        "estimated poses; median range errors per band of true range in metrics.json.",
+    )
+    evms.add_argument("data", help="scenario folder (`reefmap simulate scenario`) with ranges/ and poses.csv")
+    evms.add_argument("--out", required=True, help="output folder for metrics.json")
+    evms.add_argument("--lags", default="3,6", help="source frames, frames before each reference (default 3,6)")
+    evms.add_argument("--every", type=int, default=5, help="every n-th frame is a reference (default 5)")
+
     ex = sub.add_parser("experiment", help="run one of the paper's experiments")
     ex_sub = ex.add_subparsers(dest="what", required=True, metavar="NAME")
     deg = ex_sub.add_parser("degradation", help="range variance under image noise and blur")
@@ -316,6 +339,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from reefmap.cli.mapping import run_evaluate_map
 
             run_evaluate_map(args.map_dir, args.truth, args.out)
+        elif args.command == "evaluate" and args.what == "motion-stereo":
+            from reefmap.cli.ranging import run_evaluate_motion_stereo
+
+            run_evaluate_motion_stereo(args.data, args.out, lags=_int_list(args.lags, "--lags"), every=args.every)
         elif args.command == "evaluate":
             from reefmap.cli.ranging import run_evaluate_model
 
@@ -331,11 +358,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 progress=not args.no_progress,
             )
             if args.seeds:
-                try:
-                    seed_list = [int(v) for v in args.seeds.split(",")]
-                except ValueError:
-                    raise ValueError(f"--seeds: comma-separated integers, got {args.seeds!r}") from None
-                run_experiment_seeds(args.what, args.out, seed_list, **options)
+                run_experiment_seeds(args.what, args.out, _int_list(args.seeds, "--seeds"), **options)
             else:
                 run_experiment_command(args.what, args.out, seed=args.seed, **options)
         elif args.command == "experiment":

@@ -114,3 +114,75 @@ def run_degradation(model: str | None, data: list[str] | None, out: str, *, spli
         f"blur {result['blur']['spearman']:.3f} ({len(pick)} frames) -> {out_dir}"
     )
     return result
+
+
+def _block_means(range_m: np.ndarray, downsample: int) -> np.ndarray:
+    """(H / s, W / s) mean true range of each block; not finite where any of its pixels sees no surface."""
+    h, w = range_m.shape
+    blocks = range_m.astype(np.float64).reshape(h // downsample, downsample, w // downsample, downsample)
+    return blocks.mean(axis=(1, 3))
+
+
+def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], every: int) -> dict:
+    """`reefmap evaluate motion-stereo`: plane-sweep ranges of a frame sequence against its true ranges, once
+    with the true poses and once with the estimated ones (`reefmap.ranging.motion_stereo`).
+
+    Args:
+        data: a scenario folder (`reefmap simulate scenario`): consecutive frames with range images and poses.
+        out: output folder for metrics.json.
+        lags: source frames, in frames before each reference frame.
+        every: use every n-th frame as a reference (from the first one with all its sources).
+
+    Raises:
+        ValueError: not a frame sequence with range images, too few frames for the lags, or a bad option.
+    """
+    from reefmap.io.dataset import DatasetReader
+    from reefmap.ranging.motion_stereo import MotionStereoConfig, plane_sweep, range_errors_by_band
+
+    if every < 1:
+        raise ValueError(f"--every: must be >= 1, got {every}")
+    config = MotionStereoConfig(lags_frames=tuple(lags))
+    reader = DatasetReader(data)
+    if "scenario" not in reader.metadata:
+        raise ValueError(
+            f"{data}: not a frame sequence (a `reefmap simulate scenario` folder); a training set's "
+            "frames are independent views"
+        )
+    if not (Path(data) / "ranges").is_dir():
+        raise ValueError(f"{data}: has no ranges/ folder (true ranges are needed to score)")
+    first = max(config.lags_frames)
+    references = list(range(first, len(reader), every))
+    if not references:
+        raise ValueError(f"{data}: {len(reader)} frames, but the lags {list(lags)} need more than {first}")
+    camera, mount, poses = reader.camera(), reader.base_from_sensor(), reader.poses()
+    sensors = {
+        "true_pose": [p.map_from_base @ mount for p in poses],
+        "estimated_pose": [p.estimate.transform @ mount for p in poses],
+    }
+    estimated: dict[str, list] = {name: [] for name in sensors}
+    truth = []
+    for index in references:
+        truth.append(_block_means(reader.range_m(index), config.downsample))
+        sources = [reader.image(index - lag) for lag in config.lags_frames]
+        for name, map_from_sensor in sensors.items():
+            moves = [map_from_sensor[index - lag].inverse() @ map_from_sensor[index] for lag in config.lags_frames]
+            estimated[name].append(plane_sweep(reader.image(index), sources, moves, camera, config).range_m)
+    true_range = np.stack(truth)
+    scores = {name: range_errors_by_band(np.stack(ranges), true_range) for name, ranges in estimated.items()}
+    metrics = {
+        **scores,
+        "reference_frames": len(references),
+        "lags_frames": list(config.lags_frames),
+        "downsample": config.downsample,
+        "dataset": data,
+    }
+    write_json(Path(out) / "metrics.json", metrics)
+    for name, bands in scores.items():
+        listed = ", ".join(
+            f"{band} m: {'-' if s['median_abs_error_m'] is None else format(s['median_abs_error_m'], '.3f')} m "
+            f"({0 if s['kept_share'] is None else s['kept_share']:.0%} kept)"
+            for band, s in bands.items()
+        )
+        print(f"reefmap evaluate motion-stereo, {name.replace('_', ' ')}: median |range error| {listed}")
+    print(f"  {len(references)} reference frames, lags {list(config.lags_frames)} -> {out}/metrics.json")
+    return metrics

@@ -1,0 +1,274 @@
+"""Range from the camera's own motion: a plane sweep of one frame against earlier frames of the stream.
+
+A single image gives a range network only appearance and layout, and every network trained for reefmap draws
+its class edges as nearly straight bands over a swell (docs/ranging.md, "Why the sim2 maps stay flat"). The
+image stream holds a cue none of them uses: the vehicle moves between frames, and with the relative pose of two
+frames known a floor point's range fixes where it reappears in the other frame (motion parallax, the geometry
+of two-view stereo with the baseline the motion gives; Collins' plane sweep, CVPR 1996, here with fronto-
+parallel spheres: one hypothesis = one range along every reference ray).
+
+For each reference pixel (on a grid `downsample` times coarser than the image) and each range hypothesis r
+(spaced evenly in inverse range between `min_range_m` and `max_range_m`): the point r * ray is carried into each
+source frame with `source_from_reference`, projected with the calibrated camera (distortion included), and the
+source's grey image sampled there (bilinear). The match score is the normalised cross-correlation (NCC) of the
+`window_px` window around the pixel in the reference and the warped source, which ignores a gain and offset of
+brightness between the frames (the vehicle's lamps move with it); it is averaged over the sources, -1 where a
+source does not see the point. A pixel's range is the best hypothesis, refined by a parabola through its score
+and its two neighbours' (in inverse range); it is kept only where the best score reaches `min_score`, the best
+is not the first or last hypothesis (the range may lie outside the sweep) and the reference window has texture
+(`min_texture`, the variance of its grey values): on a blank patch every hypothesis matches.
+
+This module is a measurement of that cue (`reefmap evaluate motion-stereo`), not yet a sensor mode of the
+mapper: with the estimated poses of the scenarios its ranges are several times worse than with the true ones
+(docs/ranging.md, "Range from motion").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import pairwise
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import map_coordinates, uniform_filter
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.transform import Transform
+
+__all__ = [
+    "MotionStereoConfig",
+    "SweepResult",
+    "grey_blocks",
+    "plane_sweep",
+    "range_errors_by_band",
+    "window_ncc",
+]
+
+
+@dataclass(frozen=True)
+class MotionStereoConfig:
+    """Plane-sweep settings."""
+
+    lags_frames: tuple[int, ...] = (3, 6)
+    """Source frames, in frames before the reference (at 5 Hz and 0.4 m/s: 0.24 and 0.48 m of motion).
+    Longer lags give more parallax but more change of light between the frames."""
+    downsample: int = 2
+    """Reference grid and images at 1 / downsample of the image size (block means of the grey image)."""
+    min_range_m: float = 0.5
+    """Nearest range hypothesis, metres."""
+    max_range_m: float = 7.0
+    """Farthest range hypothesis, metres."""
+    hypotheses: int = 64
+    """Number of range hypotheses (evenly spaced in inverse range)."""
+    window_px: int = 7
+    """Side of the NCC window, in grid cells (odd)."""
+    min_score: float = 0.9
+    """Least mean NCC of a kept range."""
+    min_texture: float = 1e-5
+    """Least variance of the reference window's grey values (images in [0, 1]) of a kept range."""
+
+    def __post_init__(self) -> None:
+        if not self.lags_frames or any(int(lag) != lag or lag < 1 for lag in self.lags_frames):
+            raise ValueError(f"lags_frames: need one or more positive whole numbers, got {self.lags_frames}")
+        if len(set(self.lags_frames)) != len(self.lags_frames):
+            raise ValueError(f"lags_frames: repeated lag in {self.lags_frames}")
+        if self.downsample < 1:
+            raise ValueError(f"downsample: must be >= 1, got {self.downsample}")
+        if not (0 < self.min_range_m < self.max_range_m < np.inf):
+            raise ValueError(
+                f"min_range_m, max_range_m: need 0 < min < max < inf, got {self.min_range_m}, {self.max_range_m}"
+            )
+        if self.hypotheses < 3:
+            raise ValueError(f"hypotheses: need at least 3, got {self.hypotheses}")
+        if self.window_px < 3 or self.window_px % 2 == 0:
+            raise ValueError(f"window_px: must be odd and >= 3, got {self.window_px}")
+        if not (-1.0 <= self.min_score <= 1.0):
+            raise ValueError(f"min_score: must lie in [-1, 1], got {self.min_score}")
+        if not (np.isfinite(self.min_texture) and self.min_texture >= 0):
+            raise ValueError(f"min_texture: must be finite and >= 0, got {self.min_texture}")
+
+    @property
+    def hypotheses_m(self) -> NDArray[np.float64]:
+        """(hypotheses,) ranges, metres, nearest first, evenly spaced in inverse range."""
+        return 1.0 / np.linspace(1.0 / self.min_range_m, 1.0 / self.max_range_m, self.hypotheses)
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """The plane sweep of one reference frame, on the grid of `downsample`-pixel blocks.
+
+    Attributes:
+        range_m: (h, w) float64 range along the block centre's ray, metres; NaN where not kept.
+        score: (h, w) float64 best mean NCC over the hypotheses.
+        pixels_uv: (h, w, 2) float64 full-image (column, row) of each block centre.
+    """
+
+    range_m: NDArray[np.float64]
+    score: NDArray[np.float64]
+    pixels_uv: NDArray[np.float64]
+
+
+def grey_blocks(image: NDArray, downsample: int) -> NDArray[np.float64]:
+    """(H / s, W / s) float64 block means of an (H, W, 3) uint8 image's grey value (mean of R, G, B) in [0, 1].
+
+    Raises:
+        ValueError: not an (H, W, 3) uint8 image, or a size not divisible by `downsample`.
+    """
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ValueError(f"image: expected (H, W, 3) uint8, got shape {img.shape} dtype {img.dtype}")
+    h, w, _ = img.shape
+    s = int(downsample)
+    if h % s or w % s:
+        raise ValueError(f"image: size {w}x{h} is not divisible by downsample {s}")
+    grey = img.astype(np.float64).mean(axis=2) / 255.0
+    return grey.reshape(h // s, s, w // s, s).mean(axis=(1, 3))
+
+
+def window_ncc(reference: NDArray, source: NDArray, window_px: int) -> tuple[NDArray, NDArray]:
+    """Normalised cross-correlation of every `window_px` x `window_px` window of two equal-size grey images.
+
+    Returns:
+        (ncc, reference_variance), each (h, w) float64; ncc in [-1, 1] (0 where either window is blank).
+
+    Raises:
+        ValueError: images of different shapes or not 2-D.
+    """
+    ref = np.asarray(reference, dtype=np.float64)
+    src = np.asarray(source, dtype=np.float64)
+    if ref.ndim != 2 or ref.shape != src.shape:
+        raise ValueError(f"window_ncc: need two 2-D images of one shape, got {ref.shape} and {src.shape}")
+    mean_r = uniform_filter(ref, window_px, mode="nearest")
+    mean_s = uniform_filter(src, window_px, mode="nearest")
+    var_r = np.maximum(uniform_filter(ref * ref, window_px, mode="nearest") - mean_r**2, 0.0)
+    var_s = np.maximum(uniform_filter(src * src, window_px, mode="nearest") - mean_s**2, 0.0)
+    cov = uniform_filter(ref * src, window_px, mode="nearest") - mean_r * mean_s
+    denom = np.sqrt(var_r * var_s)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ncc = np.where(denom > 1e-12, cov / denom, 0.0)
+    return np.clip(ncc, -1.0, 1.0), var_r
+
+
+def plane_sweep(
+    reference_image: NDArray,
+    source_images: Sequence[NDArray],
+    source_from_reference: Sequence[Transform],
+    camera: PinholeCamera,
+    config: MotionStereoConfig | None = None,
+) -> SweepResult:
+    """Range of each reference block from its match in the source frames (module docstring).
+
+    Args:
+        reference_image: (H, W, 3) uint8, the frame whose ranges are wanted.
+        source_images: (H, W, 3) uint8 earlier (or later) frames of the same camera.
+        source_from_reference: for each source, the transform taking points from the reference camera's sensor
+            frame into the source camera's sensor frame (`(map_from_sensor_source).inverse() @
+            map_from_sensor_reference`).
+        camera: the calibrated camera, H x W.
+        config: sweep settings (default `MotionStereoConfig()`; its lags are not used here).
+
+    Returns:
+        `SweepResult` on the (H / downsample, W / downsample) grid.
+
+    Raises:
+        ValueError: no sources, a count mismatch, images not (H, W, 3) uint8 of the camera's size, or a
+            transform that is not a `Transform`.
+    """
+    cfg = config or MotionStereoConfig()
+    if not source_images:
+        raise ValueError("plane_sweep: no source images")
+    if len(source_images) != len(source_from_reference):
+        raise ValueError(f"plane_sweep: {len(source_images)} source images but {len(source_from_reference)} transforms")
+    size = (camera.height_px, camera.width_px, 3)
+    for name, image in [("reference_image", reference_image)] + [
+        (f"source_images[{i}]", im) for i, im in enumerate(source_images)
+    ]:
+        if np.shape(image) != size:
+            raise ValueError(f"{name}: expected shape {size} (the camera's size), got {np.shape(image)}")
+    for i, transform in enumerate(source_from_reference):
+        if not isinstance(transform, Transform):
+            raise ValueError(f"source_from_reference[{i}]: expected a Transform, got {type(transform).__name__}")
+    s = cfg.downsample
+    ref = grey_blocks(reference_image, s)
+    sources = [grey_blocks(im, s) for im in source_images]
+    h, w = ref.shape
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    # The centre of block (v, u) in full-image pixel coordinates (pixel centres at integers).
+    pixels_uv = np.stack([u * s + (s - 1) / 2.0, v * s + (s - 1) / 2.0], axis=-1)
+    rays = camera.rays(pixels_uv.reshape(-1, 2))
+    hypotheses = cfg.hypotheses_m
+    scores = np.empty((len(hypotheses), h, w))
+    variance_ref = None
+    for k, range_m in enumerate(hypotheses):
+        total = np.zeros((h, w))
+        for src, transform in zip(sources, source_from_reference, strict=True):
+            points_src = transform.apply(rays * range_m)
+            uv = camera.project(points_src)
+            # full-image pixel -> block grid coordinate
+            gu = (uv[:, 0] - (s - 1) / 2.0) / s
+            gv = (uv[:, 1] - (s - 1) / 2.0) / s
+            seen = np.isfinite(gu) & np.isfinite(gv) & (gu >= 0) & (gu <= w - 1) & (gv >= 0) & (gv <= h - 1)
+            warped = map_coordinates(
+                src, [np.where(seen, gv, 0.0), np.where(seen, gu, 0.0)], order=1, mode="nearest"
+            ).reshape(h, w)
+            ncc, variance_ref = window_ncc(ref, warped, cfg.window_px)
+            total += np.where(seen.reshape(h, w), ncc, -1.0)
+        scores[k] = total / len(sources)
+    best = np.argmax(scores, axis=0)
+    best_score = np.take_along_axis(scores, best[None], axis=0)[0]
+    inner = (best > 0) & (best < len(hypotheses) - 1)
+    # Parabolic refinement on the inverse-range axis, where the hypotheses are evenly spaced.
+    b = np.clip(best, 1, len(hypotheses) - 2)
+    left = np.take_along_axis(scores, (b - 1)[None], axis=0)[0]
+    mid = np.take_along_axis(scores, b[None], axis=0)[0]
+    right = np.take_along_axis(scores, (b + 1)[None], axis=0)[0]
+    curvature = left - 2.0 * mid + right
+    with np.errstate(invalid="ignore", divide="ignore"):
+        offset = np.where(curvature < 0, 0.5 * (left - right) / curvature, 0.0)
+    inverse = 1.0 / hypotheses
+    step = inverse[1] - inverse[0]
+    inverse_best = inverse[b] + np.clip(offset, -0.5, 0.5) * step
+    keep = inner & (best_score >= cfg.min_score) & (variance_ref >= cfg.min_texture)
+    range_m = np.where(keep, 1.0 / inverse_best, np.nan)
+    return SweepResult(range_m=range_m, score=best_score, pixels_uv=pixels_uv)
+
+
+def range_errors_by_band(
+    range_m: NDArray, true_range_m: NDArray, bands_m: Sequence[float] = (0.45, 2.0, 3.0, 4.0, 6.0)
+) -> dict[str, dict]:
+    """Errors of estimated ranges against true ones, per band of true range.
+
+    Args:
+        range_m: (...) estimated ranges, metres, NaN where there is no estimate.
+        true_range_m: (...) true ranges of the same pixels, metres (non-finite: no truth, not counted).
+        bands_m: increasing band edges; band i is [bands_m[i], bands_m[i + 1]).
+
+    Returns:
+        {"a-b": {"pixels", "kept_share", "median_abs_error_m", "within_0p1m_share", "bias_m"}} per band,
+        None for the error figures of a band without kept pixels.
+
+    Raises:
+        ValueError: shapes differ, or the band edges are not increasing.
+    """
+    est = np.asarray(range_m, dtype=np.float64)
+    truth = np.asarray(true_range_m, dtype=np.float64)
+    if est.shape != truth.shape:
+        raise ValueError(f"range_errors_by_band: shapes differ: {est.shape} and {truth.shape}")
+    edges = np.asarray(bands_m, dtype=np.float64)
+    if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0):
+        raise ValueError(f"range_errors_by_band: band edges must increase, got {list(bands_m)}")
+    out: dict[str, dict] = {}
+    for lo, hi in pairwise(edges):
+        in_band = np.isfinite(truth) & (truth >= lo) & (truth < hi)
+        kept = in_band & np.isfinite(est)
+        err = est[kept] - truth[kept]
+        n = int(in_band.sum())
+        out[f"{lo:g}-{hi:g}"] = {
+            "pixels": n,
+            "kept_share": round(float(kept.sum()) / n, 4) if n else None,
+            "median_abs_error_m": round(float(np.median(np.abs(err))), 4) if len(err) else None,
+            "within_0p1m_share": round(float(np.mean(np.abs(err) < 0.1)), 4) if len(err) else None,
+            "bias_m": round(float(np.mean(err)), 4) if len(err) else None,
+        }
+    return out
