@@ -20,6 +20,7 @@ ROWS = [
     ("frame_inference_ms", "of which range inference", "ms", "", ""),
     ("frame_sensor_map_ms", "of which sensor model + map update", "ms", "", ""),
     ("fuse_ms", "fusion of the live 5 x 5 m map at 2 cm", "ms", "", ""),
+    ("end_to_end_fps_motion", "the same with the motion sensor on (two sweeps a frame)", "fps", "", "off by default"),
     ("stereo_sgbm_ratio", "our inference time / OpenCV StereoSGBM on the same frame's pair", "", "", ""),
     ("map_update_hz", "2,000 points into 250 x 250 at 2 cm", "Hz", "≥ 1,000", "`ElevationMap.add`"),
     ("mapper_frame_hz", "motion update of all cells + move + add", "Hz", "", "`ElevationMapper.process`"),

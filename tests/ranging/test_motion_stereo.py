@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,7 +11,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reefmap.cli import main
-from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
 from reefmap.ranging.motion_stereo import (
     MotionStereoConfig,
@@ -19,50 +19,14 @@ from reefmap.ranging.motion_stereo import (
     range_errors_by_band,
     window_ncc,
 )
-
-CAMERA = PinholeCamera.from_fov(128, 96, 80.0)
-# The camera 1 m above a flat floor z = 0, looking along +x pitched 22 degrees down (x right, y down, z ahead).
-PITCH_RAD = np.radians(22.0)
-
-
-def _map_from_sensor(x_m: float) -> Transform:
-    c, s = np.cos(PITCH_RAD), np.sin(PITCH_RAD)
-    forward = np.array([c, 0.0, -s])
-    right = np.array([0.0, -1.0, 0.0])
-    down = np.cross(forward, right)
-    return Transform(np.column_stack([right, down, forward]), np.array([x_m, 0.0, 1.0]))
-
-
-# Sixteen plane waves of 10-40 cm wavelength at fixed random headings: detail at every range the tests see (a
-# smooth pattern is locally a ramp, which a window matches equally well at many shifts).
-_WAVES = np.random.default_rng(7).uniform([15.0, 0.0, 0.0], [60.0, np.pi, 2 * np.pi], size=(16, 3))
-
-
-def _texture(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """A non-repeating floor pattern in [0, 1]."""
-    value = np.zeros_like(x)
-    for wavenumber, heading, phase in _WAVES:
-        value += np.sin(wavenumber * (np.cos(heading) * x + np.sin(heading) * y) + phase)
-    return np.clip(0.5 + 0.1 * value, 0.0, 1.0)
-
-
-def _render(map_from_sensor: Transform, gain: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """(H, W, 3) uint8 image of the textured floor and (H, W) true range (inf above the horizon)."""
-    rays_map = CAMERA.pixel_rays.reshape(-1, 3) @ map_from_sensor.rotation.T
-    origin = map_from_sensor.translation_m
-    with np.errstate(divide="ignore", invalid="ignore"):
-        range_m = np.where(rays_map[:, 2] < -1e-6, -origin[2] / rays_map[:, 2], np.inf)
-    hit = origin + rays_map * np.where(np.isfinite(range_m), range_m, 0.0)[:, None]
-    grey = np.where(np.isfinite(range_m), _texture(hit[:, 0], hit[:, 1]), 0.0) * gain
-    image = np.repeat(np.clip(grey * 255.0 + 0.5, 0, 255).astype(np.uint8)[:, None], 3, axis=1)
-    return image.reshape(CAMERA.height_px, CAMERA.width_px, 3), range_m.reshape(CAMERA.height_px, CAMERA.width_px)
+from tests.textured_floor import CAMERA, map_from_sensor, render
 
 
 def _sweep(moves_m=(0.25, 0.5), gain: float = 1.0, config: MotionStereoConfig | None = None):
-    reference = _map_from_sensor(1.0)
-    image, range_m = _render(reference)
-    sources = [_map_from_sensor(1.0 - d) for d in moves_m]
-    images = [_render(s, gain)[0] for s in sources]
+    reference = map_from_sensor(1.0)
+    image, range_m = render(reference)
+    sources = [map_from_sensor(1.0 - d) for d in moves_m]
+    images = [render(s, gain)[0] for s in sources]
     moves = [s.inverse() @ reference for s in sources]
     cfg = config or MotionStereoConfig(downsample=1, window_px=5)
     return plane_sweep(image, images, moves, CAMERA, cfg), range_m
@@ -94,12 +58,12 @@ def test_a_brighter_or_darker_source_frame_matches_the_same():
 
 def test_a_wrong_relative_pose_gives_wrong_ranges():
     """The sweep is only as good as the relative pose: 8 % too short a baseline puts the floor 8 % nearer."""
-    reference = _map_from_sensor(1.0)
-    image, truth = _render(reference)
-    source = _map_from_sensor(0.5)
-    wrong = _map_from_sensor(0.54)  # the source believed 0.46 m behind instead of 0.5 m
+    reference = map_from_sensor(1.0)
+    image, truth = render(reference)
+    source = map_from_sensor(0.5)
+    wrong = map_from_sensor(0.54)  # the source believed 0.46 m behind instead of 0.5 m
     cfg = MotionStereoConfig(downsample=1, window_px=5)
-    result = plane_sweep(image, [_render(source)[0]], [wrong.inverse() @ reference], CAMERA, cfg)
+    result = plane_sweep(image, [render(source)[0]], [wrong.inverse() @ reference], CAMERA, cfg)
     kept = np.isfinite(result.range_m) & np.isfinite(truth) & (truth < 2.5)
     ratio = np.median(result.range_m[kept] / truth[kept])
     assert ratio == pytest.approx(0.92, abs=0.02)
@@ -107,7 +71,7 @@ def test_a_wrong_relative_pose_gives_wrong_ranges():
 
 def test_blank_frames_give_no_ranges():
     blank = np.full((CAMERA.height_px, CAMERA.width_px, 3), 90, dtype=np.uint8)
-    move = _map_from_sensor(0.5).inverse() @ _map_from_sensor(1.0)
+    move = map_from_sensor(0.5).inverse() @ map_from_sensor(1.0)
     result = plane_sweep(blank, [blank], [move], CAMERA, MotionStereoConfig(downsample=2))
     assert result.range_m.shape == (48, 64) and not np.any(np.isfinite(result.range_m))
     # block centres in full-image pixels: block (0, 0) of 2 x 2 pixels is centred at (0.5, 0.5)
@@ -201,7 +165,7 @@ def test_bad_settings_are_refused(kwargs, message):
 
 
 def test_bad_inputs_are_one_clear_line():
-    image, _ = _render(_map_from_sensor(1.0))
+    image, _ = render(map_from_sensor(1.0))
     move = Transform(np.eye(3), np.zeros(3))
     with pytest.raises(ValueError, match="no source images"):
         plane_sweep(image, [], [], CAMERA)
@@ -243,3 +207,22 @@ def test_the_cli_refuses_what_it_cannot_score(tmp_path, capsys):
     (data / "metadata.json").write_text(json.dumps(meta))
     assert main(["evaluate", "motion-stereo", str(data), "--out", str(tmp_path / "o")]) == 2
     assert "not a frame sequence" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("distortion", [(0.0,) * 5, (-0.12, 0.03, 0.001, -0.002, 0.0)])
+def test_the_compiled_sweep_matches_the_plain_one(distortion):
+    camera = replace(CAMERA, distortion=distortion)
+    reference = map_from_sensor(1.0)
+    image = render(reference)[0]
+    sources = [map_from_sensor(0.8), map_from_sensor(0.55)]
+    images = [render(s)[0] for s in sources]
+    moves = [s.inverse() @ reference for s in sources]
+    # a slightly wrong second move, so that the sources disagree somewhere, and a sweep reaching past the frame
+    moves[1] = Transform.from_ypr(0.01, -0.02, 0.005, [0.0, 0.0, 0.0]) @ moves[1]
+    cfg = MotionStereoConfig(downsample=2, window_px=5, hypotheses=24, min_range_m=0.3)
+    fast = plane_sweep(image, images, moves, camera, cfg)
+    slow = plane_sweep(image, images, moves, camera, cfg, reference_kernel=True)
+    np.testing.assert_allclose(fast.score, slow.score, atol=1e-9)
+    np.testing.assert_array_equal(np.isfinite(fast.range_m), np.isfinite(slow.range_m))
+    np.testing.assert_allclose(fast.range_m, slow.range_m, atol=1e-9)
+    assert np.isfinite(fast.range_m).sum() > 100

@@ -5,6 +5,8 @@
   2 cm), with fusion of the whole map at 5 Hz beside it; rendering excluded (frames are rendered first).
   A second of stream holds fps frames and 5 fusions: fps = (1 - 5 t_fuse) / t_frame, with t_frame and t_fuse
   the medians. The parts are reported too (`frame_inference_ms`, `frame_sensor_map_ms`, `fuse_ms`).
+- end_to_end_fps_motion: the same with the motion sensor on (`MotionSensorConfig(enabled=True)`: two plane
+  sweeps a frame), over the frames after the stream holds the longest lag.
 - stereo_sgbm_ratio: our per-frame ranging time (inference) over OpenCV StereoSGBM's on the same frame's
   stereo pair (the simulator's right image); below 1 means the network is faster.
 """
@@ -17,6 +19,7 @@ import time
 from reefmap.bench.timing import median_seconds
 from reefmap.mapping.config import MapConfig
 from reefmap.peers.stereo import SgbmStereo
+from reefmap.pipeline.motion_sensor import MotionSensorConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
 from reefmap.ranging.tilt import down_in_sensor
@@ -50,11 +53,26 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
         pipeline.fused()
         fuse_s.append(time.perf_counter() - start)
     t_frame, t_fuse, t_inference = (statistics.median(v) for v in (frame_s, fuse_s, inference_s))
+    motion = Pipeline(
+        estimator,
+        sim.camera.camera(),
+        sim.camera.base_from_sensor(),
+        MapConfig(),
+        motion_config=MotionSensorConfig(enabled=True),
+    )
+    motion_s = []
+    for frame in frames:
+        sweeps = motion.motion.ready
+        start = time.perf_counter()
+        motion.process(frame.image, frame.stamp_ns, frame.estimate)
+        if sweeps:
+            motion_s.append(time.perf_counter() - start)
     stereo = SgbmStereo(sim.camera.camera(), sim.camera.stereo_baseline_m)
     pair = frames[len(frames) // 2]
     stereo_s = median_seconds(lambda: stereo(pair.image, pair.right_image), repeats=max(5, repeats // 3))
     return {
         "end_to_end_fps": (1.0 - FUSION_RATE_HZ * t_fuse) / t_frame,
+        "end_to_end_fps_motion": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(motion_s),
         "frame_inference_ms": 1e3 * t_inference,
         "frame_sensor_map_ms": 1e3 * (t_frame - t_inference),
         "fuse_ms": 1e3 * t_fuse,

@@ -391,7 +391,9 @@ class _RunResult:
 
 def _map_frames(source, estimator, config, every, start_s, end_s, progress, input_path, recording) -> _RunResult:
     camera, resize = _fit_to_model(source.camera, estimator)
-    pipeline = Pipeline(estimator, camera, source.base_from_sensor, config.map, config.sensor)
+    pipeline = Pipeline(
+        estimator, camera, source.base_from_sensor, config.map, config.sensor, motion_config=config.motion
+    )
     start_ns = None if start_s is None else source.first_stamp_ns + round(start_s * 1e9)
     end_ns = None if end_s is None else source.first_stamp_ns + round(end_s * 1e9)
     state = _RunState()

@@ -22,6 +22,7 @@ from reefmap.eval.truth import TruthGrid, anchor_world_from_map, truth_on_grid
 from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
+from reefmap.pipeline.motion_sensor import MotionSensorConfig
 from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator, estimate_probabilities
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.bins import RangeBins, labels_from_range
@@ -68,6 +69,8 @@ class Variant:
     """Sensor-model modes."""
     visibility_cleanup: bool = True
     """Clear cells that rays passed below (MapConfig.visibility_cleanup)."""
+    motion: MotionSensorConfig = field(default_factory=MotionSensorConfig)
+    """Measurements from the camera's motion (`MotionSensorConfig.enabled`), gated by the variant's labels."""
 
     def __post_init__(self) -> None:
         if self.labels not in LABEL_SOURCES:
@@ -97,6 +100,11 @@ def default_variants(stereo: bool = True) -> list[Variant]:
         Variant("oracle", labels="oracle", sensor=default),
         Variant("oracle_true_pose", labels="oracle", pose="true", sensor=default),
         Variant("oracle_no_cleanup", labels="oracle", sensor=default, visibility_cleanup=False),
+    ]
+    motion = MotionSensorConfig(enabled=True)
+    variants += [
+        Variant("motion_stereo", sensor=default, motion=motion),
+        Variant("motion_stereo_true_pose", pose="true", sensor=default, motion=motion),
     ]
     if stereo:
         variants.append(Variant("stereo_sgbm", labels="stereo", sensor=default))
@@ -198,7 +206,13 @@ def run_experiment(
         VariantResult(
             v,
             Pipeline(
-                None, camera, mount, replace(map_config, visibility_cleanup=v.visibility_cleanup), v.sensor, bins=bins
+                None,
+                camera,
+                mount,
+                replace(map_config, visibility_cleanup=v.visibility_cleanup),
+                v.sensor,
+                bins=bins,
+                motion_config=v.motion,
             ),
         )
         for v in variants
@@ -240,7 +254,7 @@ def run_experiment(
             v = result.variant
             pose = frame.estimate if v.pose == "estimated" else _certain(frame)
             t = time.perf_counter()
-            outcome = result.pipeline.process_probabilities(sources[v.labels], frame.stamp_ns, pose)
+            outcome = result.pipeline.process_probabilities(sources[v.labels], frame.stamp_ns, pose, image=frame.image)
             result.wall_s += time.perf_counter() - t
             if not outcome.accepted:
                 logger.warning("%s frame %d skipped: %s", v.name, frame.index, outcome.reason)
@@ -278,6 +292,7 @@ def run_experiment(
             **scores,
             "frames": count,
             "frames_skipped": result.pipeline.frames_skipped,
+            "frames_motion_measured": result.pipeline.frames_motion_measured,
             "wall_s": round(result.wall_s, 3),
             "labels": result.variant.labels,
             "pose": result.variant.pose,

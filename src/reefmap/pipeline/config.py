@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reefmap.mapping.config import MapConfig
+from reefmap.pipeline.motion_sensor import MotionSensorConfig
 from reefmap.pipeline.sensor_model import SensorModelConfig
 
 __all__ = ["InputConfig", "PipelineConfig", "PoseNoiseConfig"]
@@ -58,11 +59,14 @@ class InputConfig:
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Map, sensor-model and input parameters (YAML: sections `map`, `sensor` and `input`)."""
+    """Map, sensor-model, motion-sensor and input parameters (YAML: sections `map`, `sensor`, `motion` and
+    `input`)."""
 
     map: MapConfig = field(default_factory=MapConfig)
     """Elevation-map parameters."""
     sensor: SensorModelConfig = field(default_factory=SensorModelConfig)
     """How class probabilities become height measurements."""
+    motion: MotionSensorConfig = field(default_factory=MotionSensorConfig)
+    """Height measurements from the camera's motion (off by default)."""
     input: InputConfig = field(default_factory=InputConfig)
     """Pose noise defaults and the camera mounting for recorded logs."""

@@ -1,10 +1,12 @@
 """`Pipeline`: camera frames with poses in, a probabilistic elevation map out (DESIGN §1).
 
 Per frame: range estimation (class probabilities) -> sensor model (height measurements) -> elevation mapper
-(motion update, window move, Kalman update). The same object serves a live stream and a recorded log: frames
-are pushed one at a time in time order. A frame with bad input (wrong image size, NaN pose, a covariance that
-is not positive semi-definite, a stamp not after the previous one) is skipped with a warning and counted; it
-never changes the map.
+(motion update, window move, Kalman update). With the motion sensor on (`MotionSensorConfig.enabled`), the
+height measurements come from a plane sweep against earlier accepted frames, gated by the classes, once the
+stream holds the longest lag (`reefmap.pipeline.motion_sensor`). The same object serves a live stream and a
+recorded log: frames are pushed one at a time in time order. A frame with bad input (wrong image size, NaN
+pose, a covariance that is not positive semi-definite, a stamp not after the previous one) is skipped with a
+warning and counted; it never changes the map.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mapper import ElevationMapper
+from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig
 from reefmap.pipeline.sensor_model import SensorMeasurements, SensorModel, SensorModelConfig, check_pose
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.tilt import down_in_sensor
@@ -91,6 +94,7 @@ class Pipeline:
         map_config: elevation-map parameters.
         sensor_config: sensor-model modes.
         bins: range classes (default: the estimator's, else the paper's).
+        motion_config: measurements from the camera's motion (default: off).
     """
 
     def __init__(
@@ -101,6 +105,7 @@ class Pipeline:
         map_config: MapConfig | None = None,
         sensor_config: SensorModelConfig | None = None,
         bins: RangeBins | None = None,
+        motion_config: MotionSensorConfig | None = None,
     ) -> None:
         self.estimator = estimator
         self.camera = camera
@@ -108,7 +113,11 @@ class Pipeline:
         self.base_from_sensor = base_from_sensor
         self.sensor = SensorModel(camera, base_from_sensor, self.bins, sensor_config)
         self.mapper = ElevationMapper(map_config)
+        motion = motion_config or MotionSensorConfig()
+        self.motion = MotionSensor(camera, base_from_sensor, self.bins, motion) if motion.enabled else None
         self.frames_accepted = 0
+        self.frames_motion_measured = 0
+        """Accepted frames whose measurements came from the motion sensor."""
         self.frames_skipped = 0
         self.last_measurements: SensorMeasurements | None = None
         self.last_probabilities: NDArray[np.float32] | None = None
@@ -153,23 +162,40 @@ class Pipeline:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started
         self.last_probabilities = probabilities
-        result = self.process_probabilities(probabilities, stamp_ns, pose)
+        result = self.process_probabilities(probabilities, stamp_ns, pose, image=img)
         return replace(result, inference_s=inference_s)
 
-    def process_probabilities(self, probabilities: NDArray, stamp_ns: int, pose: PoseWithCovariance) -> FrameResult:
+    def process_probabilities(
+        self, probabilities: NDArray, stamp_ns: int, pose: PoseWithCovariance, image: NDArray | None = None
+    ) -> FrameResult:
         """Fuse one frame's class probabilities (C, H, W) into the map (skipping a bad frame).
 
         Args:
             probabilities: (C, H, W) class probabilities at the camera's size.
             stamp_ns: image time, integer nanoseconds, after the previous frame's.
             pose: map_from_base at the image time with its 6x6 covariance.
+            image: (H, W, 3) uint8, the frame itself: needed with the motion sensor on, else unused.
 
         Returns:
             `FrameResult`; `accepted` is False for a skipped frame.
         """
         started = time.perf_counter()
+        img = None
+        if self.motion is not None:
+            img = None if image is None else np.asarray(image)
+            expected = (self.camera.height_px, self.camera.width_px, 3)
+            if img is None or img.shape != expected or img.dtype != np.uint8:
+                got = "none" if img is None else f"{img.shape} {img.dtype}"
+                return self._skip(stamp_ns, f"image: the motion sensor needs the frame, {expected} uint8; got {got}")
+        from_motion = self.motion is not None and self.motion.ready
         try:
-            measurements = self.sensor.measure(probabilities, pose)
+            check_pose(pose)
+            if from_motion:
+                measurements = self.motion.measure(img, probabilities, pose)
+            else:
+                measurements = self.sensor.measure(probabilities, pose)
+                if self.motion is not None and not self.motion.config.classes_until_ready:
+                    measurements = measurements.subset(np.zeros(len(measurements), dtype=bool))
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         sensor_s = time.perf_counter() - started
@@ -185,6 +211,10 @@ class Pipeline:
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         self.frames_accepted += 1
+        if self.motion is not None:
+            # only accepted frames become sources: a skipped one may carry a bad pose
+            self.motion.push(img, pose)
+            self.frames_motion_measured += int(from_motion)
         self.last_measurements = measurements
         return FrameResult(
             stamp_ns=int(stamp_ns),

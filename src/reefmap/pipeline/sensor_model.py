@@ -103,6 +103,24 @@ class SensorMeasurements:
     def __len__(self) -> int:
         return len(self.range_m)
 
+    def subset(self, keep: NDArray[np.bool_]) -> SensorMeasurements:
+        """The measurements where the (N,) bool mask `keep` is True.
+
+        Raises:
+            ValueError: a mask of another length.
+        """
+        mask = np.asarray(keep, dtype=bool)
+        if mask.shape != (len(self),):
+            raise ValueError(f"keep: expected shape ({len(self)},), got {mask.shape}")
+        return SensorMeasurements(
+            pixels_uv=self.pixels_uv[mask],
+            range_m=self.range_m[mask],
+            range_var_m2=self.range_var_m2[mask],
+            points_sensor=self.points_sensor[mask],
+            points_map=self.points_map[mask],
+            height_var_m2=self.height_var_m2[mask],
+        )
+
 
 @numba.njit(cache=True, error_model="numpy")
 def _labels(probs: NDArray) -> NDArray[np.int8]:  # pragma: no cover - compiled

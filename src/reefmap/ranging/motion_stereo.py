@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import map_coordinates, uniform_filter
@@ -42,6 +43,7 @@ __all__ = [
     "grey_blocks",
     "plane_sweep",
     "range_errors_by_band",
+    "sweep_scores_reference",
     "window_ncc",
 ]
 
@@ -61,8 +63,9 @@ class MotionStereoConfig:
     """Farthest range hypothesis, metres."""
     hypotheses: int = 64
     """Number of range hypotheses (evenly spaced in inverse range)."""
-    window_px: int = 7
-    """Side of the NCC window, in grid cells (odd)."""
+    window_px: int = 5
+    """Side of the NCC window, in grid cells (odd). A wider window matches more surely but carries a crest's
+    range onto the floor behind it (on sim2 a 7-cell window put the map up to 0.13 m high behind a crest)."""
     min_score: float = 0.9
     """Least mean NCC of a kept range."""
     min_texture: float = 1e-5
@@ -150,12 +153,179 @@ def window_ncc(reference: NDArray, source: NDArray, window_px: int) -> tuple[NDA
     return np.clip(ncc, -1.0, 1.0), var_r
 
 
+def sweep_scores_reference(
+    reference: NDArray,
+    sources: Sequence[NDArray],
+    source_from_reference: Sequence[Transform],
+    rays: NDArray,
+    hypotheses_m: NDArray,
+    camera: PinholeCamera,
+    downsample: int,
+    window_px: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The sweep's scores, written plainly (the reference for the compiled kernel `plane_sweep` uses).
+
+    Args:
+        reference: (h, w) grey blocks of the reference frame.
+        sources: (h, w) grey blocks of each source frame.
+        source_from_reference: one transform per source.
+        rays: (h, w, 3) unit rays of the block centres, reference sensor frame.
+        hypotheses_m: (K,) ranges.
+        camera: the full-size camera (projection with distortion).
+        downsample: block size in pixels.
+        window_px: NCC window side, in blocks.
+
+    Returns:
+        (scores (K, h, w): mean NCC over the sources, -1 from a source that does not see the point;
+        reference_variance (h, w): the reference windows' grey variance).
+    """
+    h, w = reference.shape
+    s = downsample
+    flat_rays = rays.reshape(-1, 3)
+    scores = np.empty((len(hypotheses_m), h, w))
+    variance_ref = np.zeros((h, w))
+    for k, range_m in enumerate(hypotheses_m):
+        total = np.zeros((h, w))
+        for src, transform in zip(sources, source_from_reference, strict=True):
+            uv = camera.project(transform.apply(flat_rays * range_m))
+            # full-image pixel -> block grid coordinate
+            gu = (uv[:, 0] - (s - 1) / 2.0) / s
+            gv = (uv[:, 1] - (s - 1) / 2.0) / s
+            seen = np.isfinite(gu) & np.isfinite(gv) & (gu >= 0) & (gu <= w - 1) & (gv >= 0) & (gv <= h - 1)
+            warped = map_coordinates(
+                src, [np.where(seen, gv, 0.0), np.where(seen, gu, 0.0)], order=1, mode="nearest"
+            ).reshape(h, w)
+            ncc, variance_ref = window_ncc(reference, warped, window_px)
+            total += np.where(seen.reshape(h, w), ncc, -1.0)
+        scores[k] = total / len(sources)
+    return scores, variance_ref
+
+
+def _sweep_scores_fast(
+    reference: NDArray,
+    sources: Sequence[NDArray],
+    source_from_reference: Sequence[Transform],
+    rays: NDArray,
+    hypotheses_m: NDArray,
+    camera: PinholeCamera,
+    downsample: int,
+    window_px: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """`sweep_scores_reference`, compiled (same arguments and results, to rounding)."""
+    rotations = np.stack([t.rotation for t in source_from_reference]).astype(np.float64)
+    translations = np.stack([t.translation_m for t in source_from_reference]).astype(np.float64)
+    intrinsics = np.array([camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px], dtype=np.float64)
+    return _sweep_kernel(
+        np.ascontiguousarray(reference, dtype=np.float64),
+        np.ascontiguousarray(np.stack(sources), dtype=np.float64),
+        rotations,
+        translations,
+        np.ascontiguousarray(rays, dtype=np.float64),
+        np.ascontiguousarray(hypotheses_m, dtype=np.float64),
+        intrinsics,
+        np.asarray(camera.distortion, dtype=np.float64),
+        float(downsample),
+        window_px // 2,
+    )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _box_mean(image: NDArray, half: int) -> NDArray:  # pragma: no cover - compiled
+    """Mean over (2 half + 1)^2 windows with edge replication (scipy's uniform_filter, mode "nearest")."""
+    h, w = image.shape
+    size = 2 * half + 1
+    rows = np.empty((h, w))
+    for r in range(h):
+        acc = 0.0
+        for d in range(-half, half + 1):
+            acc += image[r, min(max(d, 0), w - 1)]
+        rows[r, 0] = acc
+        for c in range(1, w):
+            acc += image[r, min(c + half, w - 1)] - image[r, max(c - half - 1, 0)]
+            rows[r, c] = acc
+    out = np.empty((h, w))
+    for c in range(w):
+        acc = 0.0
+        for d in range(-half, half + 1):
+            acc += rows[min(max(d, 0), h - 1), c]
+        out[0, c] = acc
+        for r in range(1, h):
+            acc += rows[min(r + half, h - 1), c] - rows[max(r - half - 1, 0), c]
+            out[r, c] = acc
+    return out / (size * size)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sweep_kernel(
+    reference, sources, rotations, translations, rays, hypotheses, intrinsics, distortion, s, half
+):  # pragma: no cover - compiled
+    h, w = reference.shape
+    fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
+    k1, k2, p1, p2, k3 = distortion[0], distortion[1], distortion[2], distortion[3], distortion[4]
+    mean_r = _box_mean(reference, half)
+    var_r = np.maximum(_box_mean(reference * reference, half) - mean_r * mean_r, 0.0)
+    scores = np.empty((len(hypotheses), h, w))
+    warped = np.empty((h, w))
+    seen = np.empty((h, w), dtype=np.bool_)
+    for k in range(len(hypotheses)):
+        total = np.zeros((h, w))
+        for n in range(sources.shape[0]):
+            src = sources[n]
+            for r in range(h):
+                for c in range(w):
+                    x = rays[r, c, 0] * hypotheses[k]
+                    y = rays[r, c, 1] * hypotheses[k]
+                    z = rays[r, c, 2] * hypotheses[k]
+                    px = rotations[n, 0, 0] * x + rotations[n, 0, 1] * y + rotations[n, 0, 2] * z + translations[n, 0]
+                    py = rotations[n, 1, 0] * x + rotations[n, 1, 1] * y + rotations[n, 1, 2] * z + translations[n, 1]
+                    pz = rotations[n, 2, 0] * x + rotations[n, 2, 1] * y + rotations[n, 2, 2] * z + translations[n, 2]
+                    gu = gv = 0.0
+                    ok = pz > 0
+                    if ok:
+                        xn, yn = px / pz, py / pz
+                        r2 = xn * xn + yn * yn
+                        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+                        xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
+                        yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
+                        gu = (fx * xd + cx - (s - 1.0) / 2.0) / s
+                        gv = (fy * yd + cy - (s - 1.0) / 2.0) / s
+                        ok = gu >= 0 and gu <= w - 1 and gv >= 0 and gv <= h - 1
+                    if not ok:
+                        gu = gv = 0.0
+                    seen[r, c] = ok
+                    # bilinear, as scipy's map_coordinates with order 1
+                    u0 = min(int(np.floor(gu)), w - 1)
+                    v0 = min(int(np.floor(gv)), h - 1)
+                    u1 = min(u0 + 1, w - 1)
+                    v1 = min(v0 + 1, h - 1)
+                    fu = gu - u0
+                    fv = gv - v0
+                    warped[r, c] = (1.0 - fv) * ((1.0 - fu) * src[v0, u0] + fu * src[v0, u1]) + fv * (
+                        (1.0 - fu) * src[v1, u0] + fu * src[v1, u1]
+                    )
+            mean_s = _box_mean(warped, half)
+            var_s = np.maximum(_box_mean(warped * warped, half) - mean_s * mean_s, 0.0)
+            cov = _box_mean(reference * warped, half) - mean_r * mean_s
+            for r in range(h):
+                for c in range(w):
+                    if not seen[r, c]:
+                        total[r, c] -= 1.0
+                        continue
+                    denom = np.sqrt(var_r[r, c] * var_s[r, c])
+                    ncc = cov[r, c] / denom if denom > 1e-12 else 0.0
+                    total[r, c] += min(max(ncc, -1.0), 1.0)
+        scores[k] = total / sources.shape[0]
+    return scores, var_r
+
+
 def plane_sweep(
     reference_image: NDArray,
     source_images: Sequence[NDArray],
     source_from_reference: Sequence[Transform],
     camera: PinholeCamera,
     config: MotionStereoConfig | None = None,
+    *,
+    reference_kernel: bool = False,
 ) -> SweepResult:
     """Range of each reference block from its match in the source frames (module docstring).
 
@@ -167,6 +337,8 @@ def plane_sweep(
             map_from_sensor_reference`).
         camera: the calibrated camera, H x W.
         config: sweep settings (default `MotionStereoConfig()`; its lags are not used here).
+        reference_kernel: score with `sweep_scores_reference` (NumPy and SciPy, slow) instead of the compiled
+            kernel; for tests.
 
     Returns:
         `SweepResult` on the (H / downsample, W / downsample) grid.
@@ -198,23 +370,10 @@ def plane_sweep(
     pixels_uv = np.stack([u * s + (s - 1) / 2.0, v * s + (s - 1) / 2.0], axis=-1)
     rays = camera.rays(pixels_uv.reshape(-1, 2))
     hypotheses = cfg.hypotheses_m
-    scores = np.empty((len(hypotheses), h, w))
-    variance_ref = None
-    for k, range_m in enumerate(hypotheses):
-        total = np.zeros((h, w))
-        for src, transform in zip(sources, source_from_reference, strict=True):
-            points_src = transform.apply(rays * range_m)
-            uv = camera.project(points_src)
-            # full-image pixel -> block grid coordinate
-            gu = (uv[:, 0] - (s - 1) / 2.0) / s
-            gv = (uv[:, 1] - (s - 1) / 2.0) / s
-            seen = np.isfinite(gu) & np.isfinite(gv) & (gu >= 0) & (gu <= w - 1) & (gv >= 0) & (gv <= h - 1)
-            warped = map_coordinates(
-                src, [np.where(seen, gv, 0.0), np.where(seen, gu, 0.0)], order=1, mode="nearest"
-            ).reshape(h, w)
-            ncc, variance_ref = window_ncc(ref, warped, cfg.window_px)
-            total += np.where(seen.reshape(h, w), ncc, -1.0)
-        scores[k] = total / len(sources)
+    sweep_scores = sweep_scores_reference if reference_kernel else _sweep_scores_fast
+    scores, variance_ref = sweep_scores(
+        ref, sources, source_from_reference, rays.reshape(h, w, 3), hypotheses, camera, s, cfg.window_px
+    )
     best = np.argmax(scores, axis=0)
     best_score = np.take_along_axis(scores, best[None], axis=0)[0]
     inner = (best > 0) & (best < len(hypotheses) - 1)

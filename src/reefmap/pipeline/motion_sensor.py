@@ -1,0 +1,218 @@
+"""Height measurements from the camera's motion: plane-sweep ranges, gated by the range classes.
+
+`reefmap.ranging.motion_stereo` ranges a frame against earlier frames of the stream with the poses the
+pipeline is given. On the sim2 swell these ranges follow the relief that every trained classifier flattens
+(docs/ranging.md, "Range from motion"), but they are only kept where the frames match, they err more with
+range, and a drifting relative pose scales them. So a range becomes a measurement only where:
+
+- it is nearer than `max_range_m` (its error grows with the square of the range, as a stereo pair's);
+- the sweeps against each source frame agree within `lag_agreement` of the range (two lags with independent
+  pose errors and lighting rarely agree on a false match);
+- it lies within `class_margin_m` of the band of the pixel's most likely class (the network vetoes a match
+  that puts near floor in the open water, or the reverse).
+
+- it agrees with the median of its kept neighbours within `neighbour_agreement` (a false match is mostly a
+  lone one).
+
+Its range variance is (range_sd_per_m2 * r^2)^2; heights and their variances follow with the pose covariance
+as for the class measurements (`height_measurements`). Until the stream holds the longest lag there is no
+sweep: no measurements (or the class measurements, with `classes_until_ready`). Skipped frames do not become
+sources.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.transform import PoseWithCovariance, Transform
+from reefmap.pipeline.measurement import height_measurements
+from reefmap.pipeline.sensor_model import SensorMeasurements, labels_of
+from reefmap.ranging.bins import RangeBins
+from reefmap.ranging.motion_stereo import MotionStereoConfig, plane_sweep
+
+__all__ = ["MotionSensor", "MotionSensorConfig", "neighbours_agree"]
+
+
+def neighbours_agree(range_m: NDArray, agreement: float, min_neighbours: int) -> NDArray[np.bool_]:
+    """(h, w) bool: finite ranges with at least `min_neighbours` finite ones among their 8 neighbours, whose
+    median they match within `agreement` times the range.
+
+    Args:
+        range_m: (h, w) ranges, metres, NaN where there is none.
+        agreement: allowed difference as a share of the range.
+        min_neighbours: least number of finite neighbours (0 .. 8; 0 keeps a lone range).
+
+    Raises:
+        ValueError: if range_m is not 2-D.
+    """
+    r = np.asarray(range_m, dtype=np.float64)
+    if r.ndim != 2:
+        raise ValueError(f"range_m: expected (h, w), got shape {r.shape}")
+    h, w = r.shape
+    padded = np.pad(r, 1, constant_values=np.nan)
+    neighbours = np.stack(
+        [padded[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w] for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc]
+    )
+    count = np.sum(np.isfinite(neighbours), axis=0)
+    finite = np.isfinite(r)
+    if min_neighbours == 0:
+        lone = finite & (count == 0)
+    else:
+        lone = np.zeros_like(finite)
+    enough = finite & (count >= max(min_neighbours, 1))
+    median = np.full_like(r, np.nan)
+    if np.any(enough):
+        median[enough] = np.nanmedian(neighbours[:, enough], axis=0)
+    with np.errstate(invalid="ignore"):
+        agree = enough & (np.abs(r - median) <= agreement * r)
+    return agree | lone
+
+
+@dataclass(frozen=True)
+class MotionSensorConfig:
+    """Whether and how the camera's motion gives measurements (YAML section `motion`)."""
+
+    enabled: bool = False
+    """Measure from the camera's motion once the stream holds the longest lag (the class measurements before
+    that). Off by default: it needs consecutive frames at a steady rate and costs a sweep per frame."""
+    sweep: MotionStereoConfig = field(default_factory=lambda: MotionStereoConfig(max_range_m=4.0, hypotheses=40))
+    """Plane-sweep settings (lags in accepted frames; the hypotheses reach past `max_range_m` so that a range
+    near it is not at the sweep's end). A `sweep` section in YAML replaces them: the fields it leaves out take
+    `MotionStereoConfig`'s own defaults (hypotheses to 7 m), not these."""
+    max_range_m: float = 2.5
+    """Farthest range that measures, metres."""
+    lag_agreement: float = 0.05
+    """Largest spread of the lags' ranges, as a share of the range (with one lag: not used)."""
+    class_margin_m: float = 0.3
+    """How far outside its most likely class's range band a range may lie, metres."""
+    range_sd_per_m2: float = 0.025
+    """Range standard deviation at 1 m, metres; it grows with the square of the range."""
+    neighbour_agreement: float = 0.05
+    """Largest difference from the median of the kept ranges of the 8 neighbouring blocks, as a share of the
+    range: a false match is mostly a lone one."""
+    min_neighbours: int = 4
+    """Least number of kept neighbouring blocks (of 8) of a kept range."""
+    classes_until_ready: bool = False
+    """Measure from the classes until the stream holds the longest lag (False: no measurements then; the
+    class edges' bias would stay in the cells the first frames see, against the sweep's ranges)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.sweep, MotionStereoConfig):
+            raise ValueError(f"motion.sweep: expected a MotionStereoConfig, got {type(self.sweep).__name__}")
+        if not (0 <= self.min_neighbours <= 8):
+            raise ValueError(f"motion.min_neighbours: must be in 0 .. 8, got {self.min_neighbours}")
+        for name in ("max_range_m", "lag_agreement", "class_margin_m", "range_sd_per_m2", "neighbour_agreement"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"motion.{name}: must be finite and >= 0, got {value}")
+        if self.max_range_m <= self.sweep.min_range_m or self.range_sd_per_m2 <= 0:
+            raise ValueError(
+                f"motion: max_range_m ({self.max_range_m}) must exceed sweep.min_range_m "
+                f"({self.sweep.min_range_m}) and range_sd_per_m2 must be > 0"
+            )
+
+
+class MotionSensor:
+    """Keeps the last frames of the stream and turns each new frame's sweep into measurements.
+
+    Args:
+        camera: calibrated camera of the frames.
+        base_from_sensor: camera mounting.
+        bins: the range classes of the probabilities that gate the ranges.
+        config: settings (`enabled` is the pipeline's business; this class always sweeps).
+    """
+
+    def __init__(
+        self, camera: PinholeCamera, base_from_sensor: Transform, bins: RangeBins, config: MotionSensorConfig
+    ) -> None:
+        self.camera = camera
+        self.base_from_sensor = base_from_sensor
+        self.bins = bins
+        self.config = config
+        self._history: deque[tuple[NDArray[np.uint8], Transform]] = deque(maxlen=max(config.sweep.lags_frames))
+        edges = np.asarray(bins.edges_m, dtype=np.float64)
+        self._band_low = np.concatenate([[bins.min_range_m], edges])
+        self._band_high = np.concatenate([edges, [np.inf]])
+
+    @property
+    def ready(self) -> bool:
+        """Whether the stream holds the longest lag, so that the next frame can be swept."""
+        return len(self._history) == self._history.maxlen
+
+    def push(self, image: NDArray[np.uint8], map_from_base: PoseWithCovariance) -> None:
+        """Keep an accepted frame as a source for the frames after it."""
+        self._history.append((np.asarray(image), map_from_base.transform @ self.base_from_sensor))
+
+    def measure(
+        self, image: NDArray[np.uint8], probabilities: NDArray, map_from_base: PoseWithCovariance
+    ) -> SensorMeasurements:
+        """Measurements of one frame from its sweep against the kept frames (see the module docstring).
+
+        Args:
+            image: (H, W, 3) uint8 at the camera's size.
+            probabilities: (C, H, W) class probabilities of the image.
+            map_from_base: the vehicle pose with its covariance at the image time.
+
+        Returns:
+            `SensorMeasurements` (possibly empty); pixels_uv are the block centres rounded down.
+
+        Raises:
+            RuntimeError: if the stream does not hold the longest lag yet (`ready` is False).
+            ValueError: an image or probabilities of the wrong shape.
+        """
+        if not self.ready:
+            raise RuntimeError("MotionSensor.measure: the stream does not hold the longest lag yet")
+        cfg = self.config
+        sweep_cfg = cfg.sweep
+        probs = np.asarray(probabilities)
+        expected = (self.bins.num_classes, self.camera.height_px, self.camera.width_px)
+        if probs.shape != expected:
+            raise ValueError(f"probabilities: expected shape {expected}, got {probs.shape}")
+        map_from_sensor = map_from_base.transform @ self.base_from_sensor
+        sweeps = []
+        for lag in sweep_cfg.lags_frames:
+            source_image, map_from_source = self._history[-lag]
+            move = map_from_source.inverse() @ map_from_sensor
+            sweeps.append(plane_sweep(image, [source_image], [move], self.camera, sweep_cfg))
+        ranges = np.stack([s.range_m for s in sweeps])
+        with np.errstate(invalid="ignore"):
+            range_m = np.mean(ranges, axis=0)
+            spread = np.max(ranges, axis=0) - np.min(ranges, axis=0)
+            keep = np.isfinite(range_m) & (range_m <= cfg.max_range_m)
+            if len(sweeps) > 1:
+                keep &= spread <= cfg.lag_agreement * range_m
+        pixels_uv = sweeps[0].pixels_uv
+        # The class of the pixel at (or just up-left of) each block centre gates its range.
+        cols = np.floor(pixels_uv[..., 0]).astype(np.int64)
+        rows = np.floor(pixels_uv[..., 1]).astype(np.int64)
+        labels = labels_of(probs)[rows, cols]
+        known = labels >= 0
+        safe = np.where(known, labels, 0)
+        with np.errstate(invalid="ignore"):
+            keep &= known
+            keep &= range_m >= self._band_low[safe] - cfg.class_margin_m
+            keep &= range_m <= self._band_high[safe] + cfg.class_margin_m
+            keep &= range_m >= self.bins.min_range_m
+        keep &= neighbours_agree(np.where(keep, range_m, np.nan), cfg.neighbour_agreement, cfg.min_neighbours)
+        rng = range_m[keep]
+        uv = pixels_uv[keep]
+        range_var = (cfg.range_sd_per_m2 * rng * rng) ** 2
+        points_sensor = self.camera.rays(uv) * rng[:, None]
+        if len(rng):
+            points_map, height_var = height_measurements(points_sensor, range_var, map_from_base, self.base_from_sensor)
+        else:
+            points_map, height_var = np.zeros((0, 3)), np.zeros(0)
+        return SensorMeasurements(
+            pixels_uv=np.floor(uv).astype(np.int64),
+            range_m=rng,
+            range_var_m2=range_var,
+            points_sensor=points_sensor,
+            points_map=points_map,
+            height_var_m2=height_var,
+        )
