@@ -157,3 +157,22 @@ def test_the_experiments_map_with_the_motion_sensor_too():
     assert variants["motion_stereo"].motion.enabled and variants["motion_stereo"].pose == "estimated"
     assert variants["motion_stereo_true_pose"].pose == "true"
     assert not variants["default"].motion.enabled
+
+
+def test_class_measurements_beyond_the_sweep_come_with_inflated_variances():
+    plain = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=_config())
+    both = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=_config(classes_beyond_m=2.5))
+    _fly(plain, 6)
+    _fly(both, 6)
+    sweep, mixed = plain.last_measurements, both.last_measurements
+    extra = mixed.subset(np.arange(len(mixed)) >= len(sweep))
+    np.testing.assert_array_equal(mixed.range_m[: len(sweep)], sweep.range_m)
+    assert len(extra) > 50 and np.all(extra.range_m > 2.5)
+    classes = both.sensor.measure(*_frame(5)[1:])
+    far = classes.subset(classes.range_m > 2.5)
+    np.testing.assert_allclose(extra.height_var_m2, 10.0 * far.height_var_m2)
+    np.testing.assert_allclose(extra.range_var_m2, 10.0 * far.range_var_m2)
+    with pytest.raises(ValueError, match="class_variance_gain"):
+        MotionSensorConfig(class_variance_gain=0.5)
+    with pytest.raises(ValueError, match="classes_beyond_m"):
+        MotionSensorConfig(classes_beyond_m=float("nan"))

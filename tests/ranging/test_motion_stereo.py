@@ -226,3 +226,22 @@ def test_the_compiled_sweep_matches_the_plain_one(distortion):
     np.testing.assert_array_equal(np.isfinite(fast.range_m), np.isfinite(slow.range_m))
     np.testing.assert_allclose(fast.range_m, slow.range_m, atol=1e-9)
     assert np.isfinite(fast.range_m).sum() > 100
+
+
+def test_inactive_blocks_are_not_ranged_and_the_rest_as_without_a_mask():
+    reference = map_from_sensor(1.0)
+    image = render(reference)[0]
+    source = map_from_sensor(0.6)
+    cfg = MotionStereoConfig(downsample=2, window_px=5, hypotheses=24)
+    args = (image, [render(source)[0]], [source.inverse() @ reference], CAMERA, cfg)
+    full = plane_sweep(*args)
+    active = np.zeros((48, 64), dtype=bool)
+    active[30:40, 10:50] = True
+    for reference_kernel in (False, True):
+        part = plane_sweep(*args, active=active, reference_kernel=reference_kernel)
+        assert not np.any(np.isfinite(part.range_m[~active])) and np.all(part.score[~active] == -1.0)
+        np.testing.assert_allclose(part.score[active], full.score[active], atol=1e-9)
+        np.testing.assert_allclose(part.range_m[active], full.range_m[active], atol=1e-9)
+    assert np.isfinite(full.range_m[active]).sum() > 20
+    with pytest.raises(ValueError, match=r"active: expected shape \(48, 64\)"):
+        plane_sweep(*args, active=active[:10])

@@ -98,6 +98,12 @@ class MotionSensorConfig:
     range: a false match is mostly a lone one."""
     min_neighbours: int = 4
     """Least number of kept neighbouring blocks (of 8) of a kept range."""
+    classes_beyond_m: float = float("inf")
+    """Once the sweep measures, also take the class measurements with a range beyond this (metres; inf: none),
+    their variances multiplied by `class_variance_gain`: the map then covers what the sweep does not reach,
+    and where both measure, the sweep's smaller variance dominates."""
+    class_variance_gain: float = 10.0
+    """Factor on the variances of those class measurements (>= 1)."""
     classes_until_ready: bool = False
     """Measure from the classes until the stream holds the longest lag (False: no measurements then; the
     class edges' bias would stay in the cells the first frames see, against the sweep's ranges)."""
@@ -105,6 +111,10 @@ class MotionSensorConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.sweep, MotionStereoConfig):
             raise ValueError(f"motion.sweep: expected a MotionStereoConfig, got {type(self.sweep).__name__}")
+        if math.isnan(self.classes_beyond_m) or self.classes_beyond_m < 0:
+            raise ValueError(f"motion.classes_beyond_m: must be >= 0 (inf: none), got {self.classes_beyond_m}")
+        if not (math.isfinite(self.class_variance_gain) and self.class_variance_gain >= 1):
+            raise ValueError(f"motion.class_variance_gain: must be finite and >= 1, got {self.class_variance_gain}")
         if not (0 <= self.min_neighbours <= 8):
             raise ValueError(f"motion.min_neighbours: must be in 0 .. 8, got {self.min_neighbours}")
         for name in ("max_range_m", "lag_agreement", "class_margin_m", "range_sd_per_m2", "neighbour_agreement"):
@@ -175,30 +185,31 @@ class MotionSensor:
         if probs.shape != expected:
             raise ValueError(f"probabilities: expected shape {expected}, got {probs.shape}")
         map_from_sensor = map_from_base.transform @ self.base_from_sensor
+        s = sweep_cfg.downsample
+        h, w = self.camera.height_px // s, self.camera.width_px // s
+        # The class of the pixel at (or just up-left of) each block centre gates its range.
+        centre = (s - 1) // 2
+        labels = labels_of(probs)[centre::s, centre::s][:h, :w]
+        known = labels >= 0
+        safe = np.where(known, labels, 0)
+        low = self._band_low[safe] - cfg.class_margin_m
+        high = self._band_high[safe] + cfg.class_margin_m
+        # blocks whose class the gate would veto at every range the sweep may keep are not swept at all
+        active = known & (low <= cfg.max_range_m)
         sweeps = []
         for lag in sweep_cfg.lags_frames:
             source_image, map_from_source = self._history[-lag]
             move = map_from_source.inverse() @ map_from_sensor
-            sweeps.append(plane_sweep(image, [source_image], [move], self.camera, sweep_cfg))
-        ranges = np.stack([s.range_m for s in sweeps])
+            sweeps.append(plane_sweep(image, [source_image], [move], self.camera, sweep_cfg, active=active))
+        ranges = np.stack([sw.range_m for sw in sweeps])
         with np.errstate(invalid="ignore"):
             range_m = np.mean(ranges, axis=0)
             spread = np.max(ranges, axis=0) - np.min(ranges, axis=0)
-            keep = np.isfinite(range_m) & (range_m <= cfg.max_range_m)
+            keep = active & np.isfinite(range_m) & (range_m <= cfg.max_range_m)
             if len(sweeps) > 1:
                 keep &= spread <= cfg.lag_agreement * range_m
+            keep &= (range_m >= low) & (range_m <= high) & (range_m >= self.bins.min_range_m)
         pixels_uv = sweeps[0].pixels_uv
-        # The class of the pixel at (or just up-left of) each block centre gates its range.
-        cols = np.floor(pixels_uv[..., 0]).astype(np.int64)
-        rows = np.floor(pixels_uv[..., 1]).astype(np.int64)
-        labels = labels_of(probs)[rows, cols]
-        known = labels >= 0
-        safe = np.where(known, labels, 0)
-        with np.errstate(invalid="ignore"):
-            keep &= known
-            keep &= range_m >= self._band_low[safe] - cfg.class_margin_m
-            keep &= range_m <= self._band_high[safe] + cfg.class_margin_m
-            keep &= range_m >= self.bins.min_range_m
         keep &= neighbours_agree(np.where(keep, range_m, np.nan), cfg.neighbour_agreement, cfg.min_neighbours)
         rng = range_m[keep]
         uv = pixels_uv[keep]

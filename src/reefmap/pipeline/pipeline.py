@@ -12,6 +12,7 @@ warning and counted; it never changes the map.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Protocol
@@ -192,6 +193,13 @@ class Pipeline:
             check_pose(pose)
             if from_motion:
                 measurements = self.motion.measure(img, probabilities, pose)
+                beyond = self.motion.config.classes_beyond_m
+                if math.isfinite(beyond):
+                    classes = self.sensor.measure(probabilities, pose)
+                    far = classes.subset(classes.range_m > beyond).scaled_variance(
+                        self.motion.config.class_variance_gain
+                    )
+                    measurements = measurements.concatenate(far)
             else:
                 measurements = self.sensor.measure(probabilities, pose)
                 if self.motion is not None and not self.motion.config.classes_until_ready:

@@ -103,6 +103,26 @@ class SensorMeasurements:
     def __len__(self) -> int:
         return len(self.range_m)
 
+    def scaled_variance(self, gain: float) -> SensorMeasurements:
+        """The same measurements with their range and height variances multiplied by `gain` (>= 0)."""
+        return SensorMeasurements(
+            pixels_uv=self.pixels_uv,
+            range_m=self.range_m,
+            range_var_m2=self.range_var_m2 * gain,
+            points_sensor=self.points_sensor,
+            points_map=self.points_map,
+            height_var_m2=self.height_var_m2 * gain,
+        )
+
+    def concatenate(self, other: SensorMeasurements) -> SensorMeasurements:
+        """These measurements followed by `other`'s."""
+        return SensorMeasurements(
+            *(
+                np.concatenate([getattr(self, name), getattr(other, name)])
+                for name in ("pixels_uv", "range_m", "range_var_m2", "points_sensor", "points_map", "height_var_m2")
+            )
+        )
+
     def subset(self, keep: NDArray[np.bool_]) -> SensorMeasurements:
         """The measurements where the (N,) bool mask `keep` is True.
 

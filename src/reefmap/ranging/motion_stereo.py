@@ -162,6 +162,7 @@ def sweep_scores_reference(
     camera: PinholeCamera,
     downsample: int,
     window_px: int,
+    active: NDArray[np.bool_],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The sweep's scores, written plainly (the reference for the compiled kernel `plane_sweep` uses).
 
@@ -174,6 +175,7 @@ def sweep_scores_reference(
         camera: the full-size camera (projection with distortion).
         downsample: block size in pixels.
         window_px: NCC window side, in blocks.
+        active: (h, w) bool, the blocks to score (-1 elsewhere).
 
     Returns:
         (scores (K, h, w): mean NCC over the sources, -1 from a source that does not see the point;
@@ -197,7 +199,7 @@ def sweep_scores_reference(
             ).reshape(h, w)
             ncc, variance_ref = window_ncc(reference, warped, window_px)
             total += np.where(seen.reshape(h, w), ncc, -1.0)
-        scores[k] = total / len(sources)
+        scores[k] = np.where(active, total / len(sources), -1.0)
     return scores, variance_ref
 
 
@@ -210,23 +212,36 @@ def _sweep_scores_fast(
     camera: PinholeCamera,
     downsample: int,
     window_px: int,
+    active: NDArray[np.bool_],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """`sweep_scores_reference`, compiled (same arguments and results, to rounding)."""
-    rotations = np.stack([t.rotation for t in source_from_reference]).astype(np.float64)
+    flat = rays.reshape(-1, 3)
+    # A point r * ray lands at r * (R ray) + t in a source: R ray is computed once per source.
+    rotated = np.stack([(flat @ t.rotation.T).reshape(rays.shape) for t in source_from_reference])
     translations = np.stack([t.translation_m for t in source_from_reference]).astype(np.float64)
     intrinsics = np.array([camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px], dtype=np.float64)
-    return _sweep_kernel(
-        np.ascontiguousarray(reference, dtype=np.float64),
+    ref = np.ascontiguousarray(reference, dtype=np.float64)
+    half = window_px // 2
+    # an active block's window reads the warped source within `half` blocks of it
+    needed = _box_mean(active.astype(np.float64), half) > 0
+    mean_r = _box_mean(ref, half)
+    var_r = np.maximum(_box_mean(ref * ref, half) - mean_r * mean_r, 0.0)
+    scores = _sweep_kernel(
+        ref,
+        mean_r,
+        var_r,
         np.ascontiguousarray(np.stack(sources), dtype=np.float64),
-        rotations,
+        np.ascontiguousarray(rotated, dtype=np.float64),
         translations,
-        np.ascontiguousarray(rays, dtype=np.float64),
         np.ascontiguousarray(hypotheses_m, dtype=np.float64),
         intrinsics,
         np.asarray(camera.distortion, dtype=np.float64),
         float(downsample),
-        window_px // 2,
+        half,
+        np.ascontiguousarray(active, dtype=np.bool_),
+        np.ascontiguousarray(needed, dtype=np.bool_),
     )
+    return scores, var_r
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -256,66 +271,138 @@ def _box_mean(image: NDArray, half: int) -> NDArray:  # pragma: no cover - compi
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _sweep_kernel(
-    reference, sources, rotations, translations, rays, hypotheses, intrinsics, distortion, s, half
-):  # pragma: no cover - compiled
-    h, w = reference.shape
+def _warp(src, rotated, translation, range_m, intrinsics, distortion, s, needed, warped, seen):  # pragma: no cover
+    """Sample `src` where each needed block's point at `range_m` lands (bilinear, as map_coordinates' order 1);
+    unseen points sample the grid's origin, as the reference does; blocks not needed get 0."""
+    h, w = warped.shape
     fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
     k1, k2, p1, p2, k3 = distortion[0], distortion[1], distortion[2], distortion[3], distortion[4]
-    mean_r = _box_mean(reference, half)
-    var_r = np.maximum(_box_mean(reference * reference, half) - mean_r * mean_r, 0.0)
-    scores = np.empty((len(hypotheses), h, w))
+    offset = (s - 1.0) / 2.0
+    for r in range(h):
+        for c in range(w):
+            if not needed[r, c]:
+                warped[r, c] = 0.0
+                seen[r, c] = False
+                continue
+            px = range_m * rotated[r, c, 0] + translation[0]
+            py = range_m * rotated[r, c, 1] + translation[1]
+            pz = range_m * rotated[r, c, 2] + translation[2]
+            gu = 0.0
+            gv = 0.0
+            ok = pz > 0
+            if ok:
+                xn = px / pz
+                yn = py / pz
+                r2 = xn * xn + yn * yn
+                radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+                xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
+                yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
+                gu = (fx * xd + cx - offset) / s
+                gv = (fy * yd + cy - offset) / s
+                ok = gu >= 0 and gu <= w - 1 and gv >= 0 and gv <= h - 1
+            if not ok:
+                gu = 0.0
+                gv = 0.0
+            seen[r, c] = ok
+            u0 = min(int(np.floor(gu)), w - 1)
+            v0 = min(int(np.floor(gv)), h - 1)
+            u1 = min(u0 + 1, w - 1)
+            v1 = min(v0 + 1, h - 1)
+            fu = gu - u0
+            fv = gv - v0
+            warped[r, c] = (1.0 - fv) * ((1.0 - fu) * src[v0, u0] + fu * src[v0, u1]) + fv * (
+                (1.0 - fu) * src[v1, u0] + fu * src[v1, u1]
+            )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _score_hypothesis(
+    out,
+    reference,
+    mean_r,
+    var_r,
+    sources,
+    rotated,
+    translations,
+    range_m,
+    intrinsics,
+    distortion,
+    s,
+    half,
+    active,
+    needed,
+):  # pragma: no cover - compiled
+    """Mean NCC over the sources of every block's point at `range_m`, into `out` (h, w)."""
+    h, w = reference.shape
     warped = np.empty((h, w))
     seen = np.empty((h, w), dtype=np.bool_)
-    for k in range(len(hypotheses)):
-        total = np.zeros((h, w))
-        for n in range(sources.shape[0]):
-            src = sources[n]
-            for r in range(h):
-                for c in range(w):
-                    x = rays[r, c, 0] * hypotheses[k]
-                    y = rays[r, c, 1] * hypotheses[k]
-                    z = rays[r, c, 2] * hypotheses[k]
-                    px = rotations[n, 0, 0] * x + rotations[n, 0, 1] * y + rotations[n, 0, 2] * z + translations[n, 0]
-                    py = rotations[n, 1, 0] * x + rotations[n, 1, 1] * y + rotations[n, 1, 2] * z + translations[n, 1]
-                    pz = rotations[n, 2, 0] * x + rotations[n, 2, 1] * y + rotations[n, 2, 2] * z + translations[n, 2]
-                    gu = gv = 0.0
-                    ok = pz > 0
-                    if ok:
-                        xn, yn = px / pz, py / pz
-                        r2 = xn * xn + yn * yn
-                        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-                        xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
-                        yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
-                        gu = (fx * xd + cx - (s - 1.0) / 2.0) / s
-                        gv = (fy * yd + cy - (s - 1.0) / 2.0) / s
-                        ok = gu >= 0 and gu <= w - 1 and gv >= 0 and gv <= h - 1
-                    if not ok:
-                        gu = gv = 0.0
-                    seen[r, c] = ok
-                    # bilinear, as scipy's map_coordinates with order 1
-                    u0 = min(int(np.floor(gu)), w - 1)
-                    v0 = min(int(np.floor(gv)), h - 1)
-                    u1 = min(u0 + 1, w - 1)
-                    v1 = min(v0 + 1, h - 1)
-                    fu = gu - u0
-                    fv = gv - v0
-                    warped[r, c] = (1.0 - fv) * ((1.0 - fu) * src[v0, u0] + fu * src[v0, u1]) + fv * (
-                        (1.0 - fu) * src[v1, u0] + fu * src[v1, u1]
-                    )
-            mean_s = _box_mean(warped, half)
-            var_s = np.maximum(_box_mean(warped * warped, half) - mean_s * mean_s, 0.0)
-            cov = _box_mean(reference * warped, half) - mean_r * mean_s
-            for r in range(h):
-                for c in range(w):
-                    if not seen[r, c]:
-                        total[r, c] -= 1.0
-                        continue
-                    denom = np.sqrt(var_r[r, c] * var_s[r, c])
-                    ncc = cov[r, c] / denom if denom > 1e-12 else 0.0
-                    total[r, c] += min(max(ncc, -1.0), 1.0)
-        scores[k] = total / sources.shape[0]
-    return scores, var_r
+    product = np.empty((h, w))
+    squared = np.empty((h, w))
+    for r in range(h):
+        for c in range(w):
+            out[r, c] = 0.0
+    n_sources = sources.shape[0]
+    for n in range(n_sources):
+        _warp(sources[n], rotated[n], translations[n], range_m, intrinsics, distortion, s, needed, warped, seen)
+        for r in range(h):
+            for c in range(w):
+                product[r, c] = reference[r, c] * warped[r, c]
+                squared[r, c] = warped[r, c] * warped[r, c]
+        mean_s = _box_mean(warped, half)
+        mean_ss = _box_mean(squared, half)
+        mean_rs = _box_mean(product, half)
+        for r in range(h):
+            for c in range(w):
+                if not seen[r, c]:
+                    out[r, c] -= 1.0
+                    continue
+                var_s = max(mean_ss[r, c] - mean_s[r, c] * mean_s[r, c], 0.0)
+                denom = np.sqrt(var_r[r, c] * var_s)
+                ncc = (mean_rs[r, c] - mean_r[r, c] * mean_s[r, c]) / denom if denom > 1e-12 else 0.0
+                out[r, c] += min(max(ncc, -1.0), 1.0)
+    for r in range(h):
+        for c in range(w):
+            out[r, c] = out[r, c] / n_sources if active[r, c] else -1.0
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _sweep_kernel(
+    reference,
+    mean_r,
+    var_r,
+    sources,
+    rotated,
+    translations,
+    hypotheses,
+    intrinsics,
+    distortion,
+    s,
+    half,
+    active,
+    needed,
+):  # pragma: no cover - compiled
+    h, w = reference.shape
+    scores = np.empty((len(hypotheses), h, w))
+    # One hypothesis per parallel iteration, its body one serial call (small parallel IR: fast compile).
+    for i in numba.prange(len(hypotheses)):
+        k = np.int64(i)
+        _score_hypothesis(
+            scores[k],
+            reference,
+            mean_r,
+            var_r,
+            sources,
+            rotated,
+            translations,
+            hypotheses[k],
+            intrinsics,
+            distortion,
+            s,
+            half,
+            active,
+            needed,
+        )
+    return scores
 
 
 def plane_sweep(
@@ -325,6 +412,7 @@ def plane_sweep(
     camera: PinholeCamera,
     config: MotionStereoConfig | None = None,
     *,
+    active: NDArray[np.bool_] | None = None,
     reference_kernel: bool = False,
 ) -> SweepResult:
     """Range of each reference block from its match in the source frames (module docstring).
@@ -337,6 +425,8 @@ def plane_sweep(
             map_from_sensor_reference`).
         camera: the calibrated camera, H x W.
         config: sweep settings (default `MotionStereoConfig()`; its lags are not used here).
+        active: (H / downsample, W / downsample) bool, the blocks to range (default: all); the others get no
+            range and a score of -1, and cost nothing (the motion sensor skips blocks its classes would veto).
         reference_kernel: score with `sweep_scores_reference` (NumPy and SciPy, slow) instead of the compiled
             kernel; for tests.
 
@@ -365,6 +455,9 @@ def plane_sweep(
     ref = grey_blocks(reference_image, s)
     sources = [grey_blocks(im, s) for im in source_images]
     h, w = ref.shape
+    mask = np.ones((h, w), dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    if mask.shape != (h, w):
+        raise ValueError(f"active: expected shape {(h, w)} (the block grid), got {mask.shape}")
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     # The centre of block (v, u) in full-image pixel coordinates (pixel centres at integers).
     pixels_uv = np.stack([u * s + (s - 1) / 2.0, v * s + (s - 1) / 2.0], axis=-1)
@@ -372,7 +465,7 @@ def plane_sweep(
     hypotheses = cfg.hypotheses_m
     sweep_scores = sweep_scores_reference if reference_kernel else _sweep_scores_fast
     scores, variance_ref = sweep_scores(
-        ref, sources, source_from_reference, rays.reshape(h, w, 3), hypotheses, camera, s, cfg.window_px
+        ref, sources, source_from_reference, rays.reshape(h, w, 3), hypotheses, camera, s, cfg.window_px, mask
     )
     best = np.argmax(scores, axis=0)
     best_score = np.take_along_axis(scores, best[None], axis=0)[0]
