@@ -75,7 +75,8 @@ def test_rerun_recording_holds_every_stream(sim2, tmp_path):
 
     out = tmp_path / "m"
     rrd = out / "dive.rrd"
-    assert main(["map", str(sim2), "--out", str(out), "--every", "2", "--rerun", str(rrd), "--no-progress"]) == 0
+    # every frame: the motion sensor measures once the stream holds 6 of them
+    assert main(["map", str(sim2), "--out", str(out), "--rerun", str(rrd), "--no-progress"]) == 0
     store = RrdReader(str(rrd)).store()
     paths = set(store.schema().entity_paths())
     expected = {"/camera/image", "/camera/classes", "/camera/range_variance", "/map/measurements", "/map/fused"}

@@ -9,12 +9,14 @@ from reefmap.io.map_archive import load_map_npz
 
 def test_map_a_dataset_then_score_it(tmp_path, capsys):
     data, mapped, scored = tmp_path / "sim2", tmp_path / "map", tmp_path / "eval"
-    assert main(["simulate", "scenario", "sim2", "--out", str(data), "--frames", "6", "--no-progress"]) == 0
+    # 10 frames: the default mode (the motion sensor) measures once the stream holds 6
+    assert main(["simulate", "scenario", "sim2", "--out", str(data), "--frames", "10", "--no-progress"]) == 0
     assert main(["map", str(data), "--out", str(mapped), "--no-progress"]) == 0
     for name in ("map.npz", "summary.json", "config.yaml", "map_overview.png", "cross_sections.png"):
         assert (mapped / name).stat().st_size > 0, name
     summary = json.loads((mapped / "summary.json").read_text())
-    assert summary["frames"] == 6 and summary["frames_skipped"] == 0 and summary["observed_cells"] > 500
+    assert summary["frames"] == 10 and summary["frames_skipped"] == 0 and summary["observed_cells"] > 200
+    assert summary["frames_motion_measured"] == 4
     grids, meta = load_map_npz(mapped / "map.npz")
     assert "fused" in grids and meta["first_frame"] == 0 and "sensor" in meta["config"]
     assert main(["evaluate", "map", str(mapped), "--truth", str(data), "--out", str(scored)]) == 0
@@ -48,11 +50,11 @@ def test_map_and_evaluate_errors_are_one_line(tmp_path, capsys):
 
 def test_experiment_sim2_writes_metrics_and_figures(tmp_path):
     out = tmp_path / "sim2"
-    args = ["experiment", "sim2", "--out", str(out), "--frames", "5", "--variants", "oracle", "--no-progress"]
+    args = ["experiment", "sim2", "--out", str(out), "--frames", "10", "--variants", "oracle", "--no-progress"]
     assert main(args) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["variants"]) == {"default", "oracle"}
-    assert metrics["frames"] == 5 and metrics["experiment"] == "sim2"
+    assert metrics["frames"] == 10 and metrics["experiment"] == "sim2"
     assert metrics["rmse_m"] == metrics["variants"]["default"]["rmse_m"] > 0  # top level = the default row
     for name in ("map_overview.png", "cross_sections.png", "truth_map.png", "config.yaml", "sim_config.yaml"):
         assert (out / name).stat().st_size > 0, name

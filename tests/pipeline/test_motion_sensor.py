@@ -149,14 +149,18 @@ def test_the_motion_section_loads_from_yaml(tmp_path):
     path.write_text("motion:\n  sweep:\n    lags: [2]\n")
     with pytest.raises(ConfigError, match="lags"):
         load_config(PipelineConfig, path)
-    assert not PipelineConfig().motion.enabled
+    assert PipelineConfig().motion.enabled
 
 
-def test_the_experiments_map_with_the_motion_sensor_too():
+def test_the_default_mode_measures_from_the_motion_and_the_class_modes_do_not():
     variants = {v.name: v for v in default_variants(stereo=False)}
-    assert variants["motion_stereo"].motion.enabled and variants["motion_stereo"].pose == "estimated"
-    assert variants["motion_stereo_true_pose"].pose == "true"
-    assert not variants["default"].motion.enabled
+    assert variants["default"].motion == MotionSensorConfig() and variants["default"].pose == "estimated"
+    assert variants["default_true_pose"].motion.enabled and variants["default_true_pose"].pose == "true"
+    for name in ("classes", "classes_smoothed", "paper", "oracle", "oracle_true_pose", "all_pixels"):
+        assert not variants[name].motion.enabled, name
+    # a Pipeline built without a motion config has none; the commands' config has it on
+    assert Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS).motion is None
+    assert MotionSensorConfig().enabled
 
 
 def test_class_measurements_beyond_the_sweep_come_with_inflated_variances():

@@ -5,8 +5,9 @@
   2 cm), with fusion of the whole map at 5 Hz beside it; rendering excluded (frames are rendered first).
   A second of stream holds fps frames and 5 fusions: fps = (1 - 5 t_fuse) / t_frame, with t_frame and t_fuse
   the medians. The parts are reported too (`frame_inference_ms`, `frame_sensor_map_ms`, `fuse_ms`).
-- end_to_end_fps_motion: the same with the motion sensor on (`MotionSensorConfig(enabled=True)`: two plane
-  sweeps a frame), over the frames after the stream holds the longest lag.
+  The pipeline is the default one (`PipelineConfig().motion`: two plane sweeps a frame), timed over the frames
+  after the stream holds the longest lag (before that, a frame costs only its inference).
+- end_to_end_fps_classes: the same with the class edges measuring (no motion sensor).
 - stereo_sgbm_ratio: our per-frame ranging time (inference) over OpenCV StereoSGBM's on the same frame's
   stereo pair (the simulator's right image); below 1 means the network is faster.
 """
@@ -19,7 +20,7 @@ import time
 from reefmap.bench.timing import median_seconds
 from reefmap.mapping.config import MapConfig
 from reefmap.peers.stereo import SgbmStereo
-from reefmap.pipeline.motion_sensor import MotionSensorConfig
+from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
 from reefmap.ranging.tilt import down_in_sensor
@@ -42,40 +43,38 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     estimator.probabilities(
         frames[0].image, down_in_sensor(frames[0].estimate.transform @ sim.camera.base_from_sensor())
     )  # warm
-    pipeline = Pipeline(estimator, sim.camera.camera(), sim.camera.base_from_sensor(), MapConfig())
-    frame_s, inference_s, fuse_s = [], [], []
-    for frame in frames:
-        start = time.perf_counter()
-        result = pipeline.process(frame.image, frame.stamp_ns, frame.estimate)
-        frame_s.append(time.perf_counter() - start)
-        inference_s.append(result.inference_s)
-        start = time.perf_counter()
-        pipeline.fused()
-        fuse_s.append(time.perf_counter() - start)
+    camera, mount = sim.camera.camera(), sim.camera.base_from_sensor()
+    default = Pipeline(estimator, camera, mount, MapConfig(), motion_config=PipelineConfig().motion)
+    frame_s, inference_s, fuse_s = _time_stream(default, frames)
+    classes_s = _time_stream(Pipeline(estimator, camera, mount, MapConfig()), frames)[0]
     t_frame, t_fuse, t_inference = (statistics.median(v) for v in (frame_s, fuse_s, inference_s))
-    motion = Pipeline(
-        estimator,
-        sim.camera.camera(),
-        sim.camera.base_from_sensor(),
-        MapConfig(),
-        motion_config=MotionSensorConfig(enabled=True),
-    )
-    motion_s = []
-    for frame in frames:
-        sweeps = motion.motion.ready
-        start = time.perf_counter()
-        motion.process(frame.image, frame.stamp_ns, frame.estimate)
-        if sweeps:
-            motion_s.append(time.perf_counter() - start)
     stereo = SgbmStereo(sim.camera.camera(), sim.camera.stereo_baseline_m)
     pair = frames[len(frames) // 2]
     stereo_s = median_seconds(lambda: stereo(pair.image, pair.right_image), repeats=max(5, repeats // 3))
     return {
         "end_to_end_fps": (1.0 - FUSION_RATE_HZ * t_fuse) / t_frame,
-        "end_to_end_fps_motion": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(motion_s),
+        "end_to_end_fps_classes": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(classes_s),
         "frame_inference_ms": 1e3 * t_inference,
         "frame_sensor_map_ms": 1e3 * (t_frame - t_inference),
         "fuse_ms": 1e3 * t_fuse,
         "stereo_sgbm_hz": 1.0 / stereo_s,
         "stereo_sgbm_ratio": t_inference / stereo_s,
     }
+
+
+def _time_stream(pipeline: Pipeline, frames: list) -> tuple[list[float], list[float], list[float]]:
+    """(frame, inference, fusion) seconds of each frame after the motion sensor's stream is full (of every
+    frame for a pipeline without one)."""
+    frame_s, inference_s, fuse_s = [], [], []
+    for frame in frames:
+        steady = pipeline.motion is None or pipeline.motion.ready
+        start = time.perf_counter()
+        result = pipeline.process(frame.image, frame.stamp_ns, frame.estimate)
+        elapsed = time.perf_counter() - start
+        start = time.perf_counter()
+        pipeline.fused()
+        if steady:
+            frame_s.append(elapsed)
+            inference_s.append(result.inference_s)
+            fuse_s.append(time.perf_counter() - start)
+    return frame_s, inference_s, fuse_s

@@ -57,7 +57,9 @@ def run_demo(
     save_config(sim_config, out / "sim_config.yaml")
     estimator = RangeEstimator(model)
     variants = [
-        Variant("default", sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup),
+        Variant(
+            "default", sensor=config.sensor, motion=config.motion, visibility_cleanup=config.map.visibility_cleanup
+        ),
         Variant("paper", sensor=SensorModelConfig(range_source="mean", skip_occlusion_edges=False)),
         Variant("oracle", labels="oracle", sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup),
     ]

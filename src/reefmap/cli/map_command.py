@@ -304,7 +304,8 @@ def run_map(
     skipped = ", ".join(f"{n} {why}" for why, n in summary["skipped_by_reason"].items()) or "none"
     print(
         f"reefmap map ({source.kind}): {summary['frames']} frames mapped, {summary['frames_skipped']} skipped "
-        f"({skipped}); {summary['observed_cells']} cells observed; {summary['wall_s']:.1f} s -> {out}/ "
+        f"({skipped}); {summary['frames_motion_measured']} measured from the camera's motion; "
+        f"{summary['observed_cells']} cells observed; {summary['wall_s']:.1f} s -> {out}/ "
         f"({', '.join(written)})"
     )
     return summary
@@ -411,6 +412,7 @@ def _map_frames(source, estimator, config, every, start_s, end_s, progress, inpu
     summary = {
         "frames": pipeline.frames_accepted,
         "frames_skipped": sum(state.skipped.values()),
+        "frames_motion_measured": pipeline.frames_motion_measured,
         "skipped_by_reason": dict(state.skipped),
         "observed_cells": int(np.count_nonzero(np.isfinite(fused["elevation"]))),
         "first_stamp_ns": state.first_stamp_ns,

@@ -175,7 +175,9 @@ def run_experiment_command(
     sim_config = SimConfig()
     scenario = scenario_with_frames(name, seed, sim_config, frames)
     chosen = [
-        replace(v, sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup) if v.name == "default" else v
+        replace(v, sensor=config.sensor, motion=config.motion, visibility_cleanup=config.map.visibility_cleanup)
+        if v.name == "default"
+        else v
         for v in default_variants()
     ]
     if variants:

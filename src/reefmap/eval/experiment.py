@@ -69,8 +69,9 @@ class Variant:
     """Sensor-model modes."""
     visibility_cleanup: bool = True
     """Clear cells that rays passed below (MapConfig.visibility_cleanup)."""
-    motion: MotionSensorConfig = field(default_factory=MotionSensorConfig)
-    """Measurements from the camera's motion (`MotionSensorConfig.enabled`), gated by the variant's labels."""
+    motion: MotionSensorConfig = field(default_factory=lambda: MotionSensorConfig(enabled=False))
+    """Measurements from the camera's motion (`MotionSensorConfig.enabled`, off unless asked), gated by the
+    variant's labels."""
 
     def __post_init__(self) -> None:
         if self.labels not in LABEL_SOURCES:
@@ -82,32 +83,34 @@ class Variant:
 def default_variants(stereo: bool = True) -> list[Variant]:
     """The rows of docs/results.md: the paper's mode, each alternative, oracle labels, true pose, stereo.
 
-    "default" is `SensorModelConfig()`, the mode reefmap maps with unless told otherwise.
+    "default" is `SensorModelConfig()` with `MotionSensorConfig()`, the mode reefmap maps with unless told
+    otherwise: the camera's motion measures, the class edges gate. "classes" is the class edges alone (the
+    default before the motion sensor), and the variants named classes_* and far_edge / paper* / all_pixels /
+    oracle* measure from the class edges too.
     """
     paper = SensorModelConfig(pixels="top_edge", range_source="mean", skip_occlusion_edges=False)
-    default = SensorModelConfig()
+    edges = SensorModelConfig()
+    motion = MotionSensorConfig()
     variants = [
         Variant("paper", sensor=paper),
         Variant("paper_skip_occlusions", sensor=SensorModelConfig(range_source="mean", skip_occlusion_edges=True)),
         Variant("far_edge", sensor=SensorModelConfig(range_source="far_edge", skip_occlusion_edges=False)),
-        Variant("default", sensor=default),
-        Variant("default_no_cleanup", sensor=default, visibility_cleanup=False),
-        Variant("default_smoothed", sensor=replace(default, smoothing_px=5)),
+        Variant("default", sensor=edges, motion=motion),
+        Variant("default_no_cleanup", sensor=edges, motion=motion, visibility_cleanup=False),
+        Variant("default_true_pose", pose="true", sensor=edges, motion=motion),
+        Variant("classes", sensor=edges),
+        Variant("classes_no_cleanup", sensor=edges, visibility_cleanup=False),
+        Variant("classes_smoothed", sensor=replace(edges, smoothing_px=5)),
         Variant("all_pixels", sensor=SensorModelConfig(pixels="all", range_source="mean")),
         Variant("paper_true_pose", pose="true", sensor=paper),
-        Variant("default_true_pose", pose="true", sensor=default),
+        Variant("classes_true_pose", pose="true", sensor=edges),
         Variant("oracle_paper", labels="oracle", sensor=paper),
-        Variant("oracle", labels="oracle", sensor=default),
-        Variant("oracle_true_pose", labels="oracle", pose="true", sensor=default),
-        Variant("oracle_no_cleanup", labels="oracle", sensor=default, visibility_cleanup=False),
-    ]
-    motion = MotionSensorConfig(enabled=True)
-    variants += [
-        Variant("motion_stereo", sensor=default, motion=motion),
-        Variant("motion_stereo_true_pose", pose="true", sensor=default, motion=motion),
+        Variant("oracle", labels="oracle", sensor=edges),
+        Variant("oracle_true_pose", labels="oracle", pose="true", sensor=edges),
+        Variant("oracle_no_cleanup", labels="oracle", sensor=edges, visibility_cleanup=False),
     ]
     if stereo:
-        variants.append(Variant("stereo_sgbm", labels="stereo", sensor=default))
+        variants.append(Variant("stereo_sgbm", labels="stereo", sensor=edges))
     return variants
 
 

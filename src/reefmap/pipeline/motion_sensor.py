@@ -34,7 +34,7 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.pipeline.measurement import height_measurements
 from reefmap.pipeline.sensor_model import SensorMeasurements, labels_of
 from reefmap.ranging.bins import RangeBins
-from reefmap.ranging.motion_stereo import MotionStereoConfig, plane_sweep
+from reefmap.ranging.motion_stereo import MotionStereoConfig, block_rays, grey_blocks, sweep_blocks
 
 __all__ = ["MotionSensor", "MotionSensorConfig", "neighbours_agree"]
 
@@ -78,9 +78,10 @@ def neighbours_agree(range_m: NDArray, agreement: float, min_neighbours: int) ->
 class MotionSensorConfig:
     """Whether and how the camera's motion gives measurements (YAML section `motion`)."""
 
-    enabled: bool = False
-    """Measure from the camera's motion once the stream holds the longest lag (the class measurements before
-    that). Off by default: it needs consecutive frames at a steady rate and costs a sweep per frame."""
+    enabled: bool = True
+    """Measure from the camera's motion once the stream holds the longest lag. On by default (the mode that maps
+    both of the paper's scenarios best, docs/results.md); off, the class edges measure (`sensor`), which needs
+    no frame history and costs a fifth of the time."""
     sweep: MotionStereoConfig = field(default_factory=lambda: MotionStereoConfig(max_range_m=4.0, hypotheses=40))
     """Plane-sweep settings (lags in accepted frames; the hypotheses reach past `max_range_m` so that a range
     near it is not at the sweep's end). A `sweep` section in YAML replaces them: the fields it leaves out take
@@ -96,7 +97,7 @@ class MotionSensorConfig:
     neighbour_agreement: float = 0.05
     """Largest difference from the median of the kept ranges of the 8 neighbouring blocks, as a share of the
     range: a false match is mostly a lone one."""
-    min_neighbours: int = 4
+    min_neighbours: int = 6
     """Least number of kept neighbouring blocks (of 8) of a kept range."""
     classes_beyond_m: float = float("inf")
     """Once the sweep measures, also take the class measurements with a range beyond this (metres; inf: none),
@@ -145,7 +146,10 @@ class MotionSensor:
         self.base_from_sensor = base_from_sensor
         self.bins = bins
         self.config = config
-        self._history: deque[tuple[NDArray[np.uint8], Transform]] = deque(maxlen=max(config.sweep.lags_frames))
+        # grey blocks of the kept frames (each frame's are made once, when it is measured or pushed)
+        self._history: deque[tuple[NDArray[np.float64], Transform]] = deque(maxlen=max(config.sweep.lags_frames))
+        self._grid = block_rays(camera, config.sweep.downsample)
+        self._last_grey: tuple[NDArray[np.uint8], NDArray[np.float64]] | None = None
         edges = np.asarray(bins.edges_m, dtype=np.float64)
         self._band_low = np.concatenate([[bins.min_range_m], edges])
         self._band_high = np.concatenate([edges, [np.inf]])
@@ -157,7 +161,16 @@ class MotionSensor:
 
     def push(self, image: NDArray[np.uint8], map_from_base: PoseWithCovariance) -> None:
         """Keep an accepted frame as a source for the frames after it."""
-        self._history.append((np.asarray(image), map_from_base.transform @ self.base_from_sensor))
+        self._history.append((self._grey(image), map_from_base.transform @ self.base_from_sensor))
+
+    def _grey(self, image: NDArray[np.uint8]) -> NDArray[np.float64]:
+        # `measure` and then `push` of one frame make its grey blocks once (the image itself is held, so that
+        # the identity test cannot match a later frame)
+        if self._last_grey is not None and self._last_grey[0] is image:
+            return self._last_grey[1]
+        grey = grey_blocks(image, self.config.sweep.downsample)
+        self._last_grey = (image, grey)
+        return grey
 
     def measure(
         self, image: NDArray[np.uint8], probabilities: NDArray, map_from_base: PoseWithCovariance
@@ -196,11 +209,18 @@ class MotionSensor:
         high = self._band_high[safe] + cfg.class_margin_m
         # blocks whose class the gate would veto at every range the sweep may keep are not swept at all
         active = known & (low <= cfg.max_range_m)
+        img = np.asarray(image)
+        size = (self.camera.height_px, self.camera.width_px, 3)
+        if img.shape != size:
+            raise ValueError(f"image: expected shape {size} (the camera's size), got {img.shape}")
+        grey = self._grey(img)
         sweeps = []
         for lag in sweep_cfg.lags_frames:
-            source_image, map_from_source = self._history[-lag]
+            source_grey, map_from_source = self._history[-lag]
             move = map_from_source.inverse() @ map_from_sensor
-            sweeps.append(plane_sweep(image, [source_image], [move], self.camera, sweep_cfg, active=active))
+            sweeps.append(
+                sweep_blocks(grey, [source_grey], [move], self.camera, sweep_cfg, active=active, grid=self._grid)
+            )
         ranges = np.stack([sw.range_m for sw in sweeps])
         with np.errstate(invalid="ignore"):
             range_m = np.mean(ranges, axis=0)

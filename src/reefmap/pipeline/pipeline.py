@@ -95,7 +95,8 @@ class Pipeline:
         map_config: elevation-map parameters.
         sensor_config: sensor-model modes.
         bins: range classes (default: the estimator's, else the paper's).
-        motion_config: measurements from the camera's motion (default: off).
+        motion_config: measurements from the camera's motion (`PipelineConfig().motion`, what the commands map
+            with, has it on); None: none, the class edges measure every frame.
     """
 
     def __init__(
@@ -114,8 +115,8 @@ class Pipeline:
         self.base_from_sensor = base_from_sensor
         self.sensor = SensorModel(camera, base_from_sensor, self.bins, sensor_config)
         self.mapper = ElevationMapper(map_config)
-        motion = motion_config or MotionSensorConfig()
-        self.motion = MotionSensor(camera, base_from_sensor, self.bins, motion) if motion.enabled else None
+        enabled = motion_config is not None and motion_config.enabled
+        self.motion = MotionSensor(camera, base_from_sensor, self.bins, motion_config) if enabled else None
         self.frames_accepted = 0
         self.frames_motion_measured = 0
         """Accepted frames whose measurements came from the motion sensor."""

@@ -40,9 +40,11 @@ from reefmap.geometry.transform import Transform
 __all__ = [
     "MotionStereoConfig",
     "SweepResult",
+    "block_rays",
     "grey_blocks",
     "plane_sweep",
     "range_errors_by_band",
+    "sweep_blocks",
     "sweep_scores_reference",
     "window_ncc",
 ]
@@ -125,8 +127,9 @@ def grey_blocks(image: NDArray, downsample: int) -> NDArray[np.float64]:
     s = int(downsample)
     if h % s or w % s:
         raise ValueError(f"image: size {w}x{h} is not divisible by downsample {s}")
-    grey = img.astype(np.float64).mean(axis=2) / 255.0
-    return grey.reshape(h // s, s, w // s, s).mean(axis=(1, 3))
+    # integer sums (exact), one division: a third of the float path's time on a 512x384 frame
+    sums = img.reshape(h // s, s, w // s, s, 3).sum(axis=(1, 3, 4), dtype=np.int64)
+    return sums / (3.0 * 255.0 * s * s)
 
 
 def window_ncc(reference: NDArray, source: NDArray, window_px: int) -> tuple[NDArray, NDArray]:
@@ -405,6 +408,23 @@ def _sweep_kernel(
     return scores
 
 
+def block_rays(camera: PinholeCamera, downsample: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The block grid of a camera: ((h, w, 2) full-image (column, row) of each block centre, (h, w, 3) unit
+    rays through them in the sensor frame). Pixel centres are at integers, so block (0, 0) of 2 x 2 pixels is
+    centred at (0.5, 0.5).
+
+    Raises:
+        ValueError: a camera size not divisible by `downsample`.
+    """
+    s = int(downsample)
+    if camera.height_px % s or camera.width_px % s:
+        raise ValueError(f"camera: size {camera.width_px}x{camera.height_px} is not divisible by downsample {s}")
+    h, w = camera.height_px // s, camera.width_px // s
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    pixels_uv = np.stack([u * s + (s - 1) / 2.0, v * s + (s - 1) / 2.0], axis=-1)
+    return pixels_uv, camera.rays(pixels_uv.reshape(-1, 2)).reshape(h, w, 3)
+
+
 def plane_sweep(
     reference_image: NDArray,
     source_images: Sequence[NDArray],
@@ -434,56 +454,114 @@ def plane_sweep(
         `SweepResult` on the (H / downsample, W / downsample) grid.
 
     Raises:
-        ValueError: no sources, a count mismatch, images not (H, W, 3) uint8 of the camera's size, or a
-            transform that is not a `Transform`.
+        ValueError: no sources, a count mismatch, images not (H, W, 3) uint8 of the camera's size, a
+            transform that is not a `Transform`, or an `active` mask of the wrong shape.
     """
     cfg = config or MotionStereoConfig()
-    if not source_images:
-        raise ValueError("plane_sweep: no source images")
-    if len(source_images) != len(source_from_reference):
-        raise ValueError(f"plane_sweep: {len(source_images)} source images but {len(source_from_reference)} transforms")
     size = (camera.height_px, camera.width_px, 3)
     for name, image in [("reference_image", reference_image)] + [
         (f"source_images[{i}]", im) for i, im in enumerate(source_images)
     ]:
         if np.shape(image) != size:
             raise ValueError(f"{name}: expected shape {size} (the camera's size), got {np.shape(image)}")
+    return sweep_blocks(
+        grey_blocks(reference_image, cfg.downsample),
+        [grey_blocks(im, cfg.downsample) for im in source_images],
+        source_from_reference,
+        camera,
+        cfg,
+        active=active,
+        reference_kernel=reference_kernel,
+    )
+
+
+def sweep_blocks(
+    reference_grey: NDArray,
+    source_greys: Sequence[NDArray],
+    source_from_reference: Sequence[Transform],
+    camera: PinholeCamera,
+    config: MotionStereoConfig | None = None,
+    *,
+    active: NDArray[np.bool_] | None = None,
+    grid: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    reference_kernel: bool = False,
+) -> SweepResult:
+    """`plane_sweep` on grey blocks already made (`grey_blocks`), for a stream that keeps them.
+
+    Args:
+        reference_grey, source_greys: (H / downsample, W / downsample) grey blocks in [0, 1].
+        source_from_reference, camera, config, active, reference_kernel: as `plane_sweep`.
+        grid: `block_rays(camera, downsample)`, when kept by the caller (computed here otherwise).
+
+    Raises:
+        ValueError: no sources, a count mismatch, blocks not of the grid's shape, a transform that is not a
+            `Transform`, or an `active` mask of the wrong shape.
+    """
+    cfg = config or MotionStereoConfig()
+    if not source_greys:
+        raise ValueError("plane_sweep: no source images")
+    if len(source_greys) != len(source_from_reference):
+        raise ValueError(f"plane_sweep: {len(source_greys)} source images but {len(source_from_reference)} transforms")
     for i, transform in enumerate(source_from_reference):
         if not isinstance(transform, Transform):
             raise ValueError(f"source_from_reference[{i}]: expected a Transform, got {type(transform).__name__}")
-    s = cfg.downsample
-    ref = grey_blocks(reference_image, s)
-    sources = [grey_blocks(im, s) for im in source_images]
-    h, w = ref.shape
+    pixels_uv, rays = grid if grid is not None else block_rays(camera, cfg.downsample)
+    h, w = rays.shape[:2]
+    for name, grey in [("reference_grey", reference_grey)] + [
+        (f"source_greys[{i}]", g) for i, g in enumerate(source_greys)
+    ]:
+        if np.shape(grey) != (h, w):
+            raise ValueError(f"{name}: expected shape {(h, w)} (the block grid), got {np.shape(grey)}")
     mask = np.ones((h, w), dtype=bool) if active is None else np.asarray(active, dtype=bool)
     if mask.shape != (h, w):
         raise ValueError(f"active: expected shape {(h, w)} (the block grid), got {mask.shape}")
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    # The centre of block (v, u) in full-image pixel coordinates (pixel centres at integers).
-    pixels_uv = np.stack([u * s + (s - 1) / 2.0, v * s + (s - 1) / 2.0], axis=-1)
-    rays = camera.rays(pixels_uv.reshape(-1, 2))
     hypotheses = cfg.hypotheses_m
     sweep_scores = sweep_scores_reference if reference_kernel else _sweep_scores_fast
     scores, variance_ref = sweep_scores(
-        ref, sources, source_from_reference, rays.reshape(h, w, 3), hypotheses, camera, s, cfg.window_px, mask
+        reference_grey,
+        source_greys,
+        source_from_reference,
+        rays,
+        hypotheses,
+        camera,
+        cfg.downsample,
+        cfg.window_px,
+        mask,
     )
-    best = np.argmax(scores, axis=0)
-    best_score = np.take_along_axis(scores, best[None], axis=0)[0]
-    inner = (best > 0) & (best < len(hypotheses) - 1)
-    # Parabolic refinement on the inverse-range axis, where the hypotheses are evenly spaced.
-    b = np.clip(best, 1, len(hypotheses) - 2)
-    left = np.take_along_axis(scores, (b - 1)[None], axis=0)[0]
-    mid = np.take_along_axis(scores, b[None], axis=0)[0]
-    right = np.take_along_axis(scores, (b + 1)[None], axis=0)[0]
-    curvature = left - 2.0 * mid + right
-    with np.errstate(invalid="ignore", divide="ignore"):
-        offset = np.where(curvature < 0, 0.5 * (left - right) / curvature, 0.0)
     inverse = 1.0 / hypotheses
-    step = inverse[1] - inverse[0]
-    inverse_best = inverse[b] + np.clip(offset, -0.5, 0.5) * step
+    best, best_score, inverse_best = _best_hypotheses(scores, inverse)
+    inner = (best > 0) & (best < len(hypotheses) - 1)
     keep = inner & (best_score >= cfg.min_score) & (variance_ref >= cfg.min_texture)
     range_m = np.where(keep, 1.0 / inverse_best, np.nan)
     return SweepResult(range_m=range_m, score=best_score, pixels_uv=pixels_uv)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _best_hypotheses(scores, inverse):  # pragma: no cover - compiled
+    """Per block: the best hypothesis (first maximum, as np.argmax), its score, and its inverse range refined
+    by a parabola through it and its two neighbours (on the inverse-range axis, where the hypotheses are evenly
+    spaced; the offset is clipped to half a step, and 0 where the parabola does not open downward)."""
+    k_count, h, w = scores.shape
+    best = np.empty((h, w), dtype=np.int64)
+    best_score = np.empty((h, w))
+    refined = np.empty((h, w))
+    step = inverse[1] - inverse[0]
+    for r in range(h):
+        for c in range(w):
+            b = 0
+            top = scores[0, r, c]
+            for k in range(1, k_count):
+                if scores[k, r, c] > top:
+                    top = scores[k, r, c]
+                    b = k
+            best[r, c] = b
+            best_score[r, c] = top
+            m = min(max(b, 1), k_count - 2)
+            left, mid, right = scores[m - 1, r, c], scores[m, r, c], scores[m + 1, r, c]
+            curvature = left - 2.0 * mid + right
+            offset = 0.5 * (left - right) / curvature if curvature < 0 else 0.0
+            refined[r, c] = inverse[m] + min(max(offset, -0.5), 0.5) * step
+    return best, best_score, refined
 
 
 def range_errors_by_band(
