@@ -82,7 +82,7 @@ class MotionSensorConfig:
     """Measure from the camera's motion once the stream holds the longest lag. On by default (the mode that maps
     both of the paper's scenarios best, docs/results.md); off, the class edges measure (`sensor`), which needs
     no frame history and costs a fifth of the time."""
-    sweep: MotionStereoConfig = field(default_factory=lambda: MotionStereoConfig(max_range_m=4.0, hypotheses=40))
+    sweep: MotionStereoConfig = field(default_factory=lambda: MotionStereoConfig(max_range_m=4.0, hypotheses=32))
     """Plane-sweep settings (lags in accepted frames; the hypotheses reach past `max_range_m` so that a range
     near it is not at the sweep's end). A `sweep` section in YAML replaces them: the fields it leaves out take
     `MotionStereoConfig`'s own defaults (hypotheses to 7 m), not these."""
