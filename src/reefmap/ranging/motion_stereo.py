@@ -18,9 +18,9 @@ and its two neighbours' (in inverse range); it is kept only where the best score
 is not the first or last hypothesis (the range may lie outside the sweep) and the reference window has texture
 (`min_texture`, the variance of its grey values): on a blank patch every hypothesis matches.
 
-This module is a measurement of that cue (`reefmap evaluate motion-stereo`), not yet a sensor mode of the
-mapper: with the estimated poses of the scenarios its ranges are several times worse than with the true ones
-(docs/ranging.md, "Range from motion").
+The motion sensor (`reefmap.pipeline.motion_sensor`, the default mode of the pipeline) turns these ranges into
+height measurements; `reefmap evaluate motion-stereo` scores them against a sequence's true ranges, with the true
+and the estimated poses (docs/ranging.md, "Range from motion").
 """
 
 from __future__ import annotations
