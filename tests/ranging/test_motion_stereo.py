@@ -243,5 +243,7 @@ def test_inactive_blocks_are_not_ranged_and_the_rest_as_without_a_mask():
         np.testing.assert_allclose(part.score[active], full.score[active], atol=1e-9)
         np.testing.assert_allclose(part.range_m[active], full.range_m[active], atol=1e-9)
     assert np.isfinite(full.range_m[active]).sum() > 20
+    nothing = plane_sweep(*args, active=np.zeros((48, 64), dtype=bool))
+    assert not np.any(np.isfinite(nothing.range_m)) and np.all(nothing.score == -1.0)
     with pytest.raises(ValueError, match=r"active: expected shape \(48, 64\)"):
         plane_sweep(*args, active=active[:10])

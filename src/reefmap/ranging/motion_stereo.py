@@ -225,6 +225,10 @@ def _sweep_scores_fast(
     intrinsics = np.array([camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px], dtype=np.float64)
     ref = np.ascontiguousarray(reference, dtype=np.float64)
     half = window_px // 2
+    rows = np.flatnonzero(active.any(axis=1))
+    if len(rows) == 0:
+        return np.full((len(hypotheses_m), *active.shape), -1.0), np.zeros(active.shape)
+    r_lo, r_hi = int(rows[0]), int(rows[-1])
     # an active block's window reads the warped source within `half` blocks of it
     needed = _box_mean(active.astype(np.float64), half) > 0
     mean_r = _box_mean(ref, half)
@@ -243,6 +247,8 @@ def _sweep_scores_fast(
         half,
         np.ascontiguousarray(active, dtype=np.bool_),
         np.ascontiguousarray(needed, dtype=np.bool_),
+        r_lo,
+        r_hi,
     )
     return scores, var_r
 
@@ -334,27 +340,34 @@ def _score_hypothesis(
     half,
     active,
     needed,
+    r_lo,
+    r_hi,
 ):  # pragma: no cover - compiled
-    """Mean NCC over the sources of every block's point at `range_m`, into `out` (h, w)."""
+    """Mean NCC over the sources of every active block's point at `range_m`, into `out` (h, w); -1 elsewhere.
+    Only rows r_lo .. r_hi hold active blocks, so only they (and `half` rows around) are computed."""
     h, w = reference.shape
     warped = np.empty((h, w))
     seen = np.empty((h, w), dtype=np.bool_)
     product = np.empty((h, w))
     squared = np.empty((h, w))
+    mean_s = np.empty((h, w))
+    mean_ss = np.empty((h, w))
+    mean_rs = np.empty((h, w))
     for r in range(h):
         for c in range(w):
             out[r, c] = 0.0
     n_sources = sources.shape[0]
+    lo, hi = max(r_lo - half, 0), min(r_hi + half, h - 1)
     for n in range(n_sources):
         _warp(sources[n], rotated[n], translations[n], range_m, intrinsics, distortion, s, needed, warped, seen)
-        for r in range(h):
+        for r in range(lo, hi + 1):
             for c in range(w):
                 product[r, c] = reference[r, c] * warped[r, c]
                 squared[r, c] = warped[r, c] * warped[r, c]
-        mean_s = _box_mean(warped, half)
-        mean_ss = _box_mean(squared, half)
-        mean_rs = _box_mean(product, half)
-        for r in range(h):
+        _box_mean_rows(warped, half, r_lo, r_hi, mean_s)
+        _box_mean_rows(squared, half, r_lo, r_hi, mean_ss)
+        _box_mean_rows(product, half, r_lo, r_hi, mean_rs)
+        for r in range(r_lo, r_hi + 1):
             for c in range(w):
                 if not seen[r, c]:
                     out[r, c] -= 1.0
@@ -365,7 +378,33 @@ def _score_hypothesis(
                 out[r, c] += min(max(ncc, -1.0), 1.0)
     for r in range(h):
         for c in range(w):
-            out[r, c] = out[r, c] / n_sources if active[r, c] else -1.0
+            out[r, c] = out[r, c] / n_sources if active[r, c] and r_lo <= r <= r_hi else -1.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _box_mean_rows(image, half, r_lo, r_hi, out):  # pragma: no cover - compiled
+    """`_box_mean` of `image` on rows r_lo .. r_hi only, into those rows of `out` (the rest untouched)."""
+    h, w = image.shape
+    size = 2 * half + 1
+    lo, hi = max(r_lo - half, 0), min(r_hi + half, h - 1)
+    rows = np.empty((h, w))
+    for r in range(lo, hi + 1):
+        acc = 0.0
+        for d in range(-half, half + 1):
+            acc += image[r, min(max(d, 0), w - 1)]
+        rows[r, 0] = acc
+        for c in range(1, w):
+            acc += image[r, min(c + half, w - 1)] - image[r, max(c - half - 1, 0)]
+            rows[r, c] = acc
+    scale = 1.0 / (size * size)
+    for c in range(w):
+        acc = 0.0
+        for d in range(r_lo - half, r_lo + half + 1):
+            acc += rows[min(max(d, 0), h - 1), c]
+        out[r_lo, c] = acc * scale
+        for r in range(r_lo + 1, r_hi + 1):
+            acc += rows[min(r + half, h - 1), c] - rows[max(r - half - 1, 0), c]
+            out[r, c] = acc * scale
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
@@ -383,6 +422,8 @@ def _sweep_kernel(
     half,
     active,
     needed,
+    r_lo,
+    r_hi,
 ):  # pragma: no cover - compiled
     h, w = reference.shape
     scores = np.empty((len(hypotheses), h, w))
@@ -404,6 +445,8 @@ def _sweep_kernel(
             half,
             active,
             needed,
+            r_lo,
+            r_hi,
         )
     return scores
 
