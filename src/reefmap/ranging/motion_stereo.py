@@ -256,27 +256,9 @@ def _sweep_scores_fast(
 @numba.njit(cache=True, error_model="numpy")
 def _box_mean(image: NDArray, half: int) -> NDArray:  # pragma: no cover - compiled
     """Mean over (2 half + 1)^2 windows with edge replication (scipy's uniform_filter, mode "nearest")."""
-    h, w = image.shape
-    size = 2 * half + 1
-    rows = np.empty((h, w))
-    for r in range(h):
-        acc = 0.0
-        for d in range(-half, half + 1):
-            acc += image[r, min(max(d, 0), w - 1)]
-        rows[r, 0] = acc
-        for c in range(1, w):
-            acc += image[r, min(c + half, w - 1)] - image[r, max(c - half - 1, 0)]
-            rows[r, c] = acc
-    out = np.empty((h, w))
-    for c in range(w):
-        acc = 0.0
-        for d in range(-half, half + 1):
-            acc += rows[min(max(d, 0), h - 1), c]
-        out[0, c] = acc
-        for r in range(1, h):
-            acc += rows[min(r + half, h - 1), c] - rows[max(r - half - 1, 0), c]
-            out[r, c] = acc
-    return out / (size * size)
+    out = np.empty(image.shape)
+    _box_mean_rows(image, half, 0, image.shape[0] - 1, out)
+    return out
 
 
 @numba.njit(cache=True, error_model="numpy")
