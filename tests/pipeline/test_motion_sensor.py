@@ -180,3 +180,11 @@ def test_class_measurements_beyond_the_sweep_come_with_inflated_variances():
         MotionSensorConfig(class_variance_gain=0.5)
     with pytest.raises(ValueError, match="classes_beyond_m"):
         MotionSensorConfig(classes_beyond_m=float("nan"))
+
+
+def test_bad_probabilities_are_refused_during_the_warm_up_too():
+    pipeline = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=_config())
+    image, probabilities, pose = _frame(0)
+    result = pipeline.process_probabilities(probabilities[:3], 200_000_000, pose, image=image)
+    assert not result.accepted and "probabilities: expected shape (4, 96, 128)" in result.reason
+    assert len(pipeline.motion._history) == 0 and pipeline.frames_skipped == 1

@@ -137,7 +137,13 @@ def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], ev
         ValueError: not a frame sequence with range images, too few frames for the lags, or a bad option.
     """
     from reefmap.io.dataset import DatasetReader
-    from reefmap.ranging.motion_stereo import MotionStereoConfig, plane_sweep, range_errors_by_band
+    from reefmap.ranging.motion_stereo import (
+        MotionStereoConfig,
+        block_rays,
+        grey_blocks,
+        range_errors_by_band,
+        sweep_blocks,
+    )
 
     if every < 1:
         raise ValueError(f"--every: must be >= 1, got {every}")
@@ -161,12 +167,18 @@ def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], ev
     }
     estimated: dict[str, list] = {name: [] for name in sensors}
     truth = []
+    grid = block_rays(camera, config.downsample)
+
+    def grey(index: int):
+        return grey_blocks(reader.image(index), config.downsample)
+
     for index in references:
         truth.append(_block_means(reader.range_m(index), config.downsample))
-        sources = [reader.image(index - lag) for lag in config.lags_frames]
+        # each frame is read and reduced to grey blocks once, for both kinds of pose
+        reference, sources = grey(index), [grey(index - lag) for lag in config.lags_frames]
         for name, map_from_sensor in sensors.items():
             moves = [map_from_sensor[index - lag].inverse() @ map_from_sensor[index] for lag in config.lags_frames]
-            estimated[name].append(plane_sweep(reader.image(index), sources, moves, camera, config).range_m)
+            estimated[name].append(sweep_blocks(reference, sources, moves, camera, config, grid=grid).range_m)
     true_range = np.stack(truth)
     scores = {name: range_errors_by_band(np.stack(ranges), true_range) for name, ranges in estimated.items()}
     metrics = {

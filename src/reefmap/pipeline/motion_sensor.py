@@ -9,8 +9,7 @@ range, and a drifting relative pose scales them. So a range becomes a measuremen
 - the sweeps against each source frame agree within `lag_agreement` of the range (two lags with independent
   pose errors and lighting rarely agree on a false match);
 - it lies within `class_margin_m` of the band of the pixel's most likely class (the network vetoes a match
-  that puts near floor in the open water, or the reverse).
-
+  that puts near floor in the open water, or the reverse);
 - it agrees with the median of its kept neighbours within `neighbour_agreement` (a false match is mostly a
   lone one).
 
@@ -32,7 +31,7 @@ from numpy.typing import NDArray
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.pipeline.measurement import height_measurements
-from reefmap.pipeline.sensor_model import SensorMeasurements, labels_of
+from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities, labels_of
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion_stereo import MotionStereoConfig, block_rays, grey_blocks, sweep_blocks
 
@@ -193,10 +192,7 @@ class MotionSensor:
             raise RuntimeError("MotionSensor.measure: the stream does not hold the longest lag yet")
         cfg = self.config
         sweep_cfg = cfg.sweep
-        probs = np.asarray(probabilities)
-        expected = (self.bins.num_classes, self.camera.height_px, self.camera.width_px)
-        if probs.shape != expected:
-            raise ValueError(f"probabilities: expected shape {expected}, got {probs.shape}")
+        probs = check_probabilities(probabilities, self.bins, self.camera)
         map_from_sensor = map_from_base.transform @ self.base_from_sensor
         s = sweep_cfg.downsample
         h, w = self.camera.height_px // s, self.camera.width_px // s
@@ -229,16 +225,15 @@ class MotionSensor:
             if len(sweeps) > 1:
                 keep &= spread <= cfg.lag_agreement * range_m
             keep &= (range_m >= low) & (range_m <= high) & (range_m >= self.bins.min_range_m)
-        pixels_uv = sweeps[0].pixels_uv
+        pixels_uv = self._grid[0]
         keep &= neighbours_agree(np.where(keep, range_m, np.nan), cfg.neighbour_agreement, cfg.min_neighbours)
         rng = range_m[keep]
         uv = pixels_uv[keep]
         range_var = (cfg.range_sd_per_m2 * rng * rng) ** 2
         points_sensor = self.camera.rays(uv) * rng[:, None]
-        if len(rng):
-            points_map, height_var = height_measurements(points_sensor, range_var, map_from_base, self.base_from_sensor)
-        else:
-            points_map, height_var = np.zeros((0, 3)), np.zeros(0)
+        if not len(rng):
+            return SensorMeasurements.empty()
+        points_map, height_var = height_measurements(points_sensor, range_var, map_from_base, self.base_from_sensor)
         return SensorMeasurements(
             pixels_uv=np.floor(uv).astype(np.int64),
             range_m=rng,

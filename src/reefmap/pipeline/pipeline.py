@@ -26,7 +26,13 @@ from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mapper import ElevationMapper
 from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig
-from reefmap.pipeline.sensor_model import SensorMeasurements, SensorModel, SensorModelConfig, check_pose
+from reefmap.pipeline.sensor_model import (
+    SensorMeasurements,
+    SensorModel,
+    SensorModelConfig,
+    check_pose,
+    check_probabilities,
+)
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.tilt import down_in_sensor
 
@@ -201,10 +207,12 @@ class Pipeline:
                         self.motion.config.class_variance_gain
                     )
                     measurements = measurements.concatenate(far)
+            elif self.motion is not None and not self.motion.config.classes_until_ready:
+                # the warm-up: nothing to measure, but a frame with bad probabilities is still refused
+                check_probabilities(probabilities, self.bins, self.camera)
+                measurements = SensorMeasurements.empty()
             else:
                 measurements = self.sensor.measure(probabilities, pose)
-                if self.motion is not None and not self.motion.config.classes_until_ready:
-                    measurements = measurements.subset(np.zeros(len(measurements), dtype=bool))
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         sensor_s = time.perf_counter() - started

@@ -23,7 +23,7 @@ turned into heights with `height_measurements` (pose rotation covariance include
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numba
 import numpy as np
@@ -43,6 +43,7 @@ __all__ = [
     "SensorModel",
     "SensorModelConfig",
     "check_pose",
+    "check_probabilities",
     "labels_of",
     "top_edge_mask",
 ]
@@ -103,24 +104,26 @@ class SensorMeasurements:
     def __len__(self) -> int:
         return len(self.range_m)
 
+    @classmethod
+    def empty(cls) -> SensorMeasurements:
+        """No measurements."""
+        return cls(
+            pixels_uv=np.zeros((0, 2), dtype=np.int64),
+            range_m=np.zeros(0),
+            range_var_m2=np.zeros(0),
+            points_sensor=np.zeros((0, 3)),
+            points_map=np.zeros((0, 3)),
+            height_var_m2=np.zeros(0),
+        )
+
     def scaled_variance(self, gain: float) -> SensorMeasurements:
         """The same measurements with their range and height variances multiplied by `gain` (>= 0)."""
-        return SensorMeasurements(
-            pixels_uv=self.pixels_uv,
-            range_m=self.range_m,
-            range_var_m2=self.range_var_m2 * gain,
-            points_sensor=self.points_sensor,
-            points_map=self.points_map,
-            height_var_m2=self.height_var_m2 * gain,
-        )
+        return replace(self, range_var_m2=self.range_var_m2 * gain, height_var_m2=self.height_var_m2 * gain)
 
     def concatenate(self, other: SensorMeasurements) -> SensorMeasurements:
         """These measurements followed by `other`'s."""
         return SensorMeasurements(
-            *(
-                np.concatenate([getattr(self, name), getattr(other, name)])
-                for name in ("pixels_uv", "range_m", "range_var_m2", "points_sensor", "points_map", "height_var_m2")
-            )
+            *(np.concatenate([getattr(self, f.name), getattr(other, f.name)]) for f in fields(self))
         )
 
     def subset(self, keep: NDArray[np.bool_]) -> SensorMeasurements:
@@ -132,14 +135,7 @@ class SensorMeasurements:
         mask = np.asarray(keep, dtype=bool)
         if mask.shape != (len(self),):
             raise ValueError(f"keep: expected shape ({len(self)},), got {mask.shape}")
-        return SensorMeasurements(
-            pixels_uv=self.pixels_uv[mask],
-            range_m=self.range_m[mask],
-            range_var_m2=self.range_var_m2[mask],
-            points_sensor=self.points_sensor[mask],
-            points_map=self.points_map[mask],
-            height_var_m2=self.height_var_m2[mask],
-        )
+        return SensorMeasurements(*(getattr(self, f.name)[mask] for f in fields(self)))
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -160,6 +156,19 @@ def _labels(probs: NDArray) -> NDArray[np.int8]:  # pragma: no cover - compiled
                     best = k
             out[r, c] = best
     return out
+
+
+def check_probabilities(probabilities: NDArray, bins: RangeBins, camera: PinholeCamera) -> NDArray:
+    """`probabilities` as an array, checked to be (C, H, W): the bins' class count and the camera's size.
+
+    Raises:
+        ValueError: naming probabilities and both shapes, for any other shape.
+    """
+    probs = np.asarray(probabilities)
+    expected = (bins.num_classes, camera.height_px, camera.width_px)
+    if probs.shape != expected:
+        raise ValueError(f"probabilities: expected shape {expected} (classes, rows, cols), got {probs.shape}")
+    return probs
 
 
 def check_pose(map_from_base: object) -> PoseWithCovariance:
@@ -249,10 +258,7 @@ class SensorModel:
         Raises:
             ValueError: probabilities of the wrong shape, or a pose that is not a PoseWithCovariance.
         """
-        probs = np.asarray(probabilities)
-        expected = (self.bins.num_classes, self.camera.height_px, self.camera.width_px)
-        if probs.shape != expected:
-            raise ValueError(f"probabilities: expected shape {expected} (classes, rows, cols), got {probs.shape}")
+        probs = check_probabilities(probabilities, self.bins, self.camera)
         check_pose(map_from_base)
         if self.config.smoothing_px > 1:
             finite = np.all(np.isfinite(probs), axis=0)
