@@ -67,6 +67,7 @@ class PipelineConfig:
     sensor: SensorModelConfig = field(default_factory=SensorModelConfig)
     """How class probabilities become height measurements."""
     motion: MotionSensorConfig = field(default_factory=MotionSensorConfig)
-    """Height measurements from the camera's motion (off by default)."""
+    """Height measurements from the camera's motion (on by default: the default mode; `enabled: false` for the
+    class edges alone)."""
     input: InputConfig = field(default_factory=InputConfig)
     """Pose noise defaults and the camera mounting for recorded logs."""
