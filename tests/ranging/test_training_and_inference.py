@@ -304,6 +304,39 @@ def test_flip_average_is_mirror_equivariant_for_frames_and_crops_and_exports(tmp
     np.testing.assert_allclose(RangeEstimator(tmp_path).probabilities(images[:, :, ::-1]), onnx[..., ::-1], atol=1e-4)
 
 
+def test_shift_average_is_the_mean_of_the_frame_and_its_half_block_shift_and_exports(tmp_path):
+    """With `shift_average` the logits are the mean of the plain pass and of the pass on the frame moved up and
+    left by half a pooled block (its cells at the positions of a crop at (d, d)), moved back; with
+    `flip_average` too, four passes; the ONNX graph computes the same; pooled input is refused."""
+    torch.manual_seed(0)
+    config = ERFNetConfig(
+        widths=(8, 16), blocks_per_stage=(0, 1), position_input=True, frame_size_px=(64, 48), input_stride=4
+    )
+    plain = RangeNet(config).eval()
+    shifted = RangeNet(replace(config, shift_average=True)).eval()
+    both = RangeNet(replace(config, shift_average=True, flip_average=True)).eval()
+    mirrored = RangeNet(replace(config, flip_average=True)).eval()
+    for net in (shifted, both, mirrored):
+        net.load_state_dict(plain.state_dict())
+    x = torch.randn(2, 3, 48, 64)
+    moved = torch.nn.functional.pad(x[:, :, 2:, 2:], (0, 2, 0, 2), mode="replicate")
+    origin = torch.tensor([[2, 2], [2, 2]])
+    with torch.no_grad():
+        back = torch.nn.functional.pad(plain(moved, origin)[:, :, :-2, :-2], (2, 0, 2, 0), mode="replicate")
+        np.testing.assert_allclose(shifted(x), 0.5 * (plain(x) + back), atol=1e-6)
+        assert not torch.allclose(shifted(x), plain(x), atol=1e-3)
+        back = torch.nn.functional.pad(mirrored(moved, origin)[:, :, :-2, :-2], (2, 0, 2, 0), mode="replicate")
+        np.testing.assert_allclose(both(x), 0.5 * (mirrored(x) + back), atol=1e-6)
+        with pytest.raises(ValueError, match="shift_average"):
+            shifted(torch.nn.functional.avg_pool2d(x, 4), pooled_input=True)
+    write_model_folder(both, tmp_path, 64, 48)
+    images = np.random.default_rng(1).integers(0, 256, (2, 48, 64, 3), dtype=np.uint8)
+    onnx = RangeEstimator(tmp_path).probabilities(images)
+    np.testing.assert_allclose(onnx, RangeEstimator(tmp_path, backend="torch").probabilities(images), atol=1e-4)
+    with pytest.raises(ValueError, match="shift_average needs input_stride"):
+        ERFNetConfig(shift_average=True)
+
+
 def test_channel_softmax_is_the_softmax_and_exports_without_a_softmax_node(tmp_path):
     """The decomposed softmax equals torch's (large logits included: no overflow), and the exported graph
     holds no Softmax node (ONNX Runtime's kernel for it is the slow one, infer.channel_softmax)."""

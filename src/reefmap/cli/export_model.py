@@ -58,19 +58,25 @@ def run_export_model(
     recipe: str | None,
     calibration_data: list[str] | None = None,
     flip_average: bool = False,
+    shift_average: bool = False,
 ) -> dict:
     """Export and write the model card (training summary from training.json beside the checkpoint, metrics
     from `NAME=metrics.json` pairs). With `calibration_data`, the probabilities are calibrated
     (`fit_calibration`) and the calibration is part of both exported files. With `flip_average`, both files
-    average each image's logits with its mirror image's (`ERFNetConfig.flip_average`; calibrated so).
+    average each image's logits with its mirror image's (`ERFNetConfig.flip_average`; calibrated so), with
+    `shift_average` with the image shifted by half a pooled block (`ERFNetConfig.shift_average`).
 
     Raises:
         ValueError: a missing or corrupt checkpoint, metrics file or calibration data.
     """
     ckpt = Path(checkpoint)
     model = load_torch_model(ckpt)
-    if flip_average:
-        model.config = replace(model.config, flip_average=True)
+    if flip_average or shift_average:
+        model.config = replace(
+            model.config,
+            flip_average=model.config.flip_average or flip_average,
+            shift_average=model.config.shift_average or shift_average,
+        )
     # Weights are rounded to float16 precision and stored so (half the size of range_net.pt, keeping the
     # model folder under 5 MB); the ONNX graph is exported from the same rounded weights, so the two
     # backends still compute the same network.

@@ -189,8 +189,37 @@ class RangeNet(nn.Module):
         Raises:
             ValueError: an output_stride that does not divide the input stride; a frame context of the
                 wrong size; pooled input to a network that needs the full-resolution image (frame context,
-                contrast input); no down_sensor for a network with tilt_input.
+                contrast input); no down_sensor for a network with tilt_input; with `shift_average`,
+                pooled input or an output_stride that does not divide half the input stride.
         """
+        logits = self._mirror_averaged(x, crop_origin_px, output_stride, context, pooled_input, down_sensor)
+        if not self.config.shift_average:
+            return logits
+        # Half a pooled block down and right: the shifted frame's pixel (i, j) is the frame's (i + d, j + d),
+        # so its cells' positions are those of a crop with origin (d, d), and its logits move back by d.
+        d = self.config.input_stride // 2
+        if pooled_input or d % output_stride:
+            raise ValueError(
+                f"RangeNet: shift_average needs full-resolution input and an output_stride dividing {d}"
+            )
+        shifted = nn.functional.pad(x[:, :, d:, d:], (0, d, 0, d), mode="replicate")
+        origin = (x[:, 0, 0, :2] * 0.0).to(torch.int64) if crop_origin_px is None else crop_origin_px
+        shifted_logits = self._mirror_averaged(shifted, origin + d, output_stride, context, False, down_sensor)
+        k = d // output_stride
+        back = nn.functional.pad(shifted_logits[:, :, :-k, :-k], (k, 0, k, 0), mode="replicate")
+        return 0.5 * (logits + back)
+
+    def _mirror_averaged(
+        self,
+        x: torch.Tensor,
+        crop_origin_px: torch.Tensor | None,
+        output_stride: int,
+        context: torch.Tensor | None,
+        pooled_input: bool,
+        down_sensor: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """The logits of `forward` before the shift average: one pass, or with `flip_average` the mean of the
+        pass and, mirrored back, the mirrored frame's."""
         features = self._features(x, crop_origin_px, context, pooled_input, down_sensor)
         logits = self._upsampled(self.head(features), output_stride)
         if not self.config.flip_average:

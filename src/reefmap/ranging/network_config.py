@@ -72,6 +72,14 @@ class ERFNetConfig:
     network's on the image and, mirrored back, on the mirrored image (test-time augmentation with the flip
     the network was trained with). Twice the inference cost; the output is exactly mirror-equivariant."""
 
+    shift_average: bool = False
+    """Inference option (set at export, `reefmap export-model --shift-average`), for `input_stride` > 1: the
+    logits are also averaged with the network's on the image shifted by half a pooling block (input_stride / 2
+    pixels down and right; the edge row and column repeated), shifted back. The pooled cells of the two passes
+    straddle each other's borders, so each pass sees detail the other's cells split. Twice the inference cost
+    (four passes with `flip_average`). Whole frames are taken to be `frame_size_px` (as the exported graph
+    enforces)."""
+
     @property
     def context_pool_px(self) -> int:
         """Average-pooling factor from the full frame to the context thumbnail."""
@@ -80,6 +88,8 @@ class ERFNetConfig:
     def __post_init__(self) -> None:
         if self.input_stride not in (1, 2, 4):
             raise ValueError(f"input_stride must be 1, 2 or 4, got {self.input_stride}")
+        if self.shift_average and self.input_stride == 1:
+            raise ValueError("shift_average needs input_stride 2 or 4 (it shifts by half a pooled block)")
         if self.contrast_input and self.input_stride == 1:
             raise ValueError("contrast_input needs input_stride 2 or 4 (the statistics are over a pooled block)")
         if len(self.widths) < 2 or len(self.widths) != len(self.blocks_per_stage):
