@@ -304,6 +304,46 @@ def test_flip_average_is_mirror_equivariant_for_frames_and_crops_and_exports(tmp
     np.testing.assert_allclose(RangeEstimator(tmp_path).probabilities(images[:, :, ::-1]), onnx[..., ::-1], atol=1e-4)
 
 
+def test_skip_connections_add_each_encoder_stage_to_the_decoder_and_export(tmp_path):
+    """With `skip_connections` the network is the plain one with each encoder stage's output (taken by a hook)
+    added after the decoder's upsampler of the same scale (added by a hook): same parameters, another output;
+    the ONNX graph computes the same."""
+    torch.manual_seed(0)
+    config = ERFNetConfig(
+        widths=(8, 16, 24), blocks_per_stage=(0, 1, 1), position_input=True, frame_size_px=(64, 48), input_stride=2
+    )
+    skipped = RangeNet(replace(config, skip_connections=True)).eval()
+    plain = RangeNet(config).eval()
+    plain.load_state_dict(skipped.state_dict())
+    stage_outputs = []
+    # Encoder: downsampler 8 (stage 0 ends), downsampler 16 + block (stage 1 ends), downsampler 24 + block.
+    plain.encoder[0].register_forward_hook(lambda m, i, o: stage_outputs.append(o))
+    plain.encoder[2].register_forward_hook(lambda m, i, o: stage_outputs.append(o))
+    # Decoder: upsampler to 16, block, upsampler to 8, block: a hook's returned output replaces the layer's.
+    plain.decoder[0].register_forward_hook(lambda m, i, o: o + stage_outputs[1])
+    plain.decoder[2].register_forward_hook(lambda m, i, o: o + stage_outputs[0])
+    x = torch.randn(2, 3, 48, 64)
+    with torch.no_grad():
+        expected = plain(x)
+        np.testing.assert_allclose(skipped(x), expected, atol=1e-6)
+        stage_outputs.clear()
+        without = RangeNet(config).eval()
+        without.load_state_dict(skipped.state_dict())
+        assert not torch.allclose(without(x), expected, atol=1e-3)
+    write_model_folder(skipped, tmp_path, 64, 48)
+    images = np.random.default_rng(1).integers(0, 256, (2, 48, 64, 3), dtype=np.uint8)
+    onnx = RangeEstimator(tmp_path).probabilities(images)
+    np.testing.assert_allclose(onnx, RangeEstimator(tmp_path, backend="torch").probabilities(images), atol=1e-4)
+
+
+def test_skip_connections_train(tmp_path):
+    """A tiny run of a network with skip connections lowers its clean loss."""
+    images, labels = _tiny_frames()
+    model = ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 2), position_input=True, skip_connections=True)
+    cfg = _train_tiny(images, labels, tmp_path, model, seed=3)
+    assert _clean_loss_ratio(cfg, images, labels, tmp_path) < 0.8
+
+
 def test_shift_average_is_the_mean_of_the_frame_and_its_half_block_shift_and_exports(tmp_path):
     """With `shift_average` the logits are the mean of the plain pass and of the pass on the frame moved up and
     left by half a pooled block (its cells at the positions of a crop at (d, d)), moved back; with

@@ -115,6 +115,7 @@ class RangeNet(nn.Module):
         super().__init__()
         self.config = cfg = config or ERFNetConfig()
         encoder: list[nn.Module] = []
+        self._stage_ends: list[int] = []  # index in the encoder of each stage's last layer (skip sources)
         c_prev = 3
         if cfg.tilt_input and not (cfg.intrinsics_px[0] > 0 and cfg.intrinsics_px[1] > 0):
             raise ValueError(
@@ -135,6 +136,7 @@ class RangeNet(nn.Module):
             for b in range(blocks):
                 dilation = cfg.dilations[b % len(cfg.dilations)] if last else 1
                 encoder.append(_NonBottleneck1D(width, dilation, cfg.dropout if last else 0.0))
+            self._stage_ends.append(len(encoder) - 1)
             c_prev = width
         self.encoder = nn.Sequential(*encoder)
         if cfg.frame_context:
@@ -147,7 +149,9 @@ class RangeNet(nn.Module):
         else:
             self.context = None
         decoder: list[nn.Module] = []
+        self._upsamplers: list[int] = []  # index in the decoder of each upsampler (skip targets)
         for width in reversed(cfg.widths[:-1]):
+            self._upsamplers.append(len(decoder))
             decoder.append(_Upsampler(c_prev, width))
             decoder += [_NonBottleneck1D(width, 1, 0.0) for _ in range(cfg.decoder_blocks)]
             c_prev = width
@@ -199,9 +203,7 @@ class RangeNet(nn.Module):
         # so its cells' positions are those of a crop with origin (d, d), and its logits move back by d.
         d = self.config.input_stride // 2
         if pooled_input or d % output_stride:
-            raise ValueError(
-                f"RangeNet: shift_average needs full-resolution input and an output_stride dividing {d}"
-            )
+            raise ValueError(f"RangeNet: shift_average needs full-resolution input and an output_stride dividing {d}")
         shifted = nn.functional.pad(x[:, :, d:, d:], (0, d, 0, d), mode="replicate")
         origin = (x[:, 0, 0, :2] * 0.0).to(torch.int64) if crop_origin_px is None else crop_origin_px
         shifted_logits = self._mirror_averaged(shifted, origin + d, output_stride, context, False, down_sensor)
@@ -283,11 +285,33 @@ class RangeNet(nn.Module):
         if self.config.tilt_input:
             x = torch.cat([x, self._ray_depression(x, crop_origin_px, step, down_sensor)], dim=1)
         if vector is None:
-            return self.decoder(self.encoder(x))
+            return self._decoded(*self._encoded(x))
         channels = self.context_input(vector)[:, :, None, None]
         x = torch.cat([x, x[:, :1] * 0.0 + channels], dim=1)  # broadcast; keeps ONNX shapes dynamic
         scale, shift = self.context_film(vector)[:, :, None, None].chunk(2, dim=1)
-        return self.decoder(self.encoder(x) * (1.0 + scale) + shift)
+        deepest, skips = self._encoded(x)
+        return self._decoded(deepest * (1.0 + scale) + shift, skips)
+
+    def _encoded(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The deepest features and, with `skip_connections`, the other stages' outputs (finest first)."""
+        if not self.config.skip_connections:
+            return self.encoder(x), []
+        skips = []
+        for i, layer in enumerate(self.encoder):
+            x = layer(x)
+            if i in self._stage_ends[:-1]:
+                skips.append(x)
+        return x, skips
+
+    def _decoded(self, x: torch.Tensor, skips: list[torch.Tensor]) -> torch.Tensor:
+        if not skips:
+            return self.decoder(x)
+        pending = list(skips)
+        for i, layer in enumerate(self.decoder):
+            x = layer(x)
+            if i in self._upsamplers:
+                x = x + pending.pop()
+        return x
 
     def _upsampled(self, y: torch.Tensor, output_stride: int) -> torch.Tensor:
         if output_stride < 1 or self.config.input_stride % output_stride:

@@ -67,6 +67,12 @@ class ERFNetConfig:
     dataset's camera_info.yaml). Mirrored frames (flip augmentation, `flip_average`) keep cx, exact for a
     principal point on the centre column as the simulator's."""
 
+    skip_connections: bool = False
+    """Add each encoder stage's output to the decoder's features of the same scale, after that scale's
+    upsampler (additive skips as in LinkNet, Chaurasia and Culurciello, VCIP 2017; no parameters, widths match
+    by construction). ERFNet's decoder rebuilds the class borders from the deepest, 64x coarser features
+    alone; the skips hand it the finer stages' features, which is where a band border is placed."""
+
     flip_average: bool = False
     """Inference option (set at export, `reefmap export-model --flip-average`): the logits are the mean of the
     network's on the image and, mirrored back, on the mirrored image (test-time augmentation with the flip
