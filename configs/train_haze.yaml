@@ -2,7 +2,7 @@
 # with each frame's veiling haze scaled by a gain drawn log-uniformly in [0.5, 2] (`--backscatter-gain`): the
 # path-radiance gain behind B-infinity is an assumed value, and a network that sees the whole frame leans on the
 # haze, which is what set the unseen Jerlov I water (half IA's backscatter) apart from the training waters.
-# Budget 78 min since 2026-12-17 (72 before); the terrain extent is the shipped recipe's 10 x 8 m (the generator's
+# The terrain extent is the shipped recipe's 10 x 8 m (the generator's
 # default is 18 x 16 m since 2026-12-16).
 #   reefmap simulate dataset --out data/train3k_haze --images 3000 --seed 1 --backscatter-gain 0.5 2 --terrain-extent -1 9 -4 4
 #   reefmap simulate dataset --out data/sunless1k_haze --images 1000 --seed 3 --sunless-fraction 1.0 --backscatter-gain 0.5 2 --terrain-extent -1 9 -4 4
@@ -24,4 +24,4 @@ pooled_augmentation: true
 epochs: 36
 lr_step_epochs: 12
 lr_gamma: 0.3
-max_minutes: 78.0
+max_minutes: 72.0

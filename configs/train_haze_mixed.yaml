@@ -22,4 +22,4 @@ pooled_augmentation: true
 epochs: 32
 lr_step_epochs: 11
 lr_gamma: 0.3
-max_minutes: 78.0
+max_minutes: 72.0

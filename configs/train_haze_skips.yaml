@@ -21,4 +21,4 @@ pooled_augmentation: true
 epochs: 36
 lr_step_epochs: 12
 lr_gamma: 0.3
-max_minutes: 78.0
+max_minutes: 72.0
