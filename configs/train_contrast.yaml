@@ -1,7 +1,7 @@
 # Candidate recipe (2026-12-16): configs/train_sunless_clear.yaml with the block contrast channels
 # (`contrast_input`: each 4x4 input block's standard deviation beside its mean):
-#   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0
-#   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA
+#   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0 --terrain-extent -1 9 -4 4
+#   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA --terrain-extent -1 9 -4 4
 #   reefmap train --data data/train3k --data data/sunless1k --data data/clear1k --out data/model_contrast \
 #       --config configs/train_contrast.yaml
 # Why: the whole-frame networks underfit (as good on training frames as on validation ones), and the 4x4 input

@@ -1,8 +1,8 @@
 # Candidate recipe (2026-12-16): configs/train_pooled.yaml with the longer schedule the pooled frames and flushed
 # denormals make room for: 45 epochs, lr x0.3 every 15 (the pooled run stopped at 29 of 39 epochs in its budget).
-#   reefmap simulate dataset --out data/train3k --images 3000 --seed 1
-#   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0
-#   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA
+#   reefmap simulate dataset --out data/train3k --images 3000 --seed 1 --terrain-extent -1 9 -4 4
+#   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0 --terrain-extent -1 9 -4 4
+#   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA --terrain-extent -1 9 -4 4
 #   reefmap train --data data/train3k --data data/sunless1k --data data/clear1k --out data/model_p45 \
 #       --config configs/train_pooled45.yaml
 # Measured 2026-12-16 (docs/ranging.md, "Pooled frames, the longer schedule"): 31 epochs in the budget (the VM's

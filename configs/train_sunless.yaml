@@ -1,6 +1,6 @@
 # Candidate recipe (2026-12-15): the whole-frame + range-head recipe (configs/train_fullframe_range_head.yaml)
 # trained on the usual set plus 1,000 sunless frames lit by the lamps alone:
-#   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0
+#   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0 --terrain-extent -1 9 -4 4
 #   reefmap train --data data/train3k --data data/sunless1k --out data/model_sunless --config configs/train_sunless.yaml
 # Why: that model misread sim2 (sunlit) but read the same frames re-rendered without the sun better than the
 # shipped model; every training frame had the sun on. Results in docs/ranging.md. The measured run had an

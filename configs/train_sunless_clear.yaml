@@ -1,7 +1,7 @@
 # Candidate recipe (2026-12-16): the sunless whole-frame recipe (configs/train_sunless.yaml) with 1,000 more
 # frames in clear oceanic water and the loss on the network's own 4-px output grid:
-#   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0
-#   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA
+#   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0 --terrain-extent -1 9 -4 4
+#   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA --terrain-extent -1 9 -4 4
 #   reefmap train --data data/train3k --data data/sunless1k --data data/clear1k --out data/model_sunless_clear \
 #       --config configs/train_sunless_clear.yaml
 # Why: the whole-frame models lose 0.02 accuracy in Jerlov I water, which has almost no backscatter (the haze
