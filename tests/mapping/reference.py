@@ -19,13 +19,16 @@ def reference_add(layers: dict, cell_scan, rows, cols, heights, variances, scan_
             continue
         h, var_h = layers["elevation"][r, c], layers["variance"][r, c]
         writes = True
+        support = layers["support"][r, c]
         if math.isnan(h) or math.isnan(var_h):
-            new_h, new_var = z, var_z
+            new_h, new_var, new_support = z, var_z, 1.0
         elif abs(z - h) / math.sqrt(var_h) > cfg.mahalanobis_threshold:
             if cell_scan[r, c] == scan_id:
                 if z < h:
                     continue
-                new_h, new_var = z, var_z
+                new_h, new_var, new_support = z, var_z, 1.0
+            elif support < cfg.min_support_scans:
+                new_h, new_var, new_support = z, var_z, 1.0
             else:
                 writes = False
                 new_var = var_h + cfg.multi_height_noise_m2
@@ -36,6 +39,7 @@ def reference_add(layers: dict, cell_scan, rows, cols, heights, variances, scan_
                         "horizontal_variance_x",
                         "horizontal_variance_y",
                         "horizontal_variance_xy",
+                        "support",
                     ):
                         layers[name][r, c] = np.nan
                 else:
@@ -43,7 +47,9 @@ def reference_add(layers: dict, cell_scan, rows, cols, heights, variances, scan_
         else:
             new_h = (var_h * z + var_z * h) / (var_h + var_z)
             new_var = max(var_h * var_z / (var_h + var_z), cfg.min_variance_m2)
+            new_support = support + (cell_scan[r, c] != scan_id)
         if writes:
+            layers["support"][r, c] = new_support
             layers["elevation"][r, c] = new_h
             layers["variance"][r, c] = new_var
             layers["horizontal_variance_x"][r, c] = min_hvar

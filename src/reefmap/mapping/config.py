@@ -54,6 +54,13 @@ class MapConfig:
     fusion_bound_sigmas: float = 2.0
     """Per-cell half-width of the bound distribution in standard deviations (h_i -+ k sigma_i)."""
 
+    min_support_scans: int = 1
+    """Scans (frames) that must have measured a cell's height before the fused map shows it; a cell with less
+    support also yields to a later measurement that disagrees with it (it is replaced, rather than keeping its
+    height against the newcomer as elevation_mapping does). 1: every measured cell shows and a first height
+    is kept, as elevation_mapping. A false range match is mostly one frame's, so 2 keeps it out of the map and
+    lets the next frames' heights take its cell."""
+
     visibility_cleanup: bool = True
     """Clear cells that a measurement's ray passed below: the ray of a pixel runs through open water up to its
     hit, so a cell whose lower confidence limit lies above the ray holds a wrong height (typically a point
@@ -64,6 +71,10 @@ class MapConfig:
     """A cell is cleared only when its lower limit (h - 2 sigma) is this far above the ray, metres."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.min_support_scans, bool) or not isinstance(self.min_support_scans, int):
+            raise ValueError(f"min_support_scans: expected an integer, got {self.min_support_scans!r}")
+        if self.min_support_scans < 1:
+            raise ValueError(f"min_support_scans: must be >= 1, got {self.min_support_scans}")
         if not (math.isfinite(self.visibility_margin_m) and self.visibility_margin_m >= 0):
             raise ValueError(f"visibility_margin_m: must be >= 0, got {self.visibility_margin_m}")
         if len(self.length_m) != 2 or not all(math.isfinite(v) and v > 0 for v in self.length_m):

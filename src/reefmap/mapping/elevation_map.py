@@ -26,6 +26,7 @@ RAW_LAYERS = (
     "horizontal_variance_y",
     "horizontal_variance_xy",
     "time",
+    "support",
 )
 BASIC_LAYERS = ("elevation", "variance")
 FUSED_LAYERS = ("elevation", "lower_bound", "upper_bound", "variance")
@@ -44,6 +45,7 @@ class UpdateStats:
     multi_height: int
     invalidated: int
     too_uncertain: int
+    replaced_unconfirmed: int = 0
 
 
 def validate_measurements(points_map: ArrayLike, var_m2: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -146,6 +148,7 @@ class ElevationMap:
             self.grid["horizontal_variance_y"],
             self.grid["horizontal_variance_xy"],
             self.grid["time"],
+            self.grid["support"],
             self._cell_scan,
             np.ascontiguousarray(buffer_idx[:, 0]),
             np.ascontiguousarray(buffer_idx[:, 1]),
@@ -158,6 +161,7 @@ class ElevationMap:
             cfg.mahalanobis_threshold,
             cfg.multi_height_noise_m2,
             cfg.resolved_min_horizontal_variance_m2,
+            cfg.min_support_scans,
         )
         stats = UpdateStats(
             len(points), int(np.count_nonzero(~inside)), **dict(zip(UPDATE_COUNTERS, map(int, counts), strict=True))
@@ -262,15 +266,24 @@ class ElevationMap:
     def fused(self) -> GridMap:
         """Fused elevation with lower and upper bounds (DESIGN §6, `reefmap.mapping.fusion`).
 
+        Cells that fewer than `MapConfig.min_support_scans` scans support are left out (unknown, and no
+        neighbour's fusion sees them).
+
         Returns:
             A new `GridMap` of the same geometry and start index with layers `elevation` (fused),
             `lower_bound`, `upper_bound` and `variance` (the raw cell variance), metres / m^2; NaN = unknown.
         """
         g = self.grid
         cfg = self.config
+        raw_elevation, raw_variance = g["elevation"], g["variance"]
+        if cfg.min_support_scans > 1:
+            with np.errstate(invalid="ignore"):
+                unconfirmed = ~(g["support"] >= cfg.min_support_scans)
+            raw_elevation = np.where(unconfirmed, np.nan, raw_elevation)
+            raw_variance = np.where(unconfirmed, np.nan, raw_variance)
         elevation, lower, upper = fuse_layers(
-            g["elevation"],
-            g["variance"],
+            raw_elevation,
+            raw_variance,
             g["horizontal_variance_x"],
             g["horizontal_variance_y"],
             g["horizontal_variance_xy"],
@@ -287,5 +300,5 @@ class ElevationMap:
         out["elevation"][...] = elevation
         out["lower_bound"][...] = lower
         out["upper_bound"][...] = upper
-        out["variance"][...] = g["variance"]
+        out["variance"][...] = raw_variance
         return out

@@ -5,12 +5,18 @@ Per point, in input order (so several points in one cell behave exactly as if ad
   is rejected (it could never make a valid cell);
 - empty cell: take the measurement;
 - d = |z - h| / sigma_h > threshold: if the cell was already updated in this scan, a higher point replaces
-  it and a lower one is dropped; otherwise (the cell is from an earlier scan) its variance grows by the
-  multi-height noise, and the cell becomes unknown if that pushes it past max_variance;
+  it and a lower one is dropped; otherwise (the cell is from an earlier scan) a cell that fewer than
+  `min_support_scans` scans support yields to the measurement (it is replaced), and a supported one keeps
+  its height while its variance grows by the multi-height noise, becoming unknown if that pushes it past
+  max_variance;
 - otherwise fuse: h+ = (var_h z + var_z h) / (var_h + var_z), var+ = var_h var_z / (var_h + var_z),
   clamped below at min_variance.
 Every update that writes a height resets the cell's horizontal covariance to the minimum and stamps it.
-This follows ETH elevation_mapping's `ElevationMap::add`, with a scan counter in place of its time window.
+The `support` layer counts the scans whose measurements make the cell's height: 1 for a new or replaced
+height, one more for each later scan that fuses into it.
+This follows ETH elevation_mapping's `ElevationMap::add`, with a scan counter in place of its time window;
+the support count is ours (elevation_mapping keeps the first height of a cell against every later
+disagreement, so one false match with a small variance stays for good, `MapConfig.min_support_scans`).
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ UPDATE_COUNTERS = (
     "multi_height",
     "invalidated",
     "too_uncertain",
+    "replaced_unconfirmed",
 )
 
 
@@ -42,6 +49,7 @@ def add_points(
     hvar_y: NDArray[np.float64],
     hvar_xy: NDArray[np.float64],
     time_s: NDArray[np.float64],
+    support: NDArray[np.float64],
     cell_scan: NDArray[np.int64],
     rows: NDArray[np.int64],
     cols: NDArray[np.int64],
@@ -54,22 +62,24 @@ def add_points(
     mahalanobis_threshold: float,
     multi_height_noise_m2: float,
     min_horizontal_variance_m2: float,
+    min_support_scans: int,
 ) -> NDArray[np.int64]:
     """Fuse points into the layers in place (see the module doc for the rules).
 
     Args:
-        elevation, variance, hvar_x, hvar_y, hvar_xy, time_s: (rows, cols) float64 layer buffers.
+        elevation, variance, hvar_x, hvar_y, hvar_xy, time_s, support: (rows, cols) float64 layer buffers.
         cell_scan: (rows, cols) int64, id of the scan that last wrote each cell.
         rows, cols: (N,) buffer indices of the points (all inside the buffer).
         heights_m: (N,) measured heights, metres, finite.
         var_m2: (N,) height variances, m^2, finite and >= 0.
         scan_id: id of this scan (strictly larger than earlier ones).
         stamp_s: time written into `time_s`.
+        min_support_scans: a cell supported by fewer scans yields to a disagreeing later measurement (1: never).
 
     Returns:
-        (7,) int64 counts in the order of `UPDATE_COUNTERS`.
+        (8,) int64 counts in the order of `UPDATE_COUNTERS`.
     """
-    counts = np.zeros(7, dtype=np.int64)
+    counts = np.zeros(8, dtype=np.int64)
     for k in range(heights_m.shape[0]):
         r = rows[k]
         c = cols[k]
@@ -83,6 +93,7 @@ def add_points(
         if not (math.isfinite(h) and math.isfinite(var_h)):
             elevation[r, c] = z
             variance[r, c] = var_z
+            support[r, c] = 1.0
             counts[0] += 1
         elif abs(z - h) > mahalanobis_threshold * math.sqrt(var_h):
             if cell_scan[r, c] == scan_id:
@@ -91,7 +102,13 @@ def add_points(
                     continue
                 elevation[r, c] = z
                 variance[r, c] = var_z
+                support[r, c] = 1.0
                 counts[2] += 1
+            elif support[r, c] < min_support_scans:
+                elevation[r, c] = z
+                variance[r, c] = var_z
+                support[r, c] = 1.0
+                counts[7] += 1
             else:
                 var_new = var_h + multi_height_noise_m2
                 if var_new > max_variance_m2:
@@ -100,6 +117,7 @@ def add_points(
                     hvar_x[r, c] = np.nan
                     hvar_y[r, c] = np.nan
                     hvar_xy[r, c] = np.nan
+                    support[r, c] = np.nan
                     counts[5] += 1
                 else:
                     variance[r, c] = var_new
@@ -108,6 +126,8 @@ def add_points(
         else:
             elevation[r, c] = (var_h * z + var_z * h) / (var_h + var_z)
             variance[r, c] = max(var_h * var_z / (var_h + var_z), min_variance_m2)
+            if cell_scan[r, c] != scan_id:
+                support[r, c] += 1.0
             counts[1] += 1
         hvar_x[r, c] = min_horizontal_variance_m2
         hvar_y[r, c] = min_horizontal_variance_m2

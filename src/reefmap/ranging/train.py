@@ -4,14 +4,16 @@
   its seed alone, so every tool agrees on it (`split_of_terrain`);
 - loss: class weights by median frequency (w_c = median(f) / f_c) times a focal term (gamma = 2); optionally
   an ordinal term beside it (`ordinal_loss_weight`, `reefmap.ranging.losses`);
-- Adam (lr 1e-3, eps 1e-8) with step decay; random crops at native scale; augmentation: flips, gamma,
-  blur, noise, colour cast;
+- Adam (lr 1e-3, eps 1e-8) with step decay, optionally fitted to the time budget
+  (`fit_schedule_to_budget`); optionally an exponential moving average of the weights (`ema_decay`);
+  random crops at native scale; augmentation: flips, gamma, blur, noise, colour cast;
 - the best-validation-mIoU checkpoint is kept; training resumes from the last checkpoint; per-epoch metrics
   go to CSV and JSON and a training-curve figure.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import logging
@@ -43,11 +45,14 @@ from reefmap.ranging.training_split import SplitArrays, log_range_target, split_
 __all__ = [
     "SplitArrays",
     "TrainConfig",
+    "WeightAverage",
+    "budget_epochs",
     "focal_loss",
     "log_range_loss",
     "log_range_target",
     "median_frequency_weights",
     "normalise",
+    "scheduled_learning_rate",
     "split_of_terrain",
     "train",
 ]
@@ -91,6 +96,17 @@ class TrainConfig:
     """CPU threads for torch."""
     max_minutes: float = 85.0
     """Stop after the epoch that passes this wall-clock budget."""
+    fit_schedule_to_budget: bool = False
+    """Shorten the run to the epochs that fit in `max_minutes` at the mean epoch time so far, with the rate
+    cuts at the same shares of the shortened run (every `lr_step_epochs` of `epochs`): a slower machine then
+    runs the whole schedule in fewer epochs instead of stopping it before its last cuts (a budget-aware
+    schedule, as Li, Yumer and Ramanan, "Budgeted Training", ICLR 2020, recommend). False: the fixed schedule,
+    cut off by the budget."""
+    ema_decay: float = 0.0
+    """Keep an exponential moving average of the weights and BatchNorm statistics, updated after every step with
+    decay min(ema_decay, (1 + t) / (10 + t)) at step t; it is what is validated and checkpointed in best.pt.
+    0: off (the raw weights). Averaging the weights along the last epochs' path evens out the step-to-step noise
+    of a small batch (Polyak averaging; Izmailov et al., "Averaging Weights Leads to Wider Optima", UAI 2018)."""
     range_loss_weight: float = 0.0
     """Weight of the auxiliary log-range regression loss (Huber on log metres, `log_range_loss`) beside the
     focal loss; > 0 needs `model.range_head` and training data with range images."""
@@ -149,6 +165,10 @@ class TrainConfig:
             raise ValueError(f"edge_loss_gain must be finite and >= 0, got {self.edge_loss_gain}")
         if self.edge_loss_radius_px < 1:
             raise ValueError(f"edge_loss_radius_px must be >= 1, got {self.edge_loss_radius_px}")
+        if not (0.0 <= self.ema_decay < 1.0):
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+        if not (np.isfinite(self.max_minutes) and self.max_minutes > 0):
+            raise ValueError(f"max_minutes must be finite and > 0, got {self.max_minutes}")
         if self.range_loss_weight > 0 and not self.model.range_head:
             raise ValueError("range_loss_weight > 0 needs model.range_head: true")
 
@@ -426,6 +446,64 @@ def _train_step(
     return float(loss.item())
 
 
+class WeightAverage:
+    """Exponential moving average of a network's weights and buffers (`TrainConfig.ema_decay`).
+
+    Float tensors follow avg += (1 - d) (current - avg) with d = min(decay, (1 + t) / (10 + t)) at update t, so
+    the first updates are not held back by the initial weights; integer buffers (BatchNorm's batch counters)
+    are copied.
+
+    Args:
+        model: the network being trained; its copy holds the average.
+        decay: in (0, 1).
+    """
+
+    def __init__(self, model: torch.nn.Module, decay: float) -> None:
+        self.model = copy.deepcopy(model)
+        self.model.requires_grad_(False)
+        self.decay = decay
+        self.updates = 0
+
+    def _pairs(self, model: torch.nn.Module):
+        own = list(self.model.parameters()) + list(self.model.buffers())
+        theirs = list(model.parameters()) + list(model.buffers())
+        return zip(own, theirs, strict=True)
+
+    def update(self, model: torch.nn.Module) -> None:
+        """Move the average toward `model`'s current weights."""
+        decay = min(self.decay, (1.0 + self.updates) / (10.0 + self.updates))
+        with torch.no_grad():
+            for average, current in self._pairs(model):
+                if average.dtype.is_floating_point:
+                    average.lerp_(current.detach(), 1.0 - decay)
+                else:
+                    average.copy_(current)
+        self.updates += 1
+
+    def state_dict(self) -> dict:
+        return {"model": self.model.state_dict(), "updates": self.updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.updates = int(state["updates"])
+
+
+def budget_epochs(cfg: TrainConfig, epochs_done: int, mean_epoch_minutes: float) -> int:
+    """The epochs the run will have with `fit_schedule_to_budget`: as many as fit in `max_minutes` at the mean
+    epoch time so far, at least those done and at most `epochs`."""
+    if not (np.isfinite(mean_epoch_minutes) and mean_epoch_minutes > 0):
+        return cfg.epochs
+    fit = int(np.floor(cfg.max_minutes / mean_epoch_minutes + 1e-9))
+    return int(min(cfg.epochs, max(epochs_done, fit, 1)))
+
+
+def scheduled_learning_rate(cfg: TrainConfig, epoch: int, planned_epochs: int) -> float:
+    """Learning rate of `epoch` (0-based) in a run of `planned_epochs`: the step decay of `epochs` epochs
+    (a cut every `lr_step_epochs`) stretched onto the planned length."""
+    position = epoch * cfg.epochs / planned_epochs
+    return cfg.learning_rate * cfg.lr_gamma ** int(np.floor(position / cfg.lr_step_epochs + 1e-9))
+
+
 def train(
     train_split: SplitArrays,
     val_split: SplitArrays,
@@ -493,6 +571,7 @@ def _train_run(
         model.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps, weight_decay=cfg.weight_decay
     )
     scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.lr_step_epochs, gamma=cfg.lr_gamma)
+    average = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
     history: list[dict] = []
     best_iou = -1.0
     first_epoch = 0
@@ -502,12 +581,26 @@ def _train_run(
         model.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         scheduler.load_state_dict(state["scheduler"])
+        if average is not None:
+            if "average" not in state:
+                raise ValueError(f"{last_path}: written without ema_decay, cannot resume with it")
+            average.load_state_dict(state["average"])
         history, best_iou, first_epoch = state["history"], state["best_iou"], state["epoch"] + 1
         rng = np.random.default_rng([cfg.seed, first_epoch])
         logger.warning("resuming after epoch %d (best val mIoU %.3f)", first_epoch, best_iou)
     batch_of = _BatchMaker(train_split, cfg, model_config, rng)
     steps = max(1, len(train_x) // cfg.batch_size)
+    planned_epochs = cfg.epochs
+    epochs_this_run = 0
     for epoch in range(first_epoch, cfg.epochs):
+        if cfg.fit_schedule_to_budget:
+            if epoch >= planned_epochs:
+                logger.warning("the time budget of %.0f min fits %d epochs: stopping", cfg.max_minutes, epoch)
+                break
+            # never raise the rate again when the estimate grows
+            rate = min(optimiser.param_groups[0]["lr"], scheduled_learning_rate(cfg, epoch, planned_epochs))
+            for group in optimiser.param_groups:
+                group["lr"] = rate
         model.train()
         order = rng.permutation(len(train_x))
         losses = []
@@ -524,15 +617,20 @@ def _train_run(
                 if step + 1 < steps:
                     pending = prefetch.submit(batch_of, batches[step + 1])
                 losses.append(_train_step(model, optimiser, batch, weights, cfg))
+                if average is not None:
+                    average.update(model)
                 bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
-        scheduler.step()
-        scores = evaluate_arrays(model, val_x, val_y, down_sensor=val_split.down_sensor)
+        lr_of_epoch = optimiser.param_groups[0]["lr"]
+        if not cfg.fit_schedule_to_budget:
+            scheduler.step()
+        kept = model if average is None else average.model
+        scores = evaluate_arrays(kept, val_x, val_y, down_sensor=val_split.down_sensor)
         record = {
             "epoch": epoch + 1,
             "train_loss": float(np.mean(losses)),
             "val_pixel_accuracy": scores["pixel_accuracy"],
             "val_mean_iou": scores["mean_iou"],
-            "lr": optimiser.param_groups[0]["lr"],
+            "lr": lr_of_epoch,
             "elapsed_min": (time.perf_counter() - started) / 60,
         }
         history.append(record)
@@ -540,28 +638,33 @@ def _train_run(
         if scores["mean_iou"] > best_iou:
             best_iou = float(scores["mean_iou"])
             torch.save(
-                {"model": model.state_dict(), "config": asdict(model_config), "epoch": epoch + 1, "val": scores},
+                {"model": kept.state_dict(), "config": asdict(model_config), "epoch": epoch + 1, "val": scores},
                 out / "best.pt",
             )
-        torch.save(
-            {
-                "model": model.state_dict(),
-                "optimiser": optimiser.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "history": history,
-                "best_iou": best_iou,
-                "epoch": epoch,
-            },
-            last_path,
-        )
+        last_state = {
+            "model": model.state_dict(),
+            "optimiser": optimiser.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "history": history,
+            "best_iou": best_iou,
+            "epoch": epoch,
+        }
+        if average is not None:
+            last_state["average"] = average.state_dict()
+        torch.save(last_state, last_path)
         _write_history(out, history)
         if on_epoch is not None:
             on_epoch(history)
-        if (time.perf_counter() - started) / 60 > cfg.max_minutes:
+        elapsed_min = (time.perf_counter() - started) / 60
+        epochs_this_run += 1
+        if cfg.fit_schedule_to_budget:
+            planned_epochs = budget_epochs(cfg, epoch + 1, elapsed_min / epochs_this_run)
+        if elapsed_min > cfg.max_minutes:
             logger.warning("time budget of %.0f min reached after epoch %d", cfg.max_minutes, epoch + 1)
             break
     summary = {
         "epochs_run": len(history),
+        "planned_epochs": planned_epochs,
         "best_val_mean_iou": best_iou,
         "train_frames": int(len(train_x)),
         "train_terrains": len(set(train_terrains)),
