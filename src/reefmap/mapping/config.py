@@ -61,6 +61,11 @@ class MapConfig:
     is kept, as elevation_mapping. A false range match is mostly one frame's, so 2 keeps it out of the map and
     lets the next frames' heights take its cell."""
 
+    support_radius_cells: int = 0
+    """With `min_support_scans` > 1, a cell with less support still shows when a cell within this many cells
+    (a square) that another scan wrote agrees with it within `mahalanobis_threshold` standard deviations
+    (`reefmap.mapping.support`): two frames rarely put points on the same 2 cm cell. 0: own support only."""
+
     visibility_cleanup: bool = True
     """Clear cells that a measurement's ray passed below: the ray of a pixel runs through open water up to its
     hit, so a cell whose lower confidence limit lies above the ray holds a wrong height (typically a point
@@ -75,6 +80,10 @@ class MapConfig:
             raise ValueError(f"min_support_scans: expected an integer, got {self.min_support_scans!r}")
         if self.min_support_scans < 1:
             raise ValueError(f"min_support_scans: must be >= 1, got {self.min_support_scans}")
+        if isinstance(self.support_radius_cells, bool) or not isinstance(self.support_radius_cells, int):
+            raise ValueError(f"support_radius_cells: expected an integer, got {self.support_radius_cells!r}")
+        if self.support_radius_cells < 0:
+            raise ValueError(f"support_radius_cells: must be >= 0, got {self.support_radius_cells}")
         if not (math.isfinite(self.visibility_margin_m) and self.visibility_margin_m >= 0):
             raise ValueError(f"visibility_margin_m: must be >= 0, got {self.visibility_margin_m}")
         if len(self.length_m) != 2 or not all(math.isfinite(v) and v > 0 for v in self.length_m):

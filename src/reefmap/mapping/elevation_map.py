@@ -12,6 +12,7 @@ from reefmap.mapping.config import MapConfig
 from reefmap.mapping.fusion import fuse_layers
 from reefmap.mapping.grid import BufferRegion, GridMap
 from reefmap.mapping.motion import add_motion_increments
+from reefmap.mapping.support import confirmed_cells
 from reefmap.mapping.update import UPDATE_COUNTERS, add_points
 from reefmap.mapping.visibility import cells_seen_through
 
@@ -266,8 +267,8 @@ class ElevationMap:
     def fused(self) -> GridMap:
         """Fused elevation with lower and upper bounds (DESIGN §6, `reefmap.mapping.fusion`).
 
-        Cells that fewer than `MapConfig.min_support_scans` scans support are left out (unknown, and no
-        neighbour's fusion sees them).
+        With `MapConfig.min_support_scans` > 1 the cells that are not confirmed (`reefmap.mapping.support`)
+        are left out (unknown, and no neighbour's fusion sees them).
 
         Returns:
             A new `GridMap` of the same geometry and start index with layers `elevation` (fused),
@@ -277,8 +278,18 @@ class ElevationMap:
         cfg = self.config
         raw_elevation, raw_variance = g["elevation"], g["variance"]
         if cfg.min_support_scans > 1:
-            with np.errstate(invalid="ignore"):
-                unconfirmed = ~(g["support"] >= cfg.min_support_scans)
+            shift = g.start_index
+            # the neighbourhood test runs on the grid in its spatial order, the layers stay in buffer order
+            confirmed = confirmed_cells(
+                g.unwrapped("elevation"),
+                g.unwrapped("variance"),
+                g.unwrapped("support"),
+                np.roll(self._cell_scan, shift=(-shift[0], -shift[1]), axis=(0, 1)),
+                cfg.min_support_scans,
+                cfg.support_radius_cells,
+                cfg.mahalanobis_threshold,
+            )
+            unconfirmed = ~np.roll(confirmed, shift=shift, axis=(0, 1))
             raw_elevation = np.where(unconfirmed, np.nan, raw_elevation)
             raw_variance = np.where(unconfirmed, np.nan, raw_variance)
         elevation, lower, upper = fuse_layers(
