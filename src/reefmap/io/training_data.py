@@ -40,27 +40,41 @@ def load_split(
         ValueError: a folder that is neither a training dataset nor a scenario, a scenario asked for a split
             other than 'all', unreadable images or range files, or no frame in the split.
     """
-    images, labels, terrains, log_ranges, downs = [], [], [], [], []
-    intrinsics = None
+    chosen, intrinsics = [], None
     for root in map(Path, dataset_dirs):
         for seed, name, down in _frames(root, split):
-            if split != "all" and split_of_terrain(seed, validation_share, test_share) != split:
-                continue
-            images.append(read_png(root / "images" / name))
-            labels.append(read_png(root / "labels" / name))
-            terrains.append(seed)
-            downs.append(down)
-            if ranges:
-                log_ranges.append(_log_range(root / "ranges" / name.replace(".png", ".npz"), labels[-1].shape))
+            if split == "all" or split_of_terrain(seed, validation_share, test_share) == split:
+                chosen.append((root, seed, name, down))
         if intrinsics is None:
             intrinsics = _intrinsics(root)
-    if not images:
+    if not chosen:
         raise ValueError(f"no {split} frames in {', '.join(map(str, dataset_dirs))}")
+    # Filled in place rather than stacked from lists: stacking held every array twice at its peak (the
+    # 8,000 frames of the both-hazes recipe with their log ranges: 25 GB, more than this 24 GB machine has).
+    images = labels = log_ranges = None
+    for k, (root, _, name, _) in enumerate(chosen):
+        image = read_png(root / "images" / name)
+        label = read_png(root / "labels" / name)
+        if images is None:
+            images = np.empty((len(chosen), *image.shape), dtype=image.dtype)
+            labels = np.empty((len(chosen), *label.shape), dtype=label.dtype)
+            if ranges:
+                log_ranges = np.empty((len(chosen), *label.shape), dtype=np.float16)
+        for stack, frame, what in ((images, image, "image"), (labels, label, "label image")):
+            if frame.shape != stack.shape[1:]:
+                raise ValueError(
+                    f"{root / what.split()[0]}s/{name}: {what} of shape {frame.shape}, the first "
+                    f"frame's is {stack.shape[1:]}"
+                )
+            stack[k] = frame
+        if ranges:
+            log_ranges[k] = _log_range(root / "ranges" / name.replace(".png", ".npz"), label.shape)
+    downs = [down for *_, down in chosen]
     return SplitArrays(
-        np.stack(images),
-        np.stack(labels),
-        terrains,
-        np.stack(log_ranges) if ranges else None,
+        images,
+        labels,
+        [seed for _, seed, _, _ in chosen],
+        log_ranges,
         None if any(d is None for d in downs) else np.stack(downs).astype(np.float32),
         intrinsics,
     )

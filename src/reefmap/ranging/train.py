@@ -179,7 +179,12 @@ def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray
     Raises:
         ValueError: if no labels are given.
     """
-    counts = np.bincount(labels.ravel(), minlength=num_classes).astype(np.float64)
+    # counted a few million labels at a time: bincount casts its input to int64, which for the 1.6 G labels
+    # of an 8,000-frame training set was a 12.6 GB temporary
+    flat = np.asarray(labels).reshape(-1)
+    counts = np.zeros(num_classes, dtype=np.float64)
+    for start in range(0, flat.size, 1 << 22):
+        counts += np.bincount(flat[start : start + (1 << 22)], minlength=num_classes)[:num_classes]
     if counts.sum() == 0:
         raise ValueError("median_frequency_weights: no labels")
     freq = counts / counts.sum()
