@@ -119,3 +119,21 @@ def test_frames_carry_their_camera_down_direction(tmp_path):
     assert split.intrinsics_px == pytest.approx((camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px))
     (scenario / "poses.csv").unlink()
     assert load_split([scenario], "all").down_sensor is None
+
+
+@pytest.mark.parametrize(("folder", "shape"), [("images", (8, 12, 3)), ("labels", (6, 16))])
+def test_a_frame_of_another_size_is_named(tmp_path, folder, shape):
+    _dataset(tmp_path)
+    write_png(tmp_path / folder / "000002.png", np.zeros(shape, dtype=np.uint8))
+    with pytest.raises(ValueError, match="000002.png.*shape") as error:
+        load_split([tmp_path], "train")
+    assert folder in str(error.value)
+
+
+def test_the_class_counts_span_the_chunks():
+    from reefmap.ranging.train import median_frequency_weights
+
+    labels = np.zeros((1 << 22) + 10, dtype=np.uint8)
+    labels[-10:] = 1  # only in the second chunk
+    weights = median_frequency_weights(labels, 4)
+    assert weights[1] > 0 and weights[2] == weights[3] == 0
