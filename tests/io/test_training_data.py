@@ -125,7 +125,7 @@ def test_frames_carry_their_camera_down_direction(tmp_path):
 def test_a_frame_of_another_size_is_named(tmp_path, folder, shape):
     _dataset(tmp_path)
     write_png(tmp_path / folder / "000002.png", np.zeros(shape, dtype=np.uint8))
-    with pytest.raises(ValueError, match="000002.png.*shape") as error:
+    with pytest.raises(ValueError, match=r"000002\.png.*shape") as error:
         load_split([tmp_path], "train")
     assert folder in str(error.value)
 
