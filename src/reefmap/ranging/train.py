@@ -486,9 +486,15 @@ class WeightAverage:
         self.updates += 1
 
     def state_dict(self) -> dict:
+        """The average's weights and update count (for last.pt)."""
         return {"model": self.model.state_dict(), "updates": self.updates}
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore `state_dict`'s output.
+
+        Raises:
+            KeyError / RuntimeError: a state of another form or network (torch's own errors).
+        """
         self.model.load_state_dict(state["model"])
         self.updates = int(state["updates"])
 
