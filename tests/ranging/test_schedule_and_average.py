@@ -81,3 +81,10 @@ def test_best_checkpoint_holds_the_average_with_ema(tmp_path):
 def test_ema_decay_must_lie_in_zero_one(value):
     with pytest.raises(ValueError, match="ema_decay"):
         TrainConfig(ema_decay=value)
+
+
+def test_a_label_beyond_the_classes_is_refused():
+    from reefmap.ranging.train import median_frequency_weights
+
+    with pytest.raises(ValueError, match="label 4 outside the 4 classes"):
+        median_frequency_weights(np.array([0, 1, 4], dtype=np.uint8), 4)

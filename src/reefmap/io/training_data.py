@@ -60,12 +60,9 @@ def load_split(
             labels = np.empty((len(chosen), *label.shape), dtype=label.dtype)
             if ranges:
                 log_ranges = np.empty((len(chosen), *label.shape), dtype=np.float16)
-        for stack, frame, what in ((images, image, "image"), (labels, label, "label image")):
+        for folder, stack, frame in (("images", images, image), ("labels", labels, label)):
             if frame.shape != stack.shape[1:]:
-                raise ValueError(
-                    f"{root / what.split()[0]}s/{name}: {what} of shape {frame.shape}, the first "
-                    f"frame's is {stack.shape[1:]}"
-                )
+                raise ValueError(f"{root / folder / name}: shape {frame.shape}, the first frame's is {stack.shape[1:]}")
             stack[k] = frame
         if ranges:
             log_ranges[k] = _log_range(root / "ranges" / name.replace(".png", ".npz"), label.shape)

@@ -177,14 +177,17 @@ def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray
     """w_c = median(f) / f_c with f_c the pixel share of class c (absent classes weigh 0).
 
     Raises:
-        ValueError: if no labels are given.
+        ValueError: if no labels are given, or a label is not below num_classes.
     """
     # counted a few million labels at a time: bincount casts its input to int64, which for the 1.6 G labels
     # of an 8,000-frame training set was a 12.6 GB temporary
     flat = np.asarray(labels).reshape(-1)
     counts = np.zeros(num_classes, dtype=np.float64)
     for start in range(0, flat.size, 1 << 22):
-        counts += np.bincount(flat[start : start + (1 << 22)], minlength=num_classes)[:num_classes]
+        chunk = np.bincount(flat[start : start + (1 << 22)], minlength=num_classes)
+        if len(chunk) > num_classes:
+            raise ValueError(f"median_frequency_weights: label {len(chunk) - 1} outside the {num_classes} classes")
+        counts += chunk
     if counts.sum() == 0:
         raise ValueError("median_frequency_weights: no labels")
     freq = counts / counts.sum()
@@ -602,7 +605,6 @@ def _train_run(
     batch_of = _BatchMaker(train_split, cfg, model_config, rng)
     steps = max(1, len(train_x) // cfg.batch_size)
     planned_epochs = cfg.epochs
-    epochs_this_run = 0
     for epoch in range(first_epoch, cfg.epochs):
         if cfg.fit_schedule_to_budget:
             if epoch >= planned_epochs:
@@ -667,9 +669,8 @@ def _train_run(
         if on_epoch is not None:
             on_epoch(history)
         elapsed_min = (time.perf_counter() - started) / 60
-        epochs_this_run += 1
         if cfg.fit_schedule_to_budget:
-            planned_epochs = budget_epochs(cfg, epoch + 1, elapsed_min / epochs_this_run)
+            planned_epochs = budget_epochs(cfg, epoch + 1, elapsed_min / (epoch + 1 - first_epoch))
         if elapsed_min > cfg.max_minutes:
             logger.warning("time budget of %.0f min reached after epoch %d", cfg.max_minutes, epoch + 1)
             break
