@@ -15,7 +15,8 @@ def test_map_a_dataset_then_score_it(tmp_path, capsys):
     for name in ("map.npz", "summary.json", "config.yaml", "map_overview.png", "cross_sections.png"):
         assert (mapped / name).stat().st_size > 0, name
     summary = json.loads((mapped / "summary.json").read_text())
-    assert summary["frames"] == 10 and summary["frames_skipped"] == 0 and summary["observed_cells"] > 200
+    # four sweeps, and the map shows only the cells another sweep confirms (293 cells unconfirmed, 103 with)
+    assert summary["frames"] == 10 and summary["frames_skipped"] == 0 and summary["observed_cells"] > 50
     assert summary["frames_motion_measured"] == 4
     grids, meta = load_map_npz(mapped / "map.npz")
     assert "fused" in grids and meta["first_frame"] == 0 and "sensor" in meta["config"]

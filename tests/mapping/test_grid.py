@@ -148,6 +148,26 @@ def test_unwrapped_view_is_position_ordered():
     np.testing.assert_allclose(unwrapped, x[:, None] * 100 + y[None, :])
 
 
+@given(
+    st.floats(-3.0, 3.0, allow_nan=False),
+    st.floats(-3.0, 3.0, allow_nan=False),
+    st.sampled_from([np.int64, np.bool_, np.float32]),
+)
+def test_wrap_undoes_unwrap_and_unwrap_orders_any_array_as_the_layers(x_m, y_m, dtype):
+    g = _grid()
+    g.move((x_m, y_m))
+    _fill_with_positions(g)
+    cells = (g["elevation"] * 7).astype(dtype)
+    np.testing.assert_array_equal(g.unwrap(cells), (g.unwrapped("elevation") * 7).astype(dtype))
+    np.testing.assert_array_equal(g.wrap(g.unwrap(cells)), cells)
+    stacked = np.stack([g["elevation"], g["variance"]], axis=-1)  # trailing axes ride along
+    np.testing.assert_array_equal(g.unwrap(stacked)[..., 0], g.unwrapped("elevation"))
+    with pytest.raises(ValueError, match=r"unwrap: expected an array of the grid's \(10, 6\) cells"):
+        g.unwrap(np.zeros((6, 10)))
+    with pytest.raises(ValueError, match="wrap: expected"):
+        g.wrap(np.zeros(60))
+
+
 def test_constructor_errors():
     with pytest.raises(ValueError, match="resolution"):
         GridMap((1, 1), 0.0)

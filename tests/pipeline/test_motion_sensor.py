@@ -10,7 +10,7 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.io.config import ConfigError, load_config
 from reefmap.mapping.config import MapConfig
 from reefmap.pipeline.config import PipelineConfig
-from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig, neighbours_agree
+from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig, map_config_with_motion, neighbours_agree
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.ranging.motion_stereo import MotionStereoConfig
@@ -133,6 +133,10 @@ def test_neighbours_agree_by_hand():
         ({"lag_agreement": -0.1}, "lag_agreement"),
         ({"min_neighbours": 9}, "min_neighbours"),
         ({"sweep": {"window_px": 5}}, "expected a MotionStereoConfig"),
+        ({"confirm_scans": 0}, "confirm_scans must be >= 1"),
+        ({"confirm_radius_cells": -1}, "confirm_radius_cells >= 0"),
+        ({"confirm_scans": 2.0}, "confirm_scans: expected an integer"),
+        ({"confirm_radius_cells": True}, "confirm_radius_cells: expected an integer"),
     ],
 )
 def test_bad_settings_are_refused(kwargs, message):
@@ -188,3 +192,35 @@ def test_bad_probabilities_are_refused_during_the_warm_up_too():
     result = pipeline.process_probabilities(probabilities[:3], 200_000_000, pose, image=image)
     assert not result.accepted and "probabilities: expected shape (4, 96, 128)" in result.reason
     assert len(pipeline.motion._history) == 0 and pipeline.frames_skipped == 1
+
+
+def test_the_motion_sensor_raises_the_maps_confirmation_and_the_class_modes_keep_theirs():
+    raised = map_config_with_motion(SMALL_MAP, _config(confirm_scans=3, confirm_radius_cells=1))
+    assert (raised.min_support_scans, raised.support_radius_cells) == (3, 1)
+    assert raised.resolution_m == SMALL_MAP.resolution_m and raised.length_m == SMALL_MAP.length_m
+    # a map asking for more keeps its own; the sensor off, or none, leaves the map as given
+    strict = MapConfig(min_support_scans=4, support_radius_cells=3)
+    assert map_config_with_motion(strict, _config()) == strict
+    assert map_config_with_motion(SMALL_MAP, MotionSensorConfig(enabled=False)) == SMALL_MAP
+    assert map_config_with_motion(SMALL_MAP, None) == SMALL_MAP
+    default = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=MotionSensorConfig())
+    assert (default.map_config.min_support_scans, default.map_config.support_radius_cells) == (2, 2)
+    classes = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS)
+    assert classes.map_config == SMALL_MAP
+
+
+def test_one_sweeps_cells_show_only_once_another_frame_confirms_them():
+    confirmed = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=_config())
+    unconfirmed = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=_config(confirm_scans=1))
+    _fly(confirmed, 5)  # the fifth frame is the first the sweep measures
+    _fly(unconfirmed, 5)
+    assert confirmed.frames_motion_measured == 1 and confirmed.last_measurements.range_m.size > 200
+    assert not np.isfinite(confirmed.fused()["elevation"]).any()
+    lone = np.isfinite(unconfirmed.fused()["elevation"])
+    assert lone.sum() > 100
+    image, probabilities, pose = _frame(5)
+    confirmed.process_probabilities(probabilities, 6 * 200_000_000, pose, image=image)
+    elevation = confirmed.fused()["elevation"]
+    shown = np.isfinite(elevation)
+    # the second sweep confirms most of what the first one saw, and the flat floor stays flat
+    assert (shown & lone).sum() > 0.5 * lone.sum() and np.median(np.abs(elevation[shown])) < 0.01

@@ -278,18 +278,17 @@ class ElevationMap:
         cfg = self.config
         raw_elevation, raw_variance = g["elevation"], g["variance"]
         if cfg.min_support_scans > 1:
-            shift = g.start_index
             # the neighbourhood test runs on the grid in its spatial order, the layers stay in buffer order
             confirmed = confirmed_cells(
                 g.unwrapped("elevation"),
                 g.unwrapped("variance"),
                 g.unwrapped("support"),
-                np.roll(self._cell_scan, shift=(-shift[0], -shift[1]), axis=(0, 1)),
+                g.unwrap(self._cell_scan),
                 cfg.min_support_scans,
                 cfg.support_radius_cells,
                 cfg.mahalanobis_threshold,
             )
-            unconfirmed = ~np.roll(confirmed, shift=shift, axis=(0, 1))
+            unconfirmed = ~g.wrap(confirmed)
             raw_elevation = np.where(unconfirmed, np.nan, raw_elevation)
             raw_variance = np.where(unconfirmed, np.nan, raw_variance)
         elevation, lower, upper = fuse_layers(

@@ -164,7 +164,38 @@ class GridMap:
 
     def unwrapped(self, layer: str) -> NDArray[np.float64]:
         """A copy of `layer` with the circular buffer unrolled: row 0 at +x, column 0 at +y."""
-        return np.roll(self[layer], shift=(-self._start_index[0], -self._start_index[1]), axis=(0, 1))
+        return self.unwrap(self[layer])
+
+    def _checked_cells(self, array: ArrayLike, name: str) -> NDArray:
+        a = np.asarray(array)
+        if a.shape[:2] != self._size:
+            raise ValueError(f"{name}: expected an array of the grid's {self._size} cells, got shape {a.shape}")
+        return a
+
+    def unwrap(self, array: ArrayLike) -> NDArray:
+        """A copy of a per-cell array in buffer order, unrolled into spatial order (row 0 at +x, column 0 at +y),
+        as `unwrapped` does for a layer.
+
+        Args:
+            array: (rows, cols, ...) any dtype, in buffer order.
+
+        Raises:
+            ValueError: if its first two axes are not the grid's size.
+        """
+        a = self._checked_cells(array, "unwrap")
+        return np.roll(a, shift=(-self._start_index[0], -self._start_index[1]), axis=(0, 1))
+
+    def wrap(self, array: ArrayLike) -> NDArray:
+        """The inverse of `unwrap`: a per-cell array in spatial order, rolled into buffer order.
+
+        Args:
+            array: (rows, cols, ...) any dtype, in spatial order.
+
+        Raises:
+            ValueError: if its first two axes are not the grid's size.
+        """
+        a = self._checked_cells(array, "wrap")
+        return np.roll(a, shift=self._start_index, axis=(0, 1))
 
     def is_inside(self, position_m: ArrayLike) -> bool:
         """True if (x, y) lies inside the window (closed toward +x/+y, open toward -x/-y, as the indices).

@@ -28,7 +28,7 @@ def grid_mesh(
     missing = [name for name in ("elevation", "lower_bound", "upper_bound", "variance") if name not in grid]
     if missing:
         raise ValueError(f"grid_mesh: the map has no layer(s) {missing}")
-    x, y = (np.roll(a, (-grid.start_index[0], -grid.start_index[1]), axis=(0, 1)) for a in grid.cell_positions())
+    x, y = (grid.unwrap(a) for a in grid.cell_positions())
     z = grid.unwrapped("elevation")
     width = grid.unwrapped("upper_bound") - grid.unwrapped("lower_bound")
     variance = grid.unwrapped("variance")

@@ -23,19 +23,20 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
+from reefmap.mapping.config import MapConfig
 from reefmap.pipeline.measurement import height_measurements
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities, labels_of
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion_stereo import MotionStereoConfig, block_rays, grey_blocks, sweep_blocks
 
-__all__ = ["MotionSensor", "MotionSensorConfig", "neighbours_agree"]
+__all__ = ["MotionSensor", "MotionSensorConfig", "map_config_with_motion", "neighbours_agree"]
 
 
 def neighbours_agree(range_m: NDArray, agreement: float, min_neighbours: int) -> NDArray[np.bool_]:
@@ -107,6 +108,15 @@ class MotionSensorConfig:
     classes_until_ready: bool = False
     """Measure from the classes until the stream holds the longest lag (False: no measurements then; the
     class edges' bias would stay in the cells the first frames see, against the sweep's ranges)."""
+    confirm_scans: int = 2
+    """While the sweep measures, the map shows a cell only once this many scans support it, or an agreeing cell
+    of another scan lies within `confirm_radius_cells` (the map's `min_support_scans` is raised to this,
+    `reefmap.mapping.support`): a false match that passed the gates above is mostly one frame's. 1: every
+    measured cell shows. The class edges need none (their cells move with the vehicle, so another scan
+    rarely confirms them: on short runs they lost most of their cells)."""
+    confirm_radius_cells: int = 2
+    """Neighbourhood of the confirmation, cells (the map's `support_radius_cells` is raised to this): two frames
+    rarely put points on the same 2 cm cell."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.sweep, MotionStereoConfig):
@@ -115,6 +125,15 @@ class MotionSensorConfig:
             raise ValueError(f"motion.classes_beyond_m: must be >= 0 (inf: none), got {self.classes_beyond_m}")
         if not (math.isfinite(self.class_variance_gain) and self.class_variance_gain >= 1):
             raise ValueError(f"motion.class_variance_gain: must be finite and >= 1, got {self.class_variance_gain}")
+        for name in ("confirm_scans", "confirm_radius_cells"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"motion.{name}: expected an integer, got {value!r}")
+        if self.confirm_scans < 1 or self.confirm_radius_cells < 0:
+            raise ValueError(
+                f"motion: confirm_scans must be >= 1 and confirm_radius_cells >= 0, got {self.confirm_scans} "
+                f"and {self.confirm_radius_cells}"
+            )
         if not (0 <= self.min_neighbours <= 8):
             raise ValueError(f"motion.min_neighbours: must be in 0 .. 8, got {self.min_neighbours}")
         for name in ("max_range_m", "lag_agreement", "class_margin_m", "range_sd_per_m2", "neighbour_agreement"):
@@ -126,6 +145,23 @@ class MotionSensorConfig:
                 f"motion: max_range_m ({self.max_range_m}) must exceed sweep.min_range_m "
                 f"({self.sweep.min_range_m}) and range_sd_per_m2 must be > 0"
             )
+
+
+def map_config_with_motion(map_config: MapConfig, motion_config: MotionSensorConfig | None) -> MapConfig:
+    """The map parameters a stream mapped with `motion_config` uses: with the motion sensor on, the map's
+    confirmation raised to the sensor's (`MotionSensorConfig.confirm_scans`, `confirm_radius_cells`); a map
+    asking for more keeps its own. Off (or None): `map_config` as given.
+
+    Raises:
+        Nothing beyond MapConfig's own checks (both configs are valid by construction).
+    """
+    if motion_config is None or not motion_config.enabled:
+        return map_config
+    return replace(
+        map_config,
+        min_support_scans=max(map_config.min_support_scans, motion_config.confirm_scans),
+        support_radius_cells=max(map_config.support_radius_cells, motion_config.confirm_radius_cells),
+    )
 
 
 class MotionSensor:

@@ -25,7 +25,7 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mapper import ElevationMapper
-from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig
+from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig, map_config_with_motion
 from reefmap.pipeline.sensor_model import (
     SensorMeasurements,
     SensorModel,
@@ -98,7 +98,8 @@ class Pipeline:
             oracle or stereo labels).
         camera: calibration of the images.
         base_from_sensor: camera mounting.
-        map_config: elevation-map parameters.
+        map_config: elevation-map parameters (with the motion sensor on, its confirmation raised to the sensor's:
+            `map_config_with_motion`; `map_config` below tells what the map uses).
         sensor_config: sensor-model modes.
         bins: range classes (default: the estimator's, else the paper's).
         motion_config: measurements from the camera's motion (`PipelineConfig().motion`, what the commands map
@@ -120,7 +121,8 @@ class Pipeline:
         self.bins = bins or (estimator.bins if estimator is not None else RangeBins())
         self.base_from_sensor = base_from_sensor
         self.sensor = SensorModel(camera, base_from_sensor, self.bins, sensor_config)
-        self.mapper = ElevationMapper(map_config)
+        # the motion sensor's lone false matches need the map's confirmation by another frame
+        self.mapper = ElevationMapper(map_config_with_motion(map_config or MapConfig(), motion_config))
         enabled = motion_config is not None and motion_config.enabled
         self.motion = MotionSensor(camera, base_from_sensor, self.bins, motion_config) if enabled else None
         self.frames_accepted = 0

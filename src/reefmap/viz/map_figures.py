@@ -50,7 +50,7 @@ def plot_map_overview(
     elevation = fused.unwrapped("elevation")
     lower = fused.unwrapped("lower_bound")
     upper = fused.unwrapped("upper_bound")
-    truth = None if truth_m is None else np.roll(truth_m, (-fused.start_index[0], -fused.start_index[1]), (0, 1))
+    truth = None if truth_m is None else fused.unwrap(truth_m)
     extent = _extent(fused)
     fig, axes = plt.subplots(2, 2, figsize=(11, 9), constrained_layout=True)
     panels = [
@@ -75,13 +75,13 @@ def plot_map_overview(
     for ax in (axes[0, 0], axes[0, 1], axes[1, 0]):
         ax.axvline(section_y_m, color="k", lw=0.5, ls="--")
 
-    x, y = fused.cell_positions()
-    col_positions = np.roll(y[0], -fused.start_index[1])
+    x, y = (fused.unwrap(a) for a in fused.cell_positions())
+    col_positions = y[0]
     col = int(np.argmin(np.abs(col_positions - section_y_m)))
     if abs(col_positions[col] - section_y_m) > fused.resolution_m:
         plt.close(fig)
         raise ValueError(f"section_y_m={section_y_m} lies outside the map {fused.describe()}")
-    xs = np.roll(x[:, 0], -fused.start_index[0])
+    xs = x[:, 0]
     ax = axes[1, 1]
     ax.fill_between(xs, lower[:, col], upper[:, col], color="tab:blue", alpha=0.25, label="lower/upper bound")
     ax.plot(xs, elevation[:, col], "tab:blue", lw=1.2, label="fused elevation")
@@ -101,12 +101,12 @@ def plot_map_overview(
 
 def _section(fused: GridMap, layer: NDArray[np.float64], y_m: float) -> tuple[NDArray, NDArray, float] | None:
     """(x positions, unwrapped column values, column y) of the cells nearest the line y = y_m, or None."""
-    x, y = fused.cell_positions()
-    col_positions = np.roll(y[0], -fused.start_index[1])
+    x, y = (fused.unwrap(a) for a in fused.cell_positions())
+    col_positions = y[0]
     col = int(np.argmin(np.abs(col_positions - y_m)))
     if abs(col_positions[col] - y_m) > fused.resolution_m:
         return None
-    xs = np.roll(x[:, 0], -fused.start_index[0])
+    xs = x[:, 0]
     return xs, layer[:, col], float(col_positions[col])
 
 
@@ -132,9 +132,8 @@ def plot_cross_sections(
     Raises:
         OSError: if the file cannot be written.
     """
-    shift = (-fused.start_index[0], -fused.start_index[1])
     layers = {name: fused.unwrapped(name) for name in ("elevation", "lower_bound", "upper_bound")}
-    truth = None if truth_m is None else np.roll(truth_m, shift, (0, 1))
+    truth = None if truth_m is None else fused.unwrap(truth_m)
     fig, axes = plt.subplots(len(sections_y_m), 1, figsize=(10, 2.6 * len(sections_y_m)), squeeze=False)
     observed_x = []
     for ax, y_m in zip(axes[:, 0], sections_y_m, strict=True):
@@ -175,7 +174,7 @@ def plot_truth_map(fused: GridMap, truth_m: NDArray[np.float64], path: str | os.
     Raises:
         OSError: if the file cannot be written.
     """
-    truth = np.roll(truth_m, (-fused.start_index[0], -fused.start_index[1]), (0, 1))
+    truth = fused.unwrap(truth_m)
     fig, ax = plt.subplots(figsize=(6, 8), constrained_layout=True)
     im = ax.imshow(truth, extent=_extent(fused), origin="upper", cmap="viridis", interpolation="nearest")
     ax.set_xlabel("y [m] (left is +y)")
