@@ -27,14 +27,24 @@ def test_a_shorter_run_cuts_the_rate_at_the_same_shares():
     assert rates.count(1e-3) == 6 and rates[6] == pytest.approx(3e-4) and rates[11] == pytest.approx(9e-5)
 
 
-@given(st.integers(1, 60), st.integers(0, 60), st.floats(0.01, 100.0))
-def test_budget_epochs_lie_between_the_done_and_the_configured(epochs, done, minutes):
+@given(st.integers(1, 60), st.integers(0, 60), st.floats(0.0, 200.0), st.floats(0.01, 100.0))
+def test_budget_epochs_lie_between_the_done_and_the_configured(epochs, done, elapsed, minutes):
     cfg = TrainConfig(epochs=epochs, max_minutes=72.0)
     done = min(done, epochs)
-    planned = budget_epochs(cfg, done, minutes)
+    planned = budget_epochs(cfg, done, elapsed, minutes)
     assert max(done, 1) <= planned <= epochs
-    if done <= int(72.0 / minutes) <= epochs:
-        assert planned == max(int(72.0 / minutes), 1)
+    more = int(np.floor(max(72.0 - elapsed, 0.0) / minutes + 1e-9))
+    if max(done, 1) <= done + more <= epochs:
+        assert planned == done + more
+
+
+def test_one_slow_epoch_does_not_shrink_the_plan():
+    cfg = TrainConfig(epochs=32, max_minutes=60.0)
+    # a first epoch of 10 min (setup, a stalled machine), then 3 min each: 44 min are left after three epochs,
+    # 14 more of the typical 3 min; the mean (5.3 min) would have planned 11 in all
+    assert budget_epochs(cfg, 3, 16.0, float(np.median([10.0, 3.0, 3.0]))) == 17
+    assert budget_epochs(cfg, 3, 70.0, 3.0) == 3  # past the budget: what is done
+    assert budget_epochs(cfg, 0, 0.0, 1.0) == 32 and budget_epochs(cfg, 2, 1.0, float("nan")) == 32
 
 
 def test_weight_average_follows_the_warmed_up_exponential_average():

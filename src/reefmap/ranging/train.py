@@ -502,12 +502,14 @@ class WeightAverage:
         self.updates = int(state["updates"])
 
 
-def budget_epochs(cfg: TrainConfig, epochs_done: int, mean_epoch_minutes: float) -> int:
-    """The epochs the run will have with `fit_schedule_to_budget`: as many as fit in `max_minutes` at the mean
-    epoch time so far, at least those done and at most `epochs`."""
-    if not (np.isfinite(mean_epoch_minutes) and mean_epoch_minutes > 0):
+def budget_epochs(cfg: TrainConfig, epochs_done: int, elapsed_minutes: float, epoch_minutes: float) -> int:
+    """The epochs the run will have with `fit_schedule_to_budget`: those done, plus as many as fit in what is left
+    of `max_minutes` at the typical epoch time (the median of this run's epochs: one slow epoch, the first with
+    its setup or one the machine stalled in, would otherwise shrink the plan for good, since the rate is never
+    raised again); at least those done (and 1), at most `epochs`."""
+    if not (np.isfinite(epoch_minutes) and epoch_minutes > 0 and np.isfinite(elapsed_minutes)):
         return cfg.epochs
-    fit = int(np.floor(cfg.max_minutes / mean_epoch_minutes + 1e-9))
+    fit = epochs_done + int(np.floor(max(cfg.max_minutes - elapsed_minutes, 0.0) / epoch_minutes + 1e-9))
     return int(min(cfg.epochs, max(epochs_done, fit, 1)))
 
 
@@ -605,7 +607,9 @@ def _train_run(
     batch_of = _BatchMaker(train_split, cfg, model_config, rng)
     steps = max(1, len(train_x) // cfg.batch_size)
     planned_epochs = cfg.epochs
+    epoch_minutes: list[float] = []
     for epoch in range(first_epoch, cfg.epochs):
+        epoch_started = time.perf_counter()
         if cfg.fit_schedule_to_budget:
             if epoch >= planned_epochs:
                 logger.warning("the time budget of %.0f min fits %d epochs: stopping", cfg.max_minutes, epoch)
@@ -669,8 +673,9 @@ def _train_run(
         if on_epoch is not None:
             on_epoch(history)
         elapsed_min = (time.perf_counter() - started) / 60
+        epoch_minutes.append((time.perf_counter() - epoch_started) / 60)
         if cfg.fit_schedule_to_budget:
-            planned_epochs = budget_epochs(cfg, epoch + 1, elapsed_min / (epoch + 1 - first_epoch))
+            planned_epochs = budget_epochs(cfg, epoch + 1, elapsed_min, float(np.median(epoch_minutes)))
         if elapsed_min > cfg.max_minutes:
             logger.warning("time budget of %.0f min reached after epoch %d", cfg.max_minutes, epoch + 1)
             break
