@@ -5,7 +5,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["MapConfig"]
+__all__ = ["MapConfig", "require_integer"]
+
+
+def require_integer(where: str, value: object) -> None:
+    """Refuse a count given as anything but an int (a bool, a float such as 2.0).
+
+    Raises:
+        ValueError: naming `where` and the value.
+    """
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{where}: expected an integer, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -76,12 +86,10 @@ class MapConfig:
     """A cell is cleared only when its lower limit (h - 2 sigma) is this far above the ray, metres."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.min_support_scans, bool) or not isinstance(self.min_support_scans, int):
-            raise ValueError(f"min_support_scans: expected an integer, got {self.min_support_scans!r}")
+        require_integer("min_support_scans", self.min_support_scans)
         if self.min_support_scans < 1:
             raise ValueError(f"min_support_scans: must be >= 1, got {self.min_support_scans}")
-        if isinstance(self.support_radius_cells, bool) or not isinstance(self.support_radius_cells, int):
-            raise ValueError(f"support_radius_cells: expected an integer, got {self.support_radius_cells!r}")
+        require_integer("support_radius_cells", self.support_radius_cells)
         if self.support_radius_cells < 0:
             raise ValueError(f"support_radius_cells: must be >= 0, got {self.support_radius_cells}")
         if not (math.isfinite(self.visibility_margin_m) and self.visibility_margin_m >= 0):

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
-from reefmap.mapping.config import MapConfig
+from reefmap.mapping.config import MapConfig, require_integer
 from reefmap.pipeline.measurement import height_measurements
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities, labels_of
 from reefmap.ranging.bins import RangeBins
@@ -126,9 +126,7 @@ class MotionSensorConfig:
         if not (math.isfinite(self.class_variance_gain) and self.class_variance_gain >= 1):
             raise ValueError(f"motion.class_variance_gain: must be finite and >= 1, got {self.class_variance_gain}")
         for name in ("confirm_scans", "confirm_radius_cells"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ValueError(f"motion.{name}: expected an integer, got {value!r}")
+            require_integer(f"motion.{name}", getattr(self, name))
         if self.confirm_scans < 1 or self.confirm_radius_cells < 0:
             raise ValueError(
                 f"motion: confirm_scans must be >= 1 and confirm_radius_cells >= 0, got {self.confirm_scans} "

@@ -505,8 +505,8 @@ class WeightAverage:
 def budget_epochs(cfg: TrainConfig, epochs_done: int, elapsed_minutes: float, epoch_minutes: float) -> int:
     """The epochs the run will have with `fit_schedule_to_budget`: those done, plus as many as fit in what is left
     of `max_minutes` at the typical epoch time (the median of this run's epochs: one slow epoch, the first with
-    its setup or one the machine stalled in, would otherwise shrink the plan for good, since the rate is never
-    raised again); at least those done (and 1), at most `epochs`."""
+    its setup or one the machine stalled in, would weigh on a mean for many epochs, and the rate is never raised
+    again); at least those done (and 1), at most `epochs`."""
     if not (np.isfinite(epoch_minutes) and epoch_minutes > 0 and np.isfinite(elapsed_minutes)):
         return cfg.epochs
     fit = epochs_done + int(np.floor(max(cfg.max_minutes - elapsed_minutes, 0.0) / epoch_minutes + 1e-9))
@@ -672,8 +672,9 @@ def _train_run(
         _write_history(out, history)
         if on_epoch is not None:
             on_epoch(history)
-        elapsed_min = (time.perf_counter() - started) / 60
-        epoch_minutes.append((time.perf_counter() - epoch_started) / 60)
+        now = time.perf_counter()
+        elapsed_min = (now - started) / 60
+        epoch_minutes.append((now - epoch_started) / 60)
         if cfg.fit_schedule_to_budget:
             planned_epochs = budget_epochs(cfg, epoch + 1, elapsed_min, float(np.median(epoch_minutes)))
         if elapsed_min > cfg.max_minutes:
