@@ -39,21 +39,30 @@ bench: $(VENV)/.installed-dev
 	$(VENV)/bin/reefmap bench --json out/bench.json
 	$(PY) benchmarks/readme_table.py out/bench.json README.md
 
-# The recipe of the shipped range model (about 80 min on 2 cores, the datasets 16 of them): data, training, export, evaluation, card.
+# The recipe of the shipped range model: five datasets, training, a mirror-averaged export calibrated on the four
+# training sets' validation terrains, the two evaluations and the card. About an hour on 2 cores on a fast day
+# (datasets 11 min, training 41 min); training is capped at 60 min (docs/ranging.md, "The shipped model").
 # Its terrains are 10 x 8 m, not the generator's default 18 x 16 m: trained on those the same recipe mapped sim1 and
 # sim2 worse (docs/ranging.md, "Larger training terrains").
 SHIPPED_TERRAIN_EXTENT = -1 9 -4 4
+SIM = $(R) simulate dataset --terrain-extent $(SHIPPED_TERRAIN_EXTENT) --no-progress
+HAZE = --backscatter-gain 0.5 2
+TRAIN_SETS = $(MODEL_DATA)/train3k $(MODEL_DATA)/train3k_haze $(MODEL_DATA)/sunless1k_haze $(MODEL_DATA)/clear1k_haze
+EXPORT = $(R) export-model $(MODEL_DATA)/model_run/best.pt --flip-average $(addprefix --calibrate ,$(TRAIN_SETS))
 model: $(VENV)/.installed-dev
-	$(R) simulate dataset --out $(MODEL_DATA)/train3k --images 3000 --seed 1 --terrain-extent $(SHIPPED_TERRAIN_EXTENT) --no-progress
-	$(R) simulate dataset --out $(MODEL_DATA)/test_water_I --images 200 --seed 99 --water I --terrain-extent $(SHIPPED_TERRAIN_EXTENT) --no-progress
-	$(R) train --data $(MODEL_DATA)/train3k --out $(MODEL_DATA)/model_run --config configs/train_shipped.yaml --no-progress
-	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out $(MODEL_DATA)/model --calibrate $(MODEL_DATA)/train3k
+	$(SIM) --out $(MODEL_DATA)/train3k --images 3000 --seed 1
+	$(SIM) --out $(MODEL_DATA)/test_water_I --images 200 --seed 99 --water I
+	$(SIM) --out $(MODEL_DATA)/train3k_haze --images 3000 --seed 1 $(HAZE)
+	$(SIM) --out $(MODEL_DATA)/sunless1k_haze --images 1000 --seed 3 --sunless-fraction 1.0 $(HAZE)
+	$(SIM) --out $(MODEL_DATA)/clear1k_haze --images 1000 --seed 4 --water IA $(HAZE)
+	$(R) train $(addprefix --data ,$(TRAIN_SETS)) --out $(MODEL_DATA)/model_run --config configs/train_shipped.yaml --no-progress
+	$(EXPORT) --out $(MODEL_DATA)/model
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/train3k --split test --out $(MODEL_DATA)/eval_test
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/test_water_I --split all --out $(MODEL_DATA)/eval_water_I
-	$(R) export-model $(MODEL_DATA)/model_run/best.pt --out src/reefmap/ranging/models --calibrate $(MODEL_DATA)/train3k \
+	$(EXPORT) --out src/reefmap/ranging/models \
 		--metrics heldout_terrains=$(MODEL_DATA)/eval_test/metrics.json \
 		--metrics unseen_water_I=$(MODEL_DATA)/eval_water_I/metrics.json \
-		--recipe "make model (seeds: training set 1, unseen-water test set 99, training 0; see the Makefile)"
+		--recipe "make model (seeds: datasets 1, 1, 3, 4, unseen-water test set 99, training 0, configs/train_shipped.yaml; see the Makefile)"
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -1,4 +1,4 @@
-# The shipped recipe (configs/train_shipped.yaml) with the frame-context branch (ERFNetConfig.frame_context):
+# The recipe of the model shipped until 2026-12-18 (configs/train_crops.yaml) with the frame-context branch (ERFNetConfig.frame_context):
 # crops at input stride 2 as before, plus a small encoder of the whole frame's 64x48 thumbnail whose summary
 # enters the network as input channels and as a scale and shift of the deepest features.
 model:

@@ -1,4 +1,4 @@
-# The shipped recipe (`configs/train_shipped.yaml`: same data, seeds, widths, 60-minute budget) with the pixels
+# The recipe of the model shipped until 2026-12-18 (`configs/train_crops.yaml`: same data, seeds, widths, 60-minute budget) with the pixels
 # near a true class change weighing 4x in the loss (`edge_loss_gain`, `reefmap.ranging.losses.
 # edge_pixel_weights`). On the sim2 frames every trained model drew nearly straight bands where the true ones
 # bulge over the crests (edge row gain within frames 0.0-0.3, `reefmap evaluate model`): the loss is a mean

@@ -1,4 +1,4 @@
-# The shipped recipe (`configs/train_shipped.yaml`: same data, seeds, widths, 60-minute budget) without the
+# The recipe of the model shipped until 2026-12-18 (`configs/train_crops.yaml`: same data, seeds, widths, 60-minute budget) without the
 # pixel-position input. With the two position channels a network can read a range band's place in the frame
 # from where it is in the frame, which over a flat floor seen from the training envelope is most of the answer
 # and over a swell is the wrong answer (the bands bulge over each crest). Without them a 256x192 training crop

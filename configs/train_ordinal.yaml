@@ -1,4 +1,4 @@
-# The shipped recipe (`configs/train_shipped.yaml`: same data, seeds, widths, 60-minute budget) with the ordinal
+# The recipe of the model shipped until 2026-12-18 (`configs/train_crops.yaml`: same data, seeds, widths, 60-minute budget) with the ordinal
 # loss beside the focal loss (`ordinal_loss_weight`, `reefmap.ranging.losses`): the focal binary
 # cross-entropy of P(range beyond each of the 2, 3 and 4 m edges), so that a pixel read two classes off costs
 # two edges. The network, its export and calibration are unchanged. See docs/ranging.md, "Ordinal loss".

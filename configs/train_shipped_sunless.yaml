@@ -1,4 +1,4 @@
-# Candidate recipe (2026-12-16): the shipped crop recipe (configs/train_shipped.yaml) on the usual set plus
+# Candidate recipe (2026-12-16): the shipped crop recipe (configs/train_crops.yaml) on the usual set plus
 # 1,000 sunless frames lit by the lamps alone:
 #   reefmap simulate dataset --out data/sunless1k --images 1000 --seed 3 --sunless-fraction 1.0 --terrain-extent -1 9 -4 4
 #   reefmap train --data data/train3k --data data/sunless1k --out data/model_shipped_sunless \

@@ -1,4 +1,4 @@
-# The shipped recipe (`configs/train_shipped.yaml`: same data, seeds, widths, 60-minute budget) with the camera's
+# The recipe of the model shipped until 2026-12-18 (`configs/train_crops.yaml`: same data, seeds, widths, 60-minute budget) with the camera's
 # tilt as an input (`tilt_input`): each pixel's ray depression below the horizontal, from the camera pitch of the
 # frame (frames.csv) and the dataset's intrinsics. See docs/ranging.md, "Camera tilt input".
 model:

@@ -184,6 +184,10 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
         progress=False,
     )
     assert more["epochs_run"] == 16
+    # the resumed run's clock goes on from the recorded training time: the wall time is the whole run's
+    resumed = json.loads((tmp_path / "training.json").read_text())["history"]
+    assert resumed[-1]["elapsed_min"] > resumed[-2]["elapsed_min"] == history[-1]["elapsed_min"]
+    assert more["wall_min"] >= resumed[-1]["elapsed_min"]
     # export round trip: ONNX Runtime and PyTorch agree to 1e-4 on probabilities, single image and batch
     model = load_torch_model(tmp_path / "best.pt")
     model_dir = write_model_folder(model, tmp_path / "model", 64, 48)

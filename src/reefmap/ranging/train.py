@@ -591,6 +591,7 @@ def _train_run(
     history: list[dict] = []
     best_iou = -1.0
     first_epoch = 0
+    resumed_epoch_minutes: list[float] = []
     last_path = out / "last.pt"
     if last_path.exists():
         state = torch.load(last_path, weights_only=False)
@@ -603,11 +604,17 @@ def _train_run(
             average.load_state_dict(state["average"])
         history, best_iou, first_epoch = state["history"], state["best_iou"], state["epoch"] + 1
         rng = np.random.default_rng([cfg.seed, first_epoch])
+        # The run's clock goes on from the training time on record (the pause between the two calls is not
+        # counted): the budget, the budget plan's epoch times and the card's wall time are the whole run's,
+        # not only those of the part after the last resume.
+        if history:
+            started -= 60.0 * float(history[-1]["elapsed_min"])
+        resumed_epoch_minutes = list(np.diff([0.0] + [float(r["elapsed_min"]) for r in history]))
         logger.warning("resuming after epoch %d (best val mIoU %.3f)", first_epoch, best_iou)
     batch_of = _BatchMaker(train_split, cfg, model_config, rng)
     steps = max(1, len(train_x) // cfg.batch_size)
     planned_epochs = cfg.epochs
-    epoch_minutes: list[float] = []
+    epoch_minutes: list[float] = resumed_epoch_minutes
     for epoch in range(first_epoch, cfg.epochs):
         epoch_started = time.perf_counter()
         if cfg.fit_schedule_to_budget:
