@@ -71,6 +71,12 @@ def test_a_budget_too_small_for_the_schedule_shortens_the_run(tmp_path):
     summary = json.loads((tmp_path / "training.json").read_text())["summary"]
     # one epoch passes any budget this small: the plan shrinks to it and the run stops there
     assert summary["epochs_run"] == 1 and summary["planned_epochs"] == 1
+    # the same command again resumes with the clock on record, which has spent the budget: no epoch more, with
+    # or without the budget plan
+    for fit in (True, False):
+        _train_tiny(images, labels, tmp_path, model, epochs=5, max_minutes=1e-6, fit_schedule_to_budget=fit)
+        summary = json.loads((tmp_path / "training.json").read_text())["summary"]
+        assert summary["epochs_run"] == 1, fit
 
 
 def test_best_checkpoint_holds_the_average_with_ema(tmp_path):

@@ -591,7 +591,7 @@ def _train_run(
     history: list[dict] = []
     best_iou = -1.0
     first_epoch = 0
-    resumed_epoch_minutes: list[float] = []
+    epoch_minutes: list[float] = []
     last_path = out / "last.pt"
     if last_path.exists():
         state = torch.load(last_path, weights_only=False)
@@ -609,14 +609,23 @@ def _train_run(
         # not only those of the part after the last resume.
         if history:
             started -= 60.0 * float(history[-1]["elapsed_min"])
-        resumed_epoch_minutes = list(np.diff([0.0] + [float(r["elapsed_min"]) for r in history]))
+            epoch_minutes = list(np.diff([0.0] + [float(r["elapsed_min"]) for r in history]))
         logger.warning("resuming after epoch %d (best val mIoU %.3f)", first_epoch, best_iou)
     batch_of = _BatchMaker(train_split, cfg, model_config, rng)
     steps = max(1, len(train_x) // cfg.batch_size)
     planned_epochs = cfg.epochs
-    epoch_minutes: list[float] = resumed_epoch_minutes
     for epoch in range(first_epoch, cfg.epochs):
         epoch_started = time.perf_counter()
+        # The budget is decided before each epoch after the first, from the run's clock: in a fresh run that is
+        # the clock at the end of the last epoch, in a resumed one the clock on record, so a run that had spent
+        # its budget trains no epoch more when the same command is given again.
+        if epoch_minutes:
+            elapsed_min = (epoch_started - started) / 60
+            if cfg.fit_schedule_to_budget:
+                planned_epochs = budget_epochs(cfg, epoch, elapsed_min, float(np.median(epoch_minutes)))
+            if elapsed_min > cfg.max_minutes:
+                logger.warning("time budget of %.0f min reached after epoch %d", cfg.max_minutes, epoch)
+                break
         if cfg.fit_schedule_to_budget:
             if epoch >= planned_epochs:
                 logger.warning("the time budget of %.0f min fits %d epochs: stopping", cfg.max_minutes, epoch)
@@ -679,14 +688,7 @@ def _train_run(
         _write_history(out, history)
         if on_epoch is not None:
             on_epoch(history)
-        now = time.perf_counter()
-        elapsed_min = (now - started) / 60
-        epoch_minutes.append((now - epoch_started) / 60)
-        if cfg.fit_schedule_to_budget:
-            planned_epochs = budget_epochs(cfg, epoch + 1, elapsed_min, float(np.median(epoch_minutes)))
-        if elapsed_min > cfg.max_minutes:
-            logger.warning("time budget of %.0f min reached after epoch %d", cfg.max_minutes, epoch + 1)
-            break
+        epoch_minutes.append((time.perf_counter() - epoch_started) / 60)
     summary = {
         "epochs_run": len(history),
         "planned_epochs": planned_epochs,
