@@ -1,4 +1,4 @@
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pytest
@@ -67,9 +67,54 @@ def test_nested_and_optional_fields():
         config_from_dict(Outer, {"inner": {"nope": 1}})
 
 
-@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "configs").glob("train_*.yaml")), ids=str)
-def test_shipped_training_configs_load(path):
+CONFIGS = Path(__file__).parents[1] / "configs"
+
+
+def test_every_config_in_configs_is_a_training_config():
+    assert {p.name for p in CONFIGS.rglob("*.yaml")} >= {"train_shipped.yaml"}
+    assert all(p.name.startswith("train_") for p in CONFIGS.rglob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", sorted(CONFIGS.rglob("*.yaml")), ids=lambda p: str(p.relative_to(CONFIGS)))
+def test_every_config_loads(path):
     cfg = load_config(TrainConfig, path)
     assert cfg.max_minutes <= 75  # the recipe must fit its 90-minute budget
     # every recipe but the one that measures the channels' absence keeps the pixel-position input
     assert cfg.model.position_input == (path.name != "train_no_position.yaml")
+
+
+def test_a_partial_nested_section_keeps_every_default_it_does_not_name():
+    """The motion sensor's sweep defaults differ from MotionStereoConfig's own: a section naming one key
+    (here with its default value) changes nothing."""
+    from reefmap.pipeline.config import PipelineConfig
+
+    config = config_from_dict(PipelineConfig, {"motion": {"sweep": {"lags_frames": [3, 6]}}})
+    assert config == PipelineConfig()
+    assert config.motion.sweep.max_range_m == 4.0 and config.motion.sweep.hypotheses == 32
+    changed = config_from_dict(PipelineConfig, {"motion": {"sweep": {"hypotheses": 40}}})
+    assert changed.motion.sweep == replace(PipelineConfig().motion.sweep, hypotheses=40)
+    assert changed.motion.max_range_m == PipelineConfig().motion.max_range_m
+
+
+def test_modes_are_choices_the_loader_checks():
+    from reefmap.pipeline.config import PipelineConfig
+    from reefmap.sim.config import SimConfig
+
+    assert config_from_dict(PipelineConfig, {"sensor": {"pixels": "all"}}).sensor.pixels == "all"
+    with pytest.raises(ConfigError, match=r"PipelineConfig.sensor.pixels: 'edges' unknown; use one of 'top_edge'"):
+        config_from_dict(PipelineConfig, {"sensor": {"pixels": "edges"}})
+    with pytest.raises(ConfigError, match="range_source: True unknown"):
+        config_from_dict(PipelineConfig, {"sensor": {"range_source": True}})
+    with pytest.raises(ConfigError, match="water_type: 'IV' unknown"):
+        config_from_dict(SimConfig, {"optics": {"water_type": "IV"}})
+
+
+def test_the_resolved_pipeline_config_is_what_a_pipeline_runs_and_is_stable():
+    from reefmap.pipeline.config import PipelineConfig
+
+    config = PipelineConfig()
+    resolved = config.resolved()
+    assert resolved.map.min_support_scans == config.motion.confirm_scans
+    assert resolved.resolved() == resolved
+    off = config_from_dict(PipelineConfig, {"motion": {"enabled": False}})
+    assert off.resolved() == off

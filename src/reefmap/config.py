@@ -21,9 +21,14 @@ class ConfigError(ValueError):
     """A configuration value or key is wrong; the message names the field."""
 
 
-def _convert(value: Any, annotation: Any, where: str) -> Any:
+def _convert(value: Any, annotation: Any, where: str, base: Any = None) -> Any:
+    """`value` read as `annotation`; `base` is the field's default, which a partial nested section updates."""
     origin = typing.get_origin(annotation)
     args = typing.get_args(annotation)
+    if origin is typing.Literal:
+        if isinstance(value, bool) or value not in args:
+            raise ConfigError(f"{where}: {value!r} unknown; use one of {', '.join(map(repr, args))}")
+        return value
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
@@ -32,7 +37,7 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
             if arg is type(None):
                 continue
             try:
-                return _convert(value, arg, where)
+                return _convert(value, arg, where, base)
             except ConfigError as exc:
                 errors.append(str(exc))
         raise ConfigError(errors[0] if errors else f"{where}: invalid value {value!r}")
@@ -41,7 +46,7 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
             return value
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a mapping, got {type(value).__name__}")
-        return _from_dict(annotation, value, where)
+        return _from_dict(annotation, value, where, base if isinstance(base, annotation) else None)
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{where}: expected a list, got {type(value).__name__}")
@@ -71,13 +76,30 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
     raise ConfigError(f"{where}: unsupported field type {annotation!r}")
 
 
-def _from_dict(cls: type[ConfigT], data: dict, where: str) -> ConfigT:
+def _field_default(field: dataclasses.Field, base: Any) -> Any:
+    """The value a field takes when its section leaves it out: `base`'s (the enclosing section's own default)
+    or the field's default; None when it has neither."""
+    if base is not None:
+        return getattr(base, field.name)
+    if field.default is not dataclasses.MISSING:
+        return field.default
+    if field.default_factory is not dataclasses.MISSING:
+        return field.default_factory()
+    return None
+
+
+def _from_dict(cls: type[ConfigT], data: dict, where: str, base: Any = None) -> ConfigT:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(fields)}")
-    kwargs = {name: _convert(value, hints[name], f"{where}.{name}") for name, value in data.items()}
+    # A nested section given in part updates its field's default (which may differ from the nested class's own
+    # defaults), so every key the file does not name keeps the value it has without the file.
+    kwargs = {name: getattr(base, name) for name in fields} if base is not None else {}
+    for name, value in data.items():
+        default = _field_default(fields[name], base)
+        kwargs[name] = _convert(value, hints[name], f"{where}.{name}", default)
     try:
         return cls(**kwargs)
     except ConfigError:
@@ -90,8 +112,9 @@ def config_from_dict(cls: type[ConfigT], data: dict | None) -> ConfigT:
     """Build the dataclass `cls` from a (nested) dict; missing keys take defaults.
 
     Args:
-        cls: a dataclass type whose fields are bool, int, float, str, tuples of those, nested dataclasses,
-            or optionals of those.
+        cls: a dataclass type whose fields are bool, int, float, str, `Literal` choices, tuples of those,
+            nested dataclasses, or optionals of those. A nested section given in part keeps every default it does
+            not name, including defaults the enclosing class sets for it.
         data: the values; None means all defaults.
 
     Returns:

@@ -72,34 +72,3 @@ def test_export_model_with_flip_average(tmp_path):
     onnx = RangeEstimator(out).probabilities(images)
     np.testing.assert_allclose(onnx, RangeEstimator(out, backend="torch").probabilities(images), atol=1e-4)
     np.testing.assert_allclose(RangeEstimator(out).probabilities(images[:, :, ::-1]), onnx[..., ::-1], atol=1e-4)
-
-
-def test_export_model_of_a_tilt_network(tmp_path, capsys):
-    """A network that takes the camera's tilt calibrates only on frames that give their camera pitch, and its
-    card names the second input; the exported estimator asks for it."""
-    torch.manual_seed(2)
-    net = RangeNet(
-        ERFNetConfig(
-            position_input=True, tilt_input=True, frame_size_px=(64, 48), intrinsics_px=(40.0, 40.0, 31.5, 23.5)
-        )
-    )
-    ckpt = tmp_path / "run" / "best.pt"
-    ckpt.parent.mkdir()
-    torch.save({"model": net.state_dict(), "config": asdict(net.config), "epoch": 1}, ckpt)
-    data = tmp_path / "data"
-    _dataset(data)
-    argv = ["export-model", str(ckpt), "--out", str(tmp_path / "model"), "--calibrate", str(data)]
-    assert main(argv) == 2
-    assert "the model takes the camera's tilt" in capsys.readouterr().err
-    with open(data / "frames.csv", newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    with open(data / "frames.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=[*rows[0], "pitch_down_deg"])
-        writer.writeheader()
-        writer.writerows({**row, "pitch_down_deg": 20.0} for row in rows)
-    assert main(argv) == 0
-    card = json.loads((tmp_path / "model" / "model_card.json").read_text())
-    assert "down_sensor (N, 3)" in card["input"] and card["architecture"]["tilt_input"] is True
-    estimator = RangeEstimator(tmp_path / "model")
-    assert estimator.needs_down_sensor
-    assert estimator.probabilities(np.zeros((48, 64, 3), np.uint8), [0.0, 0.94, 0.34]).shape == (1, 4, 48, 64)

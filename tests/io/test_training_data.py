@@ -80,47 +80,6 @@ def test_a_scenario_folder_is_one_terrain_evaluated_whole(tmp_path):
         load_split([tmp_path], "all")
 
 
-def test_frames_carry_their_camera_down_direction(tmp_path):
-    """A training set's frames.csv camera pitch (level vehicle) and a scenario folder's estimated poses with
-    the mounting give each frame's down direction in the sensor frame (for models that take the tilt);
-    folders that do not say give None, and so does a mix."""
-    from reefmap.geometry.camera import PinholeCamera
-    from reefmap.geometry.transform import PoseWithCovariance, Transform
-    from reefmap.io.dataset import DatasetWriter
-    from reefmap.ranging.tilt import down_for_camera_pitch, down_in_sensor
-    from reefmap.sim.config import CameraConfig
-
-    training = tmp_path / "training"
-    _dataset(training)
-    assert load_split([training], "train").down_sensor is None  # no pitch_down_deg column
-    with open(training / "frames.csv", newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    with open(training / "frames.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=[*rows[0], "pitch_down_deg"])
-        writer.writeheader()
-        writer.writerows({**row, "pitch_down_deg": 10.0 + 5 * k} for k, row in enumerate(rows))
-    split = load_split([training], "train")
-    np.testing.assert_allclose(split.down_sensor, down_for_camera_pitch([10.0, 15.0, 20.0]), atol=1e-7)
-
-    scenario = tmp_path / "scenario"
-    mount = CameraConfig(pitch_down_deg=20.0).base_from_sensor()
-    camera = PinholeCamera.from_fov(16, 8, 80.0)
-    writer = DatasetWriter(scenario, camera, {"base_from_sensor": mount.matrix.tolist()})
-    rng = np.random.default_rng(2)
-    poses = [Transform.from_ypr(0.1 * k, 0.05 * k, -0.04 * k, [k, 0.0, 1.0]) for k in range(2)]
-    for k, pose in enumerate(poses):
-        image = rng.integers(0, 256, (8, 16, 3), dtype=np.uint8)
-        writer.write_frame(k, image, np.zeros((8, 16), np.uint8), np.full((8, 16), 2.0, np.float32))
-        writer.add_pose(k, k * 200_000_000, pose, PoseWithCovariance(pose, np.eye(6) * 1e-4))
-    writer.finish(2)
-    split = load_split([scenario], "all")
-    expected = np.stack([down_in_sensor(pose @ mount) for pose in poses])
-    np.testing.assert_allclose(split.down_sensor, expected, atol=1e-6)
-    assert split.intrinsics_px == pytest.approx((camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px))
-    (scenario / "poses.csv").unlink()
-    assert load_split([scenario], "all").down_sensor is None
-
-
 @pytest.mark.parametrize(("folder", "shape"), [("images", (8, 12, 3)), ("labels", (6, 16))])
 def test_a_frame_of_another_size_is_named(tmp_path, folder, shape):
     _dataset(tmp_path)

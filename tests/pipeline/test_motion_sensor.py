@@ -149,7 +149,8 @@ def test_the_motion_section_loads_from_yaml(tmp_path):
     path.write_text("motion:\n  enabled: true\n  max_range_m: 2.0\n  sweep:\n    lags_frames: [2, 5]\n")
     config = load_config(PipelineConfig, path)
     assert config.motion.enabled and config.motion.max_range_m == 2.0
-    assert config.motion.sweep.lags_frames == (2, 5) and config.motion.sweep.max_range_m == 7.0
+    # the section's other keys keep the motion sensor's own sweep defaults (not MotionStereoConfig's)
+    assert config.motion.sweep.lags_frames == (2, 5) and config.motion.sweep.max_range_m == 4.0
     path.write_text("motion:\n  sweep:\n    lags: [2]\n")
     with pytest.raises(ConfigError, match="lags"):
         load_config(PipelineConfig, path)

@@ -86,35 +86,30 @@ def test_images_through_the_shipped_model(tmp_path):
         Pipeline(None, cam_cfg.camera(), cam_cfg.base_from_sensor()).process(image, 1, pose)
 
 
-class _TiltRecorder:
-    """An estimator that records the down directions it is given (and labels every pixel near)."""
+class _CallCounter:
+    """An estimator that counts its calls (and labels every pixel near)."""
 
     bins = RangeEstimator().bins
-    needs_down_sensor = True
 
     def __init__(self):
-        self.downs = []
+        self.calls = 0
 
-    def probabilities(self, images, down_sensor=None):
-        self.downs.append(np.asarray(down_sensor))
+    def probabilities(self, images):
+        self.calls += 1
         probs = np.zeros((1, 4, *np.asarray(images).shape[:2]), np.float32)
         probs[:, 0] = 1.0
         return probs
 
 
-def test_the_pipeline_tells_the_estimator_which_way_is_down():
-    """From the estimated pose and the mounting: a tilt-aware model gets the camera's down direction (the
-    vehicle rolled and pitched here); a pose without covariance is skipped before the estimator runs."""
-    estimator = _TiltRecorder()
+def test_a_pose_without_covariance_is_skipped_before_the_estimator_runs():
+    estimator = _CallCounter()
     cam_cfg = CameraConfig(width_px=64, height_px=48)
-    mount = cam_cfg.base_from_sensor()
-    pipeline = Pipeline(estimator, cam_cfg.camera(), mount, MapConfig())
+    pipeline = Pipeline(estimator, cam_cfg.camera(), cam_cfg.base_from_sensor(), MapConfig())
     vehicle = Transform.from_ypr(0.3, 0.1, -0.2, [0.0, 0.0, 1.0])
     result = pipeline.process(np.zeros((48, 64, 3), np.uint8), 1, PoseWithCovariance(vehicle, np.eye(6) * 1e-6))
-    assert result.accepted
-    np.testing.assert_allclose(estimator.downs[0], (vehicle @ mount).rotation.T @ [0.0, 0.0, -1.0])
+    assert result.accepted and estimator.calls == 1
     skipped = pipeline.process(np.zeros((48, 64, 3), np.uint8), 2, vehicle)
-    assert not skipped.accepted and "PoseWithCovariance" in skipped.reason and len(estimator.downs) == 1
+    assert not skipped.accepted and "PoseWithCovariance" in skipped.reason and estimator.calls == 1
 
 
 def test_an_estimator_without_the_tilt_gets_the_images_alone():

@@ -32,9 +32,9 @@ def _reference_augment(batch_u8, rng):
 
 def test_augmentation_matches_the_plain_per_frame_reference():
     batch = np.random.default_rng(4).integers(0, 256, (40, 24, 32, 3), dtype=np.uint8)
-    fast, smoothing, thumbs = _augment(batch, np.random.default_rng(8))
+    fast, smoothing = _augment(batch, np.random.default_rng(8))
     slow, smoothing_slow = _reference_augment(batch, np.random.default_rng(8))
-    assert thumbs is None and fast.dtype == np.float32 and fast.shape == batch.shape
+    assert fast.dtype == np.float32 and fast.shape == batch.shape
     np.testing.assert_array_equal(smoothing, smoothing_slow)
     assert (smoothing > 0).any() and (smoothing == 0).any()  # both degraded and clean frames were drawn
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-6)
@@ -51,9 +51,9 @@ def test_input_tensor_is_a_channels_last_view_of_the_augmented_frames():
 
 def test_augmentation_is_reproducible_bounded_and_smooths_the_degraded_samples():
     batch = np.random.default_rng(5).integers(1, 256, (64, 12, 16, 3), dtype=np.uint8)
-    out, smoothing, thumbs = _augment(batch, np.random.default_rng(6))
-    again, smoothing_again, _ = _augment(batch, np.random.default_rng(6))
-    assert thumbs is None and out.shape == batch.shape
+    out, smoothing = _augment(batch, np.random.default_rng(6))
+    again, smoothing_again = _augment(batch, np.random.default_rng(6))
+    assert out.shape == batch.shape
     assert np.array_equal(out, again) and np.array_equal(smoothing, smoothing_again)
     images = out * 0.25 + 0.5  # back to [0, 1]
     assert float(images.min()) >= -1e-6 and float(images.max()) <= 1.0 + 1e-6

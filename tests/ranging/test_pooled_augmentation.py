@@ -10,7 +10,7 @@ from scipy.ndimage import convolve1d, uniform_filter
 from reefmap.ranging.degradation import BLUR_KERNELS_PX, draw_degradation, draw_tone
 from reefmap.ranging.model import ERFNetConfig, RangeNet
 from reefmap.ranging.pooled_augmentation import augment_pooled, clipped_noise_moments, pooled_box_kernel
-from reefmap.ranging.train import SplitArrays, TrainConfig, _augment, _BatchMaker, _thumbnails
+from reefmap.ranging.train import SplitArrays, TrainConfig, _augment, _BatchMaker, _pooled_frames
 
 
 def _block_constant(count, height, width, stride, seed, top=255):
@@ -60,8 +60,8 @@ def test_pooled_augmentation_draws_as_the_full_one_and_equals_it_without_noise()
     pooling differs, and is left out of the comparison."""
     stride = 4
     frames = _block_constant(24, 48, 64, stride, 3, top=200)
-    full, smoothing_full, _ = _augment(frames, np.random.default_rng(11))
-    pooled, smoothing = augment_pooled(_thumbnails(frames, stride), np.random.default_rng(11), stride)
+    full, smoothing_full = _augment(frames, np.random.default_rng(11))
+    pooled, smoothing = augment_pooled(_pooled_frames(frames, stride), np.random.default_rng(11), stride)
     np.testing.assert_array_equal(smoothing, smoothing_full)
     assert pooled.shape == (24, 12, 16, 3) and pooled.dtype == np.float32
     expected = _pool(full * 0.25 + 0.5, stride)  # back to [0, 1], then the network's pooling
@@ -94,19 +94,14 @@ def test_the_network_takes_pooled_frames_as_its_own_pooling_would_give():
     with torch.no_grad():
         torch.testing.assert_close(model(pooled, None, 4, pooled_input=True), model(x, None, 4))
         torch.testing.assert_close(model(pooled, origin, 1, pooled_input=True), model(x, origin, 1))
-    contrast = RangeNet(ERFNetConfig(input_stride=4, contrast_input=True, widths=(8, 16), blocks_per_stage=(0, 1)))
+    stride_one = RangeNet(ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 1)))
     with pytest.raises(ValueError, match="pooled input"):
-        contrast(pooled, pooled_input=True)
+        stride_one(pooled, pooled_input=True)
 
 
 def test_pooled_augmentation_config_needs_a_pooling_network():
-    for model in (
-        ERFNetConfig(),
-        ERFNetConfig(input_stride=4, contrast_input=True),
-        ERFNetConfig(input_stride=4, frame_context=True),
-    ):
-        with pytest.raises(ValueError, match="pooled_augmentation"):
-            TrainConfig(model=model, pooled_augmentation=True)
+    with pytest.raises(ValueError, match="pooled_augmentation"):
+        TrainConfig(model=ERFNetConfig(), pooled_augmentation=True)
     assert TrainConfig(model=ERFNetConfig(input_stride=2), pooled_augmentation=True).pooled_augmentation
 
 

@@ -23,7 +23,6 @@ from reefmap.peers.stereo import SgbmStereo
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
-from reefmap.ranging.tilt import down_in_sensor
 from reefmap.sim.config import SimConfig
 from reefmap.sim.frames import simulate_scenario
 from reefmap.sim.scenarios import make_scenario
@@ -40,9 +39,7 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     count = min(max(repeats, 10), len(scenario.path))
     frames = list(simulate_scenario(scenario, sim, stereo=True, frames=range(count)))
     estimator = RangeEstimator()
-    estimator.probabilities(
-        frames[0].image, down_in_sensor(frames[0].estimate.transform @ sim.camera.base_from_sensor())
-    )  # warm
+    estimator.probabilities(frames[0].image)  # warm
     camera, mount = sim.camera.camera(), sim.camera.base_from_sensor()
     default = Pipeline(estimator, camera, mount, MapConfig(), motion_config=PipelineConfig().motion)
     frame_s, inference_s, fuse_s = _time_stream(default, frames)

@@ -14,7 +14,6 @@ import numpy as np
 from reefmap.bench.timing import median_seconds
 from reefmap.ranging.infer import RangeEstimator, export_onnx
 from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.tilt import down_for_camera_pitch
 
 __all__ = ["run_ranging_bench"]
 
@@ -22,13 +21,12 @@ __all__ = ["run_ranging_bench"]
 def run_ranging_bench(repeats: int = 30) -> dict[str, float]:
     """Run the ranging benchmarks; returns the named figures."""
     image = np.random.default_rng(0).integers(0, 256, (384, 512, 3), dtype=np.uint8)
-    down = down_for_camera_pitch(20.0)  # the simulator's level camera (used by models that take the tilt)
     ours = RangeEstimator()
-    ours_s = median_seconds(lambda: ours.probabilities(image, down), repeats=repeats)
+    ours_s = median_seconds(lambda: ours.probabilities(image), repeats=repeats)
     spinning = RangeEstimator(allow_spinning=True)
-    spinning_s = median_seconds(lambda: spinning.probabilities(image, down), repeats=repeats)
+    spinning_s = median_seconds(lambda: spinning.probabilities(image), repeats=repeats)
     torch_backend = RangeEstimator(backend="torch")
-    torch_s = median_seconds(lambda: torch_backend.probabilities(image, down), repeats=max(5, repeats // 3))
+    torch_s = median_seconds(lambda: torch_backend.probabilities(image), repeats=max(5, repeats // 3))
     import onnxruntime as ort
 
     from reefmap.ranging.network_input import normalise

@@ -147,11 +147,6 @@ def _build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="average the logits of each image and of its mirror image (twice the inference cost)",
     )
-    exm.add_argument(
-        "--shift-average",
-        action="store_true",
-        help="also average with the image shifted by half a pooled block (stride > 1 networks; twice the cost)",
-    )
 
     mp = sub.add_parser(
         "map",
@@ -320,7 +315,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                 recipe=args.recipe,
                 calibration_data=args.calibrate,
                 flip_average=args.flip_average,
-                shift_average=args.shift_average,
             )
         elif args.command == "map":
             from reefmap.cli.map_command import SourceOptions, run_map

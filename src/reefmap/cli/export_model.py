@@ -12,7 +12,7 @@ import torch
 
 from reefmap import __version__
 from reefmap.io.atomic import write_atomic, write_json
-from reefmap.io.training_data import load_split, require_down_sensor
+from reefmap.io.training_data import load_split
 from reefmap.ranging.calibration import LogitCalibration, fit_logit_calibration, mean_nll
 from reefmap.ranging.infer import export_onnx, load_torch_model
 from reefmap.ranging.model import RangeNet, count_parameters
@@ -32,9 +32,7 @@ def fit_calibration(model: RangeNet, data: list[str]) -> tuple[LogitCalibration,
         ValueError: unreadable data or an empty validation split.
     """
     frames = load_split(data, "val")
-    if model.config.tilt_input:
-        require_down_sensor(frames, data)
-    logits, labels = pixel_logits(model, frames.images, frames.labels, stride_px=4, down_sensor=frames.down_sensor)
+    logits, labels = pixel_logits(model, frames.images, frames.labels, stride_px=4)
     calibration = fit_logit_calibration(logits, labels)
     identity = LogitCalibration()
     record = {
@@ -58,31 +56,25 @@ def run_export_model(
     recipe: str | None,
     calibration_data: list[str] | None = None,
     flip_average: bool = False,
-    shift_average: bool = False,
 ) -> dict:
     """Export and write the model card (training summary from training.json beside the checkpoint, metrics
     from `NAME=metrics.json` pairs). With `calibration_data`, the probabilities are calibrated
     (`fit_calibration`) and the calibration is part of both exported files. With `flip_average`, both files
-    average each image's logits with its mirror image's (`ERFNetConfig.flip_average`; calibrated so), with
-    `shift_average` with the image shifted by half a pooled block (`ERFNetConfig.shift_average`).
+    average each image's logits with its mirror image's (`ERFNetConfig.flip_average`; calibrated so).
 
     Raises:
         ValueError: a missing or corrupt checkpoint, metrics file or calibration data.
     """
     ckpt = Path(checkpoint)
     model = load_torch_model(ckpt)
-    if flip_average or shift_average:
-        model.config = replace(
-            model.config,
-            flip_average=model.config.flip_average or flip_average,
-            shift_average=model.config.shift_average or shift_average,
-        )
+    if flip_average:
+        model.config = replace(model.config, flip_average=True)
     # Weights are rounded to float16 precision and stored so (half the size of range_net.pt, keeping the
     # model folder under 5 MB); the ONNX graph is exported from the same rounded weights, so the two
     # backends still compute the same network.
     half_state = {k: v.half() if v.is_floating_point() else v for k, v in model.state_dict().items()}
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in half_state.items()})
-    state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)
     calibration, calibration_record = LogitCalibration(), None
     if calibration_data:
         calibration, calibration_record = fit_calibration(model, calibration_data)
@@ -103,12 +95,7 @@ def run_export_model(
         "reefmap_version": __version__,
         "input_size": [width_px, height_px],
         "input": "RGB uint8 -> float [0, 1] -> (x - 0.5) / 0.25, NCHW"
-        + (" (the network adds the pixel-position channels itself)" if model.config.position_input else "")
-        + (
-            "; second input down_sensor (N, 3) float32: the camera's unit down direction in its sensor frame"
-            if model.config.tilt_input
-            else ""
-        ),
+        + (" (the network adds the pixel-position channels itself)" if model.config.position_input else ""),
         "training_envelope": {
             "altitude_m": list(ALTITUDE_RANGE_M),
             "camera_pitch_down_deg": list(PITCH_DOWN_RANGE_DEG),

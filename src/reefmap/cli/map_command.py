@@ -29,7 +29,6 @@ from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import InputConfig, PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.infer import RangeEstimator
-from reefmap.ranging.tilt import down_in_sensor
 
 __all__ = ["MapSource", "SourceOptions", "open_source", "run_map"]
 
@@ -284,9 +283,9 @@ def run_map(
         from reefmap.viz.frames import plot_frames
 
         chosen = [samples[k] for k in np.unique(np.linspace(0, len(samples) - 1, min(4, len(samples))).astype(int))]
-        probs = [estimator.probabilities(image, down)[0] for _, image, down in chosen]
+        probs = [estimator.probabilities(image)[0] for _, image in chosen]
         plot_frames(
-            [(image, p, None, f"t = {stamp * 1e-9:.2f} s") for (stamp, image, _), p in zip(chosen, probs, strict=True)],
+            [(image, p, None, f"t = {stamp * 1e-9:.2f} s") for (stamp, image), p in zip(chosen, probs, strict=True)],
             out / "frames.png",
             estimator.bins,
         )
@@ -371,8 +370,7 @@ def _map_one(
     state.last_stamp_ns = frame.stamp_ns
     state.trajectory.append(frame.pose.transform.translation_m[:2].tolist())
     if (pipeline.frames_accepted - 1) % _SAMPLE_EVERY == 0:
-        down_sensor = down_in_sensor(frame.pose.transform @ pipeline.base_from_sensor)
-        state.samples.append((frame.stamp_ns, image, down_sensor))
+        state.samples.append((frame.stamp_ns, image))
     if recording is not None:
         points = pipeline.last_measurements.points_map if pipeline.last_measurements is not None else np.zeros((0, 3))
         recording.log_frame(

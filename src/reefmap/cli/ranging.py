@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from reefmap.io.atomic import write_json
-from reefmap.io.training_data import load_split, require_down_sensor
+from reefmap.io.training_data import load_split
 from reefmap.ranging.evaluate import degradation_sweep, evaluate_estimator
 from reefmap.ranging.infer import RangeEstimator
 
@@ -21,14 +21,10 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
     estimator = RangeEstimator(model, backend=backend)
     with_ranges = all((Path(d) / "ranges").is_dir() for d in data)
     frames = load_split(data, split, ranges=with_ranges)
-    if estimator.needs_down_sensor:
-        require_down_sensor(frames, data)
     # The log-range targets are the true ranges clipped to [0.1, 6] m (the edge score caps them there anyway);
     # kept in float16 (2-4 mm steps at 2-6 m), which holds a whole dataset's ranges in a third of its images' memory.
     ranges_m = None if frames.log_ranges is None else np.exp(frames.log_ranges)
-    scores = evaluate_estimator(
-        estimator, frames.images, frames.labels, ranges_m=ranges_m, down_sensor=frames.down_sensor
-    )
+    scores = evaluate_estimator(estimator, frames.images, frames.labels, ranges_m=ranges_m)
     scores.update(
         {
             "split": split,
@@ -91,18 +87,10 @@ def run_degradation(model: str | None, data: list[str] | None, out: str, *, spli
         split = "all"
     estimator = RangeEstimator(model)
     split_data = load_split(data, split)
-    if estimator.needs_down_sensor:
-        require_down_sensor(split_data, data)
     rng = np.random.default_rng(seed)
     pick = rng.choice(len(split_data.images), size=min(frames, len(split_data.images)), replace=False)
     chosen = np.sort(pick)
-    result = degradation_sweep(
-        estimator,
-        split_data.images[chosen],
-        seed=seed,
-        labels=split_data.labels[chosen],
-        down_sensor=None if split_data.down_sensor is None else split_data.down_sensor[chosen],
-    )
+    result = degradation_sweep(estimator, split_data.images[chosen], seed=seed, labels=split_data.labels[chosen])
     result.update({"frames": int(len(pick)), "split": split, "datasets": data, "model": str(estimator.model_dir)})
     out_dir = Path(out)
     write_json(out_dir / "metrics.json", result)

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import logging
 import time
+import typing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,10 +25,9 @@ from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.motion_sensor import MotionSensorConfig
-from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator, estimate_probabilities
+from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.bins import RangeBins, labels_from_range
-from reefmap.ranging.tilt import down_in_sensor
 from reefmap.sim.config import SimConfig
 from reefmap.sim.frames import CoverageAccumulator, SimFrame, simulate_scenario
 from reefmap.sim.render import TerrainRenderer
@@ -46,8 +47,10 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-LABEL_SOURCES = ("model", "oracle", "stereo")
-POSE_SOURCES = ("estimated", "true")
+LabelSource = Literal["model", "oracle", "stereo"]
+PoseSource = Literal["estimated", "true"]
+LABEL_SOURCES: tuple[str, ...] = typing.get_args(LabelSource)
+POSE_SOURCES: tuple[str, ...] = typing.get_args(PoseSource)
 # The true-pose variants get a covariance this small (a zero covariance would say "exactly known", which the
 # mapper accepts, but a tiny positive one keeps every variant on the same code path).
 TRUE_POSE_VARIANCE = 1e-12
@@ -61,9 +64,9 @@ class Variant:
 
     name: str
     """Row name in the results."""
-    labels: str = "model"
+    labels: LabelSource = "model"
     """Class probabilities from "model", "oracle" (true classes) or "stereo" (binned stereo ranges)."""
-    pose: str = "estimated"
+    pose: PoseSource = "estimated"
     """Poses given to the mapper: "estimated" (drifting, with covariance) or "true"."""
     sensor: SensorModelConfig = field(default_factory=SensorModelConfig)
     """Sensor-model modes."""
@@ -237,9 +240,7 @@ def run_experiment(
         sources: dict[str, NDArray[np.float32]] = {}
         if "model" in uses or frame.index in wanted_samples:
             t = time.perf_counter()
-            # As the pipeline: the estimated pose tells a tilt-aware model which way is down.
-            down_sensor = down_in_sensor(frame.estimate.transform @ mount)
-            sources["model"] = estimate_probabilities(estimator, frame.image, down_sensor)[0]
+            sources["model"] = estimator.probabilities(frame.image)[0]
             timings["inference_s"] += time.perf_counter() - t
         if "oracle" in uses:
             sources["oracle"] = one_hot(frame.labels, bins.num_classes)

@@ -9,12 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from reefmap.io.camera_info import read_camera_info_yaml
 from reefmap.io.dataset import DatasetReader, read_png, read_range_npz
-from reefmap.ranging.tilt import down_for_camera_pitch, down_in_sensor
 from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
 
-__all__ = ["load_split", "require_down_sensor"]
+__all__ = ["load_split"]
 
 
 def load_split(
@@ -28,11 +26,6 @@ def load_split(
     """All frames of the datasets whose terrain falls in `split` ('train', 'val', 'test' or 'all'); with
     `ranges`, also each frame's log-range target from ranges/NNNNNN.npz (`log_range_target`).
 
-    Each frame's camera down direction comes with it (`SplitArrays.down_sensor`, for networks with
-    `tilt_input`): from frames.csv's camera pitch in a training dataset (level vehicle), from the estimated
-    pose and the mounting in a scenario folder (what the pipeline uses); None where any folder does not say
-    (no camera pitch in frames.csv, no poses.csv). The intrinsics are the first folder's camera_info.yaml.
-
     A scenario folder (metadata.json, no frames.csv) is one terrain with no split of its own: it serves
     `split='all'` only, its frames carrying terrain seed -1.
 
@@ -40,19 +33,17 @@ def load_split(
         ValueError: a folder that is neither a training dataset nor a scenario, a scenario asked for a split
             other than 'all', unreadable images or range files, or no frame in the split.
     """
-    chosen, intrinsics = [], None
+    chosen = []
     for root in map(Path, dataset_dirs):
-        for seed, name, down in _frames(root, split):
+        for seed, name in _frames(root, split):
             if split == "all" or split_of_terrain(seed, validation_share, test_share) == split:
-                chosen.append((root, seed, name, down))
-        if intrinsics is None:
-            intrinsics = _intrinsics(root)
+                chosen.append((root, seed, name))
     if not chosen:
         raise ValueError(f"no {split} frames in {', '.join(map(str, dataset_dirs))}")
     # Filled in place rather than stacked from lists: stacking held every array twice at its peak (the
     # 8,000 frames of the both-hazes recipe with their log ranges: 25 GB, more than this 24 GB machine has).
     images = labels = log_ranges = None
-    for k, (root, _, name, _) in enumerate(chosen):
+    for k, (root, _, name) in enumerate(chosen):
         image = read_png(root / "images" / name)
         label = read_png(root / "labels" / name)
         if images is None:
@@ -66,69 +57,24 @@ def load_split(
             stack[k] = frame
         if ranges:
             log_ranges[k] = _log_range(root / "ranges" / name.replace(".png", ".npz"), label.shape)
-    downs = [down for *_, down in chosen]
-    return SplitArrays(
-        images,
-        labels,
-        [seed for _, seed, _, _ in chosen],
-        log_ranges,
-        None if any(d is None for d in downs) else np.stack(downs).astype(np.float32),
-        intrinsics,
-    )
+    return SplitArrays(images, labels, [seed for _, seed, _ in chosen], log_ranges)
 
 
-def require_down_sensor(frames: SplitArrays, dataset_dirs: list[str | os.PathLike]) -> None:
-    """Refuse, for a model that takes the camera's tilt, frames loaded without their down direction.
-
-    Raises:
-        ValueError: naming the folders, when `frames.down_sensor` is None.
-    """
-    if frames.down_sensor is None:
-        raise ValueError(
-            f"{', '.join(map(str, dataset_dirs))}: the model takes the camera's tilt, but the frames do not say it "
-            "(no pitch_down_deg in frames.csv, or a scenario folder without poses.csv)"
-        )
-
-
-def _intrinsics(root: Path) -> tuple[float, float, float, float] | None:
-    path = root / "camera_info.yaml"
-    if not path.exists():
-        return None
-    camera = read_camera_info_yaml(path)
-    return (camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px)
-
-
-def _frames(root: Path, split: str) -> list[tuple[int, str, np.ndarray | None]]:
-    """(terrain seed, image file name, camera down direction (3,) or None where the folder does not say) of
-    every frame of a training dataset or scenario folder."""
+def _frames(root: Path, split: str) -> list[tuple[int, str]]:
+    """(terrain seed, image file name) of every frame of a training dataset or scenario folder."""
     frames = root / "frames.csv"
     if frames.exists():
         with open(frames, newline="") as handle:
             rows = list(csv.DictReader(handle))
         try:
-            return [
-                (
-                    int(row["terrain_seed"]),
-                    f"{int(row['index']):06d}.png",
-                    down_for_camera_pitch(float(row["pitch_down_deg"])) if "pitch_down_deg" in row else None,
-                )
-                for row in rows
-            ]
+            return [(int(row["terrain_seed"]), f"{int(row['index']):06d}.png") for row in rows]
         except (KeyError, ValueError) as exc:
             raise ValueError(f"{frames}: bad frame row ({exc})") from exc
     if not (root / "metadata.json").exists():
         raise ValueError(f"{root}: not a training dataset (no frames.csv); make one with `reefmap simulate dataset`")
     if split != "all":
         raise ValueError(f"{root}: a scenario folder (one terrain, no frames.csv) has no {split!r} split; use 'all'")
-    reader = DatasetReader(root)
-    downs: list[np.ndarray | None] = [None] * len(reader)
-    if (root / "poses.csv").exists() and "base_from_sensor" in reader.metadata:
-        poses = reader.poses()
-        if len(poses) != len(reader):
-            raise ValueError(f"{root}: poses.csv has {len(poses)} poses for {len(reader)} frames")
-        base_from_sensor = reader.base_from_sensor()
-        downs = [down_in_sensor(record.estimate.transform @ base_from_sensor) for record in poses]
-    return [(-1, f"{index:06d}.png", down) for index, down in enumerate(downs)]
+    return [(-1, f"{index:06d}.png") for index in range(len(DatasetReader(root)))]
 
 
 def _log_range(path: Path, shape: tuple[int, ...]) -> np.ndarray:

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from reefmap.mapping.config import MapConfig
-from reefmap.pipeline.motion_sensor import MotionSensorConfig
+from reefmap.pipeline.motion_sensor import MotionSensorConfig, map_config_with_motion
 from reefmap.pipeline.sensor_model import SensorModelConfig
 
 __all__ = ["InputConfig", "PipelineConfig", "PoseNoiseConfig"]
@@ -71,3 +71,13 @@ class PipelineConfig:
     class edges alone)."""
     input: InputConfig = field(default_factory=InputConfig)
     """Pose noise defaults and the camera mounting for recorded logs."""
+
+    def resolved(self) -> PipelineConfig:
+        """The configuration a `Pipeline` built from this one runs: the map with the motion sensor's confirmation
+        (`map_config_with_motion`). Saving this one beside an output makes the file say what ran; building a
+        pipeline from it again changes nothing (the confirmation only ever raises the map's own).
+
+        Raises:
+            Nothing beyond the configs' own checks.
+        """
+        return replace(self, map=map_config_with_motion(self.map, self.motion))

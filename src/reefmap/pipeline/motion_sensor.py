@@ -84,8 +84,7 @@ class MotionSensorConfig:
     no frame history and costs a fifth of the time."""
     sweep: MotionStereoConfig = field(default_factory=lambda: MotionStereoConfig(max_range_m=4.0, hypotheses=32))
     """Plane-sweep settings (lags in accepted frames; the hypotheses reach past `max_range_m` so that a range
-    near it is not at the sweep's end). A `sweep` section in YAML replaces them: the fields it leaves out take
-    `MotionStereoConfig`'s own defaults (hypotheses to 7 m), not these."""
+    near it is not at the sweep's end). A `sweep` section in YAML changes only the fields it names."""
     max_range_m: float = 2.5
     """Farthest range that measures, metres."""
     lag_agreement: float = 0.05

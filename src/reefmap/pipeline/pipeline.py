@@ -34,9 +34,8 @@ from reefmap.pipeline.sensor_model import (
     check_probabilities,
 )
 from reefmap.ranging.bins import RangeBins
-from reefmap.ranging.tilt import down_in_sensor
 
-__all__ = ["FrameResult", "Pipeline", "ProbabilityEstimator", "estimate_probabilities"]
+__all__ = ["FrameResult", "Pipeline", "ProbabilityEstimator"]
 
 logger = logging.getLogger(__name__)
 
@@ -47,24 +46,8 @@ class ProbabilityEstimator(Protocol):
     bins: RangeBins
 
     def probabilities(self, images: NDArray) -> NDArray[np.float32]:
-        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images. An estimator whose
-        `needs_down_sensor` attribute is true (a model that takes the camera's tilt) is called as
-        `probabilities(images, down_sensor)` instead (`estimate_probabilities`)."""
+        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images."""
         ...
-
-
-def estimate_probabilities(
-    estimator: ProbabilityEstimator, images: NDArray, down_sensor: NDArray
-) -> NDArray[np.float32]:
-    """`estimator`'s class probabilities of `images`, with the camera's down direction `down_sensor` (3,) in its
-    sensor frame for an estimator that needs it (`needs_down_sensor`); other estimators get the images alone.
-
-    Raises:
-        ValueError: whatever the estimator raises for bad input.
-    """
-    if getattr(estimator, "needs_down_sensor", False):
-        return estimator.probabilities(images, down_sensor)  # type: ignore[call-arg]
-    return estimator.probabilities(images)
 
 
 @dataclass(frozen=True)
@@ -163,11 +146,8 @@ class Pipeline:
             check_pose(pose)
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
-        # The estimated pose's roll and pitch (an IMU's) tell a tilt-aware model which way is down (a
-        # Transform's rotation is a checked rotation matrix, so the direction is a finite unit vector).
-        down_sensor = down_in_sensor(pose.transform @ self.base_from_sensor)
         try:
-            probabilities = estimate_probabilities(self.estimator, img, down_sensor)[0]
+            probabilities = self.estimator.probabilities(img)[0]
         except ValueError as exc:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started

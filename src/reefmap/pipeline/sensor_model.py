@@ -23,7 +23,9 @@ turned into heights with `height_measurements` (pose rotation covariance include
 
 from __future__ import annotations
 
+import typing
 from dataclasses import dataclass, fields, replace
+from typing import Literal
 
 import numba
 import numpy as np
@@ -48,17 +50,19 @@ __all__ = [
     "top_edge_mask",
 ]
 
-PIXEL_MODES = ("top_edge", "all")
-RANGE_SOURCES = ("mean", "far_edge")
+PixelMode = Literal["top_edge", "all"]
+RangeSource = Literal["mean", "far_edge"]
+PIXEL_MODES: tuple[str, ...] = typing.get_args(PixelMode)
+RANGE_SOURCES: tuple[str, ...] = typing.get_args(RangeSource)
 
 
 @dataclass(frozen=True)
 class SensorModelConfig:
     """How class probabilities become measurements."""
 
-    pixels: str = "top_edge"
+    pixels: PixelMode = "top_edge"
     """Which pixels measure: "top_edge" (the paper) or "all" (every non-free pixel)."""
-    range_source: str = "far_edge"
+    range_source: RangeSource = "far_edge"
     """The range of a measuring pixel: "mean" (mu, the paper) or "far_edge" (far edge of its argmax class).
     far_edge is the default: it beats the paper's mode on sim1 and sim2 (docs/results.md)."""
     skip_occlusion_edges: bool = True

@@ -25,7 +25,6 @@ def evaluate_estimator(
     batch: int = 4,
     calibration_stride: int = 7,
     ranges_m: NDArray | None = None,
-    down_sensor: NDArray | None = None,
 ) -> dict[str, object]:
     """Segmentation scores (pixel / class accuracy, per-class and mean IoU, confusion matrix), calibration
     (NLL of the true class, ECE), the edge row gains of each inner class edge (`edge_row_gain`, keyed by the
@@ -41,8 +40,6 @@ def evaluate_estimator(
         ranges_m: (N, H, W) true ranges, metres (inf: none), or None. With them the scores gain
             `edge_range_error` (`reefmap.ranging.edges.edge_range_scores` of the predicted top edges) and
             `truth_edge_range_error` (the same of the true labels: the one-pixel floor of the score).
-        down_sensor: (N, 3) each camera's down direction (`SplitArrays.down_sensor`), for a model that takes
-            the camera's tilt; None for the others.
 
     Raises:
         ValueError: mismatched shapes.
@@ -59,8 +56,7 @@ def evaluate_estimator(
     edge_classes = range(1, bins.free_class + 1)
     edge_rows: dict[int, tuple[list[NDArray], list[NDArray]]] = {k: ([], []) for k in edge_classes}
     for start in range(0, len(images), batch):
-        down = None if down_sensor is None else down_sensor[start : start + batch]
-        probs = estimator.probabilities(images[start : start + batch], down)
+        probs = estimator.probabilities(images[start : start + batch])
         truth = labels[start : start + batch]
         predicted = probs.argmax(axis=1)
         cm += confusion_matrix(truth, predicted, c)
@@ -108,7 +104,6 @@ def degradation_sweep(
     images: NDArray[np.uint8],
     seed: int = 0,
     labels: NDArray[np.uint8] | None = None,
-    down_sensor: NDArray | None = None,
 ) -> dict[str, object]:
     """Mean per-frame range variance under Gaussian noise (sigma on [0, 1] images) and box blur (kernel size),
     and the Spearman correlation of each with the level (the founding paper's Fig. on image quality).
@@ -119,7 +114,6 @@ def degradation_sweep(
         seed: seed of the noise.
         labels: (N, H, W) uint8 true classes: with them each level also gets its pixel accuracy, which says
             whether the variance should rise there (a degradation that costs no accuracy need not).
-        down_sensor: (N, 3) each camera's down direction, for a model that takes the camera's tilt.
 
     Returns:
         {"noise": {"levels", "mean_var_m2", "spearman"[, "pixel_accuracy"]}, "blur": {...}}.
@@ -139,8 +133,7 @@ def degradation_sweep(
         for level in levels:
             per_frame, correct = [], 0
             for k, frame in enumerate(images):
-                down = None if down_sensor is None else down_sensor[k]
-                probs, _, var = estimator.estimate(degrade(frame[None], level), down)
+                probs, _, var = estimator.estimate(degrade(frame[None], level))
                 per_frame.append(float(var.mean()))
                 if labels is not None:
                     correct += int((probs[0].argmax(axis=0) == labels[k]).sum())

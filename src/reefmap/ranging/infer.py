@@ -9,6 +9,7 @@ exported ONNX graph includes the calibration, the torch backend applies the one 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -23,7 +24,6 @@ from reefmap.ranging.bins import RangeBins, range_moments
 from reefmap.ranging.calibration import LogitCalibration
 from reefmap.ranging.network_config import ERFNetConfig
 from reefmap.ranging.network_input import normalise
-from reefmap.ranging.tilt import check_down_sensor
 
 if TYPE_CHECKING:
     import torch
@@ -37,6 +37,7 @@ __all__ = [
     "export_onnx",
     "load_checkpoint",
     "load_torch_model",
+    "network_config_from_dict",
 ]
 
 logger = logging.getLogger(__name__)
@@ -69,15 +70,46 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[RangeNet, LogitCalibration
     if not p.exists():
         raise ValueError(f"{p}: model file not found")
     try:
-        state = torch.load(p, map_location="cpu", weights_only=False)
-        config = ERFNetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["config"].items()})
-        model = RangeNet(config)
+        state = torch.load(p, map_location="cpu", weights_only=True)
+        model = RangeNet(network_config_from_dict(state["config"], str(p)))
         model.load_state_dict(state["model"])
         calibration = LogitCalibration.from_dict(state.get("calibration"))
     except Exception as exc:  # torch raises many types for a bad file; all mean the same to the user
         raise ValueError(f"{p}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
     model.eval()
     return model, calibration
+
+
+# Architecture options of earlier checkpoints that the network no longer has; off, they change nothing.
+_RETIRED_OPTIONS = {
+    "contrast_input": False,
+    "frame_context": False,
+    "tilt_input": False,
+    "intrinsics_px": [0.0, 0.0, 0.0, 0.0],
+    "skip_connections": False,
+    "shift_average": False,
+}
+
+
+def network_config_from_dict(values: dict, source: str) -> ERFNetConfig:
+    """The `ERFNetConfig` of a checkpoint's or model card's architecture dict.
+
+    Options the network no longer has are accepted where they are off (docs/experiments.md says what they were).
+
+    Raises:
+        ValueError: naming `source`, for an option that is on but no longer exists, or an unknown one.
+    """
+    kept = {}
+    for key, value in values.items():
+        if key in _RETIRED_OPTIONS:
+            if (list(value) if isinstance(value, list | tuple) else value) != _RETIRED_OPTIONS[key]:
+                raise ValueError(f"{source}: architecture option {key}={value!r} is no longer supported")
+            continue
+        kept[key] = tuple(value) if isinstance(value, list) else value
+    try:
+        return ERFNetConfig(**kept)
+    except TypeError as exc:
+        raise ValueError(f"{source}: unknown architecture ({exc})") from exc
 
 
 def channel_softmax(logits: torch.Tensor) -> torch.Tensor:
@@ -112,8 +144,8 @@ def _probability_head(net: RangeNet, calibration: LogitCalibration):
             self.net = net
             self.register_buffer("bias", bias.view(1, -1, 1, 1))
 
-        def forward(self, x: torch.Tensor, down_sensor: torch.Tensor | None = None) -> torch.Tensor:
-            return channel_softmax(self.net(x, down_sensor=down_sensor) * scale + self.bias)
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return channel_softmax(self.net(x) * scale + self.bias)
 
     return _Probabilities().eval()
 
@@ -126,8 +158,7 @@ def export_onnx(
     calibration: LogitCalibration | None = None,
 ) -> Path:
     """Export to ONNX (opset 17) with a dynamic batch axis; the output is softmax probabilities of the
-    calibrated logits (`calibration`, default identity). The graph's inputs are `image` (N, 3, H, W) and, for
-    a network with `tilt_input`, `down_sensor` (N, 3) float32.
+    calibrated logits (`calibration`, default identity). The graph's input is `image` (N, 3, H, W).
 
     Raises:
         ValueError: if the size is not a multiple of the network's stride.
@@ -138,11 +169,8 @@ def export_onnx(
         raise ValueError(f"export_onnx: size {width_px}x{height_px} must be a multiple of {model.stride}")
 
     wrapper = _probability_head(model.eval(), calibration or LogitCalibration())
-    inputs: tuple[torch.Tensor, ...] = (torch.zeros(1, 3, height_px, width_px),)
+    inputs = (torch.zeros(1, 3, height_px, width_px),)
     names = ["image"]
-    if model.config.tilt_input:
-        inputs += (torch.tensor([[0.0, 0.94, 0.34]]),)
-        names.append("down_sensor")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.onnx.export(
@@ -203,7 +231,7 @@ class RangeEstimator:
             except Exception as exc:  # onnxruntime raises its own exception types for unreadable models
                 raise ValueError(f"{path}: corrupt ONNX model ({type(exc).__name__}: {exc})") from exc
             self.num_classes = int(self._session.get_outputs()[0].shape[1])
-            needs_down = "down_sensor" in {node.name for node in self._session.get_inputs()}
+            self.model_file = path
         elif backend == "torch":
             import torch
 
@@ -211,13 +239,18 @@ class RangeEstimator:
             net, calibration = load_checkpoint(self.model_dir / _TORCH_NAME)
             self._model = _probability_head(net, calibration)
             self.num_classes = net.config.num_classes
-            needs_down = net.config.tilt_input
+            self.model_file = self.model_dir / _TORCH_NAME
         else:
             raise ValueError(f"backend {backend!r} unknown; use 'onnxruntime' or 'torch'")
         if self.num_classes != self.bins.num_classes:
             raise ValueError(f"model has {self.num_classes} classes but the bins define {self.bins.num_classes}")
-        self.needs_down_sensor = bool(needs_down)
-        """Whether the model takes the camera's down direction beside each image (`ERFNetConfig.tilt_input`)."""
+        self.model_sha256 = hashlib.sha256(self.model_file.read_bytes()).hexdigest()
+        """SHA-256 of the model file the backend runs (range_net.onnx or range_net.pt)."""
+
+    @property
+    def model_name(self) -> str:
+        """The model card's name (the folder's name where there is no card)."""
+        return str(self.card.get("name", self.model_dir.name))
 
     def _check(self, images: NDArray) -> NDArray[np.uint8]:
         a = np.asarray(images)
@@ -233,48 +266,37 @@ class RangeEstimator:
             )
         return a
 
-    def probabilities(self, images: NDArray, down_sensor: NDArray | None = None) -> NDArray[np.float32]:
+    def probabilities(self, images: NDArray) -> NDArray[np.float32]:
         """(N, C, H, W) float32 class probabilities of uint8 RGB images (H, W, 3) or (N, H, W, 3).
 
-        Args:
-            images: the camera images.
-            down_sensor: the camera's down direction in its sensor frame (x right, y down, z forward), (3,)
-                for every image or (N, 3) (`reefmap.ranging.tilt.down_in_sensor` of map_from_sensor); needed
-                by a model with `needs_down_sensor`, ignored by the others.
-
         Raises:
-            ValueError: wrong shape, size, dtype or channel count; a model that needs `down_sensor` without it,
-                or a malformed one.
+            ValueError: wrong shape, size, dtype or channel count.
         """
         batch = normalise(self._check(images))
-        feeds = {"image": batch}
-        if self.needs_down_sensor:
-            if down_sensor is None:
-                raise ValueError(
-                    f"{self.model_dir}: this model takes the camera's tilt; pass down_sensor (its down direction)"
-                )
-            feeds["down_sensor"] = check_down_sensor(down_sensor, len(batch))
         if self.backend == "onnxruntime":
-            return self._session.run(None, feeds)[0]
+            return self._session.run(None, {"image": batch})[0]
         import torch
 
         with torch.no_grad():
-            down = torch.from_numpy(feeds["down_sensor"]) if self.needs_down_sensor else None
-            return self._model(torch.from_numpy(batch), down).numpy()
+            return self._model(torch.from_numpy(batch)).numpy()
 
-    def estimate(
-        self, images: NDArray, down_sensor: NDArray | None = None
-    ) -> tuple[NDArray[np.float32], NDArray, NDArray]:
-        """(probabilities (N, C, H, W), range mean (N, H, W) m, range variance (N, H, W) m^2); arguments as
-        `probabilities`.
+    def estimate(self, images: NDArray) -> tuple[NDArray[np.float32], NDArray, NDArray]:
+        """(probabilities (N, C, H, W), range mean (N, H, W) m, range variance (N, H, W) m^2) of images as
+        `probabilities` takes them.
 
         Raises:
             ValueError: as `probabilities`.
         """
-        probs = self.probabilities(images, down_sensor)
+        probs = self.probabilities(images)
         mu, var = range_moments(np.moveaxis(probs, 1, 0), self.bins)
         return probs, mu, var
 
     def describe(self) -> dict:
         """Backend, model folder and the model card."""
-        return {"backend": self.backend, "model_dir": str(self.model_dir), "bins": asdict(self.bins), **self.card}
+        return {
+            "backend": self.backend,
+            "model_dir": str(self.model_dir),
+            "model_sha256": self.model_sha256,
+            "bins": asdict(self.bins),
+            **self.card,
+        }

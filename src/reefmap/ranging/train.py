@@ -2,8 +2,7 @@
 
 - split train / validation / test by terrain seed (no terrain leaks across): a terrain's split follows from
   its seed alone, so every tool agrees on it (`split_of_terrain`);
-- loss: class weights by median frequency (w_c = median(f) / f_c) times a focal term (gamma = 2); optionally
-  an ordinal term beside it (`ordinal_loss_weight`, `reefmap.ranging.losses`);
+- loss: class weights by median frequency (w_c = median(f) / f_c) times a focal term (gamma = 2);
 - Adam (lr 1e-3, eps 1e-8) with step decay, optionally fitted to the time budget
   (`fit_schedule_to_budget`); optionally an exponential moving average of the weights (`ema_decay`);
   random crops at native scale; augmentation: flips, gamma, blur, noise, colour cast;
@@ -35,10 +34,10 @@ from reefmap.ranging.degradation import (
     noise_generator,
     standard_normal,
 )
-from reefmap.ranging.losses import edge_pixel_weights, focal_loss, ordinal_loss
+from reefmap.ranging.losses import focal_loss
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, float_images_to_input, normalise
+from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, normalise
 from reefmap.ranging.pooled_augmentation import augment_pooled
 from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
 
@@ -111,20 +110,6 @@ class TrainConfig:
     """Weight of the auxiliary log-range regression loss (Huber on log metres, `log_range_loss`) beside the
     focal loss; > 0 needs `model.range_head` and training data with range images."""
 
-    ordinal_loss_weight: float = 0.0
-    """Weight of the ordinal loss (`reefmap.ranging.losses`: focal binary cross-entropy of P(range beyond
-    each inner class edge), the classes' order taken into account) beside the focal loss; 0: off. The network
-    and its outputs are unchanged, only the training signal: a pixel read two classes off fails two edges."""
-
-    edge_loss_gain: float = 0.0
-    """Extra weight of the pixels near a true class change in both losses (`reefmap.ranging.losses.
-    edge_pixel_weights`): they weigh 1 + this; 0: off. The losses are means over pixels, which region interiors
-    dominate, while the mapper reads only where the bands end."""
-
-    edge_loss_radius_px: int = 16
-    """Half-width of the band around each true class change that `edge_loss_gain` weighs, in full-resolution
-    pixels (on the loss grid: divided by `loss_stride_px`, at least 1)."""
-
     loss_stride_px: int = 1
     """Evaluate the training loss on every n-th pixel row and column (the logits are upsampled only that
     far): a divisor of `model.input_stride`. At input_stride 4 on full frames the full-resolution upsample
@@ -136,17 +121,12 @@ class TrainConfig:
     (`reefmap.ranging.pooled_augmentation`), which the network then takes without pooling them itself: the
     network sees what it would see of the augmented full-resolution frames (exactly for flips, colour cast and
     blur of block-constant images; gamma of each block's mean), for a sixteenth of the work at stride 4. Crop
-    corners fall on the pooled grid. Needs input_stride > 1, and neither frame_context nor contrast_input
-    (they read the full-resolution frame). Validation and inference always run on full-resolution frames."""
+    corners fall on the pooled grid. Needs input_stride > 1. Validation and inference always run on
+    full-resolution frames."""
 
     def __post_init__(self) -> None:
-        if self.pooled_augmentation and (
-            self.model.input_stride == 1 or self.model.frame_context or self.model.contrast_input
-        ):
-            raise ValueError(
-                "pooled_augmentation needs model.input_stride > 1 and neither model.frame_context nor "
-                "model.contrast_input (they read the full-resolution frame)"
-            )
+        if self.pooled_augmentation and self.model.input_stride == 1:
+            raise ValueError("pooled_augmentation needs model.input_stride > 1")
         if self.loss_stride_px < 1 or self.model.input_stride % self.loss_stride_px:
             raise ValueError(
                 f"loss_stride_px {self.loss_stride_px} must divide model.input_stride {self.model.input_stride}"
@@ -157,14 +137,8 @@ class TrainConfig:
             raise ValueError("validation_share and test_share must be in (0, 0.5)")
         if self.crop_width_px % 16 or self.crop_height_px % 16:
             raise ValueError("crop sizes must be multiples of 16 (the network's stride)")
-        if not (self.ordinal_loss_weight >= 0 and np.isfinite(self.ordinal_loss_weight)):
-            raise ValueError(f"ordinal_loss_weight must be finite and >= 0, got {self.ordinal_loss_weight}")
         if not (self.range_loss_weight >= 0 and np.isfinite(self.range_loss_weight)):
             raise ValueError(f"range_loss_weight must be finite and >= 0, got {self.range_loss_weight}")
-        if not (self.edge_loss_gain >= 0 and np.isfinite(self.edge_loss_gain)):
-            raise ValueError(f"edge_loss_gain must be finite and >= 0, got {self.edge_loss_gain}")
-        if self.edge_loss_radius_px < 1:
-            raise ValueError(f"edge_loss_radius_px must be >= 1, got {self.edge_loss_radius_px}")
         if not (0.0 <= self.ema_decay < 1.0):
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if not (np.isfinite(self.max_minutes) and self.max_minutes > 0):
@@ -202,18 +176,13 @@ def log_range_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tenso
     return functional.smooth_l1_loss(predicted, target.to(predicted.dtype), beta=0.1)
 
 
-def _augment(
-    batch_u8: np.ndarray, rng: np.random.Generator, thumbnails: np.ndarray | None = None, pool_px: int = 1
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def _augment(batch_u8: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Photometric augmentation of uint8 images (N, H, W, 3): gamma, colour cast, blur, noise.
 
     Blur and noise reach the strengths of the degradation experiment (kernels to 21 px, sigma to 0.3, both
-    mostly mild). `thumbnails` (N, h, w, 3) in [0, 1], the whole frames average-pooled by `pool_px`, get
-    the same draws as their crops, the blur kernel and noise sigma scaled to the thumbnail's pixels (a box
-    of k / pool_px thumbnail pixels; averaging pool_px² pixels divides independent noise by pool_px).
-    Returns the images as network input in the frames' own (N, H, W, 3) float32 layout (`_input_tensor`
-    views them as channels-last (N, 3, H, W) without a copy), each one's target smoothing
-    (`degradation_smoothing`) and the augmented thumbnails in [0, 1] (None without).
+    mostly mild). Returns the images as network input in the frames' own (N, H, W, 3) float32 layout
+    (`_input_tensor` views them as channels-last (N, 3, H, W) without a copy) and each one's target smoothing
+    (`degradation_smoothing`).
 
     Gamma and colour cast of a uint8 image are a 256-entry table per channel, looked up instead of computed
     (the same float32 values as (u / 255) ** gamma * cast); with the input layout kept, cutting and augmenting
@@ -221,7 +190,6 @@ def _augment(
     per-frame pipeline as the reference).
     """
     out = np.empty(batch_u8.shape, dtype=np.float32)
-    thumbs_out = None if thumbnails is None else np.empty_like(thumbnails)
     smoothing = np.zeros(len(batch_u8), dtype=np.float32)
     noise = noise_generator(rng)
     levels = np.arange(256, dtype=np.float32) / np.float32(255.0)
@@ -238,17 +206,9 @@ def _augment(
             x += sigma * standard_normal(x.shape, noise)
         np.clip(x, 0.0, 1.0, out=out[k])
         smoothing[k] = degradation_smoothing(size, sigma)
-        if thumbs_out is not None:
-            t = thumbnails[k] ** gamma * cast
-            thumb_size = round(size / pool_px)
-            if thumb_size > 1:
-                t = uniform_filter(t, size=(thumb_size, thumb_size, 1), mode="nearest")
-            if sigma > 0:
-                t = t + (sigma / pool_px) * standard_normal(t.shape, noise)
-            thumbs_out[k] = np.clip(t, 0.0, 1.0)
     out -= INPUT_MEAN
     out /= INPUT_STD
-    return out, smoothing, thumbs_out
+    return out, smoothing
 
 
 def _input_tensor(images: np.ndarray) -> torch.Tensor:
@@ -256,7 +216,7 @@ def _input_tensor(images: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(images).permute(0, 3, 1, 2)
 
 
-def _thumbnails(frames: np.ndarray, p: int, chunk: int = 64) -> np.ndarray:
+def _pooled_frames(frames: np.ndarray, p: int, chunk: int = 64) -> np.ndarray:
     """Whole frames (uint8 (N, H, W, 3)) average-pooled by p as floats in [0, 1] (N, H / p, W / p, 3),
     computed once for a training run (pooling 12 frames took a fifth of a training step)."""
     n, h, w, c = frames.shape
@@ -277,22 +237,14 @@ def _crops(frames: np.ndarray, windows: list, size: tuple[int, int], flip: np.nd
     return out
 
 
-def _down_batch(down_sensor: np.ndarray | None, start: int, stop: int) -> torch.Tensor | None:
-    return None if down_sensor is None else torch.from_numpy(np.ascontiguousarray(down_sensor[start:stop]))
-
-
-def evaluate_arrays(
-    model: RangeNet, images: np.ndarray, labels: np.ndarray, batch: int = 8, down_sensor: np.ndarray | None = None
-) -> dict[str, object]:
-    """Segmentation scores of a torch model on uint8 images (N, H, W, 3) and labels (N, H, W); `down_sensor`
-    (N, 3): each camera's down direction, for a network with `tilt_input`."""
+def evaluate_arrays(model: RangeNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, object]:
+    """Segmentation scores of a torch model on uint8 images (N, H, W, 3) and labels (N, H, W)."""
     model.eval()
     num_classes = model.config.num_classes
     cm = np.zeros((num_classes, num_classes), dtype=np.int64)
     with torch.no_grad():
         for start in range(0, len(images), batch):
-            down = _down_batch(down_sensor, start, start + batch)
-            logits = model(torch.from_numpy(normalise(images[start : start + batch])), down_sensor=down)
+            logits = model(torch.from_numpy(normalise(images[start : start + batch])))
             pred = logits.argmax(dim=1).numpy()
             cm += confusion_matrix(labels[start : start + batch], pred, num_classes)
     return segmentation_scores(cm)
@@ -305,11 +257,9 @@ def pixel_logits(
     *,
     stride_px: int = 2,
     batch: int = 4,
-    down_sensor: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Logits (M, C) float32 and true classes (M,) of every `stride_px`-th pixel (rows and columns) of full
-    frames (N, H, W, 3) uint8 with labels (N, H, W): the held-out samples a calibration is fitted on
-    (`down_sensor` (N, 3) for a network with `tilt_input`).
+    frames (N, H, W, 3) uint8 with labels (N, H, W): the held-out samples a calibration is fitted on.
 
     Raises:
         ValueError: mismatched shapes or a stride below 1.
@@ -321,8 +271,7 @@ def pixel_logits(
     out_z, out_y = [], []
     with torch.no_grad():
         for start in range(0, len(images), batch):
-            down = _down_batch(down_sensor, start, start + batch)
-            logits = model(torch.from_numpy(normalise(images[start : start + batch])), down_sensor=down).numpy()
+            logits = model(torch.from_numpy(normalise(images[start : start + batch]))).numpy()
             sampled = logits[:, :, ::stride_px, ::stride_px]
             out_z.append(np.moveaxis(sampled, 1, -1).reshape(-1, num_classes))
             out_y.append(labels[start : start + batch, ::stride_px, ::stride_px].reshape(-1))
@@ -332,18 +281,14 @@ def pixel_logits(
 @dataclass
 class _Batch:
     """One training step's tensors: network input (N, 3, h, w) channels-last, crop origins (N, 2) (row,
-    column in the frame), frame thumbnails or None, labels (N, h', w') on the loss grid, target smoothing (N,),
-    log-range targets on the loss grid or None, camera down directions (N, 3) (mirrored with their crops) or
-    None, per-pixel loss weights on the loss grid (`edge_pixel_weights`) or None."""
+    column in the frame), labels (N, h', w') on the loss grid, target smoothing (N,), log-range targets on the
+    loss grid or None."""
 
     x: torch.Tensor
     origin: torch.Tensor
-    context: torch.Tensor | None
     labels: torch.Tensor
     smoothing: torch.Tensor
     log_range: torch.Tensor | None
-    down: torch.Tensor | None = None
-    pixel_weights: torch.Tensor | None = None
 
 
 class _BatchMaker:
@@ -352,11 +297,8 @@ class _BatchMaker:
 
     def __init__(self, split: SplitArrays, cfg: TrainConfig, model_config: ERFNetConfig, rng: np.random.Generator):
         self.split, self.cfg, self.rng = split, cfg, rng
-        self.down = split.down_sensor if model_config.tilt_input else None
-        self.pool = model_config.context_pool_px
-        self.thumbs = _thumbnails(split.images, self.pool) if model_config.frame_context else None
         self.stride = model_config.input_stride if cfg.pooled_augmentation else 1
-        self.pooled = _thumbnails(split.images, self.stride) if cfg.pooled_augmentation else None
+        self.pooled = _pooled_frames(split.images, self.stride) if cfg.pooled_augmentation else None
         # Loss-grid pixel j covers crop pixels [j s, (j + 1) s); its label is the one at j s + s // 2.
         self.on_grid = slice(cfg.loss_stride_px // 2, None, cfg.loss_stride_px)
         if self.pooled is not None:
@@ -380,12 +322,8 @@ class _BatchMaker:
         flip = rng.random(len(idx)) < 0.5
         # A mirrored crop is the crop of the mirrored frame at the mirrored place.
         origin = torch.from_numpy(np.stack([top, np.where(flip, w - cw - left, left)], axis=1))
-        thumbs = None
-        if self.thumbs is not None:
-            thumbs = self.thumbs[idx]
-            thumbs[flip] = thumbs[flip, :, ::-1]  # mirrored with their crops
         if self.pooled is None:
-            x, smoothing, thumbs = _augment(_crops(self.split.images, windows, (ch, cw), flip), rng, thumbs, self.pool)
+            x, smoothing = _augment(_crops(self.split.images, windows, (ch, cw), flip), rng)
             labels = _crops(self.split.labels, windows, (ch, cw), flip)[:, on_grid, on_grid]
             log_range = None
             if cfg.range_loss_weight > 0:
@@ -404,28 +342,12 @@ class _BatchMaker:
                 if self.grid_log_ranges is None
                 else _crops(self.grid_log_ranges, grid_windows, (ch // g, cw // g), flip)
             )
-        labels = labels.astype(np.int64)
-        log_range = None if log_range is None else torch.from_numpy(log_range)
-        down = None
-        if self.down is not None:
-            down = self.down[idx].copy()
-            down[flip, 0] *= -1.0  # the mirrored frame's camera
-            down = torch.from_numpy(down)
-        label_tensor = torch.from_numpy(labels)
-        pixel_weights = None
-        if self.cfg.edge_loss_gain > 0:
-            # made with the batch (in the batch worker, off the training step), from the labels alone
-            radius = max(1, round(self.cfg.edge_loss_radius_px / self.cfg.loss_stride_px))
-            pixel_weights = edge_pixel_weights(label_tensor, radius, self.cfg.edge_loss_gain)
         return _Batch(
             x=_input_tensor(x),
             origin=origin,
-            context=None if thumbs is None else torch.from_numpy(float_images_to_input(thumbs)),
-            labels=label_tensor,
+            labels=torch.from_numpy(labels.astype(np.int64)),
             smoothing=torch.from_numpy(smoothing),
-            log_range=log_range,
-            down=down,
-            pixel_weights=pixel_weights,
+            log_range=None if log_range is None else torch.from_numpy(log_range),
         )
 
 
@@ -436,18 +358,11 @@ def _train_step(
     range_loss = 0.0
     pooled = cfg.pooled_augmentation
     if batch.log_range is not None:
-        logits, log_range = model.forward_with_log_range(
-            batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled, batch.down
-        )
+        logits, log_range = model.forward_with_log_range(batch.x, batch.origin, cfg.loss_stride_px, pooled)
         range_loss = cfg.range_loss_weight * log_range_loss(log_range, batch.log_range)
     else:
-        logits = model(batch.x, batch.origin, cfg.loss_stride_px, batch.context, pooled, batch.down)
-    pixel_weights = batch.pixel_weights
-    loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing, pixel_weights) + range_loss
-    if cfg.ordinal_loss_weight > 0:
-        loss = loss + cfg.ordinal_loss_weight * ordinal_loss(
-            logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing, pixel_weights
-        )
+        logits = model(batch.x, batch.origin, cfg.loss_stride_px, pooled)
+    loss = focal_loss(logits, batch.labels, weights, cfg.focal_gamma, batch.smoothing) + range_loss
     optimiser.zero_grad()
     loss.backward()
     optimiser.step()
@@ -576,10 +491,6 @@ def _train_run(
     num_classes = cfg.model.num_classes
     weights = torch.tensor(median_frequency_weights(train_y, num_classes), dtype=torch.float32)
     model_config = replace(cfg.model, frame_size_px=(int(train_x.shape[2]), int(train_x.shape[1])))
-    if model_config.tilt_input:
-        if train_split.intrinsics_px is None or train_split.down_sensor is None or val_split.down_sensor is None:
-            raise ValueError("train: model.tilt_input needs the datasets' camera_info.yaml and camera pitches")
-        model_config = replace(model_config, intrinsics_px=tuple(float(v) for v in train_split.intrinsics_px))
     # Channels-last tensors let oneDNN pick faster convolution kernels on CPU: a whole-frame step at input
     # stride 4 (network and loss only) took 0.149 s instead of 0.216 s (batch 12, 2 threads); crops the same.
     model = RangeNet(model_config).to(memory_format=torch.channels_last)
@@ -657,7 +568,7 @@ def _train_run(
         if not cfg.fit_schedule_to_budget:
             scheduler.step()
         kept = model if average is None else average.model
-        scores = evaluate_arrays(kept, val_x, val_y, down_sensor=val_split.down_sensor)
+        scores = evaluate_arrays(kept, val_x, val_y)
         record = {
             "epoch": epoch + 1,
             "train_loss": float(np.mean(losses)),

@@ -41,13 +41,9 @@ def log_range_target(range_m: np.ndarray) -> np.ndarray:
 @dataclass
 class SplitArrays:
     """Images (N, H, W, 3) uint8, labels (N, H, W) uint8, the terrain seed of each frame and, where loaded,
-    log-range targets (N, H, W) float16 (`log_range_target`), each camera's unit down direction in its sensor
-    frame (N, 3) float32 (`reefmap.ranging.tilt`) and the pinhole intrinsics (fx, fy, cx, cy) of the frames,
-    pixels."""
+    log-range targets (N, H, W) float16 (`log_range_target`)."""
 
     images: np.ndarray
     labels: np.ndarray
     terrain_seeds: list[int]
     log_ranges: np.ndarray | None = None
-    down_sensor: np.ndarray | None = None
-    intrinsics_px: tuple[float, float, float, float] | None = None

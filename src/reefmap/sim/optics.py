@@ -22,7 +22,7 @@ from scipy.ndimage import uniform_filter1d
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.sim.raycast import coprime_stride
 from reefmap.sim.render import GeometryImage
-from reefmap.sim.water import JERLOV_TYPES, RANGE_TABLE_M, WaterOptics, water_optics
+from reefmap.sim.water import JERLOV_TYPES, RANGE_TABLE_M, JerlovType, WaterOptics, water_optics
 
 __all__ = ["FishSpec", "OpticsConfig", "form_image", "random_fish"]
 
@@ -35,7 +35,7 @@ _SNELL_COS = math.cos(_SNELL_HALF_ANGLE)
 class OpticsConfig:
     """Water, light and camera effects."""
 
-    water_type: str = "IB"
+    water_type: JerlovType = "IB"
     """Jerlov water type: I, IA, IB, II, III (oceanic), 1C, 3C, 5C, 7C, 9C (coastal)."""
     depth_m: float = 5.0
     """Camera depth below the surface, metres (sunlight falls off with depth)."""

@@ -20,16 +20,19 @@ Sensor response: Gaussians at 600 / 540 / 460 nm (sd 30 nm), close to machine-vi
 
 from __future__ import annotations
 
+import typing
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["JERLOV_TYPES", "WaterOptics", "water_optics"]
 
-JERLOV_TYPES = ("I", "IA", "IB", "II", "III", "1C", "3C", "5C", "7C", "9C")
+JerlovType = Literal["I", "IA", "IB", "II", "III", "1C", "3C", "5C", "7C", "9C"]
+JERLOV_TYPES: tuple[str, ...] = typing.get_args(JerlovType)
 WAVELENGTHS_NM = np.arange(400.0, 701.0, 5.0)
 CHANNEL_CENTRES_NM = (600.0, 540.0, 460.0)
 CHANNEL_SD_NM = 30.0
