@@ -6,7 +6,7 @@ import pytest
 from reefmap.config import ConfigError, config_from_dict, config_to_dict
 from reefmap.io.config import load_config, save_config
 from reefmap.mapping.config import MapConfig
-from reefmap.ranging.train import TrainConfig
+from reefmap.ranging.network.train import TrainConfig
 
 
 def test_defaults_and_round_trip(tmp_path):

@@ -48,3 +48,24 @@ def test_core_imports_no_io_plotting_or_adapter_module():
             if top in FORBIDDEN or any(name == a or name.startswith(a + ".") for a in ADAPTERS):
                 offenders.append(f"{path.relative_to(root)} imports {name}")
     assert not offenders, "\n".join(offenders)
+
+
+def test_every_package_exports_what_its_all_names_and_has_a_docstring():
+    import importlib
+    import pkgutil
+
+    packages = [m.name for m in pkgutil.walk_packages(reefmap.__path__, "reefmap.") if m.ispkg]
+    assert {"reefmap.ranging.network", "reefmap.ranging.motion"} <= set(packages)
+    for name in packages:
+        module = importlib.import_module(name)
+        assert (module.__doc__ or "").strip(), f"{name} has no docstring"
+        missing = [n for n in getattr(module, "__all__", []) if not hasattr(module, n)]
+        assert not missing, f"{name}.__all__ names {missing}, which it does not define"
+
+
+def test_the_ranging_package_and_the_network_package_import_without_torch():
+    import subprocess
+    import sys
+
+    code = "import sys, reefmap.ranging, reefmap.ranging.network, reefmap.ranging.motion; print('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout == "False\n"

@@ -8,9 +8,9 @@ import torch
 
 from reefmap.cli import main
 from reefmap.io.dataset import write_png
-from reefmap.ranging.infer import RangeEstimator, load_checkpoint
-from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.train import split_of_terrain
+from reefmap.ranging.network.infer import RangeEstimator, load_checkpoint
+from reefmap.ranging.network.model import ERFNetConfig, RangeNet
+from reefmap.ranging.network.train import split_of_terrain
 
 
 def _dataset(root, frames=4):

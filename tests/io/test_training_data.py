@@ -8,7 +8,7 @@ import pytest
 
 from reefmap.io.dataset import DATASET_FORMAT, write_png
 from reefmap.io.training_data import load_split
-from reefmap.ranging.train import log_range_target, split_of_terrain
+from reefmap.ranging.network.train import log_range_target, split_of_terrain
 
 
 def _dataset(root, frames=3):
@@ -90,7 +90,7 @@ def test_a_frame_of_another_size_is_named(tmp_path, folder, shape):
 
 
 def test_the_class_counts_span_the_chunks():
-    from reefmap.ranging.train import median_frequency_weights
+    from reefmap.ranging.network.train import median_frequency_weights
 
     labels = np.zeros((1 << 22) + 10, dtype=np.uint8)
     labels[-10:] = 1  # only in the second chunk

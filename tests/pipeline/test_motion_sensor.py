@@ -13,7 +13,7 @@ from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig, map_config_with_motion, neighbours_agree
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.bins import RangeBins, labels_from_range
-from reefmap.ranging.motion_stereo import MotionStereoConfig
+from reefmap.ranging.motion.plane_sweep import MotionStereoConfig
 from tests.textured_floor import CAMERA, map_from_sensor, render
 
 BINS = RangeBins()

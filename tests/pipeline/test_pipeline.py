@@ -6,7 +6,7 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.bins import labels_from_range
-from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import CameraConfig
 
 

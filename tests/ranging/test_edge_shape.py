@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from reefmap.cli import main
 from reefmap.ranging.edge_shape import column_edge_rows, edge_row_gains
 from tests.cli.test_export_model import _dataset
-from tests.ranging.test_degradation import tiny_model  # noqa: F401 (fixture)
+from tests.ranging.network.test_degradation import tiny_model  # noqa: F401 (fixture)
 
 
 def _banded(edge_rows: np.ndarray, height: int = 40) -> np.ndarray:
@@ -97,7 +97,7 @@ def test_evaluate_model_reports_edge_row_gains(tiny_model, tmp_path, capsys):  #
 
 def test_a_perfect_classifier_has_gain_one_in_evaluate(tmp_path):
     """The truth scored against itself through evaluate_estimator: every edge that varies has gain 1."""
-    from reefmap.ranging.evaluate import evaluate_estimator
+    from reefmap.ranging.network.evaluate import evaluate_estimator
 
     class Oracle:
         """Probabilities that are the labels' one-hot (the estimator interface evaluate_estimator uses)."""

@@ -10,7 +10,7 @@ from reefmap.io.dataset import write_frame_files
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.ranging.edges import EDGE_RANGE_CAP_M, edge_range_errors, edge_range_scores, top_edge_mask
 from tests.cli.test_export_model import _dataset
-from tests.ranging.test_degradation import tiny_model  # noqa: F401 (fixture)
+from tests.ranging.network.test_degradation import tiny_model  # noqa: F401 (fixture)
 
 FREE = 3
 

@@ -22,7 +22,7 @@ from reefmap.mapping.config import MapConfig
 from reefmap.peers.stereo import SgbmStereo
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
-from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
 from reefmap.sim.frames import simulate_scenario
 from reefmap.sim.scenarios import make_scenario

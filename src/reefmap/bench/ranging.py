@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from reefmap.bench.timing import median_seconds
-from reefmap.ranging.infer import RangeEstimator, export_onnx
-from reefmap.ranging.model import ERFNetConfig, RangeNet
+from reefmap.ranging.network.infer import RangeEstimator, export_onnx
+from reefmap.ranging.network.model import ERFNetConfig, RangeNet
 
 __all__ = ["run_ranging_bench"]
 
@@ -29,7 +29,7 @@ def run_ranging_bench(repeats: int = 30) -> dict[str, float]:
     torch_s = median_seconds(lambda: torch_backend.probabilities(image), repeats=max(5, repeats // 3))
     import onnxruntime as ort
 
-    from reefmap.ranging.network_input import normalise
+    from reefmap.ranging.network.inputs import normalise
 
     full = RangeNet(ERFNetConfig(widths=(16, 64, 128), blocks_per_stage=(0, 5, 8), decoder_blocks=2, num_classes=20))
     with tempfile.TemporaryDirectory() as tmp:

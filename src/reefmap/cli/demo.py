@@ -24,7 +24,7 @@ from reefmap.io.config import load_config, save_config
 from reefmap.io.map_archive import save_map_npz
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.sensor_model import SensorModelConfig
-from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
 
 logger = logging.getLogger(__name__)

@@ -13,10 +13,10 @@ import torch
 from reefmap import __version__
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.training_data import load_split
-from reefmap.ranging.calibration import LogitCalibration, fit_logit_calibration, mean_nll
-from reefmap.ranging.infer import export_onnx, load_torch_model
-from reefmap.ranging.model import RangeNet, count_parameters
-from reefmap.ranging.train import pixel_logits
+from reefmap.ranging.network.calibration import LogitCalibration, fit_logit_calibration, mean_nll
+from reefmap.ranging.network.infer import export_onnx, load_torch_model
+from reefmap.ranging.network.model import RangeNet, count_parameters
+from reefmap.ranging.network.train import pixel_logits
 from reefmap.sim.dataset_plan import ALTITUDE_RANGE_M, PITCH_DOWN_RANGE_DEG
 
 logger = logging.getLogger(__name__)

@@ -28,7 +28,7 @@ from reefmap.io.map_archive import save_map_npz
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import InputConfig, PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
-from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.network.infer import RangeEstimator
 
 __all__ = ["MapSource", "SourceOptions", "open_source", "run_map"]
 

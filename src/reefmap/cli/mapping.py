@@ -20,7 +20,7 @@ from reefmap.io.dataset import DatasetReader
 from reefmap.io.map_archive import load_map_npz
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import PipelineConfig
-from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
 from reefmap.sim.scenarios import Scenario, make_scenario
 

@@ -8,8 +8,8 @@ import numpy as np
 
 from reefmap.io.atomic import write_json
 from reefmap.io.training_data import load_split
-from reefmap.ranging.evaluate import degradation_sweep, evaluate_estimator
-from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.network.evaluate import degradation_sweep, evaluate_estimator
+from reefmap.ranging.network.infer import RangeEstimator
 
 
 def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: str, backend: str) -> dict:
@@ -113,7 +113,7 @@ def _block_means(range_m: np.ndarray, downsample: int) -> np.ndarray:
 
 def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], every: int) -> dict:
     """`reefmap evaluate motion-stereo`: plane-sweep ranges of a frame sequence against its true ranges, once
-    with the true poses and once with the estimated ones (`reefmap.ranging.motion_stereo`).
+    with the true poses and once with the estimated ones (`reefmap.ranging.motion.plane_sweep`).
 
     Args:
         data: a scenario folder (`reefmap simulate scenario`): consecutive frames with range images and poses.
@@ -125,7 +125,7 @@ def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], ev
         ValueError: not a frame sequence with range images, too few frames for the lags, or a bad option.
     """
     from reefmap.io.dataset import DatasetReader
-    from reefmap.ranging.motion_stereo import (
+    from reefmap.ranging.motion.plane_sweep import (
         MotionStereoConfig,
         block_rays,
         grey_blocks,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from reefmap.io.config import load_config, save_config
 from reefmap.io.training_data import load_split
-from reefmap.ranging.train import TrainConfig, train
+from reefmap.ranging.network.train import TrainConfig, train
 from reefmap.viz.training import plot_training_curve
 
 

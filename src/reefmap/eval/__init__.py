@@ -1,5 +1,7 @@
-"""Scoring maps against truth."""
+"""Scoring maps against truth: the truth on the map's grid, the DESIGN scores of a map, and the paper's
+simulation experiments (every mapping variant of a scenario, scored)."""
 
-from reefmap.eval.map_scores import MapScores, score_map
+from reefmap.eval.map_scores import MapScores, experiment_scores, score_map
+from reefmap.eval.truth import TruthGrid, anchor_world_from_map, truth_on_grid
 
-__all__ = ["MapScores", "score_map"]
+__all__ = ["MapScores", "TruthGrid", "anchor_world_from_map", "experiment_scores", "score_map", "truth_on_grid"]

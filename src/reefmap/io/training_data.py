@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from reefmap.io.dataset import DatasetReader, read_png, read_range_npz
-from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
+from reefmap.ranging.network.training_split import SplitArrays, log_range_target, split_of_terrain
 
 __all__ = ["load_split"]
 

@@ -1,6 +1,6 @@
 """Height measurements from the camera's motion: plane-sweep ranges, gated by the range classes.
 
-`reefmap.ranging.motion_stereo` ranges a frame against earlier frames of the stream with the poses the
+`reefmap.ranging.motion.plane_sweep` ranges a frame against earlier frames of the stream with the poses the
 pipeline is given. On the sim2 swell these ranges follow the relief that every trained classifier flattens
 (docs/ranging.md, "Range from motion"), but they are only kept where the frames match, they err more with
 range, and a drifting relative pose scales them. So a range becomes a measurement only where:
@@ -34,7 +34,7 @@ from reefmap.mapping.config import MapConfig, require_integer
 from reefmap.pipeline.measurement import height_measurements
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities, labels_of
 from reefmap.ranging.bins import RangeBins
-from reefmap.ranging.motion_stereo import MotionStereoConfig, block_rays, grey_blocks, sweep_blocks
+from reefmap.ranging.motion.plane_sweep import MotionStereoConfig, block_rays, grey_blocks, sweep_blocks
 
 __all__ = ["MotionSensor", "MotionSensorConfig", "map_config_with_motion", "neighbours_agree"]
 

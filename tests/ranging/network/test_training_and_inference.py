@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from reefmap.ranging.bins import labels_from_range
-from reefmap.ranging.degradation import degradation_smoothing
-from reefmap.ranging.infer import RangeEstimator, load_torch_model
-from reefmap.ranging.model import ERFNetConfig, RangeNet, count_parameters
-from reefmap.ranging.train import (
+from reefmap.ranging.network.degradation import degradation_smoothing
+from reefmap.ranging.network.infer import RangeEstimator, load_torch_model
+from reefmap.ranging.network.model import ERFNetConfig, RangeNet, count_parameters
+from reefmap.ranging.network.train import (
     SplitArrays,
     TrainConfig,
     focal_loss,
@@ -23,7 +23,7 @@ from reefmap.sim.frames import frame_rng
 from reefmap.sim.optics import OpticsConfig, form_image
 from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.terrain import make_terrain
-from tests.ranging.model_folder import write_model_folder
+from tests.ranging.network.model_folder import write_model_folder
 
 
 def _tiny_frames(count=8, width=64, height=48, with_ranges=False):
@@ -313,7 +313,7 @@ def test_channel_softmax_is_the_softmax_and_exports_without_a_softmax_node(tmp_p
     holds no Softmax node (ONNX Runtime's kernel for it is the slow one, infer.channel_softmax)."""
     import onnx
 
-    from reefmap.ranging.infer import channel_softmax
+    from reefmap.ranging.network.infer import channel_softmax
 
     logits = torch.randn(2, 4, 6, 5) * 5.0
     logits[0, 2, 0, 0] = 1000.0
@@ -333,7 +333,7 @@ def test_channel_softmax_is_the_softmax_and_exports_without_a_softmax_node(tmp_p
 def test_the_shipped_onnx_graph_has_no_softmax_node():
     import onnx
 
-    from reefmap.ranging.infer import SHIPPED_MODEL_DIR
+    from reefmap.ranging.network.infer import SHIPPED_MODEL_DIR
 
     ops = {node.op_type for node in onnx.load(str(SHIPPED_MODEL_DIR / "range_net.onnx")).graph.node}
     assert "Softmax" not in ops

@@ -1,4 +1,4 @@
-"""Augmentation of pooled frames (`reefmap.ranging.pooled_augmentation`, `TrainConfig.pooled_augmentation`)
+"""Augmentation of pooled frames (`reefmap.ranging.network.pooled_augmentation`, `TrainConfig.pooled_augmentation`)
 against the full-resolution augmentation followed by the network's pooling, on block-constant frames (where
 the pooled path is exact but for the noise, whose moments are checked by Monte Carlo)."""
 
@@ -7,10 +7,10 @@ import pytest
 import torch
 from scipy.ndimage import convolve1d, uniform_filter
 
-from reefmap.ranging.degradation import BLUR_KERNELS_PX, draw_degradation, draw_tone
-from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.pooled_augmentation import augment_pooled, clipped_noise_moments, pooled_box_kernel
-from reefmap.ranging.train import SplitArrays, TrainConfig, _augment, _BatchMaker, _pooled_frames
+from reefmap.ranging.network.degradation import BLUR_KERNELS_PX, draw_degradation, draw_tone
+from reefmap.ranging.network.model import ERFNetConfig, RangeNet
+from reefmap.ranging.network.pooled_augmentation import augment_pooled, clipped_noise_moments, pooled_box_kernel
+from reefmap.ranging.network.train import SplitArrays, TrainConfig, _augment, _BatchMaker, _pooled_frames
 
 
 def _block_constant(count, height, width, stride, seed, top=255):
@@ -120,7 +120,7 @@ def test_pooled_batches_are_pooled_crops_on_the_pooled_grid():
 
 
 def test_tiny_whole_frame_training_on_pooled_frames_lowers_the_loss(tmp_path):
-    from tests.ranging.test_training_and_inference import _clean_loss_ratio, _tiny_frames, _train_tiny
+    from tests.ranging.network.test_training_and_inference import _clean_loss_ratio, _tiny_frames, _train_tiny
 
     images, labels = _tiny_frames()
     model = ERFNetConfig(widths=(8, 16), blocks_per_stage=(0, 2), position_input=True, input_stride=4)

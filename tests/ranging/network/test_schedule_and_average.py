@@ -1,4 +1,4 @@
-"""The budget-fitted learning-rate schedule and the weight average of `reefmap.ranging.train`."""
+"""The budget-fitted learning-rate schedule and the weight average of `reefmap.ranging.network.train`."""
 
 import json
 
@@ -8,9 +8,9 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from reefmap.ranging.model import ERFNetConfig
-from reefmap.ranging.train import TrainConfig, WeightAverage, budget_epochs, scheduled_learning_rate
-from tests.ranging.test_training_and_inference import _tiny_frames, _train_tiny
+from reefmap.ranging.network.model import ERFNetConfig
+from reefmap.ranging.network.train import TrainConfig, WeightAverage, budget_epochs, scheduled_learning_rate
+from tests.ranging.network.test_training_and_inference import _tiny_frames, _train_tiny
 
 
 def test_the_schedule_of_the_full_run_is_the_step_decay():
@@ -100,7 +100,7 @@ def test_ema_decay_must_lie_in_zero_one(value):
 
 
 def test_a_label_beyond_the_classes_is_refused():
-    from reefmap.ranging.train import median_frequency_weights
+    from reefmap.ranging.network.train import median_frequency_weights
 
     with pytest.raises(ValueError, match="label 4 outside the 4 classes"):
         median_frequency_weights(np.array([0, 1, 4], dtype=np.uint8), 4)

@@ -9,8 +9,8 @@ from scipy.stats import spearmanr
 
 from reefmap.ranging.edge_shape import column_edge_rows, edge_row_gains
 from reefmap.ranging.edges import edge_range_errors, edge_range_scores
-from reefmap.ranging.infer import RangeEstimator
 from reefmap.ranging.metrics import calibration, confusion_matrix, segmentation_scores
+from reefmap.ranging.network.infer import RangeEstimator
 
 __all__ = ["BLUR_KERNELS", "NOISE_LEVELS", "degradation_sweep", "evaluate_estimator"]
 

@@ -9,7 +9,7 @@ import numpy as np
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
 from reefmap.ranging.bins import labels_from_range
-from reefmap.ranging.infer import RangeEstimator
+from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import CameraConfig
 from reefmap.sim.frames import frame_rng
 from reefmap.sim.optics import OpticsConfig, form_image
@@ -50,7 +50,7 @@ def test_onnx_inference_path_needs_no_torch():
     code = (
         "import sys, numpy as np\n"
         "import reefmap.cli.demo, reefmap.cli.map_command\n"
-        "from reefmap.ranging.infer import RangeEstimator\n"
+        "from reefmap.ranging.network.infer import RangeEstimator\n"
         "est = RangeEstimator()\n"
         "est.probabilities(np.zeros((est.height_px, est.width_px, 3), np.uint8))\n"
         "assert 'torch' not in sys.modules, 'torch was imported'\n"

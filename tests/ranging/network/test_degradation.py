@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from reefmap.cli import main
-from reefmap.ranging.evaluate import BLUR_KERNELS, NOISE_LEVELS, degradation_sweep, evaluate_estimator
-from reefmap.ranging.infer import RangeEstimator
-from reefmap.ranging.model import ERFNetConfig, RangeNet
+from reefmap.ranging.network.evaluate import BLUR_KERNELS, NOISE_LEVELS, degradation_sweep, evaluate_estimator
+from reefmap.ranging.network.infer import RangeEstimator
+from reefmap.ranging.network.model import ERFNetConfig, RangeNet
 from tests.cli.test_export_model import _dataset
-from tests.ranging.model_folder import write_model_folder
+from tests.ranging.network.model_folder import write_model_folder
 
 
 @pytest.fixture(scope="module")

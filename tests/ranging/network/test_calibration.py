@@ -3,11 +3,11 @@ import pytest
 import torch
 from scipy.special import softmax
 
-from reefmap.ranging.calibration import LogitCalibration, _nll_and_gradient, fit_logit_calibration, mean_nll
-from reefmap.ranging.infer import RangeEstimator, load_checkpoint
-from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.train import normalise, pixel_logits
-from tests.ranging.model_folder import write_model_folder
+from reefmap.ranging.network.calibration import LogitCalibration, _nll_and_gradient, fit_logit_calibration, mean_nll
+from reefmap.ranging.network.infer import RangeEstimator, load_checkpoint
+from reefmap.ranging.network.model import ERFNetConfig, RangeNet
+from reefmap.ranging.network.train import normalise, pixel_logits
+from tests.ranging.network.model_folder import write_model_folder
 
 
 def _sampled(scale, bias, n=40000, seed=0):

@@ -15,8 +15,8 @@ pooled pixel as a block of s x s equal pixels:
   the clipped normal's mean plus a normal deviation of its standard deviation / s (`clipped_noise_moments`):
   the clipping bias of dark and bright pixels is kept, which a plain sigma / s would drop.
 
-The random draws per frame are those of the full-resolution augmentation (`reefmap.ranging.train._augment`),
-in the same order, and so is the target smoothing (`reefmap.ranging.degradation`).
+The random draws per frame are those of the full-resolution augmentation (`reefmap.ranging.network.train._augment`),
+in the same order, and so is the target smoothing (`reefmap.ranging.network.degradation`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 from scipy.ndimage import convolve1d, uniform_filter1d
 from scipy.special import ndtr
 
-from reefmap.ranging.degradation import (
+from reefmap.ranging.network.degradation import (
     degradation_smoothing,
     draw_degradation,
     draw_tone,

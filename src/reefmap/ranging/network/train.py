@@ -27,19 +27,19 @@ from scipy.ndimage import uniform_filter
 from torch.nn import functional
 from tqdm import tqdm
 
-from reefmap.ranging.degradation import (
+from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
+from reefmap.ranging.network.degradation import (
     degradation_smoothing,
     draw_degradation,
     draw_tone,
     noise_generator,
     standard_normal,
 )
-from reefmap.ranging.losses import focal_loss
-from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
-from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.network_input import INPUT_MEAN, INPUT_STD, normalise
-from reefmap.ranging.pooled_augmentation import augment_pooled
-from reefmap.ranging.training_split import SplitArrays, log_range_target, split_of_terrain
+from reefmap.ranging.network.inputs import INPUT_MEAN, INPUT_STD, normalise
+from reefmap.ranging.network.losses import focal_loss
+from reefmap.ranging.network.model import ERFNetConfig, RangeNet
+from reefmap.ranging.network.pooled_augmentation import augment_pooled
+from reefmap.ranging.network.training_split import SplitArrays, log_range_target, split_of_terrain
 
 __all__ = [
     "SplitArrays",
@@ -118,7 +118,7 @@ class TrainConfig:
 
     pooled_augmentation: bool = False
     """Average-pool the frames by `model.input_stride` once per run and augment the pooled frames
-    (`reefmap.ranging.pooled_augmentation`), which the network then takes without pooling them itself: the
+    (`reefmap.ranging.network.pooled_augmentation`), which the network then takes without pooling them itself: the
     network sees what it would see of the augmented full-resolution frames (exactly for flips, colour cast and
     blur of block-constant images; gamma of each block's mean), for a sixteenth of the work at stride 4. Crop
     corners fall on the pooled grid. Needs input_stride > 1. Validation and inference always run on

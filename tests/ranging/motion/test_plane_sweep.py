@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from reefmap.cli import main
 from reefmap.geometry.transform import Transform
-from reefmap.ranging.motion_stereo import (
+from reefmap.ranging.motion.plane_sweep import (
     MotionStereoConfig,
     grey_blocks,
     plane_sweep,

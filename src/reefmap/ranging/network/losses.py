@@ -1,5 +1,5 @@
 """The training loss of the range network: class-weighted, with per-sample target smoothing (the
-degradation-aware targets of `reefmap.ranging.degradation`).
+degradation-aware targets of `reefmap.ranging.network.degradation`).
 
 `focal_loss` is the class-weighted focal loss (Lin et al., "Focal Loss for Dense Object Detection", ICCV 2017).
 """

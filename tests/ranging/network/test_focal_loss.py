@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from reefmap.ranging.losses import focal_loss
+from reefmap.ranging.network.losses import focal_loss
 
 ONES = torch.ones(4)
 

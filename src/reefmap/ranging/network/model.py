@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from reefmap.ranging.network_config import ERFNetConfig
+from reefmap.ranging.network.config import ERFNetConfig
 
 __all__ = ["ERFNetConfig", "RangeNet", "count_parameters"]
 

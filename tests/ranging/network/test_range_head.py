@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from reefmap.ranging.infer import RangeEstimator
-from reefmap.ranging.model import ERFNetConfig, RangeNet
-from reefmap.ranging.train import (
+from reefmap.ranging.network.infer import RangeEstimator
+from reefmap.ranging.network.model import ERFNetConfig, RangeNet
+from reefmap.ranging.network.train import (
     SplitArrays,
     TrainConfig,
     log_range_loss,
@@ -16,9 +16,9 @@ from reefmap.ranging.train import (
     normalise,
     train,
 )
-from reefmap.ranging.training_split import RANGE_TARGET_MAX_M
-from tests.ranging.model_folder import write_model_folder
-from tests.ranging.test_training_and_inference import _tiny_frames
+from reefmap.ranging.network.training_split import RANGE_TARGET_MAX_M
+from tests.ranging.network.model_folder import write_model_folder
+from tests.ranging.network.test_training_and_inference import _tiny_frames
 
 
 def test_log_range_target_clips_both_ends_and_rejects_nan():

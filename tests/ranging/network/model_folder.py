@@ -6,9 +6,9 @@ from pathlib import Path
 
 import torch
 
-from reefmap.ranging.calibration import LogitCalibration
-from reefmap.ranging.infer import export_onnx
-from reefmap.ranging.model import RangeNet
+from reefmap.ranging.network.calibration import LogitCalibration
+from reefmap.ranging.network.infer import export_onnx
+from reefmap.ranging.network.model import RangeNet
 
 
 def write_model_folder(

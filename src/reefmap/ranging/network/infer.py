@@ -3,7 +3,7 @@ PyTorch.
 
 Input: RGB uint8 images (H, W, 3) or batches (N, H, W, 3) of the model's size (the shipped model: 512x384);
 they are normalised as in training: [0, 1], then (x - 0.5) / 0.25. Output probabilities are float32
-(N, C, H, W), softmax over the classes of the calibrated logits (`reefmap.ranging.calibration`; the
+(N, C, H, W), softmax over the classes of the calibrated logits (`reefmap.ranging.network.calibration`; the
 exported ONNX graph includes the calibration, the torch backend applies the one stored in range_net.pt).
 """
 
@@ -21,14 +21,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.ranging.bins import RangeBins, range_moments
-from reefmap.ranging.calibration import LogitCalibration
-from reefmap.ranging.network_config import ERFNetConfig
-from reefmap.ranging.network_input import normalise
+from reefmap.ranging.network.calibration import LogitCalibration
+from reefmap.ranging.network.config import ERFNetConfig
+from reefmap.ranging.network.inputs import normalise
 
 if TYPE_CHECKING:
     import torch
 
-    from reefmap.ranging.model import RangeNet
+    from reefmap.ranging.network.model import RangeNet
 
 __all__ = [
     "SHIPPED_MODEL_DIR",
@@ -42,7 +42,7 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-SHIPPED_MODEL_DIR = Path(__file__).parent / "models"
+SHIPPED_MODEL_DIR = Path(__file__).parents[1] / "models"
 _ONNX_NAME = "range_net.onnx"
 _TORCH_NAME = "range_net.pt"
 
@@ -64,7 +64,7 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[RangeNet, LogitCalibration
     """
     import torch
 
-    from reefmap.ranging.model import RangeNet
+    from reefmap.ranging.network.model import RangeNet
 
     p = Path(path)
     if not p.exists():

@@ -1,12 +1,17 @@
-"""The training augmentation (`reefmap.ranging.train._augment`) against a slow, obvious reference: the
+"""The training augmentation (`reefmap.ranging.network.train._augment`) against a slow, obvious reference: the
 per-frame float pipeline it replaced (u / 255, ** gamma, * cast, box blur, noise, clip, normalise)."""
 
 import numpy as np
 import torch
 from scipy.ndimage import uniform_filter
 
-from reefmap.ranging.degradation import BLUR_KERNEL_SHARES, BLUR_KERNELS_PX, MAX_NOISE_SIGMA, degradation_smoothing
-from reefmap.ranging.train import _augment, _input_tensor, normalise
+from reefmap.ranging.network.degradation import (
+    BLUR_KERNEL_SHARES,
+    BLUR_KERNELS_PX,
+    MAX_NOISE_SIGMA,
+    degradation_smoothing,
+)
+from reefmap.ranging.network.train import _augment, _input_tensor, normalise
 
 
 def _reference_augment(batch_u8, rng):
@@ -75,8 +80,8 @@ def test_batches_made_in_a_worker_thread_are_those_of_a_serial_loop():
     draws included, is the batch a serial loop makes from the same seed."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from reefmap.ranging.model import ERFNetConfig
-    from reefmap.ranging.train import SplitArrays, TrainConfig, _BatchMaker
+    from reefmap.ranging.network.model import ERFNetConfig
+    from reefmap.ranging.network.train import SplitArrays, TrainConfig, _BatchMaker
 
     rng = np.random.default_rng(0)
     images = rng.integers(0, 256, (10, 48, 64, 3), dtype=np.uint8)
