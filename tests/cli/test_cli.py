@@ -156,3 +156,23 @@ def test_training_without_torch_says_which_extra_to_install(tmp_path):
         "reefmap train: error: this needs torch, which the base install leaves out (mapping and the demo run on "
         "ONNX Runtime): pip install 'reefmap[train]'"
     ]
+
+
+def test_an_expected_error_is_one_line_and_its_traceback_shows_with_verbose(tmp_path, capsys):
+    from reefmap.cli import main
+
+    assert main(["demo", "--frames", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == ["reefmap demo: error: --frames: need at least 2, got 1"]
+    assert main(["-v", "demo", "--frames", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and err.strip().endswith("need at least 2, got 1")
+
+
+def test_every_command_module_registers_its_own_commands():
+    from reefmap.cli import COMMAND_MODULES, build_parser
+
+    assert all(callable(getattr(module, "register", None)) for module in COMMAND_MODULES)
+    parser = build_parser()
+    for argv in (["map", "x", "--out", "y"], ["evaluate", "map", "m", "--truth", "t", "--out", "o"], ["bench"]):
+        assert callable(parser.parse_args(argv).handler)

@@ -8,6 +8,7 @@ oracle labels run beside the default mode on the same frames, for comparison.
 
 from __future__ import annotations
 
+import argparse
 import logging
 import time
 from dataclasses import replace
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from reefmap import __version__
+from reefmap.cli.commands import CommandGroups, add_progress_option
 from reefmap.cli.mapping import scenario_with_frames, summary_table, write_map_figures
 from reefmap.config import config_to_dict
 from reefmap.eval.experiment import Variant, experiment_map_config, run_experiment
@@ -121,3 +123,35 @@ def _print_summary(metrics: dict, out: Path, figures: list[str]) -> None:
             f"RMSE {other['rmse_m']:.3f} m, containment {other['bounds_containment']:.3f}"
         )
     print(f"outputs in {out}/: map.npz, metrics.json, config.yaml, sim_config.yaml, {', '.join(figures)}")
+
+
+def register(groups: CommandGroups) -> None:
+    """`reefmap demo`."""
+    demo = groups.top.add_parser(
+        "demo",
+        help="the whole pipeline on the built-in reef scenario, scored against the truth",
+        description=(
+            "Simulate a 12 m transect over a coral reef, estimate range classes with the shipped network, map "
+            "with pose uncertainty, fuse, score against the ray-traced truth, and write map.npz, metrics.json, "
+            "the resolved configs and figures (frames with class overlay and variance, map, bounds, error, "
+            "cross sections)."
+        ),
+    )
+    demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
+    demo.add_argument("--config", help="YAML pipeline config (sections map, sensor); default: the built-in defaults")
+    demo.add_argument("--model", help="model folder (default: the shipped model)")
+    demo.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    demo.add_argument("--frames", type=int, help="only the first N frames (default: the whole transect, 150)")
+    add_progress_option(demo)
+    demo.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> None:
+    run_demo(
+        args.out,
+        config_path=args.config,
+        model=args.model,
+        seed=args.seed,
+        frames=args.frames,
+        progress=not args.no_progress,
+    )

@@ -3,49 +3,20 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 from dataclasses import asdict, replace
 from pathlib import Path
 
-import torch
-
 from reefmap import __version__
+from reefmap.cli.commands import CommandGroups
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.training_data import load_split
-from reefmap.ranging.network.calibration import LogitCalibration, fit_logit_calibration, mean_nll
-from reefmap.ranging.network.infer import export_onnx, load_torch_model
-from reefmap.ranging.network.model import RangeNet, count_parameters
-from reefmap.ranging.network.train import pixel_logits
+from reefmap.ranging.network.calibration import LogitCalibration
 from reefmap.sim.dataset_plan import ALTITUDE_RANGE_M, PITCH_DOWN_RANGE_DEG
 
 logger = logging.getLogger(__name__)
-
-
-def fit_calibration(model: RangeNet, data: list[str]) -> tuple[LogitCalibration, dict]:
-    """Fit the probability calibration on the validation split (by terrain seed, as in training) of `data`.
-
-    Returns:
-        The calibration and its record for the model card (frames, pixels, NLL before and after).
-
-    Raises:
-        ValueError: unreadable data or an empty validation split.
-    """
-    frames = load_split(data, "val")
-    logits, labels = pixel_logits(model, frames.images, frames.labels, stride_px=4)
-    calibration = fit_logit_calibration(logits, labels)
-    identity = LogitCalibration()
-    record = {
-        **calibration.to_dict(),
-        "fitted_on": f"validation split of {', '.join(data)}",
-        "frames": len(frames.images),
-        "terrains": len(set(frames.terrain_seeds)),
-        "pixels": len(labels),
-        "nll_before": mean_nll(identity.apply(logits), labels),
-        "nll_after": mean_nll(calibration.apply(logits), labels),
-    }
-    logger.info("calibration %s: validation NLL %.3f -> %.3f", calibration, record["nll_before"], record["nll_after"])
-    return calibration, record
 
 
 def run_export_model(
@@ -65,6 +36,13 @@ def run_export_model(
     Raises:
         ValueError: a missing or corrupt checkpoint, metrics file or calibration data.
     """
+    # PyTorch (the `train` extra) is imported here, so that the command line loads without it.
+    import torch
+
+    from reefmap.ranging.network.calibration import fit_calibration
+    from reefmap.ranging.network.infer import export_onnx, load_torch_model
+    from reefmap.ranging.network.model import count_parameters
+
     ckpt = Path(checkpoint)
     model = load_torch_model(ckpt)
     if flip_average:
@@ -77,7 +55,10 @@ def run_export_model(
     state = torch.load(ckpt, map_location="cpu", weights_only=True)
     calibration, calibration_record = LogitCalibration(), None
     if calibration_data:
-        calibration, calibration_record = fit_calibration(model, calibration_data)
+        frames = load_split(calibration_data, "val")
+        calibration, calibration_record = fit_calibration(
+            model, frames, f"validation split of {', '.join(calibration_data)}"
+        )
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.save(
@@ -178,3 +159,36 @@ def _markdown(card: dict) -> str:
             )
         lines.append("")
     return "\n".join(lines)
+
+
+def register(groups: CommandGroups) -> None:
+    """`reefmap export-model`."""
+    exm = groups.top.add_parser("export-model", help="make a model folder (ONNX + weights + card) from a checkpoint")
+    exm.add_argument("checkpoint", help="training checkpoint (best.pt)")
+    exm.add_argument("--out", required=True, help="model folder to write")
+    exm.add_argument("--metrics", action="append", default=[], help="NAME=metrics.json to include in the card")
+    exm.add_argument("--recipe", help="the commands that produced the model (for the card)")
+    exm.add_argument(
+        "--calibrate",
+        action="append",
+        default=[],
+        metavar="DATASET",
+        help="calibrate the probabilities (temperature + class bias) on the validation split of these datasets",
+    )
+    exm.add_argument(
+        "--flip-average",
+        action="store_true",
+        help="average the logits of each image and of its mirror image (twice the inference cost)",
+    )
+    exm.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> None:
+    run_export_model(
+        args.checkpoint,
+        args.out,
+        metrics=args.metrics,
+        recipe=args.recipe,
+        calibration_data=args.calibrate,
+        flip_average=args.flip_average,
+    )

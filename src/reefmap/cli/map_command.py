@@ -6,6 +6,7 @@ map_bag/ (grid_map_msgs/GridMap in a ROS 2 MCAP bag), figures, summary.json and 
 
 from __future__ import annotations
 
+import argparse
 import logging
 import time
 from collections import Counter
@@ -18,6 +19,7 @@ from PIL import Image
 from tqdm import tqdm
 
 from reefmap import __version__
+from reefmap.cli.commands import CommandGroups, add_progress_option
 from reefmap.config import config_to_dict
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
@@ -423,3 +425,54 @@ def _map_frames(source, estimator, config, every, start_s, end_s, progress, inpu
         "input_report": source.report,
     }
     return _RunResult(summary, fused, pipeline.mapper.map.grid, state)
+
+
+def register(groups: CommandGroups) -> None:
+    """`reefmap map`."""
+    mp = groups.top.add_parser(
+        "map",
+        help="map a recording: a dataset folder, an image folder + pose log, or a ROS bag",
+        description="Map a recording with the range network, the sensor model and the elevation mapper. INPUT is "
+        "a dataset folder (the simulator's format), a ROS 1 .bag / ROS 2 .db3 / .mcap bag (or its folder), or a "
+        "folder of images named by their stamps with --poses and --calib. Writes map.npz, map.tif, map.ply, "
+        "map_bag/ (grid_map_msgs/GridMap), figures, summary.json and config.yaml (docs/usage.md).",
+    )
+    mp.add_argument("input", help="dataset folder, bag, or image folder")
+    mp.add_argument("--out", required=True, help="output folder")
+    mp.add_argument("--model", help="model folder (default: the shipped model)")
+    mp.add_argument(
+        "--config", help="YAML pipeline config (sections map: MapConfig, sensor: SensorModelConfig, input: InputConfig)"
+    )
+    mp.add_argument("--calib", help="camera calibration: ROS camera_info, OpenCV FileStorage or Kalibr camchain YAML")
+    mp.add_argument("--poses", help="CSV pose log for an image folder (columns: docs/usage.md)")
+    mp.add_argument("--pose-frame", default="enu", choices=["enu", "ned"], help="the pose log's frames (default enu)")
+    mp.add_argument("--image-topic", help="bag image topic (default: the only Image / CompressedImage topic)")
+    mp.add_argument("--pose-topic", help="bag pose topic (default: the only Odometry / PoseWithCovarianceStamped)")
+    mp.add_argument("--camera-info-topic", help="bag CameraInfo topic (default: the only one)")
+    mp.add_argument("--every", type=int, default=1, help="use every N-th frame (default 1)")
+    mp.add_argument("--start", type=float, help="first frame, seconds after the first image")
+    mp.add_argument("--end", type=float, help="last frame, seconds after the first image")
+    mp.add_argument("--formats", default="npz,tif,ply,gridmap", help="outputs to write (default npz,tif,ply,gridmap)")
+    mp.add_argument("--origin", help="EASTING,NORTHING[,EPSG] of the map origin to georeference the GeoTIFF")
+    mp.add_argument("--rerun", metavar="FILE.rrd", help='also write a rerun recording (pip install "reefmap[rerun]")')
+    add_progress_option(mp)
+    mp.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> None:
+    run_map(
+        args.input,
+        args.out,
+        model=args.model,
+        config_path=args.config,
+        options=SourceOptions(
+            args.calib, args.poses, args.pose_frame, args.image_topic, args.pose_topic, args.camera_info_topic
+        ),
+        every=args.every,
+        start_s=args.start,
+        end_s=args.end,
+        exports=tuple(f.strip() for f in args.formats.split(",") if f.strip()),
+        origin=args.origin,
+        rerun_path=args.rerun,
+        progress=not args.no_progress,
+    )

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import argparse
 import logging
 import time
 from dataclasses import replace
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from reefmap import __version__
+from reefmap.cli.commands import CommandGroups, add_progress_option, int_list
 from reefmap.eval.experiment import ExperimentResult, default_variants, experiment_map_config, run_experiment
 from reefmap.eval.map_scores import experiment_scores
 from reefmap.eval.truth import anchor_world_from_map, truth_on_grid
@@ -298,3 +300,47 @@ def _print_experiment(name: str, metrics: dict, out: Path) -> None:
             f"{m['max_abs_error_m']:>7.3f} {m['rmse_m']:>7.3f} {m['coverage']:>6.3f} {m['bounds_containment']:>6.3f}"
         )
     print(f"default mode:\n{summary_table(metrics)}\n-> {out}/metrics.json")
+
+
+def register(groups: CommandGroups) -> None:
+    """`reefmap evaluate map` and `reefmap experiment sim1|sim2`."""
+    evmap = groups.evaluate.add_parser("map", help="DESIGN §8 metrics and figures of a map against a dataset's truth")
+    evmap.add_argument("map_dir", help="folder with map.npz (from `reefmap map`)")
+    evmap.add_argument("--truth", required=True, help="dataset folder with truth.npz and poses.csv")
+    evmap.add_argument("--out", required=True, help="output folder for metrics.json and figures")
+    evmap.set_defaults(handler=lambda a: run_evaluate_map(a.map_dir, a.truth, a.out))
+    for scenario in ("sim1", "sim2"):
+        sim = groups.experiment.add_parser(
+            scenario,
+            help=f"the paper's simulation {scenario[-1]}: map the transect every way of docs/results.md",
+            description="Simulate the scenario once and map it with the paper's mode, each alternative, oracle "
+            "labels, the true pose and stereo; metrics.json (DESIGN §8 keys) and figures of the default mode.",
+        )
+        sim.add_argument("--out", required=True, help="output folder")
+        sim.add_argument("--model", help="model folder (default: the shipped model)")
+        sim.add_argument("--config", help="YAML pipeline config (map / sensor sections)")
+        seeds = sim.add_mutually_exclusive_group()
+        seeds.add_argument("--seed", type=int, default=0, help="scenario seed (default 0: the paper's runs)")
+        seeds.add_argument(
+            "--seeds",
+            help="comma-separated seeds: one terrain of the scenario each, into OUT/seed_N, summarised "
+            "(median, min, max per variant) in OUT/summary.json",
+        )
+        sim.add_argument("--frames", type=int, help="only the first N frames")
+        sim.add_argument("--variants", help="comma-separated variants to run (default: all)")
+        add_progress_option(sim)
+        sim.set_defaults(handler=_handle_experiment)
+
+
+def _handle_experiment(args: argparse.Namespace) -> None:
+    options = dict(
+        model=args.model,
+        config_path=args.config,
+        frames=args.frames,
+        variants=args.variants.split(",") if args.variants else None,
+        progress=not args.no_progress,
+    )
+    if args.seeds:
+        run_experiment_seeds(args.what, args.out, int_list(args.seeds, "--seeds"), **options)
+    else:
+        run_experiment_command(args.what, args.out, seed=args.seed, **options)

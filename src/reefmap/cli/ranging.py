@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
 
+from reefmap.cli.commands import CommandGroups, int_list
 from reefmap.io.atomic import write_json
 from reefmap.io.training_data import load_split
-from reefmap.ranging.network.evaluate import degradation_sweep, evaluate_estimator
 from reefmap.ranging.network.infer import RangeEstimator
 
 
@@ -18,6 +19,8 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
     Raises:
         ValueError: bad model, data or split.
     """
+    from reefmap.ranging.network.evaluate import evaluate_estimator  # scipy.stats: loaded when it runs
+
     estimator = RangeEstimator(model, backend=backend)
     with_ranges = all((Path(d) / "ranges").is_dir() for d in data)
     frames = load_split(data, split, ranges=with_ranges)
@@ -85,6 +88,8 @@ def run_degradation(model: str | None, data: list[str] | None, out: str, *, spli
             progress=False,
         )
         split = "all"
+    from reefmap.ranging.network.evaluate import degradation_sweep  # scipy.stats: loaded when it runs
+
     estimator = RangeEstimator(model)
     split_data = load_split(data, split)
     rng = np.random.default_rng(seed)
@@ -186,3 +191,44 @@ def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], ev
         print(f"reefmap evaluate motion-stereo, {name.replace('_', ' ')}: median |range error| {listed}")
     print(f"  {len(references)} reference frames, lags {list(config.lags_frames)} -> {out}/metrics.json")
     return metrics
+
+
+def register(groups: CommandGroups) -> None:
+    """`reefmap evaluate model`, `reefmap evaluate motion-stereo` and `reefmap experiment degradation`."""
+    evm = groups.evaluate.add_parser("model", help="segmentation and calibration metrics of a range model")
+    evm.add_argument("model", nargs="?", help="model folder (default: the shipped model)")
+    evm.add_argument("--data", action="append", required=True, help="dataset folder (repeat for several)")
+    evm.add_argument("--out", required=True, help="output folder for metrics.json")
+    evm.add_argument(
+        "--split",
+        default="test",
+        choices=["test", "val", "train", "all"],
+        help="which terrains to score (default: the held-out test terrains)",
+    )
+    evm.add_argument("--backend", default="onnxruntime", choices=["onnxruntime", "torch"])
+    evm.set_defaults(handler=lambda a: run_evaluate_model(a.model, a.data, a.out, split=a.split, backend=a.backend))
+    evms = groups.evaluate.add_parser(
+        "motion-stereo",
+        help="ranges from the camera's motion (plane sweep) against a frame sequence's true ranges",
+        description="Plane-sweep each reference frame against earlier frames with the true and with the "
+        "estimated poses; median range errors per band of true range in metrics.json.",
+    )
+    evms.add_argument("data", help="scenario folder (`reefmap simulate scenario`) with ranges/ and poses.csv")
+    evms.add_argument("--out", required=True, help="output folder for metrics.json")
+    evms.add_argument("--lags", default="3,6", help="source frames, frames before each reference (default 3,6)")
+    evms.add_argument("--every", type=int, default=5, help="every n-th frame is a reference (default 5)")
+    evms.set_defaults(handler=_handle_motion_stereo)
+    deg = groups.experiment.add_parser("degradation", help="range variance under image noise and blur")
+    deg.add_argument("--out", required=True, help="output folder")
+    deg.add_argument("--data", action="append", help="dataset folder(s) with held-out frames (default: simulate them)")
+    deg.add_argument("--model", help="model folder (default: the shipped model)")
+    deg.add_argument("--split", default="test", choices=["test", "val", "train", "all"])
+    deg.add_argument("--frames", type=int, default=40, help="frames to degrade (default 40)")
+    deg.add_argument("--seed", type=int, default=0)
+    deg.set_defaults(
+        handler=lambda a: run_degradation(a.model, a.data, a.out, split=a.split, frames=a.frames, seed=a.seed)
+    )
+
+
+def _handle_motion_stereo(args: argparse.Namespace) -> None:
+    run_evaluate_motion_stereo(args.data, args.out, lags=int_list(args.lags, "--lags"), every=args.every)

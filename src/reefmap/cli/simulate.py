@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import io
 import json
@@ -16,6 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from reefmap import __version__
+from reefmap.cli.commands import CommandGroups, add_progress_option
 from reefmap.config import config_from_dict, config_to_dict
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
@@ -341,3 +343,74 @@ def run_simulate_dataset(
     summary = {"images": images, "rendered": images - skipped, "wall_s": round(time.perf_counter() - started, 2)}
     print(f"reefmap simulate dataset: {summary['rendered']} rendered, {skipped} kept, {summary['wall_s']} s -> {root}")
     return summary
+
+
+def register(groups: CommandGroups) -> None:
+    """`reefmap simulate scenario` and `reefmap simulate dataset`."""
+    scen = groups.simulate.add_parser("scenario", help="one seeded scenario (sim1, sim2, reef) as a dataset folder")
+    scen.add_argument("name", help="sim1, sim2 or reef")
+    ds = groups.simulate.add_parser("dataset", help="diverse training images over many terrains (resumable)")
+    ds.add_argument("--images", type=int, required=True, help="number of images")
+    ds.add_argument("--workers", type=int, default=2, help="processes (default 2: both cores)")
+    ds.add_argument("--preview", action="store_true", help="write preview.png, a contact sheet with label overlays")
+    ds.add_argument(
+        "--sunless-fraction",
+        type=float,
+        default=0.0,
+        help="share of frames without sunlight, lit by the lamps alone (default 0; other frame parameters unchanged)",
+    )
+    ds.add_argument(
+        "--backscatter-gain",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        default=(1.0, 1.0),
+        help="draw each frame's haze scale (B-infinity times this) log-uniformly in [LO, HI] (default 1 1: the "
+        "water types' own haze; other frame parameters unchanged)",
+    )
+    ds.add_argument(
+        "--terrain-extent",
+        type=float,
+        nargs=4,
+        metavar=("X0", "X1", "Y0", "Y1"),
+        help="size of each generated terrain, metres, the vehicle near the origin looking along +x (default "
+        "-1 17 -8 8: the floor goes on beyond what the camera sees; the shipped model's recipe uses -1 9 -4 4)",
+    )
+    for p in (scen, ds):
+        p.add_argument("--out", required=True, help="output dataset folder")
+        p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+        p.add_argument("--config", help="YAML simulator config (SimConfig fields)")
+        p.add_argument("--water", help="Jerlov water type (I, IA, IB, II, III, 1C, 3C, 5C, 7C, 9C)")
+        p.add_argument("--terrain", help="your heightmap (.npz or GeoTIFF) in place of the generated terrain")
+        add_progress_option(p)
+    scen.add_argument("--frames", type=int, help="only the first N frames")
+    scen.add_argument("--stereo", action="store_true", help="also render the right image of the stereo pair")
+    scen.set_defaults(handler=_handle_scenario)
+    ds.set_defaults(handler=_handle_dataset)
+
+
+def _common(args: argparse.Namespace) -> dict:
+    return {
+        "seed": args.seed,
+        "config_path": args.config,
+        "water": args.water,
+        "terrain_path": args.terrain,
+        "progress": not args.no_progress,
+    }
+
+
+def _handle_scenario(args: argparse.Namespace) -> None:
+    run_simulate_scenario(args.name, args.out, frames=args.frames, stereo=args.stereo, **_common(args))
+
+
+def _handle_dataset(args: argparse.Namespace) -> None:
+    run_simulate_dataset(
+        args.out,
+        images=args.images,
+        workers=args.workers,
+        preview=args.preview,
+        sunless_fraction=args.sunless_fraction,
+        backscatter_gain_range=tuple(args.backscatter_gain),
+        terrain_extent_m=None if args.terrain_extent is None else tuple(args.terrain_extent),
+        **_common(args),
+    )

@@ -12,14 +12,23 @@ features, only how their logits are read; the argmax may change where the bias d
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 from scipy.special import log_softmax
 
-__all__ = ["LogitCalibration", "fit_logit_calibration", "mean_nll"]
+from reefmap.ranging.network.training_split import SplitArrays
+
+if TYPE_CHECKING:
+    from reefmap.ranging.network.model import RangeNet
+
+__all__ = ["LogitCalibration", "fit_calibration", "fit_logit_calibration", "mean_nll"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -128,3 +137,36 @@ def fit_logit_calibration(logits: ArrayLike, labels: ArrayLike, *, with_bias: bo
         raise ValueError(f"fit_logit_calibration: optimisation failed ({result.message})")
     bias = tuple(np.concatenate([[0.0], result.x[1:]])) if with_bias else None
     return LogitCalibration(float(result.x[0]), bias)
+
+
+def fit_calibration(model: RangeNet, frames: SplitArrays, fitted_on: str) -> tuple[LogitCalibration, dict]:
+    """Fit the probability calibration of a torch `model` on held-out `frames` (every 4th pixel's logits).
+
+    Args:
+        model: the network (`reefmap.ranging.network.model.RangeNet`; needs PyTorch).
+        frames: full frames with their labels, e.g. the validation split of the training sets.
+        fitted_on: what the frames are, for the record.
+
+    Returns:
+        The calibration and its record for the model card (frames, terrains, pixels, NLL before and after).
+
+    Raises:
+        ValueError: no frames, or mismatched images and labels.
+    """
+    from reefmap.ranging.network.train import pixel_logits
+
+    if len(frames.images) == 0:
+        raise ValueError(f"fit_calibration: no frames in the {fitted_on}")
+    logits, labels = pixel_logits(model, frames.images, frames.labels, stride_px=4)
+    calibration = fit_logit_calibration(logits, labels)
+    record = {
+        **calibration.to_dict(),
+        "fitted_on": fitted_on,
+        "frames": len(frames.images),
+        "terrains": len(set(frames.terrain_seeds)),
+        "pixels": len(labels),
+        "nll_before": mean_nll(LogitCalibration().apply(logits), labels),
+        "nll_after": mean_nll(calibration.apply(logits), labels),
+    }
+    logger.info("calibration %s: NLL %.3f -> %.3f", calibration, record["nll_before"], record["nll_after"])
+    return calibration, record

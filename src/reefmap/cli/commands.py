@@ -1,0 +1,39 @@
+"""What every command module shares: the parser groups it registers into and the options several declare."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+
+__all__ = ["CommandGroups", "add_progress_option", "int_list"]
+
+
+@dataclass(frozen=True)
+class CommandGroups:
+    """The sub-parser collections a command module adds its commands to."""
+
+    top: argparse._SubParsersAction
+    """`reefmap COMMAND`."""
+    simulate: argparse._SubParsersAction
+    """`reefmap simulate WHAT`."""
+    evaluate: argparse._SubParsersAction
+    """`reefmap evaluate WHAT`."""
+    experiment: argparse._SubParsersAction
+    """`reefmap experiment NAME`."""
+
+
+def add_progress_option(parser: argparse.ArgumentParser) -> None:
+    """The `--no-progress` flag (read as `args.no_progress`)."""
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def int_list(text: str, option: str) -> list[int]:
+    """Comma-separated integers of a command-line option.
+
+    Raises:
+        ValueError: naming the option, for anything else.
+    """
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{option}: comma-separated integers, got {text!r}") from None
