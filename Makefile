@@ -37,7 +37,7 @@ test: lint
 
 bench: $(VENV)/.installed-dev
 	$(VENV)/bin/reefmap bench --json out/bench.json
-	$(PY) benchmarks/readme_table.py out/bench.json README.md
+	$(PY) benchmarks/performance_table.py out/bench.json docs/performance.md
 
 # The recipe of the shipped range model: five datasets, training, a mirror-averaged export calibrated on the four
 # training sets' validation terrains, the two evaluations and the card. About an hour on 2 cores on a fast day

@@ -118,3 +118,17 @@ def test_the_resolved_pipeline_config_is_what_a_pipeline_runs_and_is_stable():
     assert resolved.resolved() == resolved
     off = config_from_dict(PipelineConfig, {"motion": {"enabled": False}})
     assert off.resolved() == off
+
+
+def test_every_saved_default_config_loads_again(tmp_path):
+    """Infinity is accepted where it is the field's default (classes_beyond_m: none), and only there."""
+    from reefmap.pipeline.config import PipelineConfig
+    from reefmap.sim.config import SimConfig
+
+    for cls in (PipelineConfig, SimConfig, TrainConfig, MapConfig):
+        path = save_config(cls(), tmp_path / f"{cls.__name__}.yaml")
+        assert load_config(cls, path) == cls()
+    with pytest.raises(ConfigError, match="finite"):
+        config_from_dict(MapConfig, {"resolution_m": float("inf")})
+    with pytest.raises(ConfigError, match="finite"):
+        config_from_dict(PipelineConfig, {"motion": {"classes_beyond_m": float("nan")}})

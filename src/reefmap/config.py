@@ -66,7 +66,10 @@ def _convert(value: Any, annotation: Any, where: str, base: Any = None) -> Any:
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
-        if not math.isfinite(float(value)):
+        # Infinity only where it is the field's own default (a "none" such as classes_beyond_m), so that every
+        # saved config loads again; NaN never.
+        infinite_default = isinstance(base, float) and math.isinf(base) and float(value) == base
+        if not math.isfinite(float(value)) and not infinite_default:
             raise ConfigError(f"{where}: expected a finite number, got {value!r}")
         return float(value)
     if annotation is str:

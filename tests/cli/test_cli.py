@@ -93,12 +93,12 @@ def test_bench_pipeline_group_writes_end_to_end_fps(tmp_path):
     assert "torch" in record["versions"]
 
 
-def test_readme_table_is_regenerated_from_a_bench_record(tmp_path):
+def test_the_performance_table_is_regenerated_from_a_bench_record(tmp_path):
     import importlib.util
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[2] / "benchmarks" / "readme_table.py"
-    spec = importlib.util.spec_from_file_location("readme_table", script)
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "performance_table.py"
+    spec = importlib.util.spec_from_file_location("performance_table", script)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     record = {

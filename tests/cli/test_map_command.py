@@ -194,3 +194,25 @@ def test_bad_inputs_are_one_clear_line(sim2, tmp_path, capsys):
         locked.mkdir(mode=0o500)
         fails(["map", str(sim2), "--out", str(locked / "o")], "cannot create the output folder")
     fails(["map", str(sim2), "--out", "/proc/reefmap_out"], "cannot create the output folder")
+
+
+def test_the_saved_config_is_the_one_that_ran_and_the_map_names_its_model(sim2, dataset_map, tmp_path):
+    """Mapping again with the saved config.yaml gives the same map, bit for bit; the archive's metadata names
+    the model card and the SHA-256 of the model file that ran."""
+    import hashlib
+
+    from reefmap.ranging.network.infer import SHIPPED_MODEL_DIR
+
+    saved = yaml.safe_load((dataset_map / "config.yaml").read_text())
+    assert saved["map"]["min_support_scans"] == saved["motion"]["confirm_scans"]
+    again = tmp_path / "again"
+    argv = ["map", str(sim2), "--out", str(again), "--config", str(dataset_map / "config.yaml"), "--no-progress"]
+    assert main(argv) == 0
+    assert (again / "config.yaml").read_text() == (dataset_map / "config.yaml").read_text()
+    first, metadata = load_map_npz(dataset_map / "map.npz")
+    second, _ = load_map_npz(again / "map.npz")
+    for layer in first["fused"].layers:
+        np.testing.assert_array_equal(first["fused"][layer], second["fused"][layer])
+    model = metadata["model"]
+    assert model["name"] == "reefmap range_net"
+    assert model["sha256"] == hashlib.sha256((SHIPPED_MODEL_DIR / "range_net.onnx").read_bytes()).hexdigest()

@@ -231,7 +231,8 @@ def run_map(
     if unknown:
         raise ValueError(f"--formats: unknown {unknown}; choose from {', '.join(EXPORTS)}")
     geo = GeoOrigin.parse(origin) if origin else None
-    config = load_config(PipelineConfig, config_path) if config_path else PipelineConfig()
+    # The configuration the pipeline runs (the map with the motion sensor's confirmation) is the one saved.
+    config = (load_config(PipelineConfig, config_path) if config_path else PipelineConfig()).resolved()
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -262,6 +263,7 @@ def run_map(
         "last_stamp_ns": summary["last_stamp_ns"],
         "first_frame": source.report.get("first_frame"),
         "config": config_to_dict(config),
+        "model": {"name": estimator.model_name, "dir": str(estimator.model_dir), "sha256": estimator.model_sha256},
         "summary": summary,
         "reefmap_version": __version__,
     }

@@ -1,6 +1,6 @@
-"""Regenerate the README's performance table from a `reefmap bench --json` file.
+"""Regenerate the performance table of docs/performance.md from a `reefmap bench --json` file.
 
-    python benchmarks/readme_table.py out/bench.json [README.md]
+    python benchmarks/performance_table.py out/bench.json [docs/performance.md]
 
 Replaces the lines between `<!-- bench-table:start -->` and `<!-- bench-table:end -->` with a table of the
 JSON's figures (value, target, note) and a line naming the machine, versions and commit it came from.
@@ -64,7 +64,7 @@ def main(argv: list[str]) -> int:
         print(__doc__, file=sys.stderr)
         return 2
     record = json.loads(Path(argv[0]).read_text())
-    readme = Path(argv[1] if len(argv) > 1 else "README.md")
+    readme = Path(argv[1] if len(argv) > 1 else "docs/performance.md")
     text = readme.read_text()
     if START not in text or END not in text:
         print(f"{readme}: markers {START} / {END} not found", file=sys.stderr)
