@@ -7,7 +7,7 @@ from reefmap.cli import main
 from reefmap.io.dataset import DatasetReader
 from reefmap.io.terrain_file import load_terrain, save_terrain_npz
 from reefmap.ranging.bins import labels_from_range
-from reefmap.sim.dataset_plan import EARLIER_TERRAIN_EXTENT_M, TERRAIN_EXTENT_M, terrain_extent
+from reefmap.sim.dataset_plan import TERRAIN_EXTENT_M, UNRECORDED_TERRAIN_EXTENT_M, terrain_extent
 from reefmap.sim.terrain import make_terrain
 
 SMALL = "camera:\n  width_px: 64\n  height_px: 48\n"
@@ -265,7 +265,7 @@ def test_folder_made_before_the_extent_was_recorded_resumes_only_on_its_terrains
     assert main([*args, "--no-progress"]) != 0
     err = capsys.readouterr().err
     assert "terrain_extent_m" in err and len(err.strip().splitlines()) == 1
-    assert main([*args, "--terrain-extent", *(f"{v:g}" for v in EARLIER_TERRAIN_EXTENT_M), "--no-progress"]) == 0
+    assert main([*args, "--terrain-extent", *(f"{v:g}" for v in UNRECORDED_TERRAIN_EXTENT_M), "--no-progress"]) == 0
 
 
 def test_terrain_extent_option_sizes_the_generated_terrains(tmp_path, small_config, capsys, monkeypatch):

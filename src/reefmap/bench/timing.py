@@ -58,7 +58,7 @@ def cpu_model_name(cpuinfo: str | os.PathLike = "/proc/cpuinfo") -> str | None:
     """The CPU's model name from Linux's /proc/cpuinfo, None where there is none (other systems).
 
     Speed figures are only comparable on the same CPU model: platform.processor() says just "x86_64" on
-    Linux, and this VM has moved between hosts about 3x apart in speed (a Xeon with AMX, a Skylake at 2 GHz).
+    Linux, and one virtual machine can run on hosts about 3x apart in speed.
     """
     try:
         for line in Path(cpuinfo).read_text().splitlines():

@@ -50,7 +50,7 @@ def register(groups: CommandGroups) -> None:
     bench = groups.top.add_parser(
         "bench",
         help="measure speed (medians of repeated runs) and write JSON",
-        description="Benchmarks of DESIGN §9: medians over repeated runs, peers measured in the same process.",
+        description="Benchmarks (docs/performance.md): medians over repeated runs, peers timed in the same process.",
     )
     bench.add_argument("--json", dest="json_path", help="write the results to this JSON file")
     bench.add_argument("--only", choices=GROUPS, action="append", help="run only these groups")

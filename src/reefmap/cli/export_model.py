@@ -139,7 +139,7 @@ def _markdown(card: dict) -> str:
             "",
             f"- frames: {t.get('train_frames')} train ({t.get('train_terrains')} terrains), "
             f"{t.get('val_frames')} validation ({t.get('val_terrains')} terrains)",
-            f"- epochs: {t.get('epochs_run')}, wall time {t.get('wall_min', 0):.1f} min on this 2-core machine",
+            f"- epochs: {t.get('epochs_run')}, wall time {t.get('wall_min', 0):.1f} min",
             f"- best validation mean IoU: {t.get('best_val_mean_iou', float('nan')):.3f}",
             "",
         ]

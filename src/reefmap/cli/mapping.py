@@ -106,7 +106,8 @@ def write_map_figures(fused: GridMap, truth_m, out: Path, title: str, trajectory
 
 
 def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
-    """Score a map folder's map.npz against a dataset's truth (DESIGN §8 keys); writes metrics.json, figures.
+    """Score a map folder's map.npz against a dataset's truth (docs/architecture.md §8 keys); writes
+    metrics.json and figures.
 
     The truth is anchored at the dataset's first pose (true vs estimated), as the map was built from it.
 
@@ -165,7 +166,7 @@ def run_experiment_command(
 ) -> dict:
     """`reefmap experiment sim1|sim2`: every variant of docs/results.md on the scenario; metrics and figures.
 
-    metrics.json holds the default variant's metrics at the top level (DESIGN §8 keys) and every variant's
+    metrics.json holds the default variant's metrics at the top level (docs/architecture.md §8 keys) and every variant's
     under "variants". Figures (truth, fused, error, cross sections) are drawn for the default variant.
 
     Raises:
@@ -304,7 +305,7 @@ def _print_experiment(name: str, metrics: dict, out: Path) -> None:
 
 def register(groups: CommandGroups) -> None:
     """`reefmap evaluate map` and `reefmap experiment sim1|sim2`."""
-    evmap = groups.evaluate.add_parser("map", help="DESIGN §8 metrics and figures of a map against a dataset's truth")
+    evmap = groups.evaluate.add_parser("map", help="the metrics and figures of a map against a dataset's truth")
     evmap.add_argument("map_dir", help="folder with map.npz (from `reefmap map`)")
     evmap.add_argument("--truth", required=True, help="dataset folder with truth.npz and poses.csv")
     evmap.add_argument("--out", required=True, help="output folder for metrics.json and figures")
@@ -314,7 +315,7 @@ def register(groups: CommandGroups) -> None:
             scenario,
             help=f"the paper's simulation {scenario[-1]}: map the transect every way of docs/results.md",
             description="Simulate the scenario once and map it with the paper's mode, each alternative, oracle "
-            "labels, the true pose and stereo; metrics.json (DESIGN §8 keys) and figures of the default mode.",
+            "labels, the true pose and stereo; metrics.json (docs/architecture.md §8) and figures of the default mode.",
         )
         sim.add_argument("--out", required=True, help="output folder")
         sim.add_argument("--model", help="model folder (default: the shipped model)")

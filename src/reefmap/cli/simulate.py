@@ -26,9 +26,9 @@ from reefmap.io.terrain_file import load_terrain
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.config import SimConfig
 from reefmap.sim.dataset_plan import (
-    EARLIER_TERRAIN_EXTENT_M,
     FRAMES_PER_TERRAIN,
     TRAINING_WATER,
+    UNRECORDED_TERRAIN_EXTENT_M,
     VEHICLE_EDGE_MARGIN_M,
     check_backscatter_gain_range,
     check_terrain_extent,
@@ -213,9 +213,9 @@ def _check_resume(path: Path, request: dict) -> None:
             earlier["config"] = json.loads(json.dumps(config_to_dict(config_from_dict(SimConfig, earlier["config"]))))
         except (ValueError, TypeError):
             pass  # left as recorded (a key this version does not know), so that it compares as changed
-    # Records from before the extent was recorded are of the terrains every generated folder had then.
+    # A record without the extent is of terrains of the generator's first default extent.
     if "terrain_extent_m" not in earlier and not earlier.get("terrain_file"):
-        earlier["terrain_extent_m"] = list(EARLIER_TERRAIN_EXTENT_M)
+        earlier["terrain_extent_m"] = list(UNRECORDED_TERRAIN_EXTENT_M)
     # Over the keys of both records: a setting recorded only when used (the haze range) is a change when
     # either run used it.
     changed = [key for key in {**earlier, **requested} if earlier.get(key) != requested.get(key)]

@@ -189,7 +189,7 @@ def run_experiment(
         progress: show a progress bar.
 
     Returns:
-        `ExperimentResult` with each variant's metrics (DESIGN §8 keys).
+        `ExperimentResult` with each variant's metrics (docs/architecture.md §8 keys).
 
     Raises:
         ValueError: no variants, duplicate names, or a variant whose label source is missing.

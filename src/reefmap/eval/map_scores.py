@@ -1,4 +1,4 @@
-"""Map-versus-truth scores over the cells a map observed (DESIGN §8 keys, the subset defined so far)."""
+"""Map-versus-truth scores over the cells a map observed (docs/architecture.md §8 keys, the subset defined so far)."""
 
 from __future__ import annotations
 
@@ -139,7 +139,7 @@ def experiment_scores(
     x_m: NDArray[np.float64] | None = None,
     transect_x_range_m: tuple[float, float] | None = None,
 ) -> dict[str, object]:
-    """The DESIGN §8 map metrics: whole-map scores, the transect line y = 0, and cross sections.
+    """The docs/architecture.md §8 map metrics: whole-map scores, the transect line y = 0, and cross sections.
 
     The transect and the cross sections span the flown part of the line (`transect_x_range_m`, the path's
     start and end x) when given: as in the paper's figures, x = 0 to 12 m. Cells seen beyond the path's end,

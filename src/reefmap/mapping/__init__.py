@@ -1,4 +1,4 @@
-"""Probabilistic robot-centric elevation mapping (DESIGN §6)."""
+"""Probabilistic robot-centric elevation mapping (docs/architecture.md §6)."""
 
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.elevation_map import BASIC_LAYERS, FUSED_LAYERS, RAW_LAYERS, ElevationMap, UpdateStats

@@ -1,4 +1,4 @@
-"""Configuration of the elevation map (DESIGN §6)."""
+"""Configuration of the elevation map (docs/architecture.md §6)."""
 
 from __future__ import annotations
 

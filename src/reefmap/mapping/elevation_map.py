@@ -1,4 +1,4 @@
-"""The probabilistic elevation map: a `GridMap` with the layers of DESIGN §6 and its three updates."""
+"""The probabilistic elevation map: a `GridMap` with the layers of docs/architecture.md §6 and its three updates."""
 
 from __future__ import annotations
 
@@ -114,7 +114,7 @@ class ElevationMap:
 
     # --- measurement update -----------------------------------------------------------------------------
     def add(self, points_map: ArrayLike, var_m2: ArrayLike, stamp_s: float | None = None) -> UpdateStats:
-        """Fuse one scan of height measurements (DESIGN §6; rules in `reefmap.mapping.update`).
+        """Fuse one scan of height measurements (docs/architecture.md §6; rules in `reefmap.mapping.update`).
 
         Points are processed in order; those outside the window are skipped and counted.
 
@@ -265,7 +265,7 @@ class ElevationMap:
 
     # --- fusion -----------------------------------------------------------------------------------------
     def fused(self) -> GridMap:
-        """Fused elevation with lower and upper bounds (DESIGN §6, `reefmap.mapping.fusion`).
+        """Fused elevation with lower and upper bounds (docs/architecture.md §6, `reefmap.mapping.fusion`).
 
         With `MapConfig.min_support_scans` > 1 the cells that are not confirmed (`reefmap.mapping.support`)
         are left out (unknown, and no neighbour's fusion sees them).

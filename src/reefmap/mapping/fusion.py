@@ -1,4 +1,4 @@
-"""Map fusion: elevation and confidence bounds from each cell's horizontal uncertainty (DESIGN §6).
+"""Map fusion: elevation and confidence bounds from each cell's horizontal uncertainty (docs/architecture.md §6).
 
 For every valid cell with horizontal covariance C (2x2, metres^2):
 - eigenvalues l1 >= l2 and the major axis angle a of C; stds s_i = sqrt(l_i);

@@ -1,4 +1,4 @@
-"""Robot-centric motion update (DESIGN §6, after Fankhauser et al. 2018 / elevation_mapping's
+"""Robot-centric motion update (docs/architecture.md §6, after Fankhauser et al. 2018 / elevation_mapping's
 `RobotMotionMapUpdater`).
 
 The robot pose is kept certain relative to the map; the growth of its covariance between two updates is

@@ -1,4 +1,4 @@
-"""Measurement update of the elevation map: 1-D Kalman fusion with Mahalanobis gating (DESIGN §6).
+"""Measurement update of the elevation map: 1-D Kalman fusion with Mahalanobis gating (docs/architecture.md §6).
 
 Per point, in input order (so several points in one cell behave exactly as if added one by one):
 - measurement variance is clamped below at min_variance; a measurement with variance above max_variance

@@ -1,4 +1,4 @@
-"""Visibility cleanup: cells that a ray of the current frame passed below are wrong (DESIGN §6 addition).
+"""Visibility cleanup: cells that a ray of the current frame passed below are wrong (docs/architecture.md §6 addition).
 
 A camera pixel's ray runs through open water from the sensor to the surface it hits, so every cell it passes
 over lies below it there. A cell whose lower confidence limit h - 2 sigma lies above such a ray by more than a

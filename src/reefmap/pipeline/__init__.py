@@ -1,4 +1,4 @@
-"""From range estimates to map measurements and the streaming mapper (DESIGN §1, §5)."""
+"""From range estimates to map measurements and the streaming mapper (docs/architecture.md §1, §5)."""
 
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.measurement import height_jacobians, height_measurements

@@ -1,4 +1,4 @@
-"""Height measurements and their variance from sensor-frame points (DESIGN §5, the paper's Eq. 1-3).
+"""Height measurements and their variance from sensor-frame points (docs/architecture.md §5, the paper's Eq. 1-3).
 
     h = P (map_from_sensor p_sensor),  P = [0 0 1]
     var_h = J_S Sigma_S J_S^T + J_phi Sigma_phi J_phi^T

@@ -1,4 +1,4 @@
-"""`Pipeline`: camera frames with poses in, a probabilistic elevation map out (DESIGN §1).
+"""`Pipeline`: camera frames with poses in, a probabilistic elevation map out (docs/architecture.md §1).
 
 Per frame: range estimation (class probabilities) -> sensor model (height measurements) -> elevation mapper
 (motion update, window move, Kalman update). With the motion sensor on (`MotionSensorConfig.enabled`), the

@@ -1,4 +1,4 @@
-"""Sensor model: class probabilities of one image -> height measurements in the map frame (DESIGN §5).
+"""Sensor model: class probabilities of one image -> height measurements in the map frame (docs/architecture.md §5).
 
 Which pixels measure (`pixels`):
 - "top_edge" (the paper): scanning each column upward, the last pixel of a run of class c before a farther

@@ -1,4 +1,4 @@
-"""Range classes (DESIGN §4): near [tau_m, 2), mid [2, 3), far [3, 4), free (>= 4 m or no surface).
+"""Range classes (docs/architecture.md §4): near [tau_m, 2), mid [2, 3), far [3, 4), free (>= 4 m or no surface).
 
 Ranges are Euclidean distances along the pixel ray. Ranges below tau_m are labelled near (the sensor model
 later ignores them). The class ranges r_i used for the moments are the bins' far edges, with free space at

@@ -2,7 +2,7 @@
 at them is from the edge they stand for (`edge_range_errors`), a classifier score that speaks for the map.
 
 Pixel accuracy is dominated by region interiors, while the mapper only reads the top edge of each class
-region (DESIGN §5): a classifier that places its bands a few rows off loses little accuracy and lifts or
+region (docs/architecture.md §5): a classifier that places its bands a few rows off loses little accuracy and lifts or
 sinks every map point. The edge range error scores exactly what the default sensor model takes from the
 classifier: at each predicted top edge into the next class, the true range minus the class's far edge.
 """

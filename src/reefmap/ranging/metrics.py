@@ -1,4 +1,4 @@
-"""Segmentation and calibration metrics of the range classifier (DESIGN §4)."""
+"""Segmentation and calibration metrics of the range classifier (docs/architecture.md §4)."""
 
 from __future__ import annotations
 

@@ -19,10 +19,10 @@ from reefmap.sim.terrain import FAMILIES
 
 __all__ = [
     "ALTITUDE_RANGE_M",
-    "EARLIER_TERRAIN_EXTENT_M",
     "FRAMES_PER_TERRAIN",
     "PITCH_DOWN_RANGE_DEG",
     "TRAINING_WATER",
+    "UNRECORDED_TERRAIN_EXTENT_M",
     "VEHICLE_AREA_M",
     "VEHICLE_EDGE_MARGIN_M",
     "FramePlan",
@@ -47,17 +47,13 @@ VEHICLE_AREA_M = (0.0, 2.5, -1.5, 1.5)
 VEHICLE_EDGE_MARGIN_M = 0.5
 # By default each training terrain reaches at least 14.5 m ahead of the vehicle (x 0-2.5 m, y +-1.5 m, looking along +x
 # within +-40 deg of yaw) and 6.5 m to its sides: along the camera's axis at least 9.7 m at the largest yaw.
-# On the 10 x 8 m terrains used until 2026-12-16 the floor ended 6.5-9 m ahead, in plain view: every training
-# frame showed the seabed's cut edge against open water, and the networks read floors that go on (the sim1 /
-# sim2 scenarios, any real seabed) as nearer than they are. On frames of the dataset planner both the shipped
-# and a whole-frame model labelled 46-54 % of the true mid pixels near over sim2's terrain and 47-48 % over
-# the planner's own terrains made 26 x 24 m, against 20-30 % over them at 10 x 8 m (docs/dataset.md,
-# "Terrain extent"). The shipped model was trained on the 10 x 8 m terrains all the same (`make model` passes
-# --terrain-extent -1 9 -4 4): on the larger ones its recipe scored better on held-out frames and worse on the
-# scenarios' maps (docs/ranging.md, "Larger training terrains").
+# On 10 x 8 m terrains the floor ends 6.5-9 m ahead, in plain view, and a network trained on them reads floors
+# that go on as nearer than they are (docs/dataset.md, "Terrain extent"). The shipped model is trained on
+# 10 x 8 m terrains all the same (`make model` passes --terrain-extent -1 9 -4 4): on the larger ones its recipe
+# scored better on held-out frames and worse on the scenarios' maps (docs/experiments.md).
 TERRAIN_EXTENT_M = (-1.0, 17.0, -8.0, 8.0)
-# The extent of every generated terrain until 2026-12-16 (folders made then do not record it).
-EARLIER_TERRAIN_EXTENT_M = (-1.0, 9.0, -4.0, 4.0)
+# The terrain extent of a dataset folder whose generation record names none (the generator's first default).
+UNRECORDED_TERRAIN_EXTENT_M = (-1.0, 9.0, -4.0, 4.0)
 # Clear oceanic reef water most often (the defaults), murkier and coastal types less often.
 TRAINING_WATER = ("IB", "II", "IB", "II", "IA", "III", "1C", "3C")
 

@@ -1,4 +1,4 @@
-"""The seeded scenarios of DESIGN §7: `sim1`, `sim2` and the demo `reef`.
+"""The seeded scenarios of docs/architecture.md §7: `sim1`, `sim2` and the demo `reef`.
 
 - sim1: a 12 m transect x 0 -> 12 m at y = 0, h = 1 m over a flat seabed, with coral heads and a wall beside
   the path rising higher than the vehicle (up to 1.8 m).

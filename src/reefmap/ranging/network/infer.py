@@ -117,8 +117,8 @@ def channel_softmax(logits: torch.Tensor) -> torch.Tensor:
 
     The same values as `torch.softmax(logits, dim=1)` (to float32 rounding), but it exports to elementwise and
     reduction ONNX nodes instead of one Softmax node: ONNX Runtime 1.32's Softmax kernel treats every pixel as
-    a separate 4-element row, and on a 512x384 frame it took 65 of the shipped model's 98 ms a frame (one
-    thread, this 2-core VM, 2026-12-16; the decomposed form 9 ms).
+    a separate 4-element row, and on a 512x384 frame it took 65 of the shipped model's 98 ms a frame on one
+    thread (the decomposed form 9 ms).
 
     Returns:
         (N, C, H, W) probabilities, the dtype of `logits`; each pixel's sum to 1.

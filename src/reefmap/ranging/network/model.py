@@ -1,4 +1,4 @@
-"""ERFNet-style encoder-decoder for coarse range classes (DESIGN §4).
+"""ERFNet-style encoder-decoder for coarse range classes (docs/architecture.md §4).
 
 After E. Romera et al., "ERFNet: Efficient residual factorized ConvNet for real-time semantic segmentation",
 IEEE T-ITS 2018: downsampler blocks (a strided 3x3 conv concatenated with a 2x2 max-pool), non-bottleneck-1D

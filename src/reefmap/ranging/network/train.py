@@ -467,7 +467,7 @@ def train(
     torch.set_num_threads(cfg.threads)
     # Denormal floats appear in the network as it trains and make CPU arithmetic slow: a whole-frame step of
     # the network trained 29 epochs took 0.59 s against 0.21 s at initialisation, 0.30 s with them flushed to
-    # zero (2026-12-16, this VM; its epochs had grown from 1.6 to 4.0 min). The setting is process-wide, so it
+    # zero. The setting is process-wide, so it
     # is turned off again after training (with it on, hypothesis, for one, refuses to draw floats).
     torch.set_flush_denormal(True)
     try:
