@@ -216,3 +216,27 @@ def test_the_saved_config_is_the_one_that_ran_and_the_map_names_its_model(sim2, 
     model = metadata["model"]
     assert model["name"] == "reefmap range_net"
     assert model["sha256"] == hashlib.sha256((SHIPPED_MODEL_DIR / "range_net.onnx").read_bytes()).hexdigest()
+
+
+def test_map_keeps_what_it_computed_in_memory(sim2, tmp_path, monkeypatch):
+    """The network runs once per frame (the figures reuse the probabilities the map used), and the map is
+    scored from memory, not read back from map.npz."""
+    import reefmap.cli.mapping
+    import reefmap.io.map_archive
+    from reefmap.ranging.network.infer import RangeEstimator
+
+    calls = []
+    original = RangeEstimator.probabilities
+    monkeypatch.setattr(RangeEstimator, "probabilities", lambda self, images: calls.append(1) or original(self, images))
+
+    def no_reading(*args, **kwargs):
+        raise AssertionError("map.npz was read back")
+
+    monkeypatch.setattr(reefmap.io.map_archive, "load_map_npz", no_reading)
+    monkeypatch.setattr(reefmap.cli.mapping, "load_map_npz", no_reading)
+    out = tmp_path / "map"
+    assert main(["map", str(sim2), "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(calls) == summary["frames"] + summary["frames_skipped"] == 8
+    assert {"metrics.json", "frames.png", "map_overview.png", "truth_map.png"} <= set(summary["outputs"])
+    assert summary["outputs"].count("map_overview.png") == 1

@@ -13,9 +13,9 @@ import numpy as np
 
 from reefmap import __version__
 from reefmap.cli.commands import CommandGroups, add_progress_option, int_list
+from reefmap.eval.against_truth import TrueTerrain, score_against_truth
 from reefmap.eval.experiment import ExperimentResult, default_variants, experiment_map_config, run_experiment
-from reefmap.eval.map_scores import experiment_scores
-from reefmap.eval.truth import anchor_world_from_map, truth_on_grid
+from reefmap.eval.truth import TruthGrid
 from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetReader
@@ -105,6 +105,27 @@ def write_map_figures(fused: GridMap, truth_m, out: Path, title: str, trajectory
     return names
 
 
+def score_dataset_truth(fused: GridMap, truth_dir: str, first_frame: int | None) -> tuple[dict, TruthGrid]:
+    """Score a fused map against a simulated dataset's truth.npz and poses.csv (`score_against_truth`),
+    anchored at the frame the map began with (`first_frame`, else the dataset's first); the transect is the
+    flown part of the line in the map frame (the estimated path, which starts at the anchor).
+
+    Raises:
+        ValueError: a folder without truth or poses, or corrupt files.
+    """
+    reader = DatasetReader(truth_dir)
+    truth = reader.truth()
+    poses = reader.poses()
+    if not poses:
+        raise ValueError(f"{truth_dir}: no poses")
+    first = next((p for p in poses if p.frame == first_frame), poses[0])
+    terrain = TrueTerrain(truth["heights_m"], float(truth["resolution_m"]), truth["origin_m"], truth.get("seen"))
+    path_x = [p.estimate.transform.translation_m[0] for p in poses]
+    return score_against_truth(
+        fused, terrain, first.map_from_base, first.estimate.transform, (min(path_x), max(path_x))
+    )
+
+
 def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     """Score a map folder's map.npz against a dataset's truth (docs/architecture.md §8 keys); writes
     metrics.json and figures.
@@ -121,30 +142,7 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     if "fused" not in grids:
         raise ValueError(f"{map_path}: holds no fused map")
     fused = grids["fused"]
-    reader = DatasetReader(truth_dir)
-    truth = reader.truth()
-    poses = reader.poses()
-    if not poses:
-        raise ValueError(f"{truth_dir}: no poses")
-    first = next((p for p in poses if p.frame == metadata.get("first_frame")), poses[0])
-    anchor = anchor_world_from_map(first.map_from_base, first.estimate.transform)
-    grid_truth = truth_on_grid(
-        fused, truth["heights_m"], float(truth["resolution_m"]), truth["origin_m"], truth.get("seen"), anchor
-    )
-    x, y = fused.cell_positions()
-    # the flown part of the line, in the map frame (the estimated path, which starts at the anchor)
-    path_x = [p.estimate.transform.translation_m[0] for p in poses]
-    metrics = experiment_scores(
-        fused["elevation"],
-        fused["lower_bound"],
-        fused["upper_bound"],
-        grid_truth.height_m,
-        grid_truth.visible,
-        y,
-        fused.resolution_m,
-        x_m=x,
-        transect_x_range_m=(min(path_x), max(path_x)),
-    )
+    metrics, grid_truth = score_dataset_truth(fused, truth_dir, metadata.get("first_frame"))
     metrics.update({"map": str(map_path), "truth": str(truth_dir), "frames": metadata.get("summary", {}).get("frames")})
     out = Path(out_dir)
     write_json(out / "metrics.json", metrics)

@@ -19,8 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from reefmap.eval.map_scores import experiment_scores
-from reefmap.eval.truth import TruthGrid, anchor_world_from_map, truth_on_grid
+from reefmap.eval.against_truth import TrueTerrain, score_against_truth
+from reefmap.eval.truth import TruthGrid
 from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
@@ -267,6 +267,7 @@ def run_experiment(
     if first is None:
         raise ValueError(f"scenario {scenario.name}: no frames")
     terrain = scenario.terrain
+    true_terrain = TrueTerrain(terrain.heights_m, terrain.resolution_m, terrain.origin_m, coverage.mask)
     # The flown part of the transect in the map frame: the true path is the world's, and the map frame equals
     # it up to the first frame's anchor, which is well below a cell for the simulator's estimates.
     path_x = [pose.map_from_base.translation_m[0] for pose in scenario.path]
@@ -276,21 +277,8 @@ def run_experiment(
         result.fused = result.pipeline.fused()
         result.wall_s += time.perf_counter() - t
         estimate_0 = first.estimate.transform if result.variant.pose == "estimated" else first.map_from_base
-        anchor = anchor_world_from_map(first.map_from_base, estimate_0)
-        result.truth = truth_on_grid(
-            result.fused, terrain.heights_m, terrain.resolution_m, terrain.origin_m, coverage.mask, anchor
-        )
-        x, y = result.fused.cell_positions()
-        scores = experiment_scores(
-            result.fused["elevation"],
-            result.fused["lower_bound"],
-            result.fused["upper_bound"],
-            result.truth.height_m,
-            result.truth.visible,
-            y,
-            result.fused.resolution_m,
-            x_m=x,
-            transect_x_range_m=path_x_range,
+        scores, result.truth = score_against_truth(
+            result.fused, true_terrain, first.map_from_base, estimate_0, path_x_range
         )
         result.metrics = {
             **scores,

@@ -11,29 +11,18 @@ from __future__ import annotations
 import csv
 import os
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
 
-from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.io.pose_log import PoseLog
+from reefmap.pipeline.stream import SourceFrame
 
 __all__ = ["IMAGE_SUFFIXES", "ImageFolderSource", "SourceFrame", "in_window", "read_image_rgb", "source_frame"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-
-
-@dataclass
-class SourceFrame:
-    """One image of a recording: its stamp, the decoded image or why not, and the pose or why not."""
-
-    stamp_ns: int
-    image: NDArray[np.uint8] | None
-    pose: PoseWithCovariance | None
-    skip_reason: str = ""
 
 
 def in_window(stamp_ns: int, start_ns: int | None, end_ns: int | None) -> bool:

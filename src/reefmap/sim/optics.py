@@ -1,5 +1,6 @@
 """Underwater image formation (docs/architecture.md §7): Akkaynak-Treibitz with sunlight, caustics, lamps,
-forward scatter, marine snow, transient fish, vignetting, motion blur and sensor noise. Every effect can be switched off.
+forward scatter, marine snow, transient fish, vignetting, motion blur and sensor noise. Every effect can be
+switched off.
 
     I_c = J_c T_c(z) + blur(J_c F_c(z)) + B_inf,c E_cam,c Back_c(z)
 

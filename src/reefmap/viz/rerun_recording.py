@@ -69,6 +69,15 @@ class RerunRecording:
         self._trajectory.append(np.asarray(position_m, dtype=np.float64))
         self._rec.log("map/vehicle", rr.Points3D(np.asarray(position_m, dtype=np.float32)[None], radii=0.05))
 
+    def log_pipeline_frame(self, frame, pipeline) -> None:
+        """One accepted frame of `reefmap.pipeline.stream.map_stream` (a `SourceFrame` and the `Pipeline` just
+        after it): `log_frame` with the pipeline's probabilities and measurement points."""
+        measured = pipeline.last_measurements
+        points = measured.points_map if measured is not None else np.zeros((0, 3))
+        self.log_frame(
+            frame.stamp_ns, frame.image, pipeline.last_probabilities, points, frame.pose.transform.translation_m
+        )
+
     def log_map(self, fused: GridMap) -> None:
         """The fused map as a mesh coloured by bound width (blue narrow -> red wide), and the trajectory."""
         rr = self._rr

@@ -1,0 +1,210 @@
+"""Opening a recording for `reefmap map`: a dataset folder, a ROS bag or an image folder with a pose log, as
+one `MapSource` (camera, mounting, frames); and its frames fitted to the range model's image size."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.transform import Transform
+from reefmap.io.frame_source import in_window
+from reefmap.pipeline.config import InputConfig
+from reefmap.pipeline.stream import SourceFrame
+
+__all__ = ["MapSource", "SourceOptions", "camera_for_model", "fit_frames", "open_source"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SourceOptions:
+    """How to read an input (the `reefmap map` flags)."""
+
+    calib: str | None = None
+    """Calibration file (required for image folders, overrides a bag's CameraInfo)."""
+    poses: str | None = None
+    """CSV pose log (image folders)."""
+    pose_frame: str = "enu"
+    """The pose log's frames: enu or ned."""
+    image_topic: str | None = None
+    """Bag image topic (None: the only one)."""
+    pose_topic: str | None = None
+    """Bag pose topic (None: the only one)."""
+    camera_info_topic: str | None = None
+    """Bag CameraInfo topic (None: the only one)."""
+
+
+@dataclass
+class MapSource:
+    """What `reefmap map` needs of an input: camera, mounting, frames, and a description for the summary."""
+
+    kind: str
+    camera: PinholeCamera
+    base_from_sensor: Transform
+    frames: Callable[[int | None, int | None], Iterator[SourceFrame]]
+    """(start_ns, end_ns) -> the frames in that window, in order."""
+    first_stamp_ns: int
+    frame_name: str
+    report: dict = field(default_factory=dict)
+    close: Callable[[], None] | None = None
+
+
+def _dataset_source(path: Path, camera: PinholeCamera | None) -> MapSource:
+    from reefmap.io.dataset import DatasetReader
+
+    reader = DatasetReader(path)
+    records = reader.poses()
+    if not records:
+        raise ValueError(f"{path}: the dataset has no poses")
+
+    def frames(start_ns: int | None, end_ns: int | None) -> Iterator[SourceFrame]:
+        for record in records:
+            stamp = record.stamp_ns
+            if not in_window(stamp, start_ns, end_ns):
+                continue
+            try:
+                image = reader.image(record.frame)
+            except ValueError as exc:
+                yield SourceFrame(stamp, None, None, str(exc))
+                continue
+            yield SourceFrame(stamp, image, record.estimate)
+
+    return MapSource(
+        "dataset",
+        camera or reader.camera(),
+        reader.base_from_sensor(),
+        frames,
+        records[0].stamp_ns,
+        "map (x forward, y left, z up): the frame of the dataset's estimated poses",
+        {"first_frame": records[0].frame},
+    )
+
+
+def _default_mount(config: InputConfig, what: str) -> tuple[Transform, str]:
+    if config.base_from_sensor is not None:
+        return Transform.from_matrix(np.asarray(config.base_from_sensor)), "config input.base_from_sensor"
+    from reefmap.sim.config import CameraConfig
+
+    logger.warning(
+        "%s: no camera mounting given; assuming the simulator's (0.2 m forward, 20 deg down). Set "
+        "input.base_from_sensor in --config for your vehicle.",
+        what,
+    )
+    return CameraConfig().base_from_sensor(), "simulator default (warned)"
+
+
+def open_source(input_path: str, config: InputConfig, options: SourceOptions | None = None) -> MapSource:
+    """Open a dataset folder, a ROS bag, or an image folder (with `options.poses` and `options.calib`).
+
+    Raises:
+        ValueError: a missing or unrecognised input, missing --poses / --calib, or any error of the readers.
+    """
+    from reefmap.io.bag import BagSource, is_bag
+    from reefmap.io.calibration import load_calibration
+
+    opts = options or SourceOptions()
+    calib, poses, pose_frame = opts.calib, opts.poses, opts.pose_frame
+    path = Path(input_path)
+    if not path.exists():
+        raise ValueError(f"{path}: input not found")
+    camera = load_calibration(calib) if calib else None
+    if path.is_dir() and (path / "metadata.json").exists():
+        if poses:
+            raise ValueError(f"{path}: a dataset folder holds its poses; --poses is for image folders")
+        return _dataset_source(path, camera)
+    if is_bag(path):
+        if poses:
+            raise ValueError(f"{path}: a bag holds its poses; --poses is for image folders")
+        bag = BagSource(
+            path,
+            config,
+            image_topic=opts.image_topic,
+            pose_topic=opts.pose_topic,
+            camera_info_topic=opts.camera_info_topic,
+            camera=camera,
+        )
+        return MapSource(
+            "bag",
+            bag.camera,
+            bag.base_from_sensor,
+            bag.frames,
+            bag.first_image_stamp_ns(),
+            f"{bag.report.world_frame or 'odom'} (ENU, z up; REP-105), the frame of the bag's poses",
+            bag.report.as_dict(),
+            bag.close,
+        )
+    if path.is_dir():
+        from reefmap.io.frame_source import ImageFolderSource
+        from reefmap.io.pose_log import read_pose_log
+
+        if not poses:
+            raise ValueError(f"{path}: an image folder needs a pose log (--poses FILE.csv)")
+        if camera is None:
+            raise ValueError(f"{path}: an image folder needs the camera calibration (--calib FILE.yaml)")
+        log, report = read_pose_log(poses, pose_frame, config.pose_noise, config.max_pose_gap_s)
+        folder = ImageFolderSource(path, log)
+        mount, mount_from = _default_mount(config, str(path))
+        return MapSource(
+            "images",
+            camera,
+            mount,
+            folder.frames,
+            folder.first_image_stamp_ns(),
+            f"the pose log's world frame as ENU (z up){' (converted from NED)' if pose_frame == 'ned' else ''}",
+            {"pose_log": report.as_dict(), "mount_from": mount_from, "images": len(folder)},
+        )
+    raise ValueError(
+        f"{path}: not a dataset folder (metadata.json), a ROS bag (.bag, .db3, .mcap or a rosbag2 folder) "
+        "or a folder of images"
+    )
+
+
+def fit_frames(
+    frames: Iterable[SourceFrame], camera: PinholeCamera, size_px: tuple[int, int], name: str
+) -> Iterator[SourceFrame]:
+    """The frames at the model's (width, height) `size_px`, resized where the camera's size differs.
+
+    A frame whose image is not the calibration's size is skipped (its reason names the sizes); the first
+    image of the recording must match, since otherwise every frame would be skipped.
+
+    Raises:
+        ValueError: naming the recording, when its first image differs from the calibration's size.
+    """
+    expected = (camera.width_px, camera.height_px)
+    checked = False
+    for frame in frames:
+        if frame.skip_reason or frame.image is None:
+            yield frame
+            continue
+        h, w = frame.image.shape[:2]
+        if (w, h) != expected:
+            message = f"image size {w}x{h} differs from the calibration's {expected[0]}x{expected[1]}"
+            if not checked:
+                raise ValueError(f"{name}: {message}")
+            yield SourceFrame(frame.stamp_ns, None, frame.pose, message)
+            continue
+        checked = True
+        if expected != tuple(size_px):
+            image = np.asarray(Image.fromarray(frame.image).resize(tuple(size_px), Image.BILINEAR))
+            frame = SourceFrame(frame.stamp_ns, image, frame.pose, frame.skip_reason)
+        yield frame
+
+
+def camera_for_model(camera: PinholeCamera, size_px: tuple[int, int]) -> PinholeCamera:
+    """The camera of the frames `fit_frames` yields: `camera`, scaled to the model's (width, height) where its
+    size differs."""
+    if (camera.width_px, camera.height_px) == tuple(size_px):
+        return camera
+    logger.info(
+        "images of %dx%d are resized to the model's %dx%d (camera scaled with them)",
+        camera.width_px,
+        camera.height_px,
+        *size_px,
+    )
+    return camera.scaled(*size_px)
