@@ -269,7 +269,7 @@ def test_folder_made_before_the_extent_was_recorded_resumes_only_on_its_terrains
 
 
 def test_terrain_extent_option_sizes_the_generated_terrains(tmp_path, small_config, capsys, monkeypatch):
-    import reefmap.cli.simulate as simulate
+    import reefmap.sim.dataset_render as simulate
 
     extents = []
     make = simulate.make_terrain

@@ -109,13 +109,6 @@ def run_degradation(model: str | None, data: list[str] | None, out: str, *, spli
     return result
 
 
-def _block_means(range_m: np.ndarray, downsample: int) -> np.ndarray:
-    """(H / s, W / s) mean true range of each block; not finite where any of its pixels sees no surface."""
-    h, w = range_m.shape
-    blocks = range_m.astype(np.float64).reshape(h // downsample, downsample, w // downsample, downsample)
-    return blocks.mean(axis=(1, 3))
-
-
 def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], every: int) -> dict:
     """`reefmap evaluate motion-stereo`: plane-sweep ranges of a frame sequence against its true ranges, once
     with the true poses and once with the estimated ones (`reefmap.ranging.motion.plane_sweep`).
@@ -129,14 +122,9 @@ def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], ev
     Raises:
         ValueError: not a frame sequence with range images, too few frames for the lags, or a bad option.
     """
+    from reefmap.eval.motion_stereo import evaluate_motion_stereo
     from reefmap.io.dataset import DatasetReader
-    from reefmap.ranging.motion.plane_sweep import (
-        MotionStereoConfig,
-        block_rays,
-        grey_blocks,
-        range_errors_by_band,
-        sweep_blocks,
-    )
+    from reefmap.ranging.motion.plane_sweep import MotionStereoConfig
 
     if every < 1:
         raise ValueError(f"--every: must be >= 1, got {every}")
@@ -149,34 +137,17 @@ def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], ev
         )
     if not (Path(data) / "ranges").is_dir():
         raise ValueError(f"{data}: has no ranges/ folder (true ranges are needed to score)")
-    first = max(config.lags_frames)
-    references = list(range(first, len(reader), every))
-    if not references:
-        raise ValueError(f"{data}: {len(reader)} frames, but the lags {list(lags)} need more than {first}")
-    camera, mount, poses = reader.camera(), reader.base_from_sensor(), reader.poses()
+    mount, poses = reader.base_from_sensor(), reader.poses()
     sensors = {
         "true_pose": [p.map_from_base @ mount for p in poses],
         "estimated_pose": [p.estimate.transform @ mount for p in poses],
     }
-    estimated: dict[str, list] = {name: [] for name in sensors}
-    truth = []
-    grid = block_rays(camera, config.downsample)
-
-    def grey(index: int):
-        return grey_blocks(reader.image(index), config.downsample)
-
-    for index in references:
-        truth.append(_block_means(reader.range_m(index), config.downsample))
-        # each frame is read and reduced to grey blocks once, for both kinds of pose
-        reference, sources = grey(index), [grey(index - lag) for lag in config.lags_frames]
-        for name, map_from_sensor in sensors.items():
-            moves = [map_from_sensor[index - lag].inverse() @ map_from_sensor[index] for lag in config.lags_frames]
-            estimated[name].append(sweep_blocks(reference, sources, moves, camera, config, grid=grid).range_m)
-    true_range = np.stack(truth)
-    scores = {name: range_errors_by_band(np.stack(ranges), true_range) for name, ranges in estimated.items()}
+    scores, references = evaluate_motion_stereo(
+        len(reader), reader.image, reader.range_m, reader.camera(), sensors, config, every, name=data
+    )
     metrics = {
         **scores,
-        "reference_frames": len(references),
+        "reference_frames": references,
         "lags_frames": list(config.lags_frames),
         "downsample": config.downsample,
         "dataset": data,
@@ -189,7 +160,7 @@ def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], ev
             for band, s in bands.items()
         )
         print(f"reefmap evaluate motion-stereo, {name.replace('_', ' ')}: median |range error| {listed}")
-    print(f"  {len(references)} reference frames, lags {list(config.lags_frames)} -> {out}/metrics.json")
+    print(f"  {references} reference frames, lags {list(config.lags_frames)} -> {out}/metrics.json")
     return metrics
 
 

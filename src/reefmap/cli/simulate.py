@@ -7,10 +7,9 @@ import csv
 import io
 import json
 import logging
-import multiprocessing
-import os
 import time
 from dataclasses import asdict, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -23,25 +22,20 @@ from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetWriter, write_frame_files
 from reefmap.io.terrain_file import load_terrain
-from reefmap.ranging.bins import RangeBins, labels_from_range
+from reefmap.ranging.bins import RangeBins
 from reefmap.sim.config import SimConfig
 from reefmap.sim.dataset_plan import (
     FRAMES_PER_TERRAIN,
     TRAINING_WATER,
     UNRECORDED_TERRAIN_EXTENT_M,
-    VEHICLE_EDGE_MARGIN_M,
     check_backscatter_gain_range,
     check_terrain_extent,
-    frame_config,
-    frame_pose,
-    plan_frame,
     terrain_extent,
 )
-from reefmap.sim.frames import CoverageAccumulator, frame_rng, simulate_scenario
-from reefmap.sim.optics import form_image
+from reefmap.sim.dataset_render import DatasetSettings, render_dataset_jobs
+from reefmap.sim.frames import CoverageAccumulator, simulate_scenario
 from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.scenarios import make_scenario
-from reefmap.sim.terrain import Terrain, make_terrain
 
 logger = logging.getLogger(__name__)
 
@@ -124,70 +118,6 @@ def run_simulate_scenario(
     summary = {"frames": count, "wall_s": round(time.perf_counter() - started, 2), "out": str(root)}
     print(f"reefmap simulate scenario {name}: {count} frames in {summary['wall_s']} s -> {root}")
     return summary
-
-
-_WORKER_STATE: dict = {}
-
-
-def _init_worker(
-    root: str,
-    cfg_dict: dict,
-    seed: int,
-    water: tuple[str, ...],
-    sunless_fraction: float,
-    backscatter_gain_range: tuple[float, float],
-    terrain_path: str | None,
-    terrain_extent_m: tuple[float, float, float, float] | None,
-) -> None:
-    import numba
-
-    numba.set_num_threads(1)  # the pool's processes share the cores
-    _WORKER_STATE.update(
-        root=Path(root),
-        cfg=config_from_dict(SimConfig, cfg_dict),
-        seed=seed,
-        water=water,
-        sunless_fraction=sunless_fraction,
-        backscatter_gain_range=backscatter_gain_range,
-        terrain=load_terrain(terrain_path) if terrain_path else None,
-        terrain_extent_m=terrain_extent_m,
-    )
-
-
-def _render_terrain_frames(args: tuple[int, list[int]]) -> list[dict]:
-    _, indices = args
-    state = _WORKER_STATE
-    root, cfg, seed = state["root"], state["cfg"], state["seed"]
-    plans = [
-        plan_frame(seed, i, state["water"], state["sunless_fraction"], state["backscatter_gain_range"]) for i in indices
-    ]
-    terrain: Terrain = state["terrain"] or make_terrain(
-        plans[0].family, plans[0].terrain_seed, state["terrain_extent_m"]
-    )
-    renderer = TerrainRenderer(terrain, cfg.max_range_m)
-    rows = []
-    for plan in plans:
-        rng = frame_rng(seed, plan.index, 13)
-        frame_cfg = frame_config(cfg, plan, rng)
-        edge = VEHICLE_EDGE_MARGIN_M
-        x = float(np.clip(plan.x_m, terrain.extent_m[0] + edge, terrain.extent_m[1] - edge))
-        y = float(np.clip(plan.y_m, terrain.extent_m[2] + edge, terrain.extent_m[3] - edge))
-        plan = replace(plan, x_m=x, y_m=y)
-        # Altitude above the highest ground under the vehicle and under the camera ahead of it, so that the
-        # camera never starts inside a wall.
-        mount = frame_cfg.camera.base_from_sensor()
-        lever = mount.translation_m[0] + 0.1
-        yaw = np.radians(plan.yaw_deg)
-        cx = float(np.clip(x + lever * np.cos(yaw), terrain.extent_m[0], terrain.extent_m[1]))
-        cy = float(np.clip(y + lever * np.sin(yaw), terrain.extent_m[2], terrain.extent_m[3]))
-        ground = max(float(terrain.height_m(x, y)), float(terrain.height_m(cx, cy)))
-        map_from_sensor = frame_pose(plan, ground) @ mount
-        camera = frame_cfg.camera.camera()
-        geometry = renderer.render(camera, map_from_sensor)
-        image, _ = form_image(geometry, camera, frame_cfg.optics, frame_rng(seed, plan.index), time_s=plan.index * 0.37)
-        write_frame_files(root, plan.index, image, labels_from_range(geometry.range_m), geometry.range_m)
-        rows.append(asdict(plan))
-    return rows
 
 
 _REQUEST_NAME = "generation.json"
@@ -303,33 +233,21 @@ def run_simulate_dataset(
     skipped = images - sum(len(v) for v in todo.values())
     if skipped:
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
-    init_args = (
-        str(root),
-        cfg_dict,
-        seed,
-        water_types,
-        sunless_fraction,
-        backscatter_gain_range,
-        terrain_path,
-        extent_m,
+    settings = DatasetSettings(
+        config=cfg_dict,
+        seed=seed,
+        water=water_types,
+        sunless_fraction=sunless_fraction,
+        backscatter_gain_range=backscatter_gain_range,
+        terrain=load_terrain(terrain_path) if terrain_path else None,
+        terrain_extent_m=extent_m,
     )
     started = time.perf_counter()
-    jobs = sorted(todo.items())
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
-    if workers == 1 or len(jobs) <= 1:
-        _init_worker(*init_args)
-        import numba
-
-        numba.set_num_threads(os.cpu_count() or 1)
-        for job in jobs:
-            bar.update(len(_render_terrain_frames(job)))
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=init_args) as pool:
-            for rows in pool.imap_unordered(_render_terrain_frames, jobs):
-                bar.update(len(rows))
+    for done in render_dataset_jobs(sorted(todo.items()), settings, partial(write_frame_files, str(root)), workers):
+        bar.update(done)
     bar.close()
-    plans = [asdict(plan_frame(seed, i, water_types, sunless_fraction, backscatter_gain_range)) for i in range(images)]
+    plans = [asdict(settings.plan(i)) for i in range(images)]
     buffer = io.StringIO()
     table = csv.DictWriter(buffer, fieldnames=list(plans[0]))
     table.writeheader()
