@@ -476,6 +476,106 @@ def train(
         torch.set_flush_denormal(False)
 
 
+@dataclass
+class _Progress:
+    """A run's record so far: what a resumed run takes up again."""
+
+    history: list[dict] = field(default_factory=list)
+    best_iou: float = -1.0
+    first_epoch: int = 0
+    epoch_minutes: list[float] = field(default_factory=list)
+
+
+def _resume(last_path: Path, model, optimiser, scheduler, average, started: float) -> tuple[_Progress, float]:
+    """Load last.pt into the run's objects; the progress on record and the run's start on the clock.
+
+    The run's clock goes on from the training time on record (the pause between the two calls is not counted):
+    the budget, the budget plan's epoch times and the card's wall time are the whole run's, not only those of
+    the part after the last resume.
+
+    Raises:
+        ValueError: a last.pt written without the weight average, resumed with it.
+    """
+    state = torch.load(last_path, weights_only=True)
+    model.load_state_dict(state["model"])
+    optimiser.load_state_dict(state["optimiser"])
+    scheduler.load_state_dict(state["scheduler"])
+    if average is not None:
+        if "average" not in state:
+            raise ValueError(f"{last_path}: written without ema_decay, cannot resume with it")
+        average.load_state_dict(state["average"])
+    progress = _Progress(state["history"], state["best_iou"], state["epoch"] + 1)
+    if progress.history:
+        started -= 60.0 * float(progress.history[-1]["elapsed_min"])
+        progress.epoch_minutes = list(np.diff([0.0] + [float(r["elapsed_min"]) for r in progress.history]))
+    logger.warning("resuming after epoch %d (best val mIoU %.3f)", progress.first_epoch, progress.best_iou)
+    return progress, started
+
+
+def _plan_epoch(
+    cfg: TrainConfig, epoch: int, elapsed_min: float | None, progress: _Progress, planned: int, optimiser
+) -> tuple[int, bool]:
+    """The epochs planned with this epoch about to start, and whether to stop before it; sets the budget
+    plan's rate.
+
+    The budget is decided before each epoch after the first, from the run's clock: in a fresh run that is the
+    clock at the end of the last epoch, in a resumed one the clock on record, so a run that had spent its
+    budget trains no epoch more when the same command is given again.
+    """
+    if elapsed_min is not None:
+        if cfg.fit_schedule_to_budget:
+            planned = budget_epochs(cfg, epoch, elapsed_min, float(np.median(progress.epoch_minutes)))
+        if elapsed_min > cfg.max_minutes:
+            logger.warning("time budget of %.0f min reached after epoch %d", cfg.max_minutes, epoch)
+            return planned, True
+    if cfg.fit_schedule_to_budget:
+        if epoch >= planned:
+            logger.warning("the time budget of %.0f min fits %d epochs: stopping", cfg.max_minutes, epoch)
+            return planned, True
+        # never raise the rate again when the estimate grows
+        rate = min(optimiser.param_groups[0]["lr"], scheduled_learning_rate(cfg, epoch, planned))
+        for group in optimiser.param_groups:
+            group["lr"] = rate
+    return planned, False
+
+
+def _train_epoch(model, optimiser, batch_of, order, weights, cfg: TrainConfig, average, desc, progress) -> list:
+    """One epoch's steps over the batches of `order`; their losses."""
+    model.train()
+    steps = max(1, len(order) // cfg.batch_size)
+    losses = []
+    bar = tqdm(range(steps), desc=desc, unit="step", disable=not progress)
+    # The next batch is cut and augmented in a worker thread while the network trains on this one: the serial
+    # loop kept 2 cores at about 156 % of 200 %, the overlap took a whole-frame step from 0.438 to 0.406 s. One
+    # worker takes the batches in order, so the random draws, and a run's batches, are those of a serial loop.
+    batches = [order[k * cfg.batch_size : (k + 1) * cfg.batch_size] for k in range(steps)]
+    with ThreadPoolExecutor(max_workers=1) as prefetch:
+        pending = prefetch.submit(batch_of, batches[0])
+        for step in bar:
+            batch = pending.result()
+            if step + 1 < steps:
+                pending = prefetch.submit(batch_of, batches[step + 1])
+            losses.append(_train_step(model, optimiser, batch, weights, cfg))
+            if average is not None:
+                average.update(model)
+            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
+    return losses
+
+
+def _save_last(path: Path, model, optimiser, scheduler, average, progress: _Progress, epoch: int) -> None:
+    state = {
+        "model": model.state_dict(),
+        "optimiser": optimiser.state_dict(),
+        "scheduler": scheduler.state_dict(),
+        "history": progress.history,
+        "best_iou": progress.best_iou,
+        "epoch": epoch,
+    }
+    if average is not None:
+        state["average"] = average.state_dict()
+    torch.save(state, path)
+
+
 def _train_run(
     train_split: SplitArrays, val_split: SplitArrays, out_dir: str | Path, cfg: TrainConfig, progress: bool, on_epoch
 ) -> dict[str, object]:
@@ -485,11 +585,11 @@ def _train_run(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    train_x, train_y, train_terrains = train_split.images, train_split.labels, train_split.terrain_seeds
-    val_x, val_y, val_terrains = val_split.images, val_split.labels, val_split.terrain_seeds
-    logger.info("train %d frames (%d terrains), val %d frames", len(train_x), len(set(train_terrains)), len(val_x))
-    num_classes = cfg.model.num_classes
-    weights = torch.tensor(median_frequency_weights(train_y, num_classes), dtype=torch.float32)
+    train_x, train_y, val_x, val_y = train_split.images, train_split.labels, val_split.images, val_split.labels
+    logger.info(
+        "train %d frames (%d terrains), val %d frames", len(train_x), len(set(train_split.terrain_seeds)), len(val_x)
+    )
+    weights = torch.tensor(median_frequency_weights(train_y, cfg.model.num_classes), dtype=torch.float32)
     model_config = replace(cfg.model, frame_size_px=(int(train_x.shape[2]), int(train_x.shape[1])))
     # Channels-last tensors let oneDNN pick faster convolution kernels on CPU: a whole-frame step at input
     # stride 4 (network and loss only) took 0.149 s instead of 0.216 s (batch 12, 2 threads); crops the same.
@@ -499,77 +599,28 @@ def _train_run(
     )
     scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.lr_step_epochs, gamma=cfg.lr_gamma)
     average = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
-    history: list[dict] = []
-    best_iou = -1.0
-    first_epoch = 0
-    epoch_minutes: list[float] = []
+    record = _Progress()
     last_path = out / "last.pt"
     if last_path.exists():
-        state = torch.load(last_path, weights_only=False)
-        model.load_state_dict(state["model"])
-        optimiser.load_state_dict(state["optimiser"])
-        scheduler.load_state_dict(state["scheduler"])
-        if average is not None:
-            if "average" not in state:
-                raise ValueError(f"{last_path}: written without ema_decay, cannot resume with it")
-            average.load_state_dict(state["average"])
-        history, best_iou, first_epoch = state["history"], state["best_iou"], state["epoch"] + 1
-        rng = np.random.default_rng([cfg.seed, first_epoch])
-        # The run's clock goes on from the training time on record (the pause between the two calls is not
-        # counted): the budget, the budget plan's epoch times and the card's wall time are the whole run's,
-        # not only those of the part after the last resume.
-        if history:
-            started -= 60.0 * float(history[-1]["elapsed_min"])
-            epoch_minutes = list(np.diff([0.0] + [float(r["elapsed_min"]) for r in history]))
-        logger.warning("resuming after epoch %d (best val mIoU %.3f)", first_epoch, best_iou)
+        record, started = _resume(last_path, model, optimiser, scheduler, average, started)
+        rng = np.random.default_rng([cfg.seed, record.first_epoch])
     batch_of = _BatchMaker(train_split, cfg, model_config, rng)
-    steps = max(1, len(train_x) // cfg.batch_size)
     planned_epochs = cfg.epochs
-    for epoch in range(first_epoch, cfg.epochs):
+    for epoch in range(record.first_epoch, cfg.epochs):
         epoch_started = time.perf_counter()
-        # The budget is decided before each epoch after the first, from the run's clock: in a fresh run that is
-        # the clock at the end of the last epoch, in a resumed one the clock on record, so a run that had spent
-        # its budget trains no epoch more when the same command is given again.
-        if epoch_minutes:
-            elapsed_min = (epoch_started - started) / 60
-            if cfg.fit_schedule_to_budget:
-                planned_epochs = budget_epochs(cfg, epoch, elapsed_min, float(np.median(epoch_minutes)))
-            if elapsed_min > cfg.max_minutes:
-                logger.warning("time budget of %.0f min reached after epoch %d", cfg.max_minutes, epoch)
-                break
-        if cfg.fit_schedule_to_budget:
-            if epoch >= planned_epochs:
-                logger.warning("the time budget of %.0f min fits %d epochs: stopping", cfg.max_minutes, epoch)
-                break
-            # never raise the rate again when the estimate grows
-            rate = min(optimiser.param_groups[0]["lr"], scheduled_learning_rate(cfg, epoch, planned_epochs))
-            for group in optimiser.param_groups:
-                group["lr"] = rate
-        model.train()
+        elapsed_min = (epoch_started - started) / 60 if record.epoch_minutes else None
+        planned_epochs, stop = _plan_epoch(cfg, epoch, elapsed_min, record, planned_epochs, optimiser)
+        if stop:
+            break
         order = rng.permutation(len(train_x))
-        losses = []
-        bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="step", disable=not progress)
-        # The next batch is cut and augmented in a worker thread while the network trains on this one: the
-        # serial loop kept 2 cores at about 156 % of 200 %, the overlap took a whole-frame step from 0.438 to
-        # 0.406 s. One worker takes the batches in order, so the random draws, and a run's batches, are those
-        # of a serial loop.
-        batches = [order[k * cfg.batch_size : (k + 1) * cfg.batch_size] for k in range(steps)]
-        with ThreadPoolExecutor(max_workers=1) as prefetch:
-            pending = prefetch.submit(batch_of, batches[0])
-            for step in bar:
-                batch = pending.result()
-                if step + 1 < steps:
-                    pending = prefetch.submit(batch_of, batches[step + 1])
-                losses.append(_train_step(model, optimiser, batch, weights, cfg))
-                if average is not None:
-                    average.update(model)
-                bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
+        desc = f"epoch {epoch + 1}/{cfg.epochs}"
+        losses = _train_epoch(model, optimiser, batch_of, order, weights, cfg, average, desc, progress)
         lr_of_epoch = optimiser.param_groups[0]["lr"]
         if not cfg.fit_schedule_to_budget:
             scheduler.step()
         kept = model if average is None else average.model
         scores = evaluate_arrays(kept, val_x, val_y)
-        record = {
+        row = {
             "epoch": epoch + 1,
             "train_loss": float(np.mean(losses)),
             "val_pixel_accuracy": scores["pixel_accuracy"],
@@ -577,41 +628,31 @@ def _train_run(
             "lr": lr_of_epoch,
             "elapsed_min": (time.perf_counter() - started) / 60,
         }
-        history.append(record)
-        logger.info("epoch %d: %s", epoch + 1, record)
-        if scores["mean_iou"] > best_iou:
-            best_iou = float(scores["mean_iou"])
+        record.history.append(row)
+        logger.info("epoch %d: %s", epoch + 1, row)
+        if scores["mean_iou"] > record.best_iou:
+            record.best_iou = float(scores["mean_iou"])
             torch.save(
                 {"model": kept.state_dict(), "config": asdict(model_config), "epoch": epoch + 1, "val": scores},
                 out / "best.pt",
             )
-        last_state = {
-            "model": model.state_dict(),
-            "optimiser": optimiser.state_dict(),
-            "scheduler": scheduler.state_dict(),
-            "history": history,
-            "best_iou": best_iou,
-            "epoch": epoch,
-        }
-        if average is not None:
-            last_state["average"] = average.state_dict()
-        torch.save(last_state, last_path)
-        _write_history(out, history)
+        _save_last(last_path, model, optimiser, scheduler, average, record, epoch)
+        _write_history(out, record.history)
         if on_epoch is not None:
-            on_epoch(history)
-        epoch_minutes.append((time.perf_counter() - epoch_started) / 60)
+            on_epoch(record.history)
+        record.epoch_minutes.append((time.perf_counter() - epoch_started) / 60)
     summary = {
-        "epochs_run": len(history),
+        "epochs_run": len(record.history),
         "planned_epochs": planned_epochs,
-        "best_val_mean_iou": best_iou,
+        "best_val_mean_iou": record.best_iou,
         "train_frames": int(len(train_x)),
-        "train_terrains": len(set(train_terrains)),
+        "train_terrains": len(set(train_split.terrain_seeds)),
         "val_frames": int(len(val_x)),
-        "val_terrains": len(set(val_terrains)),
+        "val_terrains": len(set(val_split.terrain_seeds)),
         "class_weights": weights.tolist(),
         "wall_min": (time.perf_counter() - started) / 60,
     }
-    (out / "training.json").write_text(json.dumps({"summary": summary, "history": history}, indent=2))
+    (out / "training.json").write_text(json.dumps({"summary": summary, "history": record.history}, indent=2))
     return summary
 
 
