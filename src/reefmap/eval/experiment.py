@@ -194,35 +194,11 @@ def run_experiment(
     Raises:
         ValueError: no variants, duplicate names, or a variant whose label source is missing.
     """
-    if not variants:
-        raise ValueError("run_experiment: no variants")
-    names = [v.name for v in variants]
-    if len(set(names)) != len(names):
-        raise ValueError(f"run_experiment: duplicate variant names in {names}")
+    _check_variants(variants, estimator, stereo_ranges, sample_frame_indices)
     uses = {v.labels for v in variants}
-    if ("model" in uses or sample_frame_indices) and estimator is None:
-        raise ValueError("run_experiment: model variants and sample frames need an estimator")
-    if "stereo" in uses and stereo_ranges is None:
-        raise ValueError("run_experiment: stereo variants need stereo_ranges")
     bins = bins or (estimator.bins if estimator is not None else RangeBins())
     map_config = map_config or experiment_map_config()
-    camera = sim_config.camera.camera()
-    mount = sim_config.camera.base_from_sensor()
-    results = [
-        VariantResult(
-            v,
-            Pipeline(
-                None,
-                camera,
-                mount,
-                replace(map_config, visibility_cleanup=v.visibility_cleanup),
-                v.sensor,
-                bins=bins,
-                motion_config=v.motion,
-            ),
-        )
-        for v in variants
-    ]
+    results = [_variant_pipeline(v, sim_config, map_config, bins) for v in variants]
     renderer = TerrainRenderer(scenario.terrain, sim_config.max_range_m)
     coverage = CoverageAccumulator(renderer, sim_config.coverage_range_m)
     timings = {"render_s": 0.0, "inference_s": 0.0, "stereo_s": 0.0}
@@ -237,35 +213,70 @@ def run_experiment(
     for frame in tqdm(frames, total=len(scenario.path), desc=scenario.name, unit="frame", disable=not progress):
         timings["render_s"] += time.perf_counter() - t0
         first = first or frame
-        sources: dict[str, NDArray[np.float32]] = {}
-        if "model" in uses or frame.index in wanted_samples:
-            t = time.perf_counter()
-            sources["model"] = estimator.probabilities(frame.image)[0]
-            timings["inference_s"] += time.perf_counter() - t
-        if "oracle" in uses:
-            sources["oracle"] = one_hot(frame.labels, bins.num_classes)
-        if "stereo" in uses:
-            t = time.perf_counter()
-            stereo_range_m = stereo_ranges(frame.image, frame.right_image)
-            probs = one_hot(labels_from_range(stereo_range_m, bins), bins.num_classes)
-            # Unmatched pixels (NaN range) give no measurement rather than "free space".
-            probs[:, np.isnan(stereo_range_m)] = np.nan
-            sources["stereo"] = probs
-            timings["stereo_s"] += time.perf_counter() - t
+        want_model = "model" in uses or frame.index in wanted_samples
+        sources = _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings)
         if frame.index in wanted_samples:
             samples.append((frame, sources["model"]))
         for result in results:
-            v = result.variant
-            pose = frame.estimate if v.pose == "estimated" else _certain(frame)
-            t = time.perf_counter()
-            outcome = result.pipeline.process_probabilities(sources[v.labels], frame.stamp_ns, pose, image=frame.image)
-            result.wall_s += time.perf_counter() - t
-            if not outcome.accepted:
-                logger.warning("%s frame %d skipped: %s", v.name, frame.index, outcome.reason)
+            _map_frame(result, frame, sources)
         count += 1
         t0 = time.perf_counter()
     if first is None:
         raise ValueError(f"scenario {scenario.name}: no frames")
+    _score_variants(results, scenario, coverage, first, count)
+    return ExperimentResult(scenario, results, count, samples, {k: round(v, 3) for k, v in timings.items()})
+
+
+def _check_variants(variants, estimator, stereo_ranges, sample_frame_indices) -> None:
+    if not variants:
+        raise ValueError("run_experiment: no variants")
+    names = [v.name for v in variants]
+    if len(set(names)) != len(names):
+        raise ValueError(f"run_experiment: duplicate variant names in {names}")
+    uses = {v.labels for v in variants}
+    if ("model" in uses or sample_frame_indices) and estimator is None:
+        raise ValueError("run_experiment: model variants and sample frames need an estimator")
+    if "stereo" in uses and stereo_ranges is None:
+        raise ValueError("run_experiment: stereo variants need stereo_ranges")
+
+
+def _variant_pipeline(v: Variant, sim_config: SimConfig, map_config: MapConfig, bins: RangeBins) -> VariantResult:
+    map_config = replace(map_config, visibility_cleanup=v.visibility_cleanup)
+    camera, mount = sim_config.camera.camera(), sim_config.camera.base_from_sensor()
+    return VariantResult(v, Pipeline(None, camera, mount, map_config, v.sensor, bins=bins, motion_config=v.motion))
+
+
+def _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings) -> dict[str, NDArray]:
+    """The class probabilities (C, H, W) of the frame from each label source the variants use."""
+    sources: dict[str, NDArray[np.float32]] = {}
+    if want_model:
+        t = time.perf_counter()
+        sources["model"] = estimator.probabilities(frame.image)[0]
+        timings["inference_s"] += time.perf_counter() - t
+    if "oracle" in uses:
+        sources["oracle"] = one_hot(frame.labels, bins.num_classes)
+    if "stereo" in uses:
+        t = time.perf_counter()
+        stereo_range_m = stereo_ranges(frame.image, frame.right_image)
+        probs = one_hot(labels_from_range(stereo_range_m, bins), bins.num_classes)
+        # Unmatched pixels (NaN range) give no measurement rather than "free space".
+        probs[:, np.isnan(stereo_range_m)] = np.nan
+        sources["stereo"] = probs
+        timings["stereo_s"] += time.perf_counter() - t
+    return sources
+
+
+def _map_frame(result: VariantResult, frame: SimFrame, sources: dict[str, NDArray]) -> None:
+    v = result.variant
+    pose = frame.estimate if v.pose == "estimated" else _certain(frame)
+    t = time.perf_counter()
+    outcome = result.pipeline.process_probabilities(sources[v.labels], frame.stamp_ns, pose, image=frame.image)
+    result.wall_s += time.perf_counter() - t
+    if not outcome.accepted:
+        logger.warning("%s frame %d skipped: %s", v.name, frame.index, outcome.reason)
+
+
+def _score_variants(results: list[VariantResult], scenario: Scenario, coverage, first: SimFrame, count: int) -> None:
     terrain = scenario.terrain
     true_terrain = TrueTerrain(terrain.heights_m, terrain.resolution_m, terrain.origin_m, coverage.mask)
     # The flown part of the transect in the map frame: the true path is the world's, and the map frame equals
@@ -291,7 +302,6 @@ def run_experiment(
             "pixels": result.variant.sensor.pixels,
             "range_source": result.variant.sensor.range_source,
         }
-    return ExperimentResult(scenario, results, count, samples, {k: round(v, 3) for k, v in timings.items()})
 
 
 def _certain(frame: SimFrame) -> PoseWithCovariance:

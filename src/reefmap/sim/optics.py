@@ -482,6 +482,29 @@ def form_image(
         ((H, W, 3) uint8 image, (H, W) bool mask of fish pixels).
     """
     water = water if water is not None else water_optics(cfg.water_type)
+    e_cam = np.exp(-water.kd_per_m * cfg.depth_m).astype(np.float32) if cfg.sun else np.zeros(3, np.float32)
+    b_inf = (water.backscatter_inf * e_cam * cfg.backscatter_gain).astype(np.float32)
+    image = _lit_scene(geometry, cfg, water, e_cam, b_inf, time_s)
+    z = geometry.range_m
+
+    def radiance_at(colour: NDArray, dist: NDArray) -> NDArray:
+        light = e_cam * 0.8 + (cfg.lamp_power * 2 / np.maximum(dist, 0.1) ** 2)[:, None] * cfg.lamps
+        return colour * light / math.pi * water.transmission(dist) + b_inf * water.backscatter(dist)
+
+    if cfg.marine_snow and cfg.snow_per_m3 > 0:
+        _add_marine_snow(image, camera, cfg, rng, z, water, e_cam)
+    if fish is None:
+        fish = random_fish(rng, camera, int(rng.integers(0, cfg.max_fish + 1))) if cfg.fish else []
+    hit = geometry.hit
+    fish_mask = _render_fish(fish, camera, camera.pixel_rays, radiance_at, image) if fish else np.zeros(hit.shape, bool)
+    return _exposed(image, camera, cfg, rng), fish_mask
+
+
+def _lit_scene(
+    geometry: GeometryImage, cfg: OpticsConfig, water: WaterOptics, e_cam: NDArray, b_inf: NDArray, time_s: float
+) -> NDArray[np.float32]:
+    """(H, W, 3) linear radiance at the camera: sun, sky, caustics and lamps on the terrain, through the water,
+    with the forward-scattered part blurred."""
     hit = geometry.hit
     z = geometry.range_m
     points = geometry.points_map
@@ -489,9 +512,6 @@ def form_image(
     cam_pos = geometry.map_from_sensor.translation_m
     rot = geometry.map_from_sensor.rotation
     sun_dir = _sun_direction(cfg)
-
-    e_cam = np.exp(-water.kd_per_m * cfg.depth_m).astype(np.float32) if cfg.sun else np.zeros(3, np.float32)
-    b_inf = (water.backscatter_inf * e_cam * cfg.backscatter_gain).astype(np.float32)
     lamp_positions = (
         np.array([cam_pos + rot @ np.array([side * cfg.lamp_separation_m, -0.05, 0.0]) for side in (-0.5, 0.5)])
         if cfg.lamps
@@ -535,18 +555,11 @@ def form_image(
     else:
         image += scattered
 
-    rays_sensor = camera.pixel_rays
+    return image
 
-    def radiance_at(colour: NDArray, dist: NDArray) -> NDArray:
-        light = e_cam * 0.8 + (cfg.lamp_power * 2 / np.maximum(dist, 0.1) ** 2)[:, None] * cfg.lamps
-        return colour * light / math.pi * water.transmission(dist) + b_inf * water.backscatter(dist)
 
-    if cfg.marine_snow and cfg.snow_per_m3 > 0:
-        _add_marine_snow(image, camera, cfg, rng, z, water, e_cam)
-    if fish is None:
-        fish = random_fish(rng, camera, int(rng.integers(0, cfg.max_fish + 1))) if cfg.fish else []
-    fish_mask = _render_fish(fish, camera, rays_sensor, radiance_at, image) if fish else np.zeros(hit.shape, bool)
-
+def _exposed(image: NDArray[np.float32], camera: PinholeCamera, cfg: OpticsConfig, rng) -> NDArray[np.uint8]:
+    """The 8-bit sRGB image of the radiance: vignetting, exposure, motion blur and sensor noise."""
     vignette = _vignetting(camera, cfg.vignetting_strength) if cfg.vignetting else _flat(camera)
     gain = cfg.exposure_gain
     if cfg.auto_exposure:
@@ -571,7 +584,7 @@ def form_image(
         _SRGB_LUT,
         out,
     )
-    return out, fish_mask
+    return out
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
