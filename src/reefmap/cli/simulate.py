@@ -183,47 +183,27 @@ def run_simulate_dataset(
             `out` holds a dataset begun with other settings (seed, water, sunless share, haze range, terrain,
             terrain extent, simulator config). OSError: not writable.
     """
-    if images < 1:
-        raise ValueError(f"--images: must be >= 1, got {images}")
-    if not 0.0 <= sunless_fraction <= 1.0:
-        raise ValueError(f"--sunless-fraction: must be in [0, 1], got {sunless_fraction}")
+    _check_dataset_options(images, sunless_fraction, workers, terrain_path, terrain_extent_m)
     backscatter_gain_range = check_backscatter_gain_range(backscatter_gain_range, "--backscatter-gain")
-    if workers < 1:
-        raise ValueError(f"--workers: must be >= 1, got {workers}")
-    if terrain_path and terrain_extent_m is not None:
-        raise ValueError("--terrain-extent: not with --terrain (a terrain file has its own extent)")
     cfg = resolve_config(config_path, water)
-    water_types = (water,) if water else TRAINING_WATER
-    cfg_dict = config_to_dict(cfg)
     root = Path(out)
-    # A folder begun on terrains of another size (the default changed once, dataset_plan.TERRAIN_EXTENT_M)
-    # must not be resumed with these. A user terrain is its file's.
+    # A folder begun on terrains of another size must not be resumed with these. A user terrain is its file's.
     extent_m = None if terrain_path else check_terrain_extent(terrain_extent_m or terrain_extent(), "--terrain-extent")
-    request = {
-        "seed": seed,
-        "water_types": list(water_types),
-        "sunless_fraction": sunless_fraction,
-        "terrain_file": terrain_path,
-        "terrain_extent_m": extent_m,
-        "config": cfg_dict,
-    }
-    varied_haze = backscatter_gain_range != (1.0, 1.0)
-    if varied_haze:  # recorded only when used, so that folders made before the option still resume
-        request["backscatter_gain_range"] = list(backscatter_gain_range)
-    _check_resume(root / _REQUEST_NAME, request)
-    writer = DatasetWriter(
-        root,
-        cfg.camera.camera(),
-        _metadata(
-            cfg,
-            generator="dataset",
-            seed=seed,
-            terrain_file=terrain_path,
-            terrain_extent_m=extent_m,
-            sunless_fraction=sunless_fraction,
-            **({"backscatter_gain_range": list(backscatter_gain_range)} if varied_haze else {}),
-        ),
+    settings = DatasetSettings(
+        config=config_to_dict(cfg),
+        seed=seed,
+        water=(water,) if water else TRAINING_WATER,
+        sunless_fraction=sunless_fraction,
+        backscatter_gain_range=backscatter_gain_range,
+        terrain=load_terrain(terrain_path) if terrain_path else None,
+        terrain_extent_m=extent_m,
     )
+    request = _generation_request(settings, terrain_path)
+    _check_resume(root / _REQUEST_NAME, request)
+    extra = {k: request[k] for k in ("terrain_file", "terrain_extent_m", "sunless_fraction")}
+    if "backscatter_gain_range" in request:
+        extra["backscatter_gain_range"] = request["backscatter_gain_range"]
+    writer = DatasetWriter(root, cfg.camera.camera(), _metadata(cfg, generator="dataset", seed=seed, **extra))
     save_config(cfg, root / "config.yaml")
     write_json(root / _REQUEST_NAME, request)
     todo: dict[int, list[int]] = {}
@@ -233,26 +213,12 @@ def run_simulate_dataset(
     skipped = images - sum(len(v) for v in todo.values())
     if skipped:
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
-    settings = DatasetSettings(
-        config=cfg_dict,
-        seed=seed,
-        water=water_types,
-        sunless_fraction=sunless_fraction,
-        backscatter_gain_range=backscatter_gain_range,
-        terrain=load_terrain(terrain_path) if terrain_path else None,
-        terrain_extent_m=extent_m,
-    )
     started = time.perf_counter()
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
     for done in render_dataset_jobs(sorted(todo.items()), settings, partial(write_frame_files, str(root)), workers):
         bar.update(done)
     bar.close()
-    plans = [asdict(settings.plan(i)) for i in range(images)]
-    buffer = io.StringIO()
-    table = csv.DictWriter(buffer, fieldnames=list(plans[0]))
-    table.writeheader()
-    table.writerows(plans)
-    write_atomic(root / "frames.csv", lambda h: h.write(buffer.getvalue().encode()))
+    _write_frames_csv(root, [asdict(settings.plan(i)) for i in range(images)])
     writer.finish(images)
     if preview:
         from reefmap.viz.contact_sheet import write_contact_sheet
@@ -261,6 +227,41 @@ def run_simulate_dataset(
     summary = {"images": images, "rendered": images - skipped, "wall_s": round(time.perf_counter() - started, 2)}
     print(f"reefmap simulate dataset: {summary['rendered']} rendered, {skipped} kept, {summary['wall_s']} s -> {root}")
     return summary
+
+
+def _check_dataset_options(images, sunless_fraction, workers, terrain_path, terrain_extent_m) -> None:
+    if images < 1:
+        raise ValueError(f"--images: must be >= 1, got {images}")
+    if not 0.0 <= sunless_fraction <= 1.0:
+        raise ValueError(f"--sunless-fraction: must be in [0, 1], got {sunless_fraction}")
+    if workers < 1:
+        raise ValueError(f"--workers: must be >= 1, got {workers}")
+    if terrain_path and terrain_extent_m is not None:
+        raise ValueError("--terrain-extent: not with --terrain (a terrain file has its own extent)")
+
+
+def _generation_request(settings: DatasetSettings, terrain_path: str | None) -> dict:
+    """What generation.json records of a run: the settings a resumed run must repeat."""
+    request = {
+        "seed": settings.seed,
+        "water_types": list(settings.water),
+        "sunless_fraction": settings.sunless_fraction,
+        "terrain_file": terrain_path,
+        "terrain_extent_m": settings.terrain_extent_m,
+        "config": settings.config,
+    }
+    if settings.backscatter_gain_range != (1.0, 1.0):
+        # recorded only when used, so that folders made without the option still resume
+        request["backscatter_gain_range"] = list(settings.backscatter_gain_range)
+    return request
+
+
+def _write_frames_csv(root: Path, plans: list[dict]) -> None:
+    buffer = io.StringIO()
+    table = csv.DictWriter(buffer, fieldnames=list(plans[0]))
+    table.writeheader()
+    table.writerows(plans)
+    write_atomic(root / "frames.csv", lambda h: h.write(buffer.getvalue().encode()))
 
 
 def register(groups: CommandGroups) -> None:
