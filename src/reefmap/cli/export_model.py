@@ -68,10 +68,29 @@ def run_export_model(
     # A position-input network is tied to its frame size; the ONNX file takes exactly what the card says.
     width_px, height_px = model.config.frame_size_px if model.config.position_input else (512, 384)
     export_onnx(model, out_dir / "range_net.onnx", width_px=width_px, height_px=height_px, calibration=calibration)
+    card = _card(model, ckpt, state, width_px, height_px, calibration_record, recipe, count_parameters(model))
+    for item in metrics:
+        name, _, path = item.partition("=")
+        try:
+            card["metrics"][name] = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--metrics {item}: cannot read ({exc})") from exc
+    write_json(out_dir / "model_card.json", card)
+    write_atomic(out_dir / "MODEL_CARD.md", lambda h: h.write(_markdown(card).encode()))
+    size = sum((out_dir / n).stat().st_size for n in ("range_net.onnx", "range_net.pt"))
+    print(f"reefmap export-model: {card['parameters']} parameters, {size / 1e6:.2f} MB -> {out_dir}")
+    return card
+
+
+def _card(
+    model, ckpt: Path, state: dict, width_px: int, height_px: int, calibration_record, recipe, parameters
+) -> dict:
+    """The model card: what the network takes and gives, its training record beside the checkpoint, the
+    calibration and the recipe (metrics are added by the caller)."""
     training_path = ckpt.parent / "training.json"
     training = json.loads(training_path.read_text()) if training_path.exists() else {}
     train_cfg_path = ckpt.parent / "train_config.yaml"
-    card = {
+    return {
         "name": "reefmap range_net",
         "reefmap_version": __version__,
         "input_size": [width_px, height_px],
@@ -85,7 +104,7 @@ def run_export_model(
         "output": "softmax probabilities of near [0.45, 2), mid [2, 3), far [3, 4), free (>= 4 m) per pixel",
         "calibration": calibration_record,
         "architecture": asdict(model.config),
-        "parameters": count_parameters(model),
+        "parameters": parameters,
         "checkpoint_epoch": state.get("epoch"),
         "validation": {k: v for k, v in state.get("val", {}).items() if k != "confusion_matrix"},
         "training": training.get("summary", {}),
@@ -94,17 +113,6 @@ def run_export_model(
         "recipe": recipe,
         "metrics": {},
     }
-    for item in metrics:
-        name, _, path = item.partition("=")
-        try:
-            card["metrics"][name] = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"--metrics {item}: cannot read ({exc})") from exc
-    write_json(out_dir / "model_card.json", card)
-    write_atomic(out_dir / "MODEL_CARD.md", lambda h: h.write(_markdown(card).encode()))
-    size = sum((out_dir / n).stat().st_size for n in ("range_net.onnx", "range_net.pt"))
-    print(f"reefmap export-model: {card['parameters']} parameters, {size / 1e6:.2f} MB -> {out_dir}")
-    return card
 
 
 def _markdown(card: dict) -> str:
