@@ -188,19 +188,61 @@ def read_pose_log(
     if frame not in ("enu", "ned"):
         raise ValueError(f"--pose-frame: expected 'enu' or 'ned', got {frame!r}")
     noise = (pose_noise or PoseNoiseConfig()).covariance()
+    default_covariance = noise if frame == "enu" else _COVARIANCE_JACOBIAN.T @ noise @ _COVARIANCE_JACOBIAN
+    names, rows = _read_rows(p)
+    columns = _columns(p, names)
+    report = PoseLogReport(rows=len(rows), frame=frame)
+    samples: list[tuple[int, PoseWithCovariance]] = []
+    for line, row in enumerate(rows, start=2):
+        try:
+            stamp, pose, defaulted = _row_pose(row, names, columns, default_covariance)
+        except (ValueError, TypeError) as exc:
+            report.invalid_rows += 1
+            if report.first_invalid is None:
+                report.first_invalid = f"line {line}: {str(exc).splitlines()[0]}"
+            continue
+        report.default_covariance += defaulted
+        samples.append((stamp, pose_enu_from_ned(pose) if frame == "ned" else pose))
+    if not samples:
+        detail = f" ({report.first_invalid})" if report.first_invalid else ""
+        raise ValueError(f"{p}: no valid pose rows{detail}")
+    stamps, poses, report.unsorted, report.duplicate_stamps = sort_and_dedupe(samples)
+    report.kept = len(poses)
+    _add_notes(report)
+    for note in report.notes:
+        logger.warning("%s: %s", p, note)
+    log = PoseLog(stamps, poses, max_gap_s, str(p))
+    return log, report
+
+
+def _read_rows(p: Path) -> tuple[set[str], list[dict]]:
     try:
         with open(p, newline="") as handle:
             reader = csv.DictReader(handle)
-            names = set(reader.fieldnames or [])
-            rows = list(reader)
+            return set(reader.fieldnames or []), list(reader)
     except OSError as exc:
         raise ValueError(f"{p}: cannot read the pose log ({exc.strerror or exc})") from exc
     except (csv.Error, UnicodeDecodeError) as exc:
         raise ValueError(f"{p}: not a CSV pose log ({exc})") from exc
+
+
+@dataclass(frozen=True)
+class _Columns:
+    time: str
+    position: tuple[str, str, str]
+    covariance: bool
+
+
+def _columns(p: Path, names: set[str]) -> _Columns:
+    """Which of the accepted columns the log has.
+
+    Raises:
+        ValueError: naming the file, for a missing time, position or orientation, or a partial covariance.
+    """
     time_key = "stamp_ns" if "stamp_ns" in names else "time_s" if "time_s" in names else None
     if time_key is None:
         raise ValueError(f"{p}: missing the time column 'stamp_ns' (or 'time_s'); columns: {sorted(names)}")
-    pos_keys = next((k for k in (["x", "y", "z"], ["x_m", "y_m", "z_m"]) if set(k) <= names), None)
+    pos_keys = next((k for k in (("x", "y", "z"), ("x_m", "y_m", "z_m")) if set(k) <= names), None)
     if pos_keys is None:
         raise ValueError(f"{p}: missing the position columns 'x', 'y', 'z' (or 'x_m', 'y_m', 'z_m')")
     orientations = (
@@ -213,41 +255,42 @@ def read_pose_log(
     has_cov = set(_COV_COLUMNS) <= names
     if not has_cov and any(c in names for c in _COV_COLUMNS):
         raise ValueError(f"{p}: covariance columns are incomplete (need all 36, cov_00 ... cov_55)")
-    report = PoseLogReport(rows=len(rows), frame=frame)
-    samples: list[tuple[int, PoseWithCovariance]] = []
-    for line, row in enumerate(rows, start=2):
-        try:
-            if time_key == "stamp_ns":
-                stamp = int(row["stamp_ns"])
-            else:
-                seconds = float(row["time_s"])
-                if not math.isfinite(seconds):
-                    raise ValueError("non-finite time")
-                stamp = round(seconds * 1e9)
-            position = np.array([float(row[k]) for k in pos_keys])
-            if not np.all(np.isfinite(position)):
-                raise ValueError("non-finite position")
-            rotation = _orientation(row, names)
-            covariance = None
-            if has_cov:
-                values = np.array([float(row[c]) for c in _COV_COLUMNS]).reshape(6, 6)
-                if np.any(values != 0):
-                    covariance = validate_covariance(values, "covariance")
-            if covariance is None:
-                covariance = noise if frame == "enu" else _COVARIANCE_JACOBIAN.T @ noise @ _COVARIANCE_JACOBIAN
-                report.default_covariance += 1
-            pose = PoseWithCovariance(Transform(rotation, position), covariance)
-        except (ValueError, TypeError) as exc:
-            report.invalid_rows += 1
-            if report.first_invalid is None:
-                report.first_invalid = f"line {line}: {str(exc).splitlines()[0]}"
-            continue
-        samples.append((stamp, pose_enu_from_ned(pose) if frame == "ned" else pose))
-    if not samples:
-        detail = f" ({report.first_invalid})" if report.first_invalid else ""
-        raise ValueError(f"{p}: no valid pose rows{detail}")
-    stamps, poses, report.unsorted, report.duplicate_stamps = sort_and_dedupe(samples)
-    report.kept = len(poses)
+    return _Columns(time_key, pos_keys, has_cov)
+
+
+def _row_pose(
+    row: dict, names: set[str], columns: _Columns, default_covariance: NDArray
+) -> tuple[int, PoseWithCovariance, bool]:
+    """(stamp_ns, pose in the log's frame, whether the default covariance was used) of one row.
+
+    Raises:
+        ValueError / TypeError: a value that is missing, not a number, not finite, or a bad covariance.
+    """
+    if columns.time == "stamp_ns":
+        stamp = int(row["stamp_ns"])
+    else:
+        seconds = float(row["time_s"])
+        if not math.isfinite(seconds):
+            raise ValueError("non-finite time")
+        stamp = round(seconds * 1e9)
+    position = np.array([float(row[k]) for k in columns.position])
+    if not np.all(np.isfinite(position)):
+        raise ValueError("non-finite position")
+    rotation = _orientation(row, names)
+    covariance = None
+    if columns.covariance:
+        values = np.array([float(row[c]) for c in _COV_COLUMNS]).reshape(6, 6)
+        if np.any(values != 0):
+            covariance = validate_covariance(values, "covariance")
+    defaulted = covariance is None
+    return (
+        stamp,
+        PoseWithCovariance(Transform(rotation, position), default_covariance if defaulted else covariance),
+        defaulted,
+    )
+
+
+def _add_notes(report: PoseLogReport) -> None:
     if report.unsorted:
         report.notes.append("rows were not in time order; sorted")
     if report.duplicate_stamps:
@@ -256,7 +299,3 @@ def read_pose_log(
         report.notes.append(f"{report.invalid_rows} invalid rows dropped (first: {report.first_invalid})")
     if report.default_covariance:
         report.notes.append(f"{report.default_covariance} rows without covariance take the default pose noise")
-    for note in report.notes:
-        logger.warning("%s: %s", p, note)
-    log = PoseLog(stamps, poses, max_gap_s, str(p))
-    return log, report
