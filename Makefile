@@ -43,7 +43,7 @@ bench: $(VENV)/.installed-dev
 # training sets' validation terrains, the two evaluations and the card. About an hour on 2 cores on a fast day
 # (datasets 11 min, training 41 min); training is capped at 60 min (docs/ranging.md, "The shipped model").
 # Its terrains are 10 x 8 m, not the generator's default 18 x 16 m: trained on those the same recipe mapped sim1 and
-# sim2 worse (docs/ranging.md, "Larger training terrains").
+# sim2 worse (docs/experiments.md).
 SHIPPED_TERRAIN_EXTENT = -1 9 -4 4
 SIM = $(R) simulate dataset --terrain-extent $(SHIPPED_TERRAIN_EXTENT) --no-progress
 HAZE = --backscatter-gain 0.5 2

@@ -5,7 +5,7 @@
 # fit_schedule_to_budget keeps training inside 60 minutes: a machine that runs an epoch in <= 1.8 min (this VM on a
 # fast day: 1.3 min, 41 min in all) runs the whole plan; a slower one runs fewer epochs with the cuts at the same
 # shares (on a slow day, 3.1 min an epoch, about 18 epochs: a weaker model, docs/ranging.md). The shipped weights
-# come from the whole plan (run with the budget lifted on a slow day; docs/ranging.md, "The shipped model").
+# come from the whole plan (run with the budget lifted on a slow day; docs/experiments.md).
 model:
   position_input: true
   input_stride: 4

@@ -3,7 +3,7 @@
 # from where it is in the frame, which over a flat floor seen from the training envelope is most of the answer
 # and over a swell is the wrong answer (the bands bulge over each crest). Without them a 256x192 training crop
 # does not know where in the frame it lies, so the network has to read range from what it sees: haze, colour,
-# texture and the layout inside its receptive field. See docs/ranging.md, "Without the position input".
+# texture and the layout inside its receptive field. See docs/experiments.md.
 model:
   position_input: false
   input_stride: 2

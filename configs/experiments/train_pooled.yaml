@@ -5,7 +5,7 @@
 #   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA --terrain-extent -1 9 -4 4
 #   reefmap train --data data/train3k --data data/sunless1k --data data/clear1k --out data/model_pooled \
 #       --config configs/train_pooled.yaml
-# Measured 2026-12-16 (docs/ranging.md, "Pooled frames"): 29 epochs in the budget (denormals, since flushed),
+# Measured (docs/experiments.md): 29 epochs in the budget (denormals, since flushed),
 # held-out 0.841 / 0.632, Jerlov I 0.839 / 0.635; not shipped.
 model:
   position_input: true

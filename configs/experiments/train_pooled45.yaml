@@ -5,7 +5,7 @@
 #   reefmap simulate dataset --out data/clear1k --images 1000 --seed 4 --water IA --terrain-extent -1 9 -4 4
 #   reefmap train --data data/train3k --data data/sunless1k --data data/clear1k --out data/model_p45 \
 #       --config configs/train_pooled45.yaml
-# Measured 2026-12-16 (docs/ranging.md, "Pooled frames, the longer schedule"): 31 epochs in the budget (the VM's
+# Measured (docs/experiments.md): 31 epochs in the budget (the VM's
 # epochs grew from 1.7 to 3.2 min), held-out 0.845 / 0.637, Jerlov I 0.840 / 0.636; not shipped.
 model:
   position_input: true

@@ -6,7 +6,7 @@
 # Why: the whole-frame recipe on the same data (configs/train_sunless.yaml) scored the best held-out pixels but
 # misread sim2's mid band; the crop-trained shipped model reads sim2 best but fails on sunless frames. A third
 # more frames per epoch, so 40 epochs (steps every 14) in the same 75-minute budget.
-# Measured 2026-12-16 (docs/ranging.md): the budget stopped it after 30 epochs on a slow VM; night frames up,
+# Measured (docs/experiments.md): the budget stopped it after 30 epochs on a slow VM; night frames up,
 # held-out terrains and the sim2 map down. Not shipped.
 model:
   position_input: true

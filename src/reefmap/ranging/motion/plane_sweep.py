@@ -1,7 +1,7 @@
 """Range from the camera's own motion: a plane sweep of one frame against earlier frames of the stream.
 
 A single image gives a range network only appearance and layout, and every network trained for reefmap draws
-its class edges as nearly straight bands over a swell (docs/ranging.md, "Why the sim2 maps stay flat"). The
+its class edges as nearly straight bands over a swell (docs/experiments.md). The
 image stream holds a cue none of them uses: the vehicle moves between frames, and with the relative pose of two
 frames known a floor point's range fixes where it reappears in the other frame (motion parallax, the geometry
 of two-view stereo with the baseline the motion gives; Collins' plane sweep, CVPR 1996, here with fronto-
