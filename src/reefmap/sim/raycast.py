@@ -178,9 +178,8 @@ def _cast_chunk(
     Compile time: a serial function called from the parallel loop, so that numba's parallel passes see a
     one-call loop body rather than the whole traversal; and only the three large steps (`_cast_one`, `_march`,
     `_hit_cell`) are inlined in numba's IR, which deep-copies a callee's IR at every call site, while LLVM
-    inlines the small helpers by itself. The first call compiled in 43-54 s before, 12-14 s after, with
-    identical outputs and the same speed (2 GHz Xeon, empty cache; README, Performance). Without the three
-    IR inlines the traversal runs 1.3-2x slower."""
+    inlines the small helpers by itself: the first call into an empty cache compiles in 12-14 s rather than
+    43-54 s, at the same speed. Without the three IR inlines the traversal runs 1.3-2x slower."""
     direction = np.empty((_CHUNK, 3))
     for k in range(start, stop):
         d = direction[k - start]

@@ -186,7 +186,7 @@ def _augment(batch_u8: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray
 
     Gamma and colour cast of a uint8 image are a 256-entry table per channel, looked up instead of computed
     (the same float32 values as (u / 255) ** gamma * cast); with the input layout kept, cutting and augmenting
-    a batch of 12 whole frames took 213 ms instead of 284 ms (`tests/ranging/test_augmentation.py` keeps the
+    a batch of 12 whole frames took 213 ms instead of 284 ms (`tests/ranging/network/test_augmentation.py` keeps the
     per-frame pipeline as the reference).
     """
     out = np.empty(batch_u8.shape, dtype=np.float32)
