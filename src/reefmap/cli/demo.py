@@ -18,7 +18,7 @@ import numpy as np
 
 from reefmap import __version__
 from reefmap.cli.commands import CommandGroups, add_progress_option
-from reefmap.cli.mapping import scenario_with_frames, summary_table, write_map_figures
+from reefmap.cli.mapping import summary_table
 from reefmap.config import config_to_dict
 from reefmap.eval.experiment import Variant, experiment_map_config, run_experiment
 from reefmap.io.atomic import write_json
@@ -28,6 +28,8 @@ from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
+from reefmap.sim.scenarios import scenario_with_frames
+from reefmap.viz.map_figures import write_map_figures
 
 logger = logging.getLogger(__name__)
 

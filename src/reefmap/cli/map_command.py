@@ -190,7 +190,8 @@ def _write_maps(run, source, config, estimator, summary, out: Path, exports, geo
 def _write_figures_and_scores(run, source, estimator, summary, out: Path, input_path: str) -> list[str]:
     """The map figures, drawn once: with the truth's error where a simulated dataset has truth (its scores
     then go to metrics.json and the summary), and the sample frames with the probabilities the map used."""
-    from reefmap.cli.mapping import score_dataset_truth, summary_table, write_map_figures
+    from reefmap.cli.mapping import score_dataset_truth, summary_table
+    from reefmap.viz.map_figures import write_map_figures
 
     truth_m, written = None, []
     if source.kind == "dataset" and (Path(input_path) / "truth.npz").exists():

@@ -14,7 +14,8 @@ import numpy as np
 from reefmap import __version__
 from reefmap.cli.commands import CommandGroups, add_progress_option, int_list
 from reefmap.eval.against_truth import TrueTerrain, score_against_truth
-from reefmap.eval.experiment import ExperimentResult, default_variants, experiment_map_config, run_experiment
+from reefmap.eval.experiment import ExperimentResult, experiment_map_config, experiment_variants, run_experiment
+from reefmap.eval.seed_summary import summarise_seeds
 from reefmap.eval.truth import TruthGrid
 from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
@@ -24,7 +25,8 @@ from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
-from reefmap.sim.scenarios import Scenario, make_scenario
+from reefmap.sim.scenarios import scenario_with_frames
+from reefmap.viz.map_figures import write_map_figures
 
 __all__ = [
     "run_evaluate_map",
@@ -64,45 +66,8 @@ def summary_table(metrics: dict) -> str:
     return "\n".join(lines)
 
 
-def scenario_with_frames(name: str, seed: int, sim_config: SimConfig, frames: int | None) -> Scenario:
-    """The named scenario along the config's path, cut to its first `frames` frames when given.
-
-    Raises:
-        ValueError: an unknown scenario or fewer than 2 frames.
-    """
-    scenario = make_scenario(
-        name,
-        seed,
-        altitude_m=sim_config.altitude_m,
-        speed_m_s=sim_config.speed_m_s,
-        frame_rate_hz=sim_config.frame_rate_hz,
-    )
-    if frames is not None:
-        if frames < 2:
-            raise ValueError(f"--frames: need at least 2, got {frames}")
-        scenario = replace(scenario, path=scenario.path[:frames])
-    return scenario
-
-
 def _pipeline_config(config_path: str | None) -> PipelineConfig:
     return load_config(PipelineConfig, config_path) if config_path else PipelineConfig()
-
-
-def write_map_figures(fused: GridMap, truth_m, out: Path, title: str, trajectory_xy_m=None) -> list[str]:
-    """Map overview and cross sections, and the truth map when truth is given; returns the file names.
-
-    Raises:
-        OSError: if a figure cannot be written.
-    """
-    from reefmap.viz.map_figures import plot_cross_sections, plot_map_overview, plot_truth_map
-
-    names = ["map_overview.png", "cross_sections.png"]
-    plot_map_overview(fused, truth_m, out / names[0], title=title, trajectory_xy_m=trajectory_xy_m)
-    plot_cross_sections(fused, truth_m, out / names[1], title=title)
-    if truth_m is not None:
-        plot_truth_map(fused, truth_m, out / "truth_map.png")
-        names.append("truth_map.png")
-    return names
 
 
 def score_dataset_truth(fused: GridMap, truth_dir: str, first_frame: int | None) -> tuple[dict, TruthGrid]:
@@ -175,18 +140,7 @@ def run_experiment_command(
     out = Path(out_dir)
     sim_config = SimConfig()
     scenario = scenario_with_frames(name, seed, sim_config, frames)
-    chosen = [
-        replace(v, sensor=config.sensor, motion=config.motion, visibility_cleanup=config.map.visibility_cleanup)
-        if v.name == "default"
-        else v
-        for v in default_variants()
-    ]
-    if variants:
-        known = {v.name for v in chosen}
-        unknown = sorted(set(variants) - known)
-        if unknown:
-            raise ValueError(f"--variants: unknown {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        chosen = [v for v in chosen if v.name in variants or v.name == "default"]
+    chosen = experiment_variants(config.sensor, config.motion, config.map.visibility_cleanup, variants)
     estimator = RangeEstimator(model)
     stereo = None
     if any(v.labels == "stereo" for v in chosen):
@@ -210,23 +164,11 @@ def run_experiment_command(
     return metrics
 
 
-SEED_SUMMARY_KEYS = (
-    "transect_max_abs_error_m",
-    "transect_bounds_containment",
-    "transect_relief_gain",
-    "cross_section_max_abs_error_m",
-    "rmse_m",
-    "mae_m",
-    "bounds_containment",
-    "coverage",
-)
-
-
 def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -> dict:
     """`reefmap experiment sim1|sim2 --seeds ...`: the experiment on several terrains of the scenario (one per
     seed, each into OUT/seed_N as `run_experiment_command` writes it) and OUT/summary.json: per variant and
-    key (SEED_SUMMARY_KEYS; `cross_section_max_abs_error_m` is the worst of the cross sections) the value of
-    every seed, their median, minimum and maximum.
+    key (`reefmap.eval.seed_summary.SEED_SUMMARY_KEYS`) the value of every seed, their median, minimum and
+    maximum.
 
     Raises:
         ValueError: no seeds or a repeated seed, or as `run_experiment_command`.
@@ -236,10 +178,7 @@ def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -
         raise ValueError(f"--seeds: need distinct seeds, got {seeds}")
     out = Path(out_dir)
     per_seed = [run_experiment_command(name, str(out / f"seed_{seed}"), seed=seed, **options) for seed in seeds]
-    summary: dict = {"experiment": name, "seeds": list(seeds), "variants": {}}
-    for variant in per_seed[0]["variants"]:
-        rows = [_seed_scores(m["variants"][variant]) for m in per_seed]
-        summary["variants"][variant] = {key: _spread([row[key] for row in rows]) for key in SEED_SUMMARY_KEYS}
+    summary = {"experiment": name, "seeds": list(seeds), "variants": summarise_seeds(per_seed)}
     write_json(out / "summary.json", summary)
     print(f"reefmap experiment {name}: seeds {', '.join(map(str, seeds))} (median [min, max])")
     print(f"  {'variant':<22} {'transect max':>22} {'worst cross section':>22} {'RMSE':>22}")
@@ -253,26 +192,6 @@ def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -
         print(f"  {variant:<22} " + " ".join(f"{c:>22}" for c in cells))
     print(f"-> {out}/summary.json")
     return summary
-
-
-def _scored(value) -> float | None:
-    """A score as a float; None where the run left it unscored (None, or NaN: a line without observed cells)."""
-    return float(value) if value is not None and np.isfinite(value) else None
-
-
-def _seed_scores(variant_metrics: dict) -> dict[str, float | None]:
-    """SEED_SUMMARY_KEYS of one seed's variant metrics; the worst cross section is the largest scored one."""
-    sections = [_scored(c["max_abs_error_m"]) for c in variant_metrics["cross_sections"].values()]
-    scores = {key: _scored(variant_metrics[key]) for key in SEED_SUMMARY_KEYS if key in variant_metrics}
-    scores["cross_section_max_abs_error_m"] = max((v for v in sections if v is not None), default=None)
-    return scores
-
-
-def _spread(values: list[float | None]) -> dict:
-    """Per-seed values with their median, min and max over the seeds that scored; None where none did."""
-    finite = [v for v in values if v is not None]
-    stats = (float(np.median(finite)), min(finite), max(finite)) if finite else (None, None, None)
-    return {"per_seed": values, **dict(zip(("median", "min", "max"), stats, strict=True)), "seeds_scored": len(finite)}
 
 
 def _experiment_metrics(result: ExperimentResult, name: str, seed: int, wall_s: float, estimator) -> dict:

@@ -41,6 +41,7 @@ __all__ = [
     "VariantResult",
     "default_variants",
     "experiment_map_config",
+    "experiment_variants",
     "one_hot",
     "run_experiment",
 ]
@@ -115,6 +116,31 @@ def default_variants(stereo: bool = True) -> list[Variant]:
     if stereo:
         variants.append(Variant("stereo_sgbm", labels="stereo", sensor=edges))
     return variants
+
+
+def experiment_variants(
+    sensor: SensorModelConfig,
+    motion: MotionSensorConfig,
+    visibility_cleanup: bool,
+    names: Sequence[str] | None = None,
+) -> list[Variant]:
+    """`default_variants` with the default one running the given sensor, motion and cleanup settings; with
+    `names`, only those (and always the default).
+
+    Raises:
+        ValueError: an unknown variant name.
+    """
+    chosen = [
+        replace(v, sensor=sensor, motion=motion, visibility_cleanup=visibility_cleanup) if v.name == "default" else v
+        for v in default_variants()
+    ]
+    if names:
+        known = {v.name for v in chosen}
+        unknown = sorted(set(names) - known)
+        if unknown:
+            raise ValueError(f"--variants: unknown {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        chosen = [v for v in chosen if v.name in names or v.name == "default"]
+    return chosen
 
 
 def experiment_map_config(base: MapConfig | None = None, transect_length_m: float = 12.0) -> MapConfig:

@@ -8,14 +8,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from reefmap.sim.config import SimConfig
 from reefmap.sim.terrain import Terrain, _blend, _texture, fractal_noise, make_terrain
 from reefmap.sim.trajectory import TimedPose, transect
 
-__all__ = ["SCENARIOS", "Scenario", "make_scenario"]
+__all__ = ["SCENARIOS", "Scenario", "make_scenario", "scenario_with_frames"]
 
 SCENARIOS = ("sim1", "sim2", "reef")
 TRANSECT_LENGTH_M = 12.0
@@ -119,3 +120,23 @@ def make_scenario(
         if ground >= z:
             raise ValueError(f"the vehicle at x={x:.2f} (h={z:.2f} m) would be below the terrain (h={ground:.2f} m)")
     return Scenario(name, seed, terrain, path)
+
+
+def scenario_with_frames(name: str, seed: int, sim_config: SimConfig, frames: int | None) -> Scenario:
+    """The named scenario along the config's path, cut to its first `frames` frames when given.
+
+    Raises:
+        ValueError: an unknown scenario or fewer than 2 frames.
+    """
+    scenario = make_scenario(
+        name,
+        seed,
+        altitude_m=sim_config.altitude_m,
+        speed_m_s=sim_config.speed_m_s,
+        frame_rate_hz=sim_config.frame_rate_hz,
+    )
+    if frames is not None:
+        if frames < 2:
+            raise ValueError(f"--frames: need at least 2, got {frames}")
+        scenario = replace(scenario, path=scenario.path[:frames])
+    return scenario

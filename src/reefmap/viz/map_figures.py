@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from reefmap.io.atomic import atomic_path
 from reefmap.mapping.grid import GridMap
 
-__all__ = ["plot_cross_sections", "plot_map_overview", "plot_truth_map"]
+__all__ = ["plot_cross_sections", "plot_map_overview", "plot_truth_map", "write_map_figures"]
 
 
 def _extent(grid: GridMap) -> tuple[float, float, float, float]:
@@ -185,3 +185,18 @@ def plot_truth_map(fused: GridMap, truth_m: NDArray[np.float64], path: str | os.
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return Path(path)
+
+
+def write_map_figures(fused: GridMap, truth_m, out: Path, title: str, trajectory_xy_m=None) -> list[str]:
+    """Map overview and cross sections, and the truth map when truth is given; returns the file names.
+
+    Raises:
+        OSError: if a figure cannot be written.
+    """
+    names = ["map_overview.png", "cross_sections.png"]
+    plot_map_overview(fused, truth_m, out / names[0], title=title, trajectory_xy_m=trajectory_xy_m)
+    plot_cross_sections(fused, truth_m, out / names[1], title=title)
+    if truth_m is not None:
+        plot_truth_map(fused, truth_m, out / "truth_map.png")
+        names.append("truth_map.png")
+    return names
