@@ -105,63 +105,75 @@ def open_source(input_path: str, config: InputConfig, options: SourceOptions | N
     Raises:
         ValueError: a missing or unrecognised input, missing --poses / --calib, or any error of the readers.
     """
-    from reefmap.io.bag import BagSource, is_bag
+    from reefmap.io.bag import is_bag
     from reefmap.io.calibration import load_calibration
 
     opts = options or SourceOptions()
-    calib, poses, pose_frame = opts.calib, opts.poses, opts.pose_frame
     path = Path(input_path)
     if not path.exists():
         raise ValueError(f"{path}: input not found")
-    camera = load_calibration(calib) if calib else None
-    if path.is_dir() and (path / "metadata.json").exists():
-        if poses:
-            raise ValueError(f"{path}: a dataset folder holds its poses; --poses is for image folders")
+    camera = load_calibration(opts.calib) if opts.calib else None
+    dataset, bag = path.is_dir() and (path / "metadata.json").exists(), is_bag(path)
+    if (dataset or bag) and opts.poses:
+        what = "dataset folder" if dataset else "bag"
+        raise ValueError(f"{path}: a {what} holds its poses; --poses is for image folders")
+    if dataset:
         return _dataset_source(path, camera)
-    if is_bag(path):
-        if poses:
-            raise ValueError(f"{path}: a bag holds its poses; --poses is for image folders")
-        bag = BagSource(
-            path,
-            config,
-            image_topic=opts.image_topic,
-            pose_topic=opts.pose_topic,
-            camera_info_topic=opts.camera_info_topic,
-            camera=camera,
-        )
-        return MapSource(
-            "bag",
-            bag.camera,
-            bag.base_from_sensor,
-            bag.frames,
-            bag.first_image_stamp_ns(),
-            f"{bag.report.world_frame or 'odom'} (ENU, z up; REP-105), the frame of the bag's poses",
-            bag.report.as_dict(),
-            bag.close,
-        )
+    if bag:
+        return _bag_source(path, config, opts, camera)
     if path.is_dir():
-        from reefmap.io.frame_source import ImageFolderSource
-        from reefmap.io.pose_log import read_pose_log
-
-        if not poses:
-            raise ValueError(f"{path}: an image folder needs a pose log (--poses FILE.csv)")
-        if camera is None:
-            raise ValueError(f"{path}: an image folder needs the camera calibration (--calib FILE.yaml)")
-        log, report = read_pose_log(poses, pose_frame, config.pose_noise, config.max_pose_gap_s)
-        folder = ImageFolderSource(path, log)
-        mount, mount_from = _default_mount(config, str(path))
-        return MapSource(
-            "images",
-            camera,
-            mount,
-            folder.frames,
-            folder.first_image_stamp_ns(),
-            f"the pose log's world frame as ENU (z up){' (converted from NED)' if pose_frame == 'ned' else ''}",
-            {"pose_log": report.as_dict(), "mount_from": mount_from, "images": len(folder)},
-        )
+        return _image_folder_source(path, config, opts, camera)
     raise ValueError(
         f"{path}: not a dataset folder (metadata.json), a ROS bag (.bag, .db3, .mcap or a rosbag2 folder) "
         "or a folder of images"
+    )
+
+
+def _bag_source(path: Path, config: InputConfig, opts: SourceOptions, camera: PinholeCamera | None) -> MapSource:
+    from reefmap.io.bag import BagSource
+
+    bag = BagSource(
+        path,
+        config,
+        image_topic=opts.image_topic,
+        pose_topic=opts.pose_topic,
+        camera_info_topic=opts.camera_info_topic,
+        camera=camera,
+    )
+    return MapSource(
+        "bag",
+        bag.camera,
+        bag.base_from_sensor,
+        bag.frames,
+        bag.first_image_stamp_ns(),
+        f"{bag.report.world_frame or 'odom'} (ENU, z up; REP-105), the frame of the bag's poses",
+        bag.report.as_dict(),
+        bag.close,
+    )
+
+
+def _image_folder_source(
+    path: Path, config: InputConfig, opts: SourceOptions, camera: PinholeCamera | None
+) -> MapSource:
+    from reefmap.io.frame_source import ImageFolderSource
+    from reefmap.io.pose_log import read_pose_log
+
+    if not opts.poses:
+        raise ValueError(f"{path}: an image folder needs a pose log (--poses FILE.csv)")
+    if camera is None:
+        raise ValueError(f"{path}: an image folder needs the camera calibration (--calib FILE.yaml)")
+    log, report = read_pose_log(opts.poses, opts.pose_frame, config.pose_noise, config.max_pose_gap_s)
+    folder = ImageFolderSource(path, log)
+    mount, mount_from = _default_mount(config, str(path))
+    converted = " (converted from NED)" if opts.pose_frame == "ned" else ""
+    return MapSource(
+        "images",
+        camera,
+        mount,
+        folder.frames,
+        folder.first_image_stamp_ns(),
+        f"the pose log's world frame as ENU (z up){converted}",
+        {"pose_log": report.as_dict(), "mount_from": mount_from, "images": len(folder)},
     )
 
 
