@@ -121,7 +121,7 @@ def test_tiny_training_learns_the_range_and_exports(tmp_path):
     torch.manual_seed(cfg.seed)
     initial = RangeNet(replace(cfg.model, frame_size_px=(64, 48)))
     trained = RangeNet(initial.config)
-    trained.load_state_dict(torch.load(tmp_path / "last.pt", weights_only=False)["model"])
+    trained.load_state_dict(torch.load(tmp_path / "last.pt", weights_only=True)["model"])
     truth = torch.from_numpy(targets)
     before, after = predicted_log_range(initial), predicted_log_range(trained)
     assert log_range_loss(after, truth) < 0.2 * log_range_loss(before, truth)

@@ -83,8 +83,8 @@ def test_best_checkpoint_holds_the_average_with_ema(tmp_path):
     images, labels = _tiny_frames(count=4)
     model = ERFNetConfig(widths=(4, 8, 8, 8), blocks_per_stage=(0, 1, 1, 1))
     _train_tiny(images, labels, tmp_path, model, epochs=2, ema_decay=0.9)
-    best = torch.load(tmp_path / "best.pt", weights_only=False)["model"]
-    last = torch.load(tmp_path / "last.pt", weights_only=False)
+    best = torch.load(tmp_path / "best.pt", weights_only=True)["model"]
+    last = torch.load(tmp_path / "last.pt", weights_only=True)
     assert "average" in last and last["average"]["updates"] == 2 * (len(images) // 2)
     key = next(k for k in best if k.endswith("weight"))
     # the raw weights moved on; best.pt is one of the averages (the last one when the last epoch was best)

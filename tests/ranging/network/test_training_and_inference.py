@@ -71,7 +71,7 @@ def _clean_loss_ratio(cfg, images, labels, run_dir):
     torch.manual_seed(cfg.seed)
     initial = RangeNet(replace(cfg.model, frame_size_px=frame_size))
     trained = RangeNet(replace(cfg.model, frame_size_px=frame_size))
-    trained.load_state_dict(torch.load(run_dir / "last.pt", weights_only=False)["model"])
+    trained.load_state_dict(torch.load(run_dir / "last.pt", weights_only=True)["model"])
     return clean_loss(trained) / clean_loss(initial)
 
 

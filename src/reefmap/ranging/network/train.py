@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import copy
 import csv
+import io
 import json
 import logging
+import os
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
@@ -483,6 +486,8 @@ class _Progress:
     history: list[dict] = field(default_factory=list)
     best_iou: float = -1.0
     first_epoch: int = 0
+    numpy_rng: dict | None = None
+    """The run's numpy generator state at the end of the last epoch (None in checkpoints without it)."""
     epoch_minutes: list[float] = field(default_factory=list)
 
 
@@ -496,7 +501,12 @@ def _resume(last_path: Path, model, optimiser, scheduler, average, started: floa
     Raises:
         ValueError: a last.pt written without the weight average, resumed with it.
     """
-    state = torch.load(last_path, weights_only=True)
+    try:
+        state = torch.load(last_path, weights_only=True)
+    except Exception as exc:  # torch raises many types for a bad file; all mean the same to the user
+        raise ValueError(
+            f"{last_path}: unreadable or unsafe checkpoint ({type(exc).__name__}); remove it to start the run afresh"
+        ) from exc
     model.load_state_dict(state["model"])
     optimiser.load_state_dict(state["optimiser"])
     scheduler.load_state_dict(state["scheduler"])
@@ -504,7 +514,9 @@ def _resume(last_path: Path, model, optimiser, scheduler, average, started: floa
         if "average" not in state:
             raise ValueError(f"{last_path}: written without ema_decay, cannot resume with it")
         average.load_state_dict(state["average"])
-    progress = _Progress(state["history"], state["best_iou"], state["epoch"] + 1)
+    progress = _Progress(state["history"], state["best_iou"], state["epoch"] + 1, state.get("numpy_rng"))
+    if "torch_rng" in state:
+        torch.set_rng_state(state["torch_rng"])
     if progress.history:
         started -= 60.0 * float(progress.history[-1]["elapsed_min"])
         progress.epoch_minutes = list(np.diff([0.0] + [float(r["elapsed_min"]) for r in progress.history]))
@@ -562,7 +574,8 @@ def _train_epoch(model, optimiser, batch_of, order, weights, cfg: TrainConfig, a
     return losses
 
 
-def _save_last(path: Path, model, optimiser, scheduler, average, progress: _Progress, epoch: int) -> None:
+def _save_last(path: Path, model, optimiser, scheduler, average, progress: _Progress, epoch: int, rng) -> None:
+    """last.pt, with both random generators' states: a resumed run draws what an uninterrupted one would."""
     state = {
         "model": model.state_dict(),
         "optimiser": optimiser.state_dict(),
@@ -570,10 +583,27 @@ def _save_last(path: Path, model, optimiser, scheduler, average, progress: _Prog
         "history": progress.history,
         "best_iou": progress.best_iou,
         "epoch": epoch,
+        "numpy_rng": rng.bit_generator.state,
+        "torch_rng": torch.get_rng_state(),
     }
     if average is not None:
         state["average"] = average.state_dict()
-    torch.save(state, path)
+    _save_atomic(lambda handle: torch.save(state, handle), path)
+
+
+def _save_atomic(write, path: Path) -> None:
+    """Write a file through `write(handle)` under a temporary name beside it and rename it into place: a run
+    killed while saving leaves the previous file whole."""
+    handle = tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False)
+    try:
+        with handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(handle.name, path)
+    except BaseException:
+        Path(handle.name).unlink(missing_ok=True)
+        raise
 
 
 def _train_run(
@@ -604,6 +634,8 @@ def _train_run(
     if last_path.exists():
         record, started = _resume(last_path, model, optimiser, scheduler, average, started)
         rng = np.random.default_rng([cfg.seed, record.first_epoch])
+        if record.numpy_rng is not None:
+            rng.bit_generator.state = record.numpy_rng
     batch_of = _BatchMaker(train_split, cfg, model_config, rng)
     planned_epochs = cfg.epochs
     for epoch in range(record.first_epoch, cfg.epochs):
@@ -632,11 +664,9 @@ def _train_run(
         logger.info("epoch %d: %s", epoch + 1, row)
         if scores["mean_iou"] > record.best_iou:
             record.best_iou = float(scores["mean_iou"])
-            torch.save(
-                {"model": kept.state_dict(), "config": asdict(model_config), "epoch": epoch + 1, "val": scores},
-                out / "best.pt",
-            )
-        _save_last(last_path, model, optimiser, scheduler, average, record, epoch)
+            best = {"model": kept.state_dict(), "config": asdict(model_config), "epoch": epoch + 1, "val": scores}
+            _save_atomic(lambda handle, best=best: torch.save(best, handle), out / "best.pt")
+        _save_last(last_path, model, optimiser, scheduler, average, record, epoch, rng)
         _write_history(out, record.history)
         if on_epoch is not None:
             on_epoch(record.history)
@@ -652,12 +682,14 @@ def _train_run(
         "class_weights": weights.tolist(),
         "wall_min": (time.perf_counter() - started) / 60,
     }
-    (out / "training.json").write_text(json.dumps({"summary": summary, "history": record.history}, indent=2))
+    text = json.dumps({"summary": summary, "history": record.history}, indent=2)
+    _save_atomic(lambda handle: handle.write(text.encode("utf-8")), out / "training.json")
     return summary
 
 
 def _write_history(out: Path, history: list[dict]) -> None:
-    with open(out / "history.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(history[0]))
-        writer.writeheader()
-        writer.writerows(history)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(history[0]))
+    writer.writeheader()
+    writer.writerows(history)
+    _save_atomic(lambda handle: handle.write(buffer.getvalue().encode("utf-8")), out / "history.csv")
