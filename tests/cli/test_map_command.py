@@ -192,8 +192,14 @@ def test_bad_inputs_are_one_clear_line(sim2, tmp_path, capsys):
     if os.geteuid() != 0:  # root writes anywhere
         locked = tmp_path / "locked"
         locked.mkdir(mode=0o500)
-        fails(["map", str(sim2), "--out", str(locked / "o")], "cannot create the output folder")
-    fails(["map", str(sim2), "--out", "/proc/reefmap_out"], "cannot create the output folder")
+        fails(["map", str(sim2), "--out", str(locked / "o")], "cannot write there")
+    fails(["map", str(sim2), "--out", "/proc/reefmap_out"], "cannot write there")
+    fails(["map", str(sim2), "--out", str(tmp_path / "o"), "--end", "inf"], "--end: must be a finite number")
+    fails(["map", str(sim2), "--out", str(tmp_path / "o"), "--start", "nan"], "--start: must be a finite number")
+    fails(["map", str(sim2), "--out", str(sim2)], "would replace or lie inside the input")
+    fails(["map", str(sim2), "--out", str(sim2 / "maps")], "would replace or lie inside the input")
+    # a failed run leaves no output folder and nothing hidden beside it
+    assert not (tmp_path / "o").exists() and not list(tmp_path.glob(".o.*"))
 
 
 def test_the_saved_config_is_the_one_that_ran_and_the_map_names_its_model(sim2, dataset_map, tmp_path):

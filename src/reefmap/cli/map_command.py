@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import logging
+import math
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,8 @@ from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.map_archive import save_map_npz
 from reefmap.io.map_source import MapSource, SourceOptions, camera_for_model, fit_frames, open_source
+from reefmap.io.output_folder import check_separate, staged_output
+from reefmap.mapping.memory import available_memory_bytes, check_grid_memory
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.pipeline.stream import StreamResult, map_stream
@@ -36,20 +39,14 @@ EXPORTS = ("npz", "tif", "ply", "gridmap")
 def _check_options(every: int, start_s: float | None, end_s: float | None, exports: tuple[str, ...]) -> None:
     if every < 1:
         raise ValueError(f"--every: must be >= 1, got {every}")
+    for name, value in (("--start", start_s), ("--end", end_s)):
+        if value is not None and not math.isfinite(value):
+            raise ValueError(f"{name}: must be a finite number of seconds, got {value}")
     if start_s is not None and end_s is not None and end_s < start_s:
         raise ValueError(f"--end ({end_s} s) lies before --start ({start_s} s)")
     unknown = sorted(set(exports) - set(EXPORTS))
     if unknown:
         raise ValueError(f"--formats: unknown {unknown}; choose from {', '.join(EXPORTS)}")
-
-
-def _output_folder(out_dir: str) -> Path:
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OSError(f"{out}: cannot create the output folder ({exc.strerror or exc})") from exc
-    return out
 
 
 def run_map(
@@ -70,40 +67,67 @@ def run_map(
     """Map a recording; see the module for the outputs.
 
     `start_s` / `end_s` are seconds after the first image's stamp; `rerun_path`: also write a rerun recording.
+    Everything that can be checked before the first frame is (options, config, the grid's memory, model, input,
+    the truth of a simulated dataset, the output folder); the outputs are written into a staging folder that
+    replaces `out_dir` as a whole at the end.
 
     Raises:
         ValueError: bad input, options, model or config (one line, naming the input).
         OSError: the output folder is not writable.
     """
+    from reefmap.cli.mapping import load_dataset_truth
     from reefmap.io.map_export import GeoOrigin
 
     _check_options(every, start_s, end_s, exports)
     geo = GeoOrigin.parse(origin) if origin else None
     # The configuration the pipeline runs (the map with the motion sensor's confirmation) is the one saved.
     config = (load_config(PipelineConfig, config_path) if config_path else PipelineConfig()).resolved()
-    out = _output_folder(out_dir)
+    check_grid_memory(config.map, available_memory_bytes())
+    check_separate(out_dir, input_path, config_path)
     estimator = RangeEstimator(model)
     source = open_source(input_path, config.input, options)
+    out = Path(out_dir)
     try:
-        run, camera = _map_source(source, estimator, config, every, start_s, end_s, input_path, rerun_path, progress)
+        truth = None
+        if source.kind == "dataset" and (Path(input_path) / "truth.npz").exists():
+            truth = load_dataset_truth(input_path)
+        with staged_output(out) as work:
+            recording = _staged_path(rerun_path, out, work)
+            run, camera = _map_source(source, estimator, config, every, start_s, end_s, input_path, recording, progress)
+            summary = _write_outputs(run, camera, source, config, estimator, truth, work, out, exports, geo, input_path)
     finally:
         if source.close is not None:
             source.close()
-    save_config(config, out / "config.yaml")
-    summary = _summary(run, source, estimator, camera, input_path)
-    written = _write_maps(run, source, config, estimator, summary, out, exports, geo, input_path)
-    written += _write_figures_and_scores(run, source, estimator, summary, out, input_path)
     if rerun_path:
-        written.append(str(rerun_path))
-    summary["outputs"] = written
-    write_json(out / "summary.json", summary)
+        summary["outputs"].append(str(rerun_path))
     skipped = ", ".join(f"{n} {why}" for why, n in summary["skipped_by_reason"].items()) or "none"
     print(
         f"reefmap map ({source.kind}): {summary['frames']} frames mapped, {summary['frames_skipped']} skipped "
         f"({skipped}); {summary['frames_motion_measured']} measured from the camera's motion; "
         f"{summary['observed_cells']} cells observed; {summary['wall_s']:.1f} s -> {out}/ "
-        f"({', '.join(written)})"
+        f"({', '.join(summary['outputs'])})"
     )
+    return summary
+
+
+def _staged_path(path: str | None, out: Path, work: Path) -> str | None:
+    """Where a file asked for inside the output folder is written while the run stages it."""
+    if path is None:
+        return None
+    target = Path(path).resolve()
+    if target.is_relative_to(out.resolve()):
+        return str(work / target.relative_to(out.resolve()))
+    return path
+
+
+def _write_outputs(run, camera, source, config, estimator, truth, work: Path, out: Path, exports, geo, name) -> dict:
+    """Every output of the run into the staging folder `work` (which becomes `out`); the summary."""
+    save_config(config, work / "config.yaml")
+    summary = _summary(run, source, estimator, camera, name)
+    written = _write_maps(run, source, config, estimator, summary, work, exports, geo, name)
+    written += _write_figures_and_scores(run, estimator, truth, summary, work, out, name)
+    summary["outputs"] = written
+    write_json(work / "summary.json", summary)
     return summary
 
 
@@ -187,27 +211,27 @@ def _write_maps(run, source, config, estimator, summary, out: Path, exports, geo
     return written
 
 
-def _write_figures_and_scores(run, source, estimator, summary, out: Path, input_path: str) -> list[str]:
+def _write_figures_and_scores(run, estimator, truth, summary, work: Path, out: Path, input_path: str) -> list[str]:
     """The map figures, drawn once: with the truth's error where a simulated dataset has truth (its scores
     then go to metrics.json and the summary), and the sample frames with the probabilities the map used."""
     from reefmap.cli.mapping import score_dataset_truth, summary_table
     from reefmap.viz.map_figures import write_map_figures
 
     truth_m, written = None, []
-    if source.kind == "dataset" and (Path(input_path) / "truth.npz").exists():
-        metrics, truth = score_dataset_truth(run.fused, input_path, source.report.get("first_frame"))
+    if truth is not None:
+        metrics, truth_grid = score_dataset_truth(run.fused, truth, summary["input_report"].get("first_frame"))
         metrics.update({"map": str(out / "map.npz"), "truth": str(input_path), "frames": run.frames})
-        write_json(out / "metrics.json", metrics)
+        write_json(work / "metrics.json", metrics)
         summary["metrics"] = metrics
-        truth_m = truth.height_m
+        truth_m = truth_grid.height_m
         written.append("metrics.json")
         print(f"reefmap map: scored against the truth of {input_path}\n{summary_table(metrics)}")
-    written += write_map_figures(run.fused, truth_m, out, f"reefmap map {Path(input_path).name}", run.trajectory_xy_m)
+    written += write_map_figures(run.fused, truth_m, work, f"reefmap map {Path(input_path).name}", run.trajectory_xy_m)
     if run.samples:
         from reefmap.viz.frames import plot_frames
 
         panels = [(image, probs, None, f"t = {stamp * 1e-9:.2f} s") for stamp, image, probs in run.samples]
-        plot_frames(panels, out / "frames.png", estimator.bins)
+        plot_frames(panels, work / "frames.png", estimator.bins)
         written.append("frames.png")
     return written
 

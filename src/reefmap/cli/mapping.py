@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import logging
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -70,24 +70,42 @@ def _pipeline_config(config_path: str | None) -> PipelineConfig:
     return load_config(PipelineConfig, config_path) if config_path else PipelineConfig()
 
 
-def score_dataset_truth(fused: GridMap, truth_dir: str, first_frame: int | None) -> tuple[dict, TruthGrid]:
-    """Score a fused map against a simulated dataset's truth.npz and poses.csv (`score_against_truth`),
-    anchored at the frame the map began with (`first_frame`, else the dataset's first); the transect is the
-    flown part of the line in the map frame (the estimated path, which starts at the anchor).
+@dataclass(frozen=True)
+class DatasetTruth:
+    """A simulated dataset's truth: the terrain and the poses of its frames (true and estimated)."""
+
+    terrain: TrueTerrain
+    poses: list
+
+
+def load_dataset_truth(truth_dir: str) -> DatasetTruth:
+    """Read a dataset folder's truth.npz and poses.csv.
 
     Raises:
-        ValueError: a folder without truth or poses, or corrupt files.
+        ValueError: a folder without truth or poses, or corrupt files, naming the folder.
     """
     reader = DatasetReader(truth_dir)
     truth = reader.truth()
     poses = reader.poses()
     if not poses:
         raise ValueError(f"{truth_dir}: no poses")
-    first = next((p for p in poses if p.frame == first_frame), poses[0])
     terrain = TrueTerrain(truth["heights_m"], float(truth["resolution_m"]), truth["origin_m"], truth.get("seen"))
+    return DatasetTruth(terrain, poses)
+
+
+def score_dataset_truth(fused: GridMap, truth: DatasetTruth, first_frame: int | None) -> tuple[dict, TruthGrid]:
+    """Score a fused map against a dataset's truth (`score_against_truth`), anchored at the frame the map began
+    with (`first_frame`, else the dataset's first); the transect is the flown part of the line in the map frame
+    (the estimated path, which starts at the anchor).
+
+    Raises:
+        ValueError: a truth heightfield the map cannot be scored on.
+    """
+    poses = truth.poses
+    first = next((p for p in poses if p.frame == first_frame), poses[0])
     path_x = [p.estimate.transform.translation_m[0] for p in poses]
     return score_against_truth(
-        fused, terrain, first.map_from_base, first.estimate.transform, (min(path_x), max(path_x))
+        fused, truth.terrain, first.map_from_base, first.estimate.transform, (min(path_x), max(path_x))
     )
 
 
@@ -107,7 +125,7 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     if "fused" not in grids:
         raise ValueError(f"{map_path}: holds no fused map")
     fused = grids["fused"]
-    metrics, grid_truth = score_dataset_truth(fused, truth_dir, metadata.get("first_frame"))
+    metrics, grid_truth = score_dataset_truth(fused, load_dataset_truth(truth_dir), metadata.get("first_frame"))
     metrics.update({"map": str(map_path), "truth": str(truth_dir), "frames": metadata.get("summary", {}).get("frames")})
     out = Path(out_dir)
     write_json(out / "metrics.json", metrics)

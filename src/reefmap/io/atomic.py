@@ -42,31 +42,32 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
 
 @contextlib.contextmanager
 def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a fresh, not yet existing folder path beside `path` (e.g. for a bag writer that creates it); on
-    success it replaces `path` (an older folder or file of that name is removed only then), on error it is
-    removed.
+    """Yield a fresh, not yet existing folder path of the same name as `path`, inside a hidden staging folder
+    beside it (a bag writer names its data file after its folder, so the finished bag's files carry the final
+    name); on success it replaces `path` (an older folder or file of that name is removed only then), on error
+    it is removed.
 
     Raises:
         OSError: if the parent folder cannot be created.
     """
     target = Path(path)
-    partial = target.with_name(f".{target.name}.partial")
+    staging = target.with_name(f".{target.name}.partial")
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OSError(f"{target}: cannot write ({exc.strerror or exc})") from exc
-    if partial.exists():
-        shutil.rmtree(partial)
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir()
     try:
-        yield partial
+        yield staging / target.name
         if target.is_dir():
             shutil.rmtree(target)
         elif target.exists():
             target.unlink()
-        partial.rename(target)
+        (staging / target.name).rename(target)
     finally:
-        if partial.exists():
-            shutil.rmtree(partial)
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 def write_atomic(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:

@@ -1,0 +1,51 @@
+"""How much memory a map of a given configuration needs, checked before the first frame: a grid too large for
+the machine is one clear error at the start rather than a failed allocation in the middle of a run."""
+
+from __future__ import annotations
+
+import os
+
+from reefmap.mapping.config import MapConfig
+
+__all__ = ["LAYERS_IN_MEMORY", "available_memory_bytes", "check_grid_memory", "grid_bytes"]
+
+LAYERS_IN_MEMORY = 24
+"""float64 cell arrays a mapping run holds at once: the seven raw layers, the fused four, the support and
+visibility layers and the fusion's and exports' temporaries, rounded up."""
+
+
+def grid_bytes(config: MapConfig) -> int:
+    """Bytes a mapping run with this map configuration holds in cell arrays (`LAYERS_IN_MEMORY` layers)."""
+    rows, cols = (max(1, round(v / config.resolution_m)) for v in config.length_m)
+    return rows * cols * 8 * LAYERS_IN_MEMORY
+
+
+def available_memory_bytes() -> int | None:
+    """The memory available to new allocations (Linux MemAvailable), else the physical memory; None where the
+    system says neither."""
+    try:
+        with open("/proc/meminfo") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def check_grid_memory(config: MapConfig, available_bytes: int | None) -> None:
+    """Refuse a map that would not fit in the available memory.
+
+    Raises:
+        ValueError: naming the grid's size and both amounts.
+    """
+    need = grid_bytes(config)
+    if available_bytes is not None and need > available_bytes:
+        rows, cols = (max(1, round(v / config.resolution_m)) for v in config.length_m)
+        raise ValueError(
+            f"map: a {rows} x {cols} grid (length_m {list(config.length_m)} at resolution_m {config.resolution_m}) "
+            f"needs about {need / 2**30:.1f} GiB, {available_bytes / 2**30:.1f} GiB are available"
+        )
