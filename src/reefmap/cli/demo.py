@@ -24,6 +24,7 @@ from reefmap.eval.experiment import Variant, experiment_map_config, run_experime
 from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.map_archive import save_map_npz
+from reefmap.io.output_folder import staged_output
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.network.infer import RangeEstimator
@@ -57,45 +58,46 @@ def run_demo(
     sim_config = SimConfig()
     scenario = scenario_with_frames(SCENARIO, seed, sim_config, frames)
     map_config = experiment_map_config(config.map)
-    save_config(replace(config, map=map_config), out / "config.yaml")
-    save_config(sim_config, out / "sim_config.yaml")
-    estimator = RangeEstimator(model)
-    variants = [
-        Variant(
-            "default", sensor=config.sensor, motion=config.motion, visibility_cleanup=config.map.visibility_cleanup
-        ),
-        Variant("paper", sensor=SensorModelConfig(range_source="mean", skip_occlusion_edges=False)),
-        Variant("oracle", labels="oracle", sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup),
-    ]
-    n = len(scenario.path)
-    samples = sorted({n // 6, n // 2, (5 * n) // 6})
-    result = run_experiment(
-        scenario, sim_config, estimator, variants, map_config, sample_frame_indices=samples, progress=progress
-    )
-    default = result.variants[0]
-    metrics = {
-        **default.metrics,
-        "scenario": SCENARIO,
-        "seed": seed,
-        "model": str(estimator.model_dir),
-        "timings_s": result.timings_s,
-        "wall_s": round(time.perf_counter() - started, 2),
-        "reefmap_version": __version__,
-        "comparison": {r.variant.name: r.metrics for r in result.variants[1:]},
-    }
-    save_map_npz(
-        {"raw": default.pipeline.mapper.map.grid, "fused": default.fused},
-        out / "map.npz",
-        metadata={
-            "frame": "map (x forward, y left, z up): the frame of the estimated poses",
+    with staged_output(out) as work:
+        save_config(replace(config, map=map_config), work / "config.yaml")
+        save_config(sim_config, work / "sim_config.yaml")
+        estimator = RangeEstimator(model)
+        variants = [
+            Variant(
+                "default", sensor=config.sensor, motion=config.motion, visibility_cleanup=config.map.visibility_cleanup
+            ),
+            Variant("paper", sensor=SensorModelConfig(range_source="mean", skip_occlusion_edges=False)),
+            Variant("oracle", labels="oracle", sensor=config.sensor, visibility_cleanup=config.map.visibility_cleanup),
+        ]
+        n = len(scenario.path)
+        samples = sorted({n // 6, n // 2, (5 * n) // 6})
+        result = run_experiment(
+            scenario, sim_config, estimator, variants, map_config, sample_frame_indices=samples, progress=progress
+        )
+        default = result.variants[0]
+        metrics = {
+            **default.metrics,
             "scenario": SCENARIO,
-            "last_stamp_ns": default.pipeline.mapper.last_stamp_ns,
-            "config": config_to_dict(replace(config, map=map_config)),
-        },
-    )
-    np.savez_compressed(out / "truth_on_map.npz", height_m=default.truth.height_m, visible=default.truth.visible)
-    write_json(out / "metrics.json", metrics)
-    figures = _figures(result, default, scenario, out, estimator)
+            "seed": seed,
+            "model": str(estimator.model_dir),
+            "timings_s": result.timings_s,
+            "wall_s": round(time.perf_counter() - started, 2),
+            "reefmap_version": __version__,
+            "comparison": {r.variant.name: r.metrics for r in result.variants[1:]},
+        }
+        save_map_npz(
+            {"raw": default.pipeline.mapper.map.grid, "fused": default.fused},
+            work / "map.npz",
+            metadata={
+                "frame": "map (x forward, y left, z up): the frame of the estimated poses",
+                "scenario": SCENARIO,
+                "last_stamp_ns": default.pipeline.mapper.last_stamp_ns,
+                "config": config_to_dict(replace(config, map=map_config)),
+            },
+        )
+        np.savez_compressed(work / "truth_on_map.npz", height_m=default.truth.height_m, visible=default.truth.visible)
+        write_json(work / "metrics.json", metrics)
+        figures = _figures(result, default, scenario, work, estimator)
     _print_summary(metrics, out, figures)
     return metrics
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from reefmap import __version__
 from reefmap.cli.commands import CommandGroups
 from reefmap.io.atomic import write_atomic, write_json
+from reefmap.io.output_folder import staged_output
 from reefmap.io.training_data import load_split
 from reefmap.ranging.network.calibration import LogitCalibration
 from reefmap.sim.dataset_plan import ALTITUDE_RANGE_M, PITCH_DOWN_RANGE_DEG
@@ -60,23 +61,23 @@ def run_export_model(
             model, frames, f"validation split of {', '.join(calibration_data)}"
         )
     out_dir = Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    torch.save(
-        {"model": half_state, "config": asdict(model.config), "calibration": calibration.to_dict()},
-        out_dir / "range_net.pt",
-    )
-    # A position-input network is tied to its frame size; the ONNX file takes exactly what the card says.
-    width_px, height_px = model.config.frame_size_px if model.config.position_input else (512, 384)
-    export_onnx(model, out_dir / "range_net.onnx", width_px=width_px, height_px=height_px, calibration=calibration)
-    card = _card(model, ckpt, state, width_px, height_px, calibration_record, recipe, count_parameters(model))
-    for item in metrics:
-        name, _, path = item.partition("=")
-        try:
-            card["metrics"][name] = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"--metrics {item}: cannot read ({exc})") from exc
-    write_json(out_dir / "model_card.json", card)
-    write_atomic(out_dir / "MODEL_CARD.md", lambda h: h.write(_markdown(card).encode()))
+    with staged_output(out_dir) as work:
+        torch.save(
+            {"model": half_state, "config": asdict(model.config), "calibration": calibration.to_dict()},
+            work / "range_net.pt",
+        )
+        # A position-input network is tied to its frame size; the ONNX file takes exactly what the card says.
+        width_px, height_px = model.config.frame_size_px if model.config.position_input else (512, 384)
+        export_onnx(model, work / "range_net.onnx", width_px=width_px, height_px=height_px, calibration=calibration)
+        card = _card(model, ckpt, state, width_px, height_px, calibration_record, recipe, count_parameters(model))
+        for item in metrics:
+            name, _, path = item.partition("=")
+            try:
+                card["metrics"][name] = json.loads(Path(path).read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise ValueError(f"--metrics {item}: cannot read ({exc})") from exc
+        write_json(work / "model_card.json", card)
+        write_atomic(work / "MODEL_CARD.md", lambda h: h.write(_markdown(card).encode()))
     size = sum((out_dir / n).stat().st_size for n in ("range_net.onnx", "range_net.pt"))
     print(f"reefmap export-model: {card['parameters']} parameters, {size / 1e6:.2f} MB -> {out_dir}")
     return card

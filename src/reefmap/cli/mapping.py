@@ -21,6 +21,7 @@ from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetReader
 from reefmap.io.map_archive import load_map_npz
+from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.ranging.network.infer import RangeEstimator
@@ -118,6 +119,7 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     Raises:
         ValueError: missing or corrupt map or truth files.
     """
+    check_separate(out_dir, truth_dir)
     map_path = Path(map_dir) / "map.npz"
     if not map_path.exists():
         raise ValueError(f"{map_path}: not found (make it with `reefmap map`)")
@@ -128,8 +130,9 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     metrics, grid_truth = score_dataset_truth(fused, load_dataset_truth(truth_dir), metadata.get("first_frame"))
     metrics.update({"map": str(map_path), "truth": str(truth_dir), "frames": metadata.get("summary", {}).get("frames")})
     out = Path(out_dir)
-    write_json(out / "metrics.json", metrics)
-    write_map_figures(fused, grid_truth.height_m, out, f"{map_path} vs {truth_dir}")
+    with staged_output(out) as work:
+        write_json(work / "metrics.json", metrics)
+        write_map_figures(fused, grid_truth.height_m, work, f"{map_path} vs {truth_dir}")
     print(f"reefmap evaluate map: {map_path} against {truth_dir}\n{summary_table(metrics)}\n-> {out}/metrics.json")
     return metrics
 
@@ -166,18 +169,19 @@ def run_experiment_command(
 
         stereo = SgbmStereo(sim_config.camera.camera(), sim_config.camera.stereo_baseline_m)
     map_config = experiment_map_config(config.map)
-    save_config(replace(config, map=map_config), out / "config.yaml")
-    save_config(sim_config, out / "sim_config.yaml")
-    started = time.perf_counter()
-    result = run_experiment(
-        scenario, sim_config, estimator, chosen, map_config, stereo_ranges=stereo, progress=progress
-    )
-    wall_s = time.perf_counter() - started
-    metrics = _experiment_metrics(result, name, seed, wall_s, estimator)
-    write_json(out / "metrics.json", metrics)
-    default = next(r for r in result.variants if r.variant.name == "default")
-    trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
-    write_map_figures(default.fused, default.truth.height_m, out, f"{name}: default mode", trajectory)
+    with staged_output(out) as work:
+        save_config(replace(config, map=map_config), work / "config.yaml")
+        save_config(sim_config, work / "sim_config.yaml")
+        started = time.perf_counter()
+        result = run_experiment(
+            scenario, sim_config, estimator, chosen, map_config, stereo_ranges=stereo, progress=progress
+        )
+        wall_s = time.perf_counter() - started
+        metrics = _experiment_metrics(result, name, seed, wall_s, estimator)
+        write_json(work / "metrics.json", metrics)
+        default = next(r for r in result.variants if r.variant.name == "default")
+        trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
+        write_map_figures(default.fused, default.truth.height_m, work, f"{name}: default mode", trajectory)
     _print_experiment(name, metrics, out)
     return metrics
 
