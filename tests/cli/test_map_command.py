@@ -246,3 +246,28 @@ def test_map_keeps_what_it_computed_in_memory(sim2, tmp_path, monkeypatch):
     assert len(calls) == summary["frames"] + summary["frames_skipped"] == 8
     assert {"metrics.json", "frames.png", "map_overview.png", "truth_map.png"} <= set(summary["outputs"])
     assert summary["outputs"].count("map_overview.png") == 1
+
+
+def test_absurd_pose_rows_are_skipped_and_the_map_survives(sim2, tmp_path):
+    """A dataset whose poses.csv holds one row at x = 1e30 and one 1e7 m out: both frames are skipped and
+    counted, the run finishes with its summary and nearly the map of the clean poses (issue: 1,848 -> 773
+    cells, then none)."""
+    import shutil
+
+    data = tmp_path / "sim2_bad"
+    shutil.copytree(sim2, data)
+    with open(data / "poses.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    rows[3]["est_x"], rows[5]["est_x"] = "1e30", "1e7"
+    with open(data / "poses.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    config = tmp_path / "classes.yaml"
+    config.write_text("motion: {enabled: false}\n")  # a measurement from every frame
+    for name, folder in (("clean", sim2), ("bad", data)):
+        assert main(["map", str(folder), "--out", str(tmp_path / name), "--config", str(config), "--no-progress"]) == 0
+    summary = json.loads((tmp_path / "bad" / "summary.json").read_text())
+    clean = json.loads((tmp_path / "clean" / "summary.json").read_text())
+    assert summary["skipped_by_reason"] == {"lies beyond": 1, "pose jumps": 1} and summary["frames"] == 6
+    assert summary["observed_cells"] > 0.6 * clean["observed_cells"] > 0

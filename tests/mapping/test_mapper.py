@@ -110,13 +110,13 @@ def test_bad_frames_raise_and_leave_the_map_as_it_was():
     with pytest.raises(ValueError, match="not after"):
         mapper.process(last, pose, good_points, np.ones(1) * 1e-3)
     with pytest.raises(ValueError, match="integer"):
-        mapper.process(float(last + 1), pose, good_points, np.ones(1) * 1e-3)
+        mapper.process(float(last + 10**9), pose, good_points, np.ones(1) * 1e-3)
     with pytest.raises(ValueError, match="PoseWithCovariance"):
-        mapper.process(last + 1, Transform(), good_points, np.ones(1) * 1e-3)
+        mapper.process(last + 10**9, Transform(), good_points, np.ones(1) * 1e-3)
     with pytest.raises(ValueError, match="NaN"):
-        mapper.process(last + 1, pose, np.array([[np.nan, 0, 0]]), np.ones(1) * 1e-3)
+        mapper.process(last + 10**9, pose, np.array([[np.nan, 0, 0]]), np.ones(1) * 1e-3)
     with pytest.raises(ValueError, match="var_m2"):
-        mapper.process(last + 1, pose, good_points, np.ones(2))
+        mapper.process(last + 10**9, pose, good_points, np.ones(2))
     # a pose that cannot even be built: NaN translation, non-PSD covariance
     with pytest.raises(ValueError, match="translation"):
         Transform.from_ypr(0, 0, 0, [np.nan, 0, 0])
@@ -125,10 +125,35 @@ def test_bad_frames_raise_and_leave_the_map_as_it_was():
     _assert_unchanged(mapper, state)
     assert mapper.last_stamp_ns == last and mapper.frames == 3
     # and the mapper still works afterwards
-    stats = mapper.process(last + 1, pose, good_points, np.ones(1) * 1e-3)
+    stats = mapper.process(last + 10**9, pose, good_points, np.ones(1) * 1e-3)
     assert stats.update.points == 1
 
 
 def test_window_follows_the_robot():
     mapper, _ = _fly(TERRAINS["flat"], frames=30, step_m=0.2)
     np.testing.assert_allclose(mapper.map.grid.position_m, [29 * 0.2, 0.0], atol=0.011)
+
+
+@pytest.mark.parametrize("x_m", [1e30, 1e7, 50.0])
+def test_one_absurd_or_jumping_pose_is_refused_and_the_map_kept(x_m):
+    """A finite but absurd position, or a jump farther than the vehicle can move between two stamps, is a
+    bad frame: refused, the map (cells and window) as it was, and the next good frame maps on."""
+    mapper, _ = _fly(TERRAINS["flat"], frames=10)
+    state = _state(mapper)
+    last = mapper.last_stamp_ns
+    far = PoseWithCovariance(Transform.from_ypr(0, 0, 0, [x_m, 0.0, 1.0]), np.eye(6) * 1e-4)
+    with pytest.raises(ValueError, match="map_from_base: (the pose jumps|position)"):
+        mapper.process(last + 100_000_000, far, np.array([[x_m + 0.5, 0.0, -0.2]]), np.ones(1) * 1e-3)
+    _assert_unchanged(mapper, state)
+    near = PoseWithCovariance(Transform.from_ypr(0, 0, 0, [1.0, 0.0, 1.0]), np.eye(6) * 1e-4)
+    stats = mapper.process(last + 200_000_000, near, np.array([[1.5, 0.0, -0.2]]), np.ones(1) * 1e-3)
+    assert stats.update.points == 1 and mapper.frames == 11
+
+
+def test_a_stamp_beyond_int64_is_refused_and_later_frames_map():
+    mapper, _ = _fly(TERRAINS["flat"], frames=3)
+    last = mapper.last_stamp_ns
+    pose = PoseWithCovariance(Transform.from_ypr(0, 0, 0, [0.3, 0.0, 1.0]), np.eye(6) * 1e-4)
+    with pytest.raises(ValueError, match=r"outside \[0, 2\^63\)"):
+        mapper.process(2**70, pose, np.zeros((0, 3)), np.zeros(0))
+    assert mapper.process(last + 100_000_000, pose, np.zeros((0, 3)), np.zeros(0)).stamp_ns == last + 100_000_000

@@ -82,10 +82,22 @@ class MapConfig:
     placed behind a crest by an occlusion edge). As elevation_mapping's visibility cleanup; needs the sensor
     origin with the measurements (the pipeline gives it)."""
 
+    max_speed_m_s: float = 5.0
+    """Fastest the vehicle moves, m/s: a pose farther from the previous frame's than this speed allows (plus
+    `max_jump_slack_m`) is a bad frame, skipped, and the map keeps the window it had. A BlueROV2 makes about
+    1.5 m/s, a survey AUV 2-3 m/s."""
+
+    max_jump_slack_m: float = 0.5
+    """Distance a pose may jump between two frames beyond `max_speed_m_s`, metres (pose-estimate noise)."""
+
     visibility_margin_m: float = 0.02
     """A cell is cleared only when its lower limit (h - 2 sigma) is this far above the ray, metres."""
 
     def __post_init__(self) -> None:
+        for name in ("max_speed_m_s", "max_jump_slack_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: must be finite and > 0, got {value}")
         require_integer("min_support_scans", self.min_support_scans)
         if self.min_support_scans < 1:
             raise ValueError(f"min_support_scans: must be >= 1, got {self.min_support_scans}")

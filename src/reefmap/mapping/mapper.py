@@ -31,6 +31,11 @@ class FrameStats:
     seen_through: int = 0
 
 
+MAX_POSITION_M = 1e8
+"""Farthest a pose may lie from the map origin, metres (beyond any Earth-bound frame; the grid's cell
+arithmetic overflows long before a float does)."""
+
+
 class ElevationMapper:
     """Keeps an `ElevationMap` centred on the robot and feeds it frame by frame.
 
@@ -48,12 +53,44 @@ class ElevationMapper:
         self.map = ElevationMap(config=self.config)
         self._last_stamp_ns: int | None = None
         self._last_covariance: np.ndarray | None = None
+        self._last_position_m: np.ndarray | None = None
         self.frames = 0
 
     @property
     def last_stamp_ns(self) -> int | None:
         """Stamp of the last accepted frame, nanoseconds."""
         return self._last_stamp_ns
+
+    def check_frame(self, stamp_ns: object, map_from_base: object) -> int:
+        """The frame's stamp as an int, once the stamp and the pose are ones the map can take; nothing changes.
+
+        Raises:
+            ValueError: a stamp that is not an integer in [0, 2^63) or not after the previous frame's; a pose
+                that is not a `PoseWithCovariance`, lies farther than `MAX_POSITION_M` from the map origin, or
+                is farther from the previous frame's than `MapConfig.max_speed_m_s` allows.
+        """
+        if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, int | np.integer):
+            raise ValueError(f"stamp_ns: expected integer nanoseconds, got {stamp_ns!r}")
+        stamp_ns = int(stamp_ns)
+        if not 0 <= stamp_ns < 2**63:
+            raise ValueError(f"stamp_ns: {stamp_ns} lies outside [0, 2^63) nanoseconds")
+        if self._last_stamp_ns is not None and stamp_ns <= self._last_stamp_ns:
+            raise ValueError(f"stamp_ns: {stamp_ns} is not after the previous frame's {self._last_stamp_ns}")
+        if not isinstance(map_from_base, PoseWithCovariance):
+            raise ValueError(f"map_from_base: expected a PoseWithCovariance, got {type(map_from_base).__name__}")
+        position = map_from_base.transform.translation_m
+        if float(np.max(np.abs(position))) > MAX_POSITION_M:
+            raise ValueError(f"map_from_base: position {position.tolist()} m lies beyond {MAX_POSITION_M:g} m")
+        if self._last_position_m is not None:
+            jump_m = float(np.linalg.norm(position - self._last_position_m))
+            dt_s = (stamp_ns - self._last_stamp_ns) * 1e-9
+            allowed_m = self.config.max_speed_m_s * dt_s + self.config.max_jump_slack_m
+            if jump_m > allowed_m:
+                raise ValueError(
+                    f"map_from_base: the pose jumps {jump_m:.3g} m in {dt_s:.3g} s, more than max_speed_m_s "
+                    f"{self.config.max_speed_m_s:g} allows ({allowed_m:.3g} m)"
+                )
+        return stamp_ns
 
     def process(
         self,
@@ -83,13 +120,7 @@ class ElevationMapper:
             ValueError: a stamp that is not an integer or not after the previous one, a pose that is not a
                 `PoseWithCovariance`, or bad measurements; the map is left unchanged.
         """
-        if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, int | np.integer):
-            raise ValueError(f"stamp_ns: expected integer nanoseconds, got {stamp_ns!r}")
-        stamp_ns = int(stamp_ns)
-        if self._last_stamp_ns is not None and stamp_ns <= self._last_stamp_ns:
-            raise ValueError(f"stamp_ns: {stamp_ns} is not after the previous frame's {self._last_stamp_ns}")
-        if not isinstance(map_from_base, PoseWithCovariance):
-            raise ValueError(f"map_from_base: expected a PoseWithCovariance, got {type(map_from_base).__name__}")
+        stamp_ns = self.check_frame(stamp_ns, map_from_base)
         points, var = validate_measurements(points_map, var_m2)
         cleanup = self.config.visibility_cleanup and sensor_origin_m is not None and range_std_m is not None
         if cleanup:
@@ -105,6 +136,7 @@ class ElevationMapper:
         update = self.map.add(points, var, stamp_s=stamp_ns * 1e-9)
         self._last_stamp_ns = stamp_ns
         self._last_covariance = np.array(map_from_base.covariance)
+        self._last_position_m = map_from_base.transform.translation_m.copy()
         self.frames += 1
         stats = FrameStats(stamp_ns, update, sum(r.size[0] * r.size[1] for r in cleared), invalidated, seen_through)
         logger.debug("frame %d: %s", self.frames, stats)

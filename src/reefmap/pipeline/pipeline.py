@@ -144,6 +144,7 @@ class Pipeline:
             return self._skip(stamp_ns, f"image: expected {expected} uint8, got {img.shape} {img.dtype}")
         try:
             check_pose(pose)
+            self.mapper.check_frame(stamp_ns, pose)
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         try:
@@ -180,6 +181,7 @@ class Pipeline:
         from_motion = self.motion is not None and self.motion.ready
         try:
             check_pose(pose)
+            self.mapper.check_frame(stamp_ns, pose)
             if from_motion:
                 measurements = self.motion.measure(img, probabilities, pose)
                 beyond = self.motion.config.classes_beyond_m

@@ -29,7 +29,17 @@ logger = logging.getLogger(__name__)
 MAX_SAMPLES = 8
 """Sample frames kept for the figures, spread evenly over the accepted frames."""
 
-_SKIP_KINDS = ("pose gap", "before the pose log", "after the pose log", "corrupt", "not found", "encoding", "size")
+_SKIP_KINDS = (
+    "pose jumps",
+    "lies beyond",
+    "pose gap",
+    "before the pose log",
+    "after the pose log",
+    "corrupt",
+    "not found",
+    "encoding",
+    "size",
+)
 
 
 @dataclass
