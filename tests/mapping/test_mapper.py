@@ -142,7 +142,7 @@ def test_one_absurd_or_jumping_pose_is_refused_and_the_map_kept(x_m):
     state = _state(mapper)
     last = mapper.last_stamp_ns
     far = PoseWithCovariance(Transform.from_ypr(0, 0, 0, [x_m, 0.0, 1.0]), np.eye(6) * 1e-4)
-    with pytest.raises(ValueError, match="map_from_base: (the pose jumps|position)"):
+    with pytest.raises(ValueError, match=r"map_from_base: (the pose jumps|position)"):
         mapper.process(last + 100_000_000, far, np.array([[x_m + 0.5, 0.0, -0.2]]), np.ones(1) * 1e-3)
     _assert_unchanged(mapper, state)
     near = PoseWithCovariance(Transform.from_ypr(0, 0, 0, [1.0, 0.0, 1.0]), np.eye(6) * 1e-4)
