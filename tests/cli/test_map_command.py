@@ -271,3 +271,17 @@ def test_absurd_pose_rows_are_skipped_and_the_map_survives(sim2, tmp_path):
     clean = json.loads((tmp_path / "clean" / "summary.json").read_text())
     assert summary["skipped_by_reason"] == {"lies beyond": 1, "pose jumps": 1} and summary["frames"] == 6
     assert summary["observed_cells"] > 0.6 * clean["observed_cells"] > 0
+
+
+def test_a_decompression_bomb_frame_is_skipped_and_counted(sim2, tmp_path):
+    import shutil
+
+    from tests.io.test_image_file import _bomb
+
+    data = tmp_path / "sim2_bomb"
+    shutil.copytree(sim2, data)
+    _bomb(data / "images" / "000004.png")
+    out = tmp_path / "map"
+    assert main(["map", str(data), "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["skipped_by_reason"] == {"too large": 1} and summary["frames"] == 7

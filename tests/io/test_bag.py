@@ -188,7 +188,7 @@ def test_decode_image_encodings_and_errors():
     msg = compressed_image_message(STORE, jpeg, "jpeg", 0, "c")
     assert decode_image(msg, "sensor_msgs/msg/CompressedImage").shape == (48, 64, 3)
     broken = compressed_image_message(STORE, jpeg[: len(jpeg) // 3], "jpeg", 0, "c")
-    with pytest.raises(ValueError, match="corrupt 'jpeg' compressed image"):
+    with pytest.raises(ValueError, match="'jpeg' compressed image: corrupt image"):
         decode_image(broken, "sensor_msgs/msg/CompressedImage")
 
 

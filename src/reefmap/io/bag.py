@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from PIL import Image, UnidentifiedImageError
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform, validate_covariance
 from reefmap.io.calibration import camera_from_camera_info
 from reefmap.io.frame_source import SourceFrame, in_window, source_frame
+from reefmap.io.image_file import decode_image_file
 from reefmap.io.pose_log import PoseLog, pose_enu_from_ned, sort_and_dedupe
 from reefmap.io.ros_messages import ros2_typestore, stamp_ns_of, transform_of
 from reefmap.pipeline.config import InputConfig
@@ -58,11 +58,7 @@ def decode_image(message, msgtype: str) -> NDArray[np.uint8]:
         ValueError: an unknown encoding, a data size that does not match, or undecodable compressed data.
     """
     if msgtype.endswith("CompressedImage"):
-        try:
-            with Image.open(io.BytesIO(bytes(message.data))) as image:
-                return np.asarray(image.convert("RGB")).copy()
-        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-            raise ValueError(f"corrupt {message.format!r} compressed image ({exc})") from exc
+        return decode_image_file(io.BytesIO(bytes(message.data)), f"{message.format!r} compressed image", rgb=True)
     encoding = str(message.encoding).lower()
     channels = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4, "bgra8": 4}.get(encoding)
     if channels is None:

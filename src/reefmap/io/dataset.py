@@ -31,6 +31,7 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.camera_info import read_camera_info_yaml, write_camera_info_yaml
+from reefmap.io.image_file import decode_image_file
 
 __all__ = [
     "DATASET_FORMAT",
@@ -72,13 +73,7 @@ def read_png(path: str | os.PathLike) -> NDArray[np.uint8]:
     Raises:
         ValueError: missing or corrupt file, naming it.
     """
-    try:
-        with Image.open(path) as image:
-            return np.asarray(image).copy()
-    except FileNotFoundError as exc:
-        raise ValueError(f"{path}: image not found") from exc
-    except (OSError, SyntaxError) as exc:
-        raise ValueError(f"{path}: corrupt image ({exc})") from exc
+    return decode_image_file(path, str(path), rgb=False)
 
 
 def read_range_npz(path: str | os.PathLike) -> NDArray[np.float32]:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from PIL import Image, UnidentifiedImageError
 
+from reefmap.io.image_file import decode_image_file
 from reefmap.io.pose_log import PoseLog
 from reefmap.pipeline.stream import SourceFrame
 
@@ -46,14 +46,7 @@ def read_image_rgb(path: str | os.PathLike) -> NDArray[np.uint8]:
     Raises:
         ValueError: missing, truncated or corrupt file, naming it.
     """
-    try:
-        with Image.open(path) as image:
-            image.load()
-            return np.asarray(image.convert("RGB")).copy()
-    except FileNotFoundError as exc:
-        raise ValueError(f"{path}: image not found") from exc
-    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-        raise ValueError(f"{path}: corrupt image ({exc})") from exc
+    return decode_image_file(path, str(path), rgb=True)
 
 
 def _stamp_from_name(stem: str) -> int | None:
