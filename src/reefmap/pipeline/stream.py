@@ -32,6 +32,7 @@ MAX_SAMPLES = 8
 _SKIP_KINDS = (
     "pose jumps",
     "lies beyond",
+    "too large",
     "pose gap",
     "before the pose log",
     "after the pose log",
