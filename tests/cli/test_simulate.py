@@ -360,3 +360,31 @@ def test_resuming_with_other_settings_is_refused(tmp_path, small_config, capsys)
     (out / "generation.json").write_text("not json")
     assert main([*args, "--no-progress"]) != 0
     assert "generation.json" in capsys.readouterr().err
+
+
+def test_a_dataset_is_not_written_into_a_folder_of_another_kind(tmp_path, small_config, capsys):
+    """A scenario folder is no training set to resume, a training set no scenario to overwrite, and a folder of
+    other files neither: one line each, the folder untouched."""
+    scenario = tmp_path / "scenario"
+    assert main(["simulate", "scenario", "sim2", "--out", str(scenario), "--frames", "3", "--no-progress"]) == 0
+    before = sorted(p.relative_to(scenario) for p in scenario.rglob("*"))
+    training = tmp_path / "training"
+    dataset = ["simulate", "dataset", "--images", "2", "--config", small_config, "--workers", "1", "--no-progress"]
+    assert main([*dataset, "--out", str(training)]) == 0
+    capsys.readouterr()
+    assert main([*dataset, "--out", str(scenario)]) == 2
+    assert "holds a scenario folder" in capsys.readouterr().err
+    assert sorted(p.relative_to(scenario) for p in scenario.rglob("*")) == before
+    training_files = sorted(p.relative_to(training) for p in training.rglob("*"))
+    assert main(["simulate", "scenario", "sim2", "--out", str(training), "--frames", "3", "--no-progress"]) == 2
+    assert "holds a training dataset" in capsys.readouterr().err
+    assert sorted(p.relative_to(training) for p in training.rglob("*")) == training_files
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "dive.txt").write_text("mine")
+    assert main([*dataset, "--out", str(other)]) == 2
+    assert "holds other files" in capsys.readouterr().err
+    # a scenario folder is replaced whole by the next scenario into it
+    assert main(["simulate", "scenario", "sim1", "--out", str(scenario), "--frames", "2", "--no-progress"]) == 0
+    assert json.loads((scenario / "metadata.json").read_text())["scenario"] == "sim1"
+    assert not (scenario / "images" / "000002.png").exists()

@@ -21,6 +21,7 @@ from reefmap.config import config_from_dict, config_to_dict
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetWriter, write_frame_files
+from reefmap.io.output_folder import staged_output
 from reefmap.io.terrain_file import load_terrain
 from reefmap.ranging.bins import RangeBins
 from reefmap.sim.config import SimConfig
@@ -89,38 +90,68 @@ def run_simulate_scenario(
     if not 1 <= count <= len(scenario.path):
         raise ValueError(f"--frames: must be in [1, {len(scenario.path)}], got {count}")
     root = Path(out)
-    writer = DatasetWriter(
-        root, cfg.camera.camera(), _metadata(cfg, scenario=name, seed=seed, stereo=stereo, terrain_file=terrain_path)
-    )
-    save_config(cfg, root / "config.yaml")
-    renderer = TerrainRenderer(scenario.terrain, cfg.max_range_m)
-    coverage = CoverageAccumulator(renderer, cfg.coverage_range_m)
-    started = time.perf_counter()
-    for frame in tqdm(
-        simulate_scenario(scenario, cfg, stereo=stereo, coverage=coverage, renderer=renderer, frames=range(count)),
-        total=count,
-        desc=f"simulate {name}",
-        unit="frame",
-        disable=not progress,
-    ):
-        writer.write_frame(frame.index, frame.image, frame.labels, frame.range_m, frame.right_image)
-        writer.add_pose(frame.index, frame.stamp_ns, frame.map_from_base, frame.estimate)
-    t = scenario.terrain
-    writer.finish(
-        count,
-        truth={
-            "heights_m": t.heights_m,
-            "resolution_m": np.float64(t.resolution_m),
-            "origin_m": np.asarray(t.origin_m),
-            "seen": coverage.mask,
-        },
-    )
+    _refuse_other_folder(root, "scenario")
+    with staged_output(root) as work:
+        writer = DatasetWriter(
+            work,
+            cfg.camera.camera(),
+            _metadata(cfg, scenario=name, seed=seed, stereo=stereo, terrain_file=terrain_path),
+        )
+        save_config(cfg, work / "config.yaml")
+        renderer = TerrainRenderer(scenario.terrain, cfg.max_range_m)
+        coverage = CoverageAccumulator(renderer, cfg.coverage_range_m)
+        started = time.perf_counter()
+        for frame in tqdm(
+            simulate_scenario(scenario, cfg, stereo=stereo, coverage=coverage, renderer=renderer, frames=range(count)),
+            total=count,
+            desc=f"simulate {name}",
+            unit="frame",
+            disable=not progress,
+        ):
+            writer.write_frame(frame.index, frame.image, frame.labels, frame.range_m, frame.right_image)
+            writer.add_pose(frame.index, frame.stamp_ns, frame.map_from_base, frame.estimate)
+        t = scenario.terrain
+        writer.finish(
+            count,
+            truth={
+                "heights_m": t.heights_m,
+                "resolution_m": np.float64(t.resolution_m),
+                "origin_m": np.asarray(t.origin_m),
+                "seen": coverage.mask,
+            },
+        )
     summary = {"frames": count, "wall_s": round(time.perf_counter() - started, 2), "out": str(root)}
     print(f"reefmap simulate scenario {name}: {count} frames in {summary['wall_s']} s -> {root}")
     return summary
 
 
 _REQUEST_NAME = "generation.json"
+
+
+def _refuse_other_folder(root: Path, kind: str) -> None:
+    """Refuse to write a dataset of `kind` ('scenario' or 'dataset') into a folder that holds something else:
+    its files would be mixed with the new ones (a scenario folder is replaced whole, a training set resumed).
+
+    Raises:
+        ValueError: naming the folder and what it holds.
+    """
+    if not root.is_dir() or not any(root.iterdir()):
+        return
+    metadata_path = root / "metadata.json"
+    try:
+        metadata = json.loads(metadata_path.read_text()) if metadata_path.exists() else None
+    except (OSError, ValueError):
+        metadata = None
+    holds = (
+        "scenario"
+        if isinstance(metadata, dict) and "scenario" in metadata
+        else "dataset"
+        if (root / _REQUEST_NAME).exists()
+        else None
+    )
+    if holds != kind:
+        what = {"scenario": "a scenario folder", "dataset": "a training dataset", None: "other files"}[holds]
+        raise ValueError(f"--out {root}: holds {what}; write the {kind} into a new or empty folder")
 
 
 def _check_resume(path: Path, request: dict) -> None:
@@ -199,6 +230,7 @@ def run_simulate_dataset(
         terrain_extent_m=extent_m,
     )
     request = _generation_request(settings, terrain_path)
+    _refuse_other_folder(root, "dataset")
     _check_resume(root / _REQUEST_NAME, request)
     extra = {k: request[k] for k in ("terrain_file", "terrain_extent_m", "sunless_fraction")}
     if "backscatter_gain_range" in request:
