@@ -132,3 +132,15 @@ def test_every_saved_default_config_loads_again(tmp_path):
         config_from_dict(MapConfig, {"resolution_m": float("inf")})
     with pytest.raises(ConfigError, match="finite"):
         config_from_dict(PipelineConfig, {"motion": {"classes_beyond_m": float("nan")}})
+
+
+def test_an_exponent_without_a_decimal_point_is_a_number(tmp_path):
+    """PyYAML (YAML 1.1) reads 1e-6 as a string; a float field takes it as the number it means."""
+    path = tmp_path / "map.yaml"
+    path.write_text("resolution_m: 5e-2\nmin_variance_m2: 1E-5\n")
+    cfg = load_config(MapConfig, path)
+    assert cfg.resolution_m == 0.05 and cfg.min_variance_m2 == 1e-5
+    with pytest.raises(ConfigError, match="expected a number, got 'fine'"):
+        config_from_dict(MapConfig, {"resolution_m": "fine"})
+    with pytest.raises(ConfigError, match="expected an integer"):
+        config_from_dict(MapConfig, {"min_support_scans": "1e1"})

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from typing import Any, TypeVar
@@ -15,6 +16,9 @@ from typing import Any, TypeVar
 __all__ = ["ConfigError", "config_from_dict", "config_to_dict"]
 
 ConfigT = TypeVar("ConfigT")
+
+
+_YAML11_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
 class ConfigError(ValueError):
@@ -64,6 +68,9 @@ def _convert(value: Any, annotation: Any, where: str, base: Any = None) -> Any:
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
         return value
     if annotation is float:
+        if isinstance(value, str) and _YAML11_NUMBER.fullmatch(value.strip()):
+            # YAML 1.1 (PyYAML) reads an exponent without a decimal point, 1e-6, as a string
+            value = float(value)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         # Infinity only where it is the field's own default (a "none" such as classes_beyond_m), so that every

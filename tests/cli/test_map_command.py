@@ -285,3 +285,12 @@ def test_a_decompression_bomb_frame_is_skipped_and_counted(sim2, tmp_path):
     assert main(["map", str(data), "--out", str(out), "--no-progress"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["skipped_by_reason"] == {"too large": 1} and summary["frames"] == 7
+
+
+def test_a_grid_too_large_for_memory_is_refused_before_the_first_frame(sim2, tmp_path, capsys):
+    config = tmp_path / "huge.yaml"
+    config.write_text("map: {resolution_m: 1e-6, length_m: [200, 200]}\n")
+    assert main(["map", str(sim2), "--out", str(tmp_path / "o"), "--config", str(config), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "grid (length_m [200.0, 200.0] at resolution_m 1e-06) needs about" in err[0]
+    assert not (tmp_path / "o").exists()

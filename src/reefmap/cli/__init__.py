@@ -79,6 +79,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
         print(f"reefmap {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except MemoryError as exc:
+        if args.verbose:
+            traceback.print_exc()
+        print(f"reefmap {args.command}: error: out of memory ({exc or 'an allocation failed'})", file=sys.stderr)
+        return 2
     except ModuleNotFoundError as exc:
         if exc.name not in _TRAIN_EXTRA_MODULES:
             raise

@@ -199,9 +199,15 @@ class DatasetReader:
             raise ValueError(f"{self.root}: not a dataset folder (no metadata.json)") from exc
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"{meta_path}: unreadable metadata ({exc})") from exc
+        if not isinstance(self.metadata, dict):
+            raise ValueError(f"{meta_path}: expected a JSON object, got {type(self.metadata).__name__}")
         if self.metadata.get("format") != DATASET_FORMAT:
             raise ValueError(f"{meta_path}: format {self.metadata.get('format')!r} is not {DATASET_FORMAT}")
-        self.frames = int(self.metadata["frames"])
+        frames = self.metadata.get("frames")
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
+            raise ValueError(f"{meta_path}: 'frames' must be a count of frames, got {frames!r}")
+        self.frames = frames
+        self._meta_path = meta_path
 
     def __len__(self) -> int:
         return self.frames
@@ -211,8 +217,17 @@ class DatasetReader:
         return read_camera_info_yaml(self.root / "camera_info.yaml")
 
     def base_from_sensor(self) -> Transform:
-        """The camera mounting from the metadata."""
-        return Transform.from_matrix(np.asarray(self.metadata["base_from_sensor"]))
+        """The camera mounting from the metadata.
+
+        Raises:
+            ValueError: naming metadata.json, where it holds no 4x4 rigid transform `base_from_sensor`.
+        """
+        if "base_from_sensor" not in self.metadata:
+            raise ValueError(f"{self._meta_path}: no 'base_from_sensor' (the camera mounting)")
+        try:
+            return Transform.from_matrix(np.asarray(self.metadata["base_from_sensor"], dtype=np.float64))
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{self._meta_path}: bad 'base_from_sensor' ({exc})") from exc
 
     def image(self, index: int) -> NDArray[np.uint8]:
         """(H, W, 3) uint8 image of a frame."""

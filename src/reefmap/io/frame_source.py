@@ -86,7 +86,11 @@ class ImageFolderSource:
                         stamp = int(row["stamp_ns"]) if "stamp_ns" in fields else round(float(row["time_s"]) * 1e9)
                     except (TypeError, ValueError) as exc:
                         raise ValueError(f"{times}: line {line}: bad stamp ({exc})") from exc
-                    stamps[root / row["file"]] = stamp
+                    path = root / str(row["file"])
+                    # only images of the folder itself: a name may not lead out of it (../, an absolute path)
+                    if path.resolve().parent != root.resolve():
+                        raise ValueError(f"{times}: line {line}: {row['file']!r} is not an image of {root}")
+                    stamps[path] = stamp
             missing = [p.name for p in files if p not in stamps]
             if missing:
                 raise ValueError(f"{times}: no stamp for {len(missing)} images (first: {missing[0]})")
