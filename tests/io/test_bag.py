@@ -44,6 +44,10 @@ def dataset(tmp_path_factory):
 def test_dataset_bag_reads_back(dataset, tmp_path, storage, image_format):
     bag = write_dataset_bag(dataset, tmp_path / "bag", storage=storage, image_format=image_format)
     assert is_bag(bag)
+    # every file of the finished bag is a plain one named after it (`cp bag/* dest/` copies the data)
+    names = sorted(p.name for p in bag.iterdir())
+    assert names == ["bag.mcap" if storage == "mcap" else "bag.db3", "metadata.yaml"]
+    assert not list(tmp_path.glob(".*"))
     reader = DatasetReader(dataset)
     records = reader.poses()
     with BagSource(bag) as source:
