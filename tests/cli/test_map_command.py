@@ -294,3 +294,10 @@ def test_a_grid_too_large_for_memory_is_refused_before_the_first_frame(sim2, tmp
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "grid (length_m [200.0, 200.0] at resolution_m 1e-06) needs about" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_an_unknown_epsg_is_refused_before_the_first_frame(sim2, tmp_path, capsys):
+    assert main(["map", str(sim2), "--out", str(tmp_path / "o"), "--origin", "1,2,999999", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["reefmap map: error: --origin: EPSG:999999 is not a known coordinate reference system"]
+    assert not (tmp_path / "o").exists()

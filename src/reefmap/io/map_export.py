@@ -49,7 +49,7 @@ class GeoOrigin:
         """From 'EASTING,NORTHING[,EPSG]'.
 
         Raises:
-            ValueError: not two or three numbers.
+            ValueError: not two or three numbers, or an EPSG code the CRS database does not know.
         """
         parts = [p.strip() for p in text.split(",")]
         try:
@@ -61,6 +61,16 @@ class GeoOrigin:
             raise ValueError(f"--origin: expected EASTING,NORTHING[,EPSG], got {text!r}") from exc
         if not (np.isfinite(east) and np.isfinite(north)):
             raise ValueError(f"--origin: easting and northing must be finite, got {text!r}")
+        if epsg is not None:
+            import rasterio
+            from rasterio.crs import CRS
+            from rasterio.errors import CRSError
+
+            try:
+                with rasterio.Env(CPL_LOG="/dev/null"):  # the error below says it; GDAL's log would repeat it
+                    CRS.from_epsg(epsg)
+            except CRSError as exc:
+                raise ValueError(f"--origin: EPSG:{epsg} is not a known coordinate reference system") from exc
         return cls(east, north, epsg)
 
 
