@@ -301,3 +301,14 @@ def test_an_unknown_epsg_is_refused_before_the_first_frame(sim2, tmp_path, capsy
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["reefmap map: error: --origin: EPSG:999999 is not a known coordinate reference system"]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_bad_truth_file_is_refused_before_the_first_frame(sim2, tmp_path, capsys):
+    import shutil
+
+    data = tmp_path / "sim2_bad_truth"
+    shutil.copytree(sim2, data)
+    (data / "truth.npz").write_bytes(b"PK\x03\x04 not a zip")
+    assert main(["map", str(data), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "truth.npz" in err[0] and not (tmp_path / "o").exists()

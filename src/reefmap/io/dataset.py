@@ -272,10 +272,21 @@ class DatasetReader:
         return out
 
     def truth(self) -> dict[str, NDArray]:
-        """heights_m, resolution_m, origin_m, seen from truth.npz."""
+        """heights_m, resolution_m, origin_m, seen from truth.npz.
+
+        Raises:
+            ValueError: naming truth.npz, where it is missing, unreadable, holds pickled objects or lacks the
+                heights, their resolution or their origin.
+        """
         path = self.root / "truth.npz"
         try:
-            with np.load(path) as data:
-                return {k: data[k] for k in data.files}
+            with np.load(path, allow_pickle=False) as data:
+                truth = {k: data[k] for k in data.files}
         except FileNotFoundError as exc:
             raise ValueError(f"{path}: not found") from exc
+        except (OSError, EOFError, ValueError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{path}: unreadable truth ({type(exc).__name__}: {exc})") from exc
+        missing = [k for k in ("heights_m", "resolution_m", "origin_m") if k not in truth]
+        if missing:
+            raise ValueError(f"{path}: no {', '.join(missing)}")
+        return truth
