@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -388,3 +389,57 @@ def test_a_dataset_is_not_written_into_a_folder_of_another_kind(tmp_path, small_
     assert main(["simulate", "scenario", "sim1", "--out", str(scenario), "--frames", "2", "--no-progress"]) == 0
     assert json.loads((scenario / "metadata.json").read_text())["scenario"] == "sim1"
     assert not (scenario / "images" / "000002.png").exists()
+
+
+def _children(pid):
+    """PIDs of the running processes whose parent is `pid` (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.slow
+def test_the_rendering_workers_end_with_a_killed_parent(tmp_path):
+    """SIGKILL the parent while its two workers render 512x384 frames: they are gone within a second (they
+    watch their parent; the previous code's workers rendered on to the end of their terrain's frames, 4 s)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    argv = [sys.executable, "-m", "reefmap.cli", "simulate", "dataset", "--out", str(tmp_path / "d"), "--images"]
+    parent = subprocess.Popen([*argv, "40", "--workers", "2", "--no-progress"], stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    workers: list[int] = []
+    while time.monotonic() < deadline and len(workers) < 2:
+        time.sleep(0.2)
+        workers = [p for p in _children(parent.pid) if "spawn_main" in _cmdline(p)]
+    assert len(workers) == 2, "the pool did not start"
+    time.sleep(3.0)  # into the rendering
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    killed = time.monotonic()
+    while time.monotonic() - killed < 1.0 and [p for p in workers if _running(p)]:
+        time.sleep(0.05)
+    assert not [p for p in workers if _running(p)]
+
+
+def _cmdline(pid):
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="ignore")
+    except OSError:
+        return ""
+
+
+def _running(pid):
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, replace
 
@@ -86,10 +88,21 @@ def render_planned_frame(
 _WORKER: dict = {}
 
 
-def _init_worker(settings: DatasetSettings, write: FrameWriter, threads: int) -> None:
+def _exit_with_parent(parent_pid: int, period_s: float = 0.1) -> None:
+    """End this worker process as soon as its parent is gone (a killed `reefmap simulate dataset` leaves no
+    rendering processes behind)."""
+    while True:
+        time.sleep(period_s)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+
+
+def _init_worker(settings: DatasetSettings, write: FrameWriter, threads: int, parent_pid: int | None = None) -> None:
     import numba
 
     numba.set_num_threads(threads)
+    if parent_pid is not None:
+        threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
     _WORKER.update(settings=settings, cfg=config_from_dict(SimConfig, settings.config), write=write)
 
 
@@ -125,6 +138,6 @@ def render_dataset_jobs(
         return
     ctx = multiprocessing.get_context("spawn")
     # the pool's processes share the cores: one numba thread each
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(settings, write, 1)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(settings, write, 1, os.getpid())) as pool:
         for rows in pool.imap_unordered(_render_job, jobs):
             yield len(rows)
