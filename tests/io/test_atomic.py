@@ -29,3 +29,20 @@ def test_atomic_folder_replaces_only_on_success(tmp_path):
         partial.mkdir()
         (partial / "new").write_text("new")
     assert [p.name for p in target.iterdir()] == ["new"] and [p.name for p in tmp_path.iterdir()] == ["bag"]
+
+
+def test_a_killed_writers_temporaries_are_removed_by_the_next_writer(tmp_path):
+    import os
+    import time
+
+    from reefmap.io.atomic import remove_stale_temporaries
+
+    (tmp_path / "images").mkdir()
+    stale = tmp_path / "images" / ".000003.png.abc123.tmp"
+    fresh = tmp_path / "images" / ".000004.png.def456.tmp"
+    for path in (stale, fresh):
+        path.write_bytes(b"half")
+    old = time.time() - 3600
+    os.utime(stale, (old, old))
+    assert remove_stale_temporaries(tmp_path) == 1
+    assert not stale.exists() and fresh.exists()  # a writer may still be at work on a fresh one

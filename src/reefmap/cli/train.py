@@ -7,6 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from reefmap.cli.commands import CommandGroups, add_progress_option
+from reefmap.io.atomic import remove_stale_temporaries
 from reefmap.io.config import load_config, save_config
 from reefmap.io.training_data import load_split
 
@@ -25,6 +26,7 @@ def run_train(data: list[str], out: str, *, config_path: str | None, epochs: int
     if epochs is not None:
         cfg = replace(cfg, epochs=epochs)
     out_dir = Path(out)
+    remove_stale_temporaries(out_dir)  # a killed run's half-written checkpoint
     save_config(cfg, out_dir / "train_config.yaml")
     train_split = load_split(data, "train", cfg.validation_share, cfg.test_share, ranges=cfg.range_loss_weight > 0)
     val_split = load_split(data, "val", cfg.validation_share, cfg.test_share)

@@ -10,7 +10,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_folder", "atomic_path", "write_atomic", "write_json"]
+__all__ = ["atomic_folder", "atomic_path", "remove_stale_temporaries", "write_atomic", "write_json"]
 
 
 @contextlib.contextmanager
@@ -101,3 +101,27 @@ def write_json(path: str | os.PathLike, data: object) -> Path:
 
     text = json.dumps(data, indent=2, default=_json_default).encode()
     return write_atomic(path, lambda handle: handle.write(text))
+
+
+def remove_stale_temporaries(folder: str | os.PathLike, older_than_s: float = 300.0) -> int:
+    """Remove the temporary files (`.NAME.*.tmp`) that a killed writer left in `folder` and its subfolders;
+    those younger than `older_than_s` may belong to a writer still at work and stay. Returns how many went.
+
+    Raises:
+        Nothing: a file that cannot be removed is left.
+    """
+    import time
+
+    root = Path(folder)
+    if not root.is_dir():
+        return 0
+    now = time.time()
+    removed = 0
+    for path in root.rglob(".*.tmp"):
+        try:
+            if path.is_file() and now - path.stat().st_mtime > older_than_s:
+                path.unlink()
+                removed += 1
+        except OSError:
+            continue
+    return removed

@@ -29,7 +29,7 @@ from PIL import Image
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
-from reefmap.io.atomic import write_atomic, write_json
+from reefmap.io.atomic import remove_stale_temporaries, write_atomic, write_json
 from reefmap.io.camera_info import read_camera_info_yaml, write_camera_info_yaml
 from reefmap.io.image_file import decode_image_file
 
@@ -143,6 +143,8 @@ class DatasetWriter:
 
     def __init__(self, root: str | os.PathLike, camera: PinholeCamera, metadata: dict[str, Any]) -> None:
         self.root = Path(root)
+        # a resumed folder: what a killed writer left half-written goes
+        remove_stale_temporaries(self.root)
         try:
             for sub in ("images", "labels", "ranges"):
                 (self.root / sub).mkdir(parents=True, exist_ok=True)
