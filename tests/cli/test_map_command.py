@@ -312,3 +312,15 @@ def test_a_bad_truth_file_is_refused_before_the_first_frame(sim2, tmp_path, caps
     assert main(["map", str(data), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "truth.npz" in err[0] and not (tmp_path / "o").exists()
+
+
+def test_a_run_that_observes_no_cell_leaves_no_earlier_export_behind(sim2, tmp_path):
+    """The second run maps one frame (the motion sensor measures none): its folder has no map.tif or map.ply,
+    not the first run's."""
+    out = tmp_path / "map"
+    assert main(["map", str(sim2), "--out", str(out), "--no-progress"]) == 0
+    assert (out / "map.tif").exists() and (out / "map.ply").exists()
+    assert main(["map", str(sim2), "--out", str(out), "--end", "0.1", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["observed_cells"] == 0 and summary["frames"] == 1
+    assert not (out / "map.tif").exists() and not (out / "map.ply").exists()
