@@ -33,6 +33,7 @@ _SKIP_KINDS = (
     "pose jumps",
     "lies beyond",
     "too large",
+    "not after the previous",
     "pose gap",
     "before the pose log",
     "after the pose log",
