@@ -414,7 +414,7 @@ def test_the_rendering_workers_end_with_a_killed_parent(tmp_path):
     import time
 
     argv = [sys.executable, "-m", "reefmap.cli", "simulate", "dataset", "--out", str(tmp_path / "d"), "--images"]
-    parent = subprocess.Popen([*argv, "40", "--workers", "2", "--no-progress"], stderr=subprocess.DEVNULL)
+    parent = subprocess.Popen([*argv, "80", "--workers", "2", "--no-progress"], stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     workers: list[int] = []
     while time.monotonic() < deadline and len(workers) < 2:
