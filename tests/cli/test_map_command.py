@@ -77,6 +77,7 @@ def test_rerun_recording_holds_every_stream(sim2, tmp_path):
     rrd = out / "dive.rrd"
     # every frame: the motion sensor measures once the stream holds 6 of them
     assert main(["map", str(sim2), "--out", str(out), "--rerun", str(rrd), "--no-progress"]) == 0
+    assert str(rrd) in json.loads((out / "summary.json").read_text())["outputs"]
     store = RrdReader(str(rrd)).store()
     paths = set(store.schema().entity_paths())
     expected = {"/camera/image", "/camera/classes", "/camera/range_variance", "/map/measurements", "/map/fused"}

@@ -94,12 +94,13 @@ def run_map(
         with staged_output(out) as work:
             recording = _staged_path(rerun_path, out, work)
             run, camera = _map_source(source, estimator, config, every, start_s, end_s, input_path, recording, progress)
-            summary = _write_outputs(run, camera, source, config, estimator, truth, work, out, exports, geo, input_path)
+            extra = [str(rerun_path)] if rerun_path else []
+            summary = _write_outputs(
+                run, camera, source, config, estimator, truth, work, out, exports, geo, input_path, extra
+            )
     finally:
         if source.close is not None:
             source.close()
-    if rerun_path:
-        summary["outputs"].append(str(rerun_path))
     skipped = ", ".join(f"{n} {why}" for why, n in summary["skipped_by_reason"].items()) or "none"
     print(
         f"reefmap map ({source.kind}): {summary['frames']} frames mapped, {summary['frames_skipped']} skipped "
@@ -120,13 +121,16 @@ def _staged_path(path: str | None, out: Path, work: Path) -> str | None:
     return path
 
 
-def _write_outputs(run, camera, source, config, estimator, truth, work: Path, out: Path, exports, geo, name) -> dict:
-    """Every output of the run into the staging folder `work` (which becomes `out`); the summary."""
+def _write_outputs(
+    run, camera, source, config, estimator, truth, work: Path, out: Path, exports, geo, name, extra: list[str]
+) -> dict:
+    """Every output of the run into the staging folder `work` (which becomes `out`); the summary, whose outputs
+    end with `extra` (files written elsewhere, the rerun recording)."""
     save_config(config, work / "config.yaml")
     summary = _summary(run, source, estimator, camera, name)
     written = _write_maps(run, source, config, estimator, summary, work, exports, geo, name)
     written += _write_figures_and_scores(run, estimator, truth, summary, work, out, name)
-    summary["outputs"] = written
+    summary["outputs"] = written + extra
     write_json(work / "summary.json", summary)
     return summary
 
