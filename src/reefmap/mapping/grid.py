@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["BufferRegion", "GridMap"]
+__all__ = ["BufferRegion", "GridMap", "grid_size_cells"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,13 @@ def _wrapped_ranges(start: int, count: int, size: int) -> list[tuple[int, int]]:
     if start + count <= size:
         return [(start, count)]
     return [(start, size - start), (0, count - (size - start))]
+
+
+def grid_size_cells(length_m: tuple[float, float], resolution_m: float) -> tuple[int, int]:
+    """(rows, cols) of a window `length_m` (x, y) metres long at `resolution_m`: each rounded to whole cells, at
+    least one."""
+    rows, cols = (max(1, round(v / resolution_m)) for v in length_m)
+    return rows, cols
 
 
 class GridMap:
@@ -72,7 +79,7 @@ class GridMap:
         lengths = tuple(float(v) for v in length_m)
         if len(lengths) != 2 or not all(math.isfinite(v) and v > 0 for v in lengths):
             raise ValueError(f"length_m: expected two positive lengths, got {length_m}")
-        rows, cols = (max(1, round(v / resolution_m)) for v in lengths)
+        rows, cols = grid_size_cells(lengths, resolution_m)
         layer_names = tuple(layers)
         if not layer_names or len(set(layer_names)) != len(layer_names):
             raise ValueError(f"layers: need one or more distinct names, got {layer_names}")

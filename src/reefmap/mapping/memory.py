@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 
 from reefmap.mapping.config import MapConfig
+from reefmap.mapping.grid import grid_size_cells
 
 __all__ = ["LAYERS_IN_MEMORY", "available_memory_bytes", "check_grid_memory", "grid_bytes"]
 
@@ -16,7 +17,7 @@ visibility layers and the fusion's and exports' temporaries, rounded up."""
 
 def grid_bytes(config: MapConfig) -> int:
     """Bytes a mapping run with this map configuration holds in cell arrays (`LAYERS_IN_MEMORY` layers)."""
-    rows, cols = (max(1, round(v / config.resolution_m)) for v in config.length_m)
+    rows, cols = grid_size_cells(config.length_m, config.resolution_m)
     return rows * cols * 8 * LAYERS_IN_MEMORY
 
 
@@ -44,7 +45,7 @@ def check_grid_memory(config: MapConfig, available_bytes: int | None) -> None:
     """
     need = grid_bytes(config)
     if available_bytes is not None and need > available_bytes:
-        rows, cols = (max(1, round(v / config.resolution_m)) for v in config.length_m)
+        rows, cols = grid_size_cells(config.length_m, config.resolution_m)
         raise ValueError(
             f"map: a {rows} x {cols} grid (length_m {list(config.length_m)} at resolution_m {config.resolution_m}) "
             f"needs about {need / 2**30:.1f} GiB, {available_bytes / 2**30:.1f} GiB are available"
