@@ -71,10 +71,15 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[RangeNet, LogitCalibration
         raise ValueError(f"{p}: model file not found")
     try:
         state = torch.load(p, map_location="cpu", weights_only=True)
-        model = RangeNet(network_config_from_dict(state["config"], str(p)))
+        config = state["config"]
+    except Exception as exc:  # torch raises many types for a bad file; all mean the same to the user
+        raise ValueError(f"{p}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
+    architecture = network_config_from_dict(config, str(p))  # its errors name the file and the option
+    try:
+        model = RangeNet(architecture)
         model.load_state_dict(state["model"])
         calibration = LogitCalibration.from_dict(state.get("calibration"))
-    except Exception as exc:  # torch raises many types for a bad file; all mean the same to the user
+    except Exception as exc:
         raise ValueError(f"{p}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
     model.eval()
     return model, calibration
@@ -97,8 +102,11 @@ def network_config_from_dict(values: dict, source: str) -> ERFNetConfig:
     Options the network no longer has are accepted where they are off (docs/experiments.md says what they were).
 
     Raises:
-        ValueError: naming `source`, for an option that is on but no longer exists, or an unknown one.
+        ValueError: naming `source`, for something not a mapping, an option that is on but no longer exists, an
+            unknown option or an invalid value.
     """
+    if not isinstance(values, dict):
+        raise ValueError(f"{source}: the architecture is not a mapping ({type(values).__name__})")
     kept = {}
     for key, value in values.items():
         if key in _RETIRED_OPTIONS:
@@ -108,8 +116,8 @@ def network_config_from_dict(values: dict, source: str) -> ERFNetConfig:
         kept[key] = tuple(value) if isinstance(value, list) else value
     try:
         return ERFNetConfig(**kept)
-    except TypeError as exc:
-        raise ValueError(f"{source}: unknown architecture ({exc})") from exc
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{source}: unknown or invalid architecture ({exc})") from exc
 
 
 def channel_softmax(logits: torch.Tensor) -> torch.Tensor:
