@@ -58,8 +58,9 @@ def run_demo(
     sim_config = SimConfig()
     scenario = scenario_with_frames(SCENARIO, seed, sim_config, frames)
     map_config = experiment_map_config(config.map)
+    saved = replace(config, map=map_config)
     with staged_output(out) as work:
-        save_config(replace(config, map=map_config), work / "config.yaml")
+        save_config(saved, work / "config.yaml")
         save_config(sim_config, work / "sim_config.yaml")
         estimator = RangeEstimator(model)
         variants = [
@@ -92,7 +93,7 @@ def run_demo(
                 "frame": "map (x forward, y left, z up): the frame of the estimated poses",
                 "scenario": SCENARIO,
                 "last_stamp_ns": default.pipeline.mapper.last_stamp_ns,
-                "config": config_to_dict(replace(config, map=map_config)),
+                "config": config_to_dict(saved),
             },
         )
         np.savez_compressed(work / "truth_on_map.npz", height_m=default.truth.height_m, visible=default.truth.visible)

@@ -117,8 +117,8 @@ class ElevationMapper:
             `FrameStats` of the frame.
 
         Raises:
-            ValueError: a stamp that is not an integer or not after the previous one, a pose that is not a
-                `PoseWithCovariance`, or bad measurements; the map is left unchanged.
+            ValueError: a stamp or pose that `check_frame` refuses, or bad measurements; the map is left
+                unchanged.
         """
         stamp_ns = self.check_frame(stamp_ns, map_from_base)
         points, var = validate_measurements(points_map, var_m2)
