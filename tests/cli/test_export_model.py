@@ -57,7 +57,8 @@ def test_export_model_with_calibration(tmp_path, capsys):
         RangeEstimator(out).probabilities(images), RangeEstimator(out, backend="torch").probabilities(images), atol=1e-4
     )
     # no validation frames: one clear line, nothing half-written
-    assert main(["export-model", str(ckpt), "--out", str(tmp_path / "m2"), "--calibrate", str(tmp_path)]) == 2
+    (tmp_path / "empty").mkdir()
+    assert main(["export-model", str(ckpt), "--out", str(tmp_path / "m2"), "--calibrate", str(tmp_path / "empty")]) == 2
     assert "frames.csv" in capsys.readouterr().err and not (tmp_path / "m2").exists()
 
 
@@ -72,3 +73,10 @@ def test_export_model_with_flip_average(tmp_path):
     onnx = RangeEstimator(out).probabilities(images)
     np.testing.assert_allclose(onnx, RangeEstimator(out, backend="torch").probabilities(images), atol=1e-4)
     np.testing.assert_allclose(RangeEstimator(out).probabilities(images[:, :, ::-1]), onnx[..., ::-1], atol=1e-4)
+
+
+def test_export_into_the_training_run_is_refused_and_the_run_kept(tmp_path, capsys):
+    ckpt, _ = _checkpoint_and_dataset(tmp_path, seed=2)
+    assert main(["export-model", str(ckpt), "--out", str(ckpt.parent)]) == 2
+    assert "would replace or lie inside the input" in capsys.readouterr().err
+    assert ckpt.exists()

@@ -325,3 +325,11 @@ def test_a_run_that_observes_no_cell_leaves_no_earlier_export_behind(sim2, tmp_p
     summary = json.loads((out / "summary.json").read_text())
     assert summary["observed_cells"] == 0 and summary["frames"] == 1
     assert not (out / "map.tif").exists() and not (out / "map.ply").exists()
+
+
+def test_evaluating_a_map_into_its_own_folder_is_refused_and_the_map_kept(sim2, dataset_map, capsys):
+    """The evaluation replaces its --out as a whole: into the map's folder it would take map.npz with it."""
+    before = sorted(p.name for p in dataset_map.iterdir())
+    assert main(["evaluate", "map", str(dataset_map), "--truth", str(sim2), "--out", str(dataset_map)]) == 2
+    assert "would replace or lie inside the input" in capsys.readouterr().err
+    assert sorted(p.name for p in dataset_map.iterdir()) == before

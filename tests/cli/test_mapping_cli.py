@@ -44,7 +44,18 @@ def test_map_and_evaluate_errors_are_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nothing" in err[0]
     assert (
-        main(["evaluate", "map", str(tmp_path), "--truth", str(tmp_path / "truth"), "--out", str(tmp_path / "e")]) == 2
+        main(
+            [
+                "evaluate",
+                "map",
+                str(tmp_path / "maps"),
+                "--truth",
+                str(tmp_path / "truth"),
+                "--out",
+                str(tmp_path / "e"),
+            ]
+        )
+        == 2
     )
     assert "map.npz" in capsys.readouterr().err
     assert main(["experiment", "sim2", "--out", str(tmp_path / "x"), "--variants", "bogus"]) == 2

@@ -24,7 +24,7 @@ from reefmap.eval.experiment import Variant, experiment_map_config, run_experime
 from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.map_archive import save_map_npz
-from reefmap.io.output_folder import staged_output
+from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.network.infer import RangeEstimator
@@ -53,6 +53,7 @@ def run_demo(
         OSError: if the output folder is not writable.
     """
     started = time.perf_counter()
+    check_separate(out_dir, config_path, model)
     out = Path(out_dir)
     config = load_config(PipelineConfig, config_path) if config_path else PipelineConfig()
     sim_config = SimConfig()

@@ -12,7 +12,7 @@ from pathlib import Path
 from reefmap import __version__
 from reefmap.cli.commands import CommandGroups
 from reefmap.io.atomic import write_atomic, write_json
-from reefmap.io.output_folder import staged_output
+from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.io.training_data import load_split
 from reefmap.ranging.network.calibration import LogitCalibration
 from reefmap.sim.dataset_plan import ALTITUDE_RANGE_M, PITCH_DOWN_RANGE_DEG
@@ -45,6 +45,7 @@ def run_export_model(
     from reefmap.ranging.network.model import count_parameters
 
     ckpt = Path(checkpoint)
+    check_separate(out, ckpt, *(calibration_data or []), *(item.partition("=")[2] for item in metrics))
     model = load_torch_model(ckpt)
     if flip_average:
         model.config = replace(model.config, flip_average=True)

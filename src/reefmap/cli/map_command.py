@@ -83,7 +83,8 @@ def run_map(
     # The configuration the pipeline runs (the map with the motion sensor's confirmation) is the one saved.
     config = (load_config(PipelineConfig, config_path) if config_path else PipelineConfig()).resolved()
     check_grid_memory(config.map, available_memory_bytes())
-    check_separate(out_dir, input_path, config_path)
+    opts = options or SourceOptions()
+    check_separate(out_dir, input_path, config_path, model, opts.calib, opts.poses)
     estimator = RangeEstimator(model)
     source = open_source(input_path, config.input, options)
     out = Path(out_dir)

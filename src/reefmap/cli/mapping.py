@@ -119,7 +119,7 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     Raises:
         ValueError: missing or corrupt map or truth files.
     """
-    check_separate(out_dir, truth_dir)
+    check_separate(out_dir, map_dir, truth_dir)
     map_path = Path(map_dir) / "map.npz"
     if not map_path.exists():
         raise ValueError(f"{map_path}: not found (make it with `reefmap map`)")
@@ -157,6 +157,7 @@ def run_experiment_command(
         ValueError: unknown scenario or variant names, a bad model or config.
         OSError: if the output folder is not writable.
     """
+    check_separate(out_dir, config_path, model)
     config = _pipeline_config(config_path)
     out = Path(out_dir)
     sim_config = SimConfig()

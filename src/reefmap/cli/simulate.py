@@ -21,7 +21,7 @@ from reefmap.config import config_from_dict, config_to_dict
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetWriter, write_frame_files
-from reefmap.io.output_folder import staged_output
+from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.io.terrain_file import load_terrain
 from reefmap.ranging.bins import RangeBins
 from reefmap.sim.config import SimConfig
@@ -90,6 +90,7 @@ def run_simulate_scenario(
     if not 1 <= count <= len(scenario.path):
         raise ValueError(f"--frames: must be in [1, {len(scenario.path)}], got {count}")
     root = Path(out)
+    check_separate(root, config_path, terrain_path)
     _refuse_other_folder(root, "scenario")
     with staged_output(root) as work:
         writer = DatasetWriter(
