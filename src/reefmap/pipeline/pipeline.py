@@ -30,7 +30,6 @@ from reefmap.pipeline.sensor_model import (
     SensorMeasurements,
     SensorModel,
     SensorModelConfig,
-    check_pose,
     check_probabilities,
 )
 from reefmap.ranging.bins import RangeBins
@@ -143,8 +142,7 @@ class Pipeline:
         if img.shape != expected or img.dtype != np.uint8:
             return self._skip(stamp_ns, f"image: expected {expected} uint8, got {img.shape} {img.dtype}")
         try:
-            check_pose(pose)
-            self.mapper.check_frame(stamp_ns, pose)
+            self.mapper.check_frame(stamp_ns, pose)  # the stamp and the pose, before any work
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         try:
@@ -180,8 +178,7 @@ class Pipeline:
                 return self._skip(stamp_ns, f"image: the motion sensor needs the frame, {expected} uint8; got {got}")
         from_motion = self.motion is not None and self.motion.ready
         try:
-            check_pose(pose)
-            self.mapper.check_frame(stamp_ns, pose)
+            self.mapper.check_frame(stamp_ns, pose)  # the stamp and the pose, before any work
             if from_motion:
                 measurements = self.motion.measure(img, probabilities, pose)
                 beyond = self.motion.config.classes_beyond_m
