@@ -10,6 +10,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
+from reefmap.io.output_folder import current_umask, swap_in
+
 __all__ = ["atomic_folder", "atomic_path", "remove_stale_temporaries", "write_atomic", "write_json"]
 
 
@@ -31,9 +33,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     try:
         yield tmp
         # mkstemp makes the file private (0600); give it the mode a plain open() would have
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, target)
     finally:
         if tmp.exists():
@@ -44,8 +44,8 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
 def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a fresh, not yet existing folder path of the same name as `path`, inside a hidden staging folder
     beside it (a bag writer names its data file after its folder, so the finished bag's files carry the final
-    name); on success it replaces `path` (an older folder or file of that name is removed only then), on error
-    it is removed.
+    name); on success it replaces `path` in one step (`reefmap.io.output_folder.swap_in`: an older folder or
+    file of that name is removed only then), on error it is removed.
 
     Raises:
         OSError: if the parent folder cannot be created.
@@ -61,11 +61,7 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
     staging.mkdir()
     try:
         yield staging / target.name
-        if target.is_dir():
-            shutil.rmtree(target)
-        elif target.exists():
-            target.unlink()
-        (staging / target.name).rename(target)
+        swap_in(staging / target.name, target)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

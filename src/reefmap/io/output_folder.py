@@ -18,7 +18,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["check_separate", "staged_output"]
+__all__ = ["check_separate", "current_umask", "staged_output", "swap_in"]
 
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
@@ -74,17 +74,30 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(code, f"cannot swap {a} and {b} ({os.strerror(code)})")
 
 
-def _swap_in(staging: Path, out: Path) -> None:
+def swap_in(finished: Path, out: Path) -> None:
+    """Put the finished folder `finished` (beside `out`, on its file system) in the place of `out`, whatever was
+    there (a folder, a file or nothing), in one step where the system can; the previous one is removed after.
+
+    Raises:
+        OSError: where the system refuses the renames.
+    """
     if not out.exists():
-        staging.rename(out)
+        finished.rename(out)
         return
-    if _exchange(staging, out):
-        shutil.rmtree(staging)  # the previous output
+    if _exchange(finished, out):
+        _remove(finished)  # now the previous output
         return
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     out.rename(old)
-    staging.rename(out)
-    shutil.rmtree(old)
+    finished.rename(out)
+    _remove(old)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
 
 
 def check_separate(out: str | os.PathLike, *inputs: str | os.PathLike | None) -> None:
@@ -122,14 +135,15 @@ def staged_output(out: str | os.PathLike) -> Iterator[Path]:
         raise OSError(f"--out {target}: cannot write there ({exc.strerror or exc})") from exc
     try:
         yield staging
-        os.chmod(staging, 0o777 & ~_umask())
-        _swap_in(staging, target)
+        os.chmod(staging, 0o777 & ~current_umask())
+        swap_in(staging, target)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
 
 
-def _umask() -> int:
+def current_umask() -> int:
+    """The process's file-creation mask, read without changing it (os.umask can only set it)."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
