@@ -1,4 +1,4 @@
-"""`reefmap evaluate map` and `reefmap experiment sim1|sim2`, and the map figures every map command writes
+"""`reefmap evaluate map` and `reefmap experiment sim1|sim2|reef`, and the map figures every map command writes
 (`reefmap map` itself: `reefmap.cli.map_command`)."""
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ METRIC_ROWS = (
     ("rmse_m", "RMSE [m]"),
     ("mae_m", "MAE [m]"),
     ("coverage", "coverage"),
+    ("useful_coverage", "useful coverage"),
     ("bounds_containment", "bounds containment"),
     ("mean_bound_width_m", "mean bound width [m]"),
 )
@@ -148,7 +149,7 @@ def run_experiment_command(
     variants: list[str] | None = None,
     progress: bool = True,
 ) -> dict:
-    """`reefmap experiment sim1|sim2`: every variant of docs/results.md on the scenario; metrics and figures.
+    """`reefmap experiment sim1|sim2|reef`: every variant of docs/results.md on the scenario; metrics and figures.
 
     metrics.json holds the default variant's metrics at the top level (docs/architecture.md §8 keys) and every variant's
     under "variants". Figures (truth, fused, error, cross sections) are drawn for the default variant.
@@ -233,27 +234,36 @@ def _experiment_metrics(result: ExperimentResult, name: str, seed: int, wall_s: 
 
 def _print_experiment(name: str, metrics: dict, out: Path) -> None:
     print(f"reefmap experiment {name}: {metrics['frames']} frames, {metrics['wall_s']:.1f} s")
-    header = f"  {'variant':<22} {'transect max':>12} {'transect in':>11} {'max':>7} {'RMSE':>7} {'cover':>6} {'in':>6}"
+    header = (
+        f"  {'variant':<22} {'transect max':>12} {'transect in':>11} {'max':>7} {'RMSE':>7} {'cover':>6} "
+        f"{'useful':>6} {'in':>6} {'width':>6}"
+    )
     print(header)
     for variant, m in metrics["variants"].items():
         print(
             f"  {variant:<22} {m['transect_max_abs_error_m']:>12.3f} {m['transect_bounds_containment']:>11.3f} "
-            f"{m['max_abs_error_m']:>7.3f} {m['rmse_m']:>7.3f} {m['coverage']:>6.3f} {m['bounds_containment']:>6.3f}"
+            f"{m['max_abs_error_m']:>7.3f} {m['rmse_m']:>7.3f} {m['coverage']:>6.3f} {m['useful_coverage']:>6.3f} "
+            f"{m['bounds_containment']:>6.3f} {m['mean_bound_width_m']:>6.3f}"
         )
     print(f"default mode:\n{summary_table(metrics)}\n-> {out}/metrics.json")
 
 
 def register(groups: CommandGroups) -> None:
-    """`reefmap evaluate map` and `reefmap experiment sim1|sim2`."""
+    """`reefmap evaluate map` and `reefmap experiment sim1|sim2|reef`."""
     evmap = groups.evaluate.add_parser("map", help="the metrics and figures of a map against a dataset's truth")
     evmap.add_argument("map_dir", help="folder with map.npz (from `reefmap map`)")
     evmap.add_argument("--truth", required=True, help="dataset folder with truth.npz and poses.csv")
     evmap.add_argument("--out", required=True, help="output folder for metrics.json and figures")
     evmap.set_defaults(handler=lambda a: run_evaluate_map(a.map_dir, a.truth, a.out))
-    for scenario in ("sim1", "sim2"):
+    scenarios = {
+        "sim1": "the paper's simulation 1",
+        "sim2": "the paper's simulation 2",
+        "reef": "the demo's reef scenario",
+    }
+    for scenario, what in scenarios.items():
         sim = groups.experiment.add_parser(
             scenario,
-            help=f"the paper's simulation {scenario[-1]}: map the transect every way of docs/results.md",
+            help=f"{what}: map the transect every way of docs/results.md",
             description="Simulate the scenario once and map it with the paper's mode, each alternative, oracle "
             "labels, the true pose and stereo; metrics.json (docs/architecture.md §8) and figures of the default mode.",
         )

@@ -7,7 +7,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MapScores", "experiment_scores", "line_scores", "relief_gain", "score_map"]
+# The error a close-proximity pilot can use (0.25-1 m from the reef): the useful-coverage tolerance, metres.
+USEFUL_ERROR_M = 0.10
+
+__all__ = ["USEFUL_ERROR_M", "MapScores", "experiment_scores", "line_scores", "relief_gain", "score_map"]
 
 
 @dataclass(frozen=True)
@@ -21,6 +24,9 @@ class MapScores:
     max_abs_error_m: float
     bounds_containment: float
     mean_bound_width_m: float
+    useful_coverage: float
+    """Share of the visible cells that the map observed within USEFUL_ERROR_M of the truth, with the truth
+    inside its bounds: what a pilot can fly on."""
 
     def as_dict(self) -> dict[str, float | int]:
         """Plain dict for metrics.json."""
@@ -59,9 +65,11 @@ def score_map(
     coverage = float(np.count_nonzero(observed & visible) / n_visible) if n_visible else float("nan")
     if n == 0:
         nan = float("nan")
-        return MapScores(0, coverage, nan, nan, nan, nan, nan)
+        return MapScores(0, coverage, nan, nan, nan, nan, nan, 0.0 if n_visible else nan)
     err = elevation_m[observed] - truth_m[observed]
     inside = (lower_m[observed] <= truth_m[observed]) & (truth_m[observed] <= upper_m[observed])
+    useful = np.zeros(truth_m.shape, dtype=bool)
+    useful[observed] = inside & (np.abs(err) <= USEFUL_ERROR_M)
     return MapScores(
         observed_cells=n,
         coverage=coverage,
@@ -70,6 +78,7 @@ def score_map(
         max_abs_error_m=float(np.max(np.abs(err))),
         bounds_containment=float(np.mean(inside)),
         mean_bound_width_m=float(np.mean(upper_m[observed] - lower_m[observed])),
+        useful_coverage=float(np.count_nonzero(useful & visible) / n_visible) if n_visible else float("nan"),
     )
 
 

@@ -15,7 +15,9 @@ SEED_SUMMARY_KEYS = (
     "rmse_m",
     "mae_m",
     "bounds_containment",
+    "mean_bound_width_m",
     "coverage",
+    "useful_coverage",
 )
 """The scores summarised; `cross_section_max_abs_error_m` is the worst of a run's cross sections."""
 

@@ -22,8 +22,10 @@ sources.
 from __future__ import annotations
 
 import math
+import typing
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,11 +34,15 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig, require_integer
 from reefmap.pipeline.measurement import height_measurements
+from reefmap.pipeline.posterior_sensor import PosteriorSensorConfig
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities, labels_of
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion.plane_sweep import MotionStereoConfig, block_rays, grey_blocks, sweep_blocks
 
-__all__ = ["MotionSensor", "MotionSensorConfig", "map_config_with_motion", "neighbours_agree"]
+__all__ = ["MOTION_MODES", "MotionSensor", "MotionSensorConfig", "map_config_with_motion", "neighbours_agree"]
+
+MotionMode = Literal["posterior", "gated"]
+MOTION_MODES: tuple[str, ...] = typing.get_args(MotionMode)
 
 
 def neighbours_agree(range_m: NDArray, agreement: float, min_neighbours: int) -> NDArray[np.bool_]:
@@ -82,6 +88,11 @@ class MotionSensorConfig:
     """Measure from the camera's motion once the stream holds the longest lag. On by default (the mode that maps
     both of the paper's scenarios best, docs/results.md); off, the class edges measure (`sensor`), which needs
     no frame history and costs a fifth of the time."""
+    mode: MotionMode = "gated"
+    """"posterior": a range posterior per block, the classes as prior (`reefmap.pipeline.posterior_sensor`,
+    section `posterior`); "gated": the sweep's best ranges where they pass the tests below (this module)."""
+    posterior: PosteriorSensorConfig = field(default_factory=PosteriorSensorConfig)
+    """The posterior mode's settings."""
     sweep: MotionStereoConfig = field(default_factory=lambda: MotionStereoConfig(max_range_m=4.0, hypotheses=32))
     """Plane-sweep settings (lags in accepted frames; the hypotheses reach past `max_range_m` so that a range
     near it is not at the sweep's end). A `sweep` section in YAML changes only the fields it names."""
@@ -118,6 +129,8 @@ class MotionSensorConfig:
     rarely put points on the same 2 cm cell."""
 
     def __post_init__(self) -> None:
+        if self.mode not in MOTION_MODES:
+            raise ValueError(f"motion.mode: {self.mode!r} unknown; use one of {', '.join(MOTION_MODES)}")
         if not isinstance(self.sweep, MotionStereoConfig):
             raise ValueError(f"motion.sweep: expected a MotionStereoConfig, got {type(self.sweep).__name__}")
         if math.isnan(self.classes_beyond_m) or self.classes_beyond_m < 0:

@@ -26,6 +26,7 @@ from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mapper import ElevationMapper
 from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig, map_config_with_motion
+from reefmap.pipeline.posterior_sensor import PosteriorSensor
 from reefmap.pipeline.sensor_model import (
     SensorMeasurements,
     SensorModel,
@@ -106,7 +107,9 @@ class Pipeline:
         # the motion sensor's lone false matches need the map's confirmation by another frame
         self.mapper = ElevationMapper(map_config_with_motion(map_config or MapConfig(), motion_config))
         enabled = motion_config is not None and motion_config.enabled
-        self.motion = MotionSensor(camera, base_from_sensor, self.bins, motion_config) if enabled else None
+        self.motion_config = motion_config if enabled else None
+        """The motion sensor's settings (None when it is off)."""
+        self.motion = _motion_sensor(camera, base_from_sensor, self.bins, motion_config) if enabled else None
         self.frames_accepted = 0
         self.frames_motion_measured = 0
         """Accepted frames whose measurements came from the motion sensor."""
@@ -181,14 +184,14 @@ class Pipeline:
             self.mapper.check_frame(stamp_ns, pose)  # the stamp and the pose, before any work
             if from_motion:
                 measurements = self.motion.measure(img, probabilities, pose)
-                beyond = self.motion.config.classes_beyond_m
+                beyond = self.motion_config.classes_beyond_m
                 if math.isfinite(beyond):
                     classes = self.sensor.measure(probabilities, pose)
                     far = classes.subset(classes.range_m > beyond).scaled_variance(
-                        self.motion.config.class_variance_gain
+                        self.motion_config.class_variance_gain
                     )
                     measurements = measurements.concatenate(far)
-            elif self.motion is not None and not self.motion.config.classes_until_ready:
+            elif self.motion is not None and not self.motion_config.classes_until_ready:
                 # the warm-up: nothing to measure, but a frame with bad probabilities is still refused
                 check_probabilities(probabilities, self.bins, self.camera)
                 measurements = SensorMeasurements.empty()
@@ -232,3 +235,11 @@ class Pipeline:
         logger.warning("frame at stamp %s skipped: %s", stamp_ns, reason)
         stamp = int(stamp_ns) if isinstance(stamp_ns, int | np.integer) else -1
         return FrameResult(stamp_ns=stamp, accepted=False, reason=reason)
+
+
+def _motion_sensor(
+    camera: PinholeCamera, base_from_sensor: Transform, bins: RangeBins, config: MotionSensorConfig
+) -> MotionSensor | PosteriorSensor:
+    if config.mode == "posterior":
+        return PosteriorSensor(camera, base_from_sensor, bins, config.sweep, config.posterior, config.max_range_m)
+    return MotionSensor(camera, base_from_sensor, bins, config)

@@ -45,6 +45,7 @@ __all__ = [
     "plane_sweep",
     "range_errors_by_band",
     "sweep_blocks",
+    "sweep_scores",
     "sweep_scores_reference",
     "window_ncc",
 ]
@@ -431,6 +432,58 @@ def _sweep_kernel(
             r_hi,
         )
     return scores
+
+
+def sweep_scores(
+    reference_grey: NDArray,
+    source_greys: Sequence[NDArray],
+    source_from_reference: Sequence[Transform],
+    rays: NDArray,
+    hypotheses_m: NDArray,
+    camera: PinholeCamera,
+    config: MotionStereoConfig,
+    *,
+    reference_kernel: bool = False,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Every block's whole score curve against each source on its own (the range posterior's evidence).
+
+    Args:
+        reference_grey: (h, w) grey blocks of the reference frame.
+        source_greys: (h, w) grey blocks of each source frame.
+        source_from_reference: one transform per source.
+        rays: (h, w, 3) unit rays of the block centres (`block_rays`).
+        hypotheses_m: (K,) ranges.
+        camera: the full-size camera.
+        config: `downsample` and `window_px`.
+        reference_kernel: score with `sweep_scores_reference` instead of the compiled kernel; for tests.
+
+    Returns:
+        (scores (S, K, h, w): NCC of each source, -1 where it does not see the point; (h, w) the reference
+        windows' grey variance).
+
+    Raises:
+        ValueError: no sources, a count mismatch, or blocks not of the rays' grid.
+    """
+    if not source_greys or len(source_greys) != len(source_from_reference):
+        raise ValueError(
+            f"sweep_scores: need one transform per source, got {len(source_greys)} and {len(source_from_reference)}"
+        )
+    h, w = np.shape(rays)[:2]
+    for name, grey in [("reference_grey", reference_grey)] + [
+        (f"source_greys[{i}]", g) for i, g in enumerate(source_greys)
+    ]:
+        if np.shape(grey) != (h, w):
+            raise ValueError(f"{name}: expected shape {(h, w)} (the block grid), got {np.shape(grey)}")
+    score = sweep_scores_reference if reference_kernel else _sweep_scores_fast
+    every = np.ones((h, w), dtype=bool)
+    curves = []
+    variance = np.zeros((h, w))
+    for grey, transform in zip(source_greys, source_from_reference, strict=True):
+        curve, variance = score(
+            reference_grey, [grey], [transform], rays, hypotheses_m, camera, config.downsample, config.window_px, every
+        )
+        curves.append(curve)
+    return np.stack(curves), variance
 
 
 def block_rays(camera: PinholeCamera, downsample: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -1,0 +1,260 @@
+"""Height measurements from a range posterior per block: the network's classes as prior, the motion as evidence.
+
+Per frame (docs/pipeline.md, "The posterior sensor"):
+1. the plane sweep of the frame against each earlier frame of `motion.sweep.lags_frames` that the stream holds
+   (none for the first frame), every block, every hypothesis (`reefmap.ranging.motion.plane_sweep`);
+2. the evidence: those sources' log likelihoods plus the previous frame's evidence carried into this frame
+   with the relative pose and faded (`reefmap.ranging.motion.carry`), so that it accumulates for as long as a
+   surface stays in view;
+3. the posterior with the prior of this frame's class probabilities (block means), and its moments
+   (`reefmap.ranging.motion.posterior`);
+4. on every `stride_blocks`-th block of each row and column, unless the beyond state is likely
+   (`max_beyond`) or the range lies outside [the bins' minimum, `max_range_m`], one measurement: the peak's
+   range where the peak holds at least `min_peak_mass` of the posterior (the motion decided), with variance
+   `peak_variance_gain` x the peak's own + (`range_scale_sd` x r)^2 (a relative pose's scale error moves the
+   whole curve); elsewhere the posterior's mean and variance (the network's coarse range where the motion
+   says nothing, the spread of several peaks where it cannot decide).
+
+A frame's carried evidence holds the evidence of up to 1 / (1 - decay) frames, and every frame sends its
+measurements to the map, which fuses them as independent: the peak variance is multiplied by the number of
+frames behind it, so that the map's variance after many frames is about the posterior's, not a fraction of it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.transform import PoseWithCovariance, Transform
+from reefmap.mapping.config import require_integer
+from reefmap.pipeline.measurement import height_measurements
+from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities
+from reefmap.ranging.bins import RangeBins
+from reefmap.ranging.motion.carry import carry_evidence
+from reefmap.ranging.motion.plane_sweep import MotionStereoConfig, block_rays, grey_blocks, sweep_scores
+from reefmap.ranging.motion.posterior import (
+    RangePosterior,
+    RangePosteriorConfig,
+    class_log_prior,
+    range_posterior,
+    sources_log_likelihood,
+)
+
+__all__ = ["PosteriorSensor", "PosteriorSensorConfig", "block_probabilities"]
+
+
+@dataclass(frozen=True)
+class PosteriorSensorConfig:
+    """How the range posterior becomes measurements (YAML section `motion.posterior`)."""
+
+    likelihood: RangePosteriorConfig = field(default_factory=RangePosteriorConfig)
+    """Prior weight and score likelihood (`reefmap.ranging.motion.posterior`)."""
+    decay: float = 0.8
+    """Factor on the evidence carried from the previous frame, in [0, 1) (0: none carried)."""
+    stride_blocks: int = 2
+    """Measure every n-th block of each row and column."""
+    max_beyond: float = 0.5
+    """Largest probability of the beyond state (farther than the sweep, or no surface) of a measuring block."""
+    min_peak_mass: float = 0.5
+    """Least peak mass for the peak to measure; below it the posterior's mean and variance measure."""
+    peak_variance_gain: float = 2.0
+    """Factor on the peak's own variance (the curvature of a product of NCC curves is narrower than the
+    spread of the peak's errors)."""
+    range_scale_sd: float = 0.02
+    """Standard deviation of a relative scale error of the range, added to the peak's, as a share of the range."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.likelihood, RangePosteriorConfig):
+            raise ValueError(f"motion.posterior.likelihood: expected a RangePosteriorConfig, got {self.likelihood!r}")
+        if not (math.isfinite(self.decay) and 0 <= self.decay < 1):
+            raise ValueError(f"motion.posterior.decay: must lie in [0, 1), got {self.decay}")
+        require_integer("motion.posterior.stride_blocks", self.stride_blocks)
+        if self.stride_blocks < 1:
+            raise ValueError(f"motion.posterior.stride_blocks: must be >= 1, got {self.stride_blocks}")
+        for name in ("max_beyond", "min_peak_mass"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 <= value <= 1):
+                raise ValueError(f"motion.posterior.{name}: must lie in [0, 1], got {value}")
+        if not (math.isfinite(self.peak_variance_gain) and self.peak_variance_gain > 0):
+            raise ValueError(f"motion.posterior.peak_variance_gain: must be > 0, got {self.peak_variance_gain}")
+        if not (math.isfinite(self.range_scale_sd) and self.range_scale_sd >= 0):
+            raise ValueError(f"motion.posterior.range_scale_sd: must be >= 0, got {self.range_scale_sd}")
+
+
+def block_probabilities(probabilities: NDArray, downsample: int) -> NDArray[np.float64]:
+    """(C, H / s, W / s) means of (C, H, W) class probabilities over s x s blocks (NaN where any is NaN).
+
+    Raises:
+        ValueError: not 3-D, or a size not divisible by `downsample`.
+    """
+    probs = np.asarray(probabilities)
+    s = int(downsample)
+    if probs.ndim != 3 or probs.shape[1] % s or probs.shape[2] % s:
+        raise ValueError(f"probabilities: need (C, H, W) with H and W divisible by {s}, got {probs.shape}")
+    c, h, w = probs.shape
+    return probs.reshape(c, h // s, s, w // s, s).mean(axis=(2, 4), dtype=np.float64)
+
+
+class PosteriorSensor:
+    """Keeps the last frames and the carried evidence; turns each new frame's posterior into measurements.
+
+    Args:
+        camera: calibrated camera of the frames.
+        base_from_sensor: camera mounting.
+        bins: the range classes of the probabilities (the prior).
+        sweep: plane-sweep settings (its lags: the source frames).
+        config: how the posterior measures.
+        max_range_m: farthest range that measures, metres.
+    """
+
+    def __init__(
+        self,
+        camera: PinholeCamera,
+        base_from_sensor: Transform,
+        bins: RangeBins,
+        sweep: MotionStereoConfig,
+        config: PosteriorSensorConfig,
+        max_range_m: float,
+    ) -> None:
+        self.camera = camera
+        self.base_from_sensor = base_from_sensor
+        self.bins = bins
+        self.sweep = sweep
+        self.config = config
+        self.max_range_m = max_range_m
+        self._history: deque[tuple[NDArray[np.float64], Transform]] = deque(maxlen=max(sweep.lags_frames))
+        self._grid = block_rays(camera, sweep.downsample)
+        self._hypotheses = sweep.hypotheses_m
+        edges = np.asarray(bins.edges_m, dtype=np.float64)
+        self._band_low = np.concatenate([[bins.min_range_m], edges])
+        self._band_high = np.concatenate([edges, [np.inf]])
+        self._evidence: NDArray[np.float64] | None = None
+        self._frames: NDArray[np.float64] | None = None
+        self._evidence_from: Transform | None = None
+        self._pending: tuple | None = None
+        self.last_posterior: RangePosterior | None = None
+        """The posterior of the last measured frame (for figures and tests)."""
+
+    def measure(
+        self, image: NDArray[np.uint8], probabilities: NDArray, map_from_base: PoseWithCovariance
+    ) -> SensorMeasurements:
+        """Measurements of one frame (module docstring); the frame is kept only when `push` follows.
+
+        Args:
+            image: (H, W, 3) uint8 at the camera's size.
+            probabilities: (C, H, W) class probabilities of the image.
+            map_from_base: the vehicle pose with its covariance at the image time.
+
+        Returns:
+            `SensorMeasurements` (possibly empty); pixels_uv are the block centres rounded down.
+
+        Raises:
+            ValueError: an image or probabilities of the wrong shape.
+        """
+        img = np.asarray(image)
+        size = (self.camera.height_px, self.camera.width_px, 3)
+        if img.shape != size or img.dtype != np.uint8:
+            raise ValueError(f"image: expected shape {size} uint8 (the camera's size), got {img.shape} {img.dtype}")
+        probs = check_probabilities(probabilities, self.bins, self.camera)
+        s = self.sweep.downsample
+        map_from_sensor = map_from_base.transform @ self.base_from_sensor
+        grey = grey_blocks(img, s)
+        evidence, frames = self._evidence_now(grey, map_from_sensor)
+        prior = class_log_prior(
+            block_probabilities(probs, s), self._band_low, self._band_high, self._hypotheses, self.config.likelihood
+        )
+        posterior = range_posterior(prior, evidence, self._hypotheses)
+        self._pending = (image, grey, evidence, frames, map_from_sensor)
+        self.last_posterior = posterior
+        return self._measurements(posterior, frames, map_from_base)
+
+    @property
+    def ready(self) -> bool:
+        """Always True: the first frame measures with its prior alone, the next ones with what the stream holds."""
+        return True
+
+    def push(self, image: NDArray[np.uint8], map_from_base: PoseWithCovariance) -> None:
+        """Keep an accepted frame as a source for the frames after it, and its evidence as the one carried next
+        (the pipeline calls this once the map took the frame: a refused frame leaves no trace).
+
+        Raises:
+            ValueError: `image` is not the frame last given to `measure` (its evidence would not match it).
+        """
+        if self._pending is None or self._pending[0] is not image:
+            raise ValueError("PosteriorSensor.push: the frame must be the one last given to measure")
+        _, grey, evidence, frames, map_from_sensor = self._pending
+        self._history.append((grey, map_from_sensor))
+        self._evidence, self._frames, self._evidence_from = evidence, frames, map_from_sensor
+        self._pending = None
+
+    def _evidence_now(
+        self, grey: NDArray[np.float64], map_from_sensor: Transform
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(K + 1, h, w) log evidence of this frame and (h, w) the frames it holds."""
+        rays = self._grid[1]
+        h, w = rays.shape[:2]
+        k_count = len(self._hypotheses)
+        lags = [lag for lag in self.sweep.lags_frames if lag <= len(self._history)]
+        if lags:
+            sources = [self._history[-lag] for lag in lags]
+            moves = [source_from_map @ map_from_sensor for source_from_map in (t.inverse() for _, t in sources)]
+            scores, texture = sweep_scores(
+                grey, [g for g, _ in sources], moves, rays, self._hypotheses, self.camera, self.sweep
+            )
+            evidence = sources_log_likelihood(scores, texture, self.config.likelihood)
+        else:
+            evidence = np.zeros((k_count + 1, h, w))
+        frames = np.ones((h, w))
+        if self._evidence is not None and self.config.decay > 0:
+            carried, carried_frames = carry_evidence(
+                self._evidence,
+                self._frames,
+                self._evidence_from.inverse() @ map_from_sensor,
+                rays,
+                self._hypotheses,
+                self.camera,
+                self.sweep.downsample,
+                self.config.decay,
+            )
+            evidence = evidence + carried
+            frames = frames + carried_frames
+        return evidence, frames
+
+    def _measurements(
+        self, posterior: RangePosterior, frames: NDArray[np.float64], map_from_base: PoseWithCovariance
+    ) -> SensorMeasurements:
+        cfg = self.config
+        stride = cfg.stride_blocks
+        pixels_uv = self._grid[0][::stride, ::stride]
+        peak = posterior.peak_mass[::stride, ::stride] >= cfg.min_peak_mass
+        peak_range = posterior.peak_range_m[::stride, ::stride]
+        peak_var = cfg.peak_variance_gain * posterior.peak_var_m2[::stride, ::stride] * frames[::stride, ::stride]
+        peak_var = peak_var + (cfg.range_scale_sd * peak_range) ** 2
+        rng = np.where(peak, peak_range, posterior.range_m[::stride, ::stride])
+        var = np.where(peak, peak_var, posterior.range_var_m2[::stride, ::stride])
+        with np.errstate(invalid="ignore"):
+            keep = (
+                (posterior.beyond[::stride, ::stride] <= cfg.max_beyond)
+                & np.isfinite(rng)
+                & np.isfinite(var)
+                & (rng >= self.bins.min_range_m)
+                & (rng <= self.max_range_m)
+            )
+        if not np.any(keep):
+            return SensorMeasurements.empty()
+        rng, var, uv = rng[keep], var[keep], pixels_uv[keep]
+        points_sensor = self.camera.rays(uv) * rng[:, None]
+        points_map, height_var = height_measurements(points_sensor, var, map_from_base, self.base_from_sensor)
+        return SensorMeasurements(
+            pixels_uv=np.floor(uv).astype(np.int64),
+            range_m=rng,
+            range_var_m2=var,
+            points_sensor=points_sensor,
+            points_map=points_map,
+            height_var_m2=height_var,
+        )

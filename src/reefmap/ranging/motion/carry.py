@@ -1,0 +1,211 @@
+"""Carrying a frame's range evidence into the next frame: the recursive part of the per-block range filter.
+
+A block's evidence is the sum of its sources' log likelihoods over the range hypotheses and the beyond state
+(`reefmap.ranging.motion.posterior`), without the prior: the prior is the current frame's own (the network's
+classes of this image), and carrying it as well would count it once per frame.
+
+The previous frame's evidence is looked up, not pushed (no holes, no collisions): for each block of the new
+frame and each hypothesis r_k, the point r_k * ray is carried into the previous camera with
+`previous_from_current`, projected, and the previous frame's evidence read at the nearest block and at the
+point's range there (linear in inverse range between that block's hypotheses). The beyond state reads the
+beyond state of the block the ray's direction falls on. Where the point falls outside the previous frame
+(or behind it) nothing is carried for that hypothesis (0: no preference). Each block's carried evidence is
+shifted so that its largest value is 0, and multiplied by `decay` < 1: old evidence fades, so that a surface
+that changes (a fish, a wrong pose) is forgotten, and the count of frames behind it stays bounded
+(`frames` carries count * decay + 1 per frame: at most 1 / (1 - decay)).
+
+`carry_evidence` is compiled; `carry_evidence_reference` is the same in NumPy for tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.transform import Transform
+
+__all__ = ["carry_evidence", "carry_evidence_reference"]
+
+
+def _check(evidence, frames, rays, hypotheses_m, decay):
+    ev = np.asarray(evidence, dtype=np.float64)
+    count = np.asarray(frames, dtype=np.float64)
+    hyp = np.asarray(hypotheses_m, dtype=np.float64)
+    ray = np.asarray(rays, dtype=np.float64)
+    if ev.ndim != 3 or ev.shape[0] != len(hyp) + 1 or count.shape != ev.shape[1:] or ray.shape != (*ev.shape[1:], 3):
+        raise ValueError(
+            f"carry_evidence: need evidence (K + 1, h, w), frames (h, w), rays (h, w, 3) for K = {len(hyp)}; got "
+            f"{ev.shape}, {count.shape}, {ray.shape}"
+        )
+    if not (math.isfinite(decay) and 0 <= decay < 1):
+        raise ValueError(f"decay: must lie in [0, 1), got {decay}")
+    return ev, count, hyp, ray
+
+
+def _pixel_to_block(u: NDArray, v: NDArray, downsample: int) -> tuple[NDArray, NDArray]:
+    offset = (downsample - 1) / 2.0
+    return (u - offset) / downsample, (v - offset) / downsample
+
+
+def carry_evidence_reference(
+    evidence: NDArray,
+    frames: NDArray,
+    previous_from_current: Transform,
+    rays: NDArray,
+    hypotheses_m: NDArray,
+    camera: PinholeCamera,
+    downsample: int,
+    decay: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """`carry_evidence` in plain NumPy (the reference for the compiled kernel).
+
+    Raises:
+        ValueError: as `carry_evidence`.
+    """
+    ev, count, hyp, ray = _check(evidence, frames, rays, hypotheses_m, decay)
+    k_count = len(hyp)
+    h, w = ev.shape[1:]
+    flat = ray.reshape(-1, 3)
+    inverse = 1.0 / hyp
+    step = inverse[0] - inverse[1]
+    out = np.zeros_like(ev)
+    shifted = ev - ev.max(axis=0, keepdims=True)
+    carried_frames = np.zeros((h, w))
+
+    def block_of(points):
+        uv = camera.project(points)
+        gu, gv = _pixel_to_block(uv[:, 0], uv[:, 1], downsample)
+        with np.errstate(invalid="ignore"):
+            bu, bv = np.rint(gu), np.rint(gv)
+            inside = np.isfinite(bu) & np.isfinite(bv) & (bu >= 0) & (bu <= w - 1) & (bv >= 0) & (bv <= h - 1)
+        bu = np.where(inside, bu, 0).astype(np.int64)
+        bv = np.where(inside, bv, 0).astype(np.int64)
+        return inside & (points[:, 2] > 0), bv, bu
+
+    for k, range_m in enumerate(hyp):
+        points = previous_from_current.apply(flat * range_m)
+        inside, bv, bu = block_of(points)
+        position = (inverse[0] - 1.0 / np.linalg.norm(points, axis=1)) / step
+        lo = np.clip(np.floor(position), 0, k_count - 2).astype(np.int64)
+        frac = position - lo
+        inside &= (position >= 0) & (position <= k_count - 1)
+        value = (1 - frac) * shifted[lo, bv, bu] + frac * shifted[lo + 1, bv, bu]
+        out[k] = np.where(inside, value, 0.0).reshape(h, w)
+    direction = flat @ previous_from_current.rotation.T
+    inside, bv, bu = block_of(direction)
+    out[k_count] = np.where(inside, shifted[k_count, bv, bu], 0.0).reshape(h, w)
+    carried_frames = np.where(inside, count[bv, bu], 0.0).reshape(h, w)
+    return out * decay, carried_frames * decay
+
+
+def carry_evidence(
+    evidence: NDArray,
+    frames: NDArray,
+    previous_from_current: Transform,
+    rays: NDArray,
+    hypotheses_m: NDArray,
+    camera: PinholeCamera,
+    downsample: int,
+    decay: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The previous frame's evidence and frame count, looked up from the new frame's blocks (module docstring).
+
+    Args:
+        evidence: (K + 1, h, w) the previous frame's log evidence (hypotheses, then beyond).
+        frames: (h, w) how many frames the previous evidence holds (decayed count).
+        previous_from_current: takes points from the new camera's sensor frame into the previous one's.
+        rays: (h, w, 3) unit rays of the new frame's block centres (`block_rays`).
+        hypotheses_m: (K,) ranges, nearest first, evenly spaced in inverse range.
+        camera: the full-size camera.
+        downsample: block size, pixels.
+        decay: factor in [0, 1) on the carried evidence and count.
+
+    Returns:
+        ((K + 1, h, w) carried log evidence, (h, w) carried frame count); both 0 where nothing is carried.
+
+    Raises:
+        ValueError: shapes that do not agree, or a decay outside [0, 1).
+    """
+    ev, count, hyp, ray = _check(evidence, frames, rays, hypotheses_m, decay)
+    intrinsics = np.array([camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px], dtype=np.float64)
+    return _carry_kernel(
+        np.ascontiguousarray(ev),
+        np.ascontiguousarray(count),
+        np.ascontiguousarray(previous_from_current.rotation, dtype=np.float64),
+        np.asarray(previous_from_current.translation_m, dtype=np.float64),
+        np.ascontiguousarray(ray),
+        hyp,
+        intrinsics,
+        np.asarray(camera.distortion, dtype=np.float64),
+        int(downsample),
+        float(decay),
+    )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _project_block(p, intrinsics, distortion, s, h, w):  # pragma: no cover - compiled
+    """Nearest block (row, col) of a sensor-frame point, or (-1, -1) when it is behind or outside."""
+    if p[2] <= 0:
+        return -1, -1
+    k1, k2, p1, p2, k3 = distortion[0], distortion[1], distortion[2], distortion[3], distortion[4]
+    xn = p[0] / p[2]
+    yn = p[1] / p[2]
+    r2 = xn * xn + yn * yn
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
+    yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
+    offset = (s - 1.0) / 2.0
+    gu = (intrinsics[0] * xd + intrinsics[2] - offset) / s
+    gv = (intrinsics[1] * yd + intrinsics[3] - offset) / s
+    bu = np.rint(gu)
+    bv = np.rint(gv)
+    if not (bu >= 0 and bu <= w - 1 and bv >= 0 and bv <= h - 1):
+        return -1, -1
+    return int(bv), int(bu)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _carry_kernel(ev, count, rotation, translation, rays, hyp, intrinsics, distortion, s, decay):  # pragma: no cover
+    k_count = hyp.shape[0]
+    n_states, h, w = ev.shape
+    top = np.empty((h, w))
+    for r in range(h):
+        for c in range(w):
+            best = -np.inf
+            for k in range(n_states):
+                best = max(best, ev[k, r, c])
+            top[r, c] = best
+    inverse0 = 1.0 / hyp[0]
+    step = inverse0 - 1.0 / hyp[1]
+    out = np.zeros((n_states, h, w))
+    frames = np.zeros((h, w))
+    for r in numba.prange(h):
+        p = np.empty(3)
+        for c in range(w):
+            d0 = rotation[0, 0] * rays[r, c, 0] + rotation[0, 1] * rays[r, c, 1] + rotation[0, 2] * rays[r, c, 2]
+            d1 = rotation[1, 0] * rays[r, c, 0] + rotation[1, 1] * rays[r, c, 1] + rotation[1, 2] * rays[r, c, 2]
+            d2 = rotation[2, 0] * rays[r, c, 0] + rotation[2, 1] * rays[r, c, 1] + rotation[2, 2] * rays[r, c, 2]
+            for k in range(k_count):
+                p[0] = hyp[k] * d0 + translation[0]
+                p[1] = hyp[k] * d1 + translation[1]
+                p[2] = hyp[k] * d2 + translation[2]
+                br, bc = _project_block(p, intrinsics, distortion, s, h, w)
+                if br < 0:
+                    continue
+                position = (inverse0 - 1.0 / math.sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])) / step
+                if position < 0 or position > k_count - 1:
+                    continue
+                lo = min(max(int(math.floor(position)), 0), k_count - 2)
+                frac = position - lo
+                value = (1.0 - frac) * ev[lo, br, bc] + frac * ev[lo + 1, br, bc] - top[br, bc]
+                out[k, r, c] = value * decay
+            p[0], p[1], p[2] = d0, d1, d2
+            br, bc = _project_block(p, intrinsics, distortion, s, h, w)
+            if br >= 0:
+                out[k_count, r, c] = (ev[k_count, br, bc] - top[br, bc]) * decay
+                frames[r, c] = count[br, bc] * decay
+    return out, frames
