@@ -28,6 +28,7 @@ from reefmap.pipeline.motion_sensor import MotionSensorConfig
 from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.bins import RangeBins, labels_from_range
+from reefmap.sim.color_cast import blue_green_cast
 from reefmap.sim.config import SimConfig
 from reefmap.sim.frames import CoverageAccumulator, SimFrame, simulate_scenario
 from reefmap.sim.render import TerrainRenderer
@@ -56,6 +57,9 @@ POSE_SOURCES: tuple[str, ...] = typing.get_args(PoseSource)
 # mapper accepts, but a tiny positive one keeps every variant on the same code path).
 TRUE_POSE_VARIANCE = 1e-12
 
+# The label source of the color_cast variants: the network on the cast frames.
+CAST_SOURCE = "model_cast"
+
 StereoRanges = Callable[[NDArray[np.uint8], NDArray[np.uint8]], NDArray[np.float32]]
 
 
@@ -76,12 +80,22 @@ class Variant:
     motion: MotionSensorConfig = field(default_factory=lambda: MotionSensorConfig(enabled=False))
     """Measurements from the camera's motion (`MotionSensorConfig.enabled`, off unless asked), gated by the
     variant's labels."""
+    color_cast: bool = False
+    """Map from the frames with the strong blue-green cast of real water (`reefmap.sim.color_cast`): the
+    network and the sweep both see the cast images (needs labels "model")."""
 
     def __post_init__(self) -> None:
         if self.labels not in LABEL_SOURCES:
             raise ValueError(f"variant {self.name}: labels {self.labels!r} unknown; use {', '.join(LABEL_SOURCES)}")
         if self.pose not in POSE_SOURCES:
             raise ValueError(f"variant {self.name}: pose {self.pose!r} unknown; use {', '.join(POSE_SOURCES)}")
+        if self.color_cast and self.labels != "model":
+            raise ValueError(f"variant {self.name}: color_cast needs labels 'model', got {self.labels!r}")
+
+    @property
+    def source(self) -> str:
+        """The key of the variant's class probabilities among a frame's label sources."""
+        return CAST_SOURCE if self.color_cast else self.labels
 
 
 def default_variants(stereo: bool = True) -> list[Variant]:
@@ -102,6 +116,7 @@ def default_variants(stereo: bool = True) -> list[Variant]:
         Variant("default", sensor=edges, motion=motion),
         Variant("default_no_cleanup", sensor=edges, motion=motion, visibility_cleanup=False),
         Variant("default_true_pose", pose="true", sensor=edges, motion=motion),
+        Variant("color_cast", sensor=edges, motion=motion, color_cast=True),
         Variant("classes", sensor=edges),
         Variant("classes_no_cleanup", sensor=edges, visibility_cleanup=False),
         Variant("classes_smoothed", sensor=replace(edges, smoothing_px=5)),
@@ -124,14 +139,16 @@ def experiment_variants(
     visibility_cleanup: bool,
     names: Sequence[str] | None = None,
 ) -> list[Variant]:
-    """`default_variants` with the default one running the given sensor, motion and cleanup settings; with
-    `names`, only those (and always the default).
+    """`default_variants` with the default one (and the color_cast one, the default on cast frames) running
+    the given sensor, motion and cleanup settings; with `names`, only those (and always the default).
 
     Raises:
         ValueError: an unknown variant name.
     """
     chosen = [
-        replace(v, sensor=sensor, motion=motion, visibility_cleanup=visibility_cleanup) if v.name == "default" else v
+        replace(v, sensor=sensor, motion=motion, visibility_cleanup=visibility_cleanup)
+        if v.name in ("default", "color_cast")
+        else v
         for v in default_variants()
     ]
     if names:
@@ -221,7 +238,7 @@ def run_experiment(
         ValueError: no variants, duplicate names, or a variant whose label source is missing.
     """
     _check_variants(variants, estimator, stereo_ranges, sample_frame_indices)
-    uses = {v.labels for v in variants}
+    uses = {v.source for v in variants}
     bins = bins or (estimator.bins if estimator is not None else RangeBins())
     map_config = map_config or experiment_map_config()
     results = [_variant_pipeline(v, sim_config, map_config, bins) for v in variants]
@@ -240,11 +257,12 @@ def run_experiment(
         timings["render_s"] += time.perf_counter() - t0
         first = first or frame
         want_model = "model" in uses or frame.index in wanted_samples
-        sources = _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings)
+        cast_image = blue_green_cast(frame.image) if CAST_SOURCE in uses else None
+        sources = _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings, cast_image)
         if frame.index in wanted_samples:
             samples.append((frame, sources["model"]))
         for result in results:
-            _map_frame(result, frame, sources)
+            _map_frame(result, frame, sources, cast_image)
         count += 1
         t0 = time.perf_counter()
     if first is None:
@@ -272,12 +290,16 @@ def _variant_pipeline(v: Variant, sim_config: SimConfig, map_config: MapConfig, 
     return VariantResult(v, Pipeline(None, camera, mount, map_config, v.sensor, bins=bins, motion_config=v.motion))
 
 
-def _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings) -> dict[str, NDArray]:
+def _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings, cast_image) -> dict[str, NDArray]:
     """The class probabilities (C, H, W) of the frame from each label source the variants use."""
     sources: dict[str, NDArray[np.float32]] = {}
     if want_model:
         t = time.perf_counter()
         sources["model"] = estimator.probabilities(frame.image)[0]
+        timings["inference_s"] += time.perf_counter() - t
+    if cast_image is not None:
+        t = time.perf_counter()
+        sources[CAST_SOURCE] = estimator.probabilities(cast_image)[0]
         timings["inference_s"] += time.perf_counter() - t
     if "oracle" in uses:
         sources["oracle"] = one_hot(frame.labels, bins.num_classes)
@@ -292,11 +314,12 @@ def _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timi
     return sources
 
 
-def _map_frame(result: VariantResult, frame: SimFrame, sources: dict[str, NDArray]) -> None:
+def _map_frame(result: VariantResult, frame: SimFrame, sources: dict[str, NDArray], cast_image) -> None:
     v = result.variant
     pose = frame.estimate if v.pose == "estimated" else _certain(frame)
+    image = cast_image if v.color_cast else frame.image
     t = time.perf_counter()
-    outcome = result.pipeline.process_probabilities(sources[v.labels], frame.stamp_ns, pose, image=frame.image)
+    outcome = result.pipeline.process_probabilities(sources[v.source], frame.stamp_ns, pose, image=image)
     result.wall_s += time.perf_counter() - t
     if not outcome.accepted:
         logger.warning("%s frame %d skipped: %s", v.name, frame.index, outcome.reason)
@@ -327,6 +350,7 @@ def _score_variants(results: list[VariantResult], scenario: Scenario, coverage, 
             "pose": result.variant.pose,
             "pixels": result.variant.sensor.pixels,
             "range_source": result.variant.sensor.range_source,
+            "color_cast": result.variant.color_cast,
         }
 
 

@@ -38,6 +38,7 @@ from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion.carry import carry_evidence
 from reefmap.ranging.motion.plane_sweep import MotionStereoConfig, block_rays, grey_blocks, sweep_scores
 from reefmap.ranging.motion.posterior import (
+    PEAK_HALF_WIDTH,
     RangePosterior,
     RangePosteriorConfig,
     class_log_prior,
@@ -67,6 +68,11 @@ class PosteriorSensorConfig:
     spread of the peak's errors)."""
     range_scale_sd: float = 0.02
     """Standard deviation of a relative scale error of the range, added to the peak's, as a share of the range."""
+    frame_correlation: float = 1.0
+    """How alike the evidence of consecutive frames is, in [0, 1]: the peak variance is multiplied by
+    frames ** this (1: the carried evidence counts once in the map; 0: every frame's as independent)."""
+    max_height_sd_m: float = float("inf")
+    """Largest height standard deviation of a measurement, metres (inf: no limit)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.likelihood, RangePosteriorConfig):
@@ -231,12 +237,15 @@ class PosteriorSensor:
         cfg = self.config
         stride = cfg.stride_blocks
         pixels_uv = self._grid[0][::stride, ::stride]
-        peak = posterior.peak_mass[::stride, ::stride] >= cfg.min_peak_mass
         peak_range = posterior.peak_range_m[::stride, ::stride]
-        peak_var = cfg.peak_variance_gain * posterior.peak_var_m2[::stride, ::stride] * frames[::stride, ::stride]
-        peak_var = peak_var + (cfg.range_scale_sd * peak_range) ** 2
+        # a peak at the sweep's ends may be a surface beyond them, whose best match is the end itself
+        inner = (peak_range > self._hypotheses[PEAK_HALF_WIDTH]) & (peak_range < self._hypotheses[-1 - PEAK_HALF_WIDTH])
+        peak = inner & (posterior.peak_mass[::stride, ::stride] >= cfg.min_peak_mass)
+        inflation = frames[::stride, ::stride] ** cfg.frame_correlation
+        peak_var = cfg.peak_variance_gain * posterior.peak_var_m2[::stride, ::stride]
         rng = np.where(peak, peak_range, posterior.range_m[::stride, ::stride])
-        var = np.where(peak, peak_var, posterior.range_var_m2[::stride, ::stride])
+        var = np.where(peak, peak_var, posterior.range_var_m2[::stride, ::stride]) * inflation
+        var = var + (cfg.range_scale_sd * rng) ** 2
         with np.errstate(invalid="ignore"):
             keep = (
                 (posterior.beyond[::stride, ::stride] <= cfg.max_beyond)
@@ -250,6 +259,10 @@ class PosteriorSensor:
         rng, var, uv = rng[keep], var[keep], pixels_uv[keep]
         points_sensor = self.camera.rays(uv) * rng[:, None]
         points_map, height_var = height_measurements(points_sensor, var, map_from_base, self.base_from_sensor)
+        if math.isfinite(cfg.max_height_sd_m):
+            narrow = height_var <= cfg.max_height_sd_m**2
+            rng, var, uv, points_sensor = rng[narrow], var[narrow], uv[narrow], points_sensor[narrow]
+            points_map, height_var = points_map[narrow], height_var[narrow]
         return SensorMeasurements(
             pixels_uv=np.floor(uv).astype(np.int64),
             range_m=rng,

@@ -7,10 +7,11 @@ classes of this image), and carrying it as well would count it once per frame.
 The previous frame's evidence is looked up, not pushed (no holes, no collisions): for each block of the new
 frame and each hypothesis r_k, the point r_k * ray is carried into the previous camera with
 `previous_from_current`, projected, and the previous frame's evidence read at the nearest block and at the
-point's range there (linear in inverse range between that block's hypotheses). The beyond state reads the
-beyond state of the block the ray's direction falls on. Where the point falls outside the previous frame
-(or behind it) nothing is carried for that hypothesis (0: no preference). Each block's carried evidence is
-shifted so that its largest value is 0, and multiplied by `decay` < 1: old evidence fades, so that a surface
+point's range there (linear in inverse range between that block's hypotheses), shifted so that the previous
+block's largest value is 0. The beyond state reads the beyond state of the block the ray's direction falls
+on. Where the point falls outside the previous frame (or behind it, or outside the sweep's ranges) that
+hypothesis gets the log of the mean likelihood of the block's carried ones: no preference for or against
+it. A block of which nothing is seen gets 0 everywhere. The carried evidence is multiplied by `decay` < 1: old evidence fades, so that a surface
 that changes (a fish, a wrong pose) is forgotten, and the count of frames behind it stays bounded
 (`frames` carries count * decay + 1 per frame: at most 1 / (1 - decay)).
 
@@ -29,6 +30,9 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
 
 __all__ = ["carry_evidence", "carry_evidence_reference"]
+
+# A point that lands on the first or last hypothesis to rounding is still inside the sweep.
+_EDGE = 1e-9
 
 
 def _check(evidence, frames, rays, hypotheses_m, decay):
@@ -86,19 +90,25 @@ def carry_evidence_reference(
         bv = np.where(inside, bv, 0).astype(np.int64)
         return inside & (points[:, 2] > 0), bv, bu
 
+    seen = np.zeros_like(ev, dtype=bool)
     for k, range_m in enumerate(hyp):
         points = previous_from_current.apply(flat * range_m)
         inside, bv, bu = block_of(points)
         position = (inverse[0] - 1.0 / np.linalg.norm(points, axis=1)) / step
         lo = np.clip(np.floor(position), 0, k_count - 2).astype(np.int64)
         frac = position - lo
-        inside &= (position >= 0) & (position <= k_count - 1)
+        inside &= (position >= -_EDGE) & (position <= k_count - 1 + _EDGE)
         value = (1 - frac) * shifted[lo, bv, bu] + frac * shifted[lo + 1, bv, bu]
         out[k] = np.where(inside, value, 0.0).reshape(h, w)
+        seen[k] = inside.reshape(h, w)
     direction = flat @ previous_from_current.rotation.T
     inside, bv, bu = block_of(direction)
     out[k_count] = np.where(inside, shifted[k_count, bv, bu], 0.0).reshape(h, w)
+    seen[k_count] = inside.reshape(h, w)
     carried_frames = np.where(inside, count[bv, bu], 0.0).reshape(h, w)
+    with np.errstate(divide="ignore"):
+        neutral = np.log(np.sum(np.where(seen, np.exp(out), 0.0), axis=0) / np.maximum(seen.sum(axis=0), 1))
+    out = np.where(seen, out, np.where(seen.any(axis=0), neutral, 0.0)[None])
     return out * decay, carried_frames * decay
 
 
@@ -185,7 +195,9 @@ def _carry_kernel(ev, count, rotation, translation, rays, hyp, intrinsics, disto
     frames = np.zeros((h, w))
     for r in numba.prange(h):
         p = np.empty(3)
+        seen = np.empty(n_states, dtype=np.bool_)
         for c in range(w):
+            seen[:] = False
             d0 = rotation[0, 0] * rays[r, c, 0] + rotation[0, 1] * rays[r, c, 1] + rotation[0, 2] * rays[r, c, 2]
             d1 = rotation[1, 0] * rays[r, c, 0] + rotation[1, 1] * rays[r, c, 1] + rotation[1, 2] * rays[r, c, 2]
             d2 = rotation[2, 0] * rays[r, c, 0] + rotation[2, 1] * rays[r, c, 1] + rotation[2, 2] * rays[r, c, 2]
@@ -197,15 +209,31 @@ def _carry_kernel(ev, count, rotation, translation, rays, hyp, intrinsics, disto
                 if br < 0:
                     continue
                 position = (inverse0 - 1.0 / math.sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])) / step
-                if position < 0 or position > k_count - 1:
+                if position < -_EDGE or position > k_count - 1 + _EDGE:
                     continue
                 lo = min(max(int(math.floor(position)), 0), k_count - 2)
                 frac = position - lo
-                value = (1.0 - frac) * ev[lo, br, bc] + frac * ev[lo + 1, br, bc] - top[br, bc]
-                out[k, r, c] = value * decay
+                out[k, r, c] = (1.0 - frac) * ev[lo, br, bc] + frac * ev[lo + 1, br, bc] - top[br, bc]
+                seen[k] = True
             p[0], p[1], p[2] = d0, d1, d2
             br, bc = _project_block(p, intrinsics, distortion, s, h, w)
             if br >= 0:
-                out[k_count, r, c] = (ev[k_count, br, bc] - top[br, bc]) * decay
+                out[k_count, r, c] = ev[k_count, br, bc] - top[br, bc]
+                seen[k_count] = True
                 frames[r, c] = count[br, bc] * decay
+            _fill_unseen(out[:, r, c], seen, decay)
     return out, frames
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fill_unseen(values, seen, decay):  # pragma: no cover - compiled
+    """Unseen states get the log mean likelihood of the seen ones (no preference); all times `decay`."""
+    total = 0.0
+    n_seen = 0
+    for k in range(values.shape[0]):
+        if seen[k]:
+            total += math.exp(values[k])
+            n_seen += 1
+    neutral = math.log(total / n_seen) if n_seen > 0 else 0.0
+    for k in range(values.shape[0]):
+        values[k] = (values[k] if seen[k] else neutral) * decay

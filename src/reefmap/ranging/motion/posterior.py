@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "PEAK_HALF_WIDTH",
     "RangePosterior",
     "RangePosteriorConfig",
     "class_log_prior",
