@@ -2,15 +2,17 @@
 
 Per frame (docs/pipeline.md, "The posterior sensor"):
 1. the plane sweep of the frame against each earlier frame of `motion.sweep.lags_frames` that the stream holds
-   (none for the first frame), every block, every hypothesis (`reefmap.ranging.motion.plane_sweep`);
+   (the oldest it holds while it holds none of them; none for the first frame), every block, every hypothesis (`reefmap.ranging.motion.plane_sweep`);
 2. the evidence: those sources' log likelihoods plus the previous frame's evidence carried into this frame
    with the relative pose and faded (`reefmap.ranging.motion.carry`), so that it accumulates for as long as a
    surface stays in view;
 3. the posterior with the prior of this frame's class probabilities (block means), and its moments
    (`reefmap.ranging.motion.posterior`);
-4. on every `stride_blocks`-th block of each row and column, unless the beyond state is likely
-   (`max_beyond`) or the range lies outside [the bins' minimum, `max_range_m`], one measurement: the peak's
-   range where the peak holds at least `min_peak_mass` of the posterior (the motion decided), with variance
+4. on every `stride_blocks`-th block of each row and column, unless the surface is likely beyond
+   `max_range_m` or absent (`max_far`) or the range lies outside [the bins' minimum, `max_range_m`], one
+   measurement: the peak's
+   range where the peak holds at least `min_peak_mass` of the posterior and of the evidence alone (the motion
+   decided), with variance
    `peak_variance_gain` x the peak's own + (`range_scale_sd` x r)^2 (a relative pose's scale error moves the
    whole curve); elsewhere the posterior's mean and variance (the network's coarse range where the motion
    says nothing, the spread of several peaks where it cannot decide).
@@ -59,10 +61,11 @@ class PosteriorSensorConfig:
     """Factor on the evidence carried from the previous frame, in [0, 1) (0: none carried)."""
     stride_blocks: int = 2
     """Measure every n-th block of each row and column."""
-    max_beyond: float = 0.5
-    """Largest probability of the beyond state (farther than the sweep, or no surface) of a measuring block."""
+    max_far: float = 0.5
+    """Largest probability that a measuring block's surface lies beyond `max_range_m` (or that there is none)."""
     min_peak_mass: float = 0.5
-    """Least peak mass for the peak to measure; below it the posterior's mean and variance measure."""
+    """Least mass of the peak, in the posterior and in the evidence alone, for the peak to measure (the motion
+    made it, not a flat band of the prior); elsewhere the posterior's mean and variance measure."""
     peak_variance_gain: float = 2.0
     """Factor on the peak's own variance (the curvature of a product of NCC curves is narrower than the
     spread of the peak's errors)."""
@@ -71,8 +74,10 @@ class PosteriorSensorConfig:
     frame_correlation: float = 1.0
     """How alike the evidence of consecutive frames is, in [0, 1]: the peak variance is multiplied by
     frames ** this (1: the carried evidence counts once in the map; 0: every frame's as independent)."""
-    max_height_sd_m: float = float("inf")
-    """Largest height standard deviation of a measurement, metres (inf: no limit)."""
+    max_relative_sd: float = 0.25
+    """Largest range standard deviation of a measurement, as a share of its range. A wider posterior is a
+    stretch of the ray, not a point: its mean lands in a cell the surface may be far from (on a ray near the
+    horizon, metres away at a height the linearised variance calls certain)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.likelihood, RangePosteriorConfig):
@@ -82,12 +87,14 @@ class PosteriorSensorConfig:
         require_integer("motion.posterior.stride_blocks", self.stride_blocks)
         if self.stride_blocks < 1:
             raise ValueError(f"motion.posterior.stride_blocks: must be >= 1, got {self.stride_blocks}")
-        for name in ("max_beyond", "min_peak_mass"):
+        for name in ("max_far", "min_peak_mass"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value <= 1):
                 raise ValueError(f"motion.posterior.{name}: must lie in [0, 1], got {value}")
         if not (math.isfinite(self.peak_variance_gain) and self.peak_variance_gain > 0):
             raise ValueError(f"motion.posterior.peak_variance_gain: must be > 0, got {self.peak_variance_gain}")
+        if not (math.isfinite(self.max_relative_sd) and self.max_relative_sd > 0):
+            raise ValueError(f"motion.posterior.max_relative_sd: must be > 0, got {self.max_relative_sd}")
         if not (math.isfinite(self.range_scale_sd) and self.range_scale_sd >= 0):
             raise ValueError(f"motion.posterior.range_scale_sd: must be >= 0, got {self.range_scale_sd}")
 
@@ -174,7 +181,7 @@ class PosteriorSensor:
         prior = class_log_prior(
             block_probabilities(probs, s), self._band_low, self._band_high, self._hypotheses, self.config.likelihood
         )
-        posterior = range_posterior(prior, evidence, self._hypotheses)
+        posterior = range_posterior(prior, evidence, self._hypotheses, far_m=self.max_range_m)
         self._pending = (image, grey, evidence, frames, map_from_sensor)
         self.last_posterior = posterior
         return self._measurements(posterior, frames, map_from_base)
@@ -205,7 +212,10 @@ class PosteriorSensor:
         rays = self._grid[1]
         h, w = rays.shape[:2]
         k_count = len(self._hypotheses)
-        lags = [lag for lag in self.sweep.lags_frames if lag <= len(self._history)]
+        # until the stream holds a lag, the oldest frame it holds is the source (the first frames' floor is
+        # seen by them alone)
+        held = len(self._history)
+        lags = [lag for lag in self.sweep.lags_frames if lag <= held] or ([held] if held else [])
         if lags:
             sources = [self._history[-lag] for lag in lags]
             moves = [source_from_map @ map_from_sensor for source_from_map in (t.inverse() for _, t in sources)]
@@ -240,7 +250,11 @@ class PosteriorSensor:
         peak_range = posterior.peak_range_m[::stride, ::stride]
         # a peak at the sweep's ends may be a surface beyond them, whose best match is the end itself
         inner = (peak_range > self._hypotheses[PEAK_HALF_WIDTH]) & (peak_range < self._hypotheses[-1 - PEAK_HALF_WIDTH])
-        peak = inner & (posterior.peak_mass[::stride, ::stride] >= cfg.min_peak_mass)
+        peak = (
+            inner
+            & (posterior.peak_mass[::stride, ::stride] >= cfg.min_peak_mass)
+            & (posterior.evidence_mass[::stride, ::stride] >= cfg.min_peak_mass)
+        )
         inflation = frames[::stride, ::stride] ** cfg.frame_correlation
         peak_var = cfg.peak_variance_gain * posterior.peak_var_m2[::stride, ::stride]
         rng = np.where(peak, peak_range, posterior.range_m[::stride, ::stride])
@@ -248,9 +262,10 @@ class PosteriorSensor:
         var = var + (cfg.range_scale_sd * rng) ** 2
         with np.errstate(invalid="ignore"):
             keep = (
-                (posterior.beyond[::stride, ::stride] <= cfg.max_beyond)
+                (posterior.far[::stride, ::stride] <= cfg.max_far)
                 & np.isfinite(rng)
                 & np.isfinite(var)
+                & (var <= (cfg.max_relative_sd * rng) ** 2)
                 & (rng >= self.bins.min_range_m)
                 & (rng <= self.max_range_m)
             )
@@ -259,10 +274,6 @@ class PosteriorSensor:
         rng, var, uv = rng[keep], var[keep], pixels_uv[keep]
         points_sensor = self.camera.rays(uv) * rng[:, None]
         points_map, height_var = height_measurements(points_sensor, var, map_from_base, self.base_from_sensor)
-        if math.isfinite(cfg.max_height_sd_m):
-            narrow = height_var <= cfg.max_height_sd_m**2
-            rng, var, uv, points_sensor = rng[narrow], var[narrow], uv[narrow], points_sensor[narrow]
-            points_map, height_var = points_map[narrow], height_var[narrow]
         return SensorMeasurements(
             pixels_uv=np.floor(uv).astype(np.int64),
             range_m=rng,

@@ -45,7 +45,7 @@ def test_three_hypotheses_by_hand():
 
     post = np.exp(lp + ll)
     post /= post.sum()
-    moments = posterior_moments((lp + ll)[:, None, None], hyp)
+    moments = posterior_moments(lp[:, None, None], ll[:, None, None], hyp)
     assert moments.beyond[0, 0] == pytest.approx(post[3], rel=1e-12)
     # the parabola through the log posterior's three values (in inverse range) gives the peak
     left, mid, right = np.log(post[:3])
@@ -53,9 +53,16 @@ def test_three_hypotheses_by_hand():
     peak = 1.0 / (0.8 - offset * 0.2)
     assert moments.peak_range_m[0, 0] == pytest.approx(peak, rel=1e-12)
     assert moments.peak_var_m2[0, 0] == pytest.approx(peak**4 * -(0.2**2) / (left - 2 * mid + right), rel=1e-9)
-    # all three hypotheses lie within the peak's half width: the mean is the peak's range
+    # all three hypotheses lie within the peak's half width
     assert moments.peak_mass[0, 0] == pytest.approx(1.0)
-    assert moments.range_m[0, 0] == pytest.approx(peak, rel=1e-12)
+    evidence = np.exp(ll) / np.exp(ll).sum()
+    assert moments.evidence_mass[0, 0] == pytest.approx(evidence[:3].sum(), rel=1e-12)
+    # the mean and variance over the hypotheses, each the stretch of half a step either side of it
+    inside = post[:3] / post[:3].sum()
+    mean = float(inside @ hyp)
+    widths = hyp**2 * 0.2
+    assert moments.range_m[0, 0] == pytest.approx(mean, rel=1e-12)
+    assert moments.range_var_m2[0, 0] == pytest.approx(float(inside @ (hyp**2 + widths**2 / 12)) - mean**2, rel=1e-9)
 
 
 def test_a_blank_window_keeps_the_prior():
@@ -67,7 +74,7 @@ def test_a_blank_window_keeps_the_prior():
     scores = rng.uniform(-1, 1, size=(2, len(hyp), 6, 5))
     evidence = sources_log_likelihood(scores, np.zeros((6, 5)), cfg)  # no texture: w = 0
     with_scores = range_posterior(prior, evidence, hyp)
-    alone = posterior_moments(prior, hyp)
+    alone = posterior_moments(prior, np.zeros_like(prior), hyp)
     np.testing.assert_allclose(with_scores.range_m, alone.range_m, rtol=1e-12)
     np.testing.assert_allclose(with_scores.beyond, alone.beyond, rtol=1e-12)
 
@@ -99,11 +106,10 @@ def test_a_confident_wrong_class_is_overruled_by_agreeing_sources():
     assert post.peak_range_m[0, 0] == pytest.approx(hyp[k], rel=0.03)
     assert post.range_m[0, 0] < 2.0
     # the prior alone puts the block in its band
-    assert 3.0 <= posterior_moments(prior, hyp).range_m[0, 0] < 4.2
+    assert 3.0 <= posterior_moments(prior, np.zeros_like(prior), hyp).range_m[0, 0] < 4.2
 
 
 def test_unseen_hypotheses_carry_no_preference():
-    hyp = _hypotheses(10)
     cfg = RangePosteriorConfig()
     scores = np.full((10, 1, 1), -1.0)
     ll = score_log_likelihood(scores, np.ones((1, 1)), cfg)
@@ -139,9 +145,18 @@ def test_the_compiled_kernels_match_the_plain_ones(seed):
     plain = sources_log_likelihood_reference(scores, texture, cfg)
     np.testing.assert_allclose(compiled, plain, rtol=1e-12, atol=1e-12)
     prior = class_log_prior(rng.dirichlet(np.ones(4), size=(7, 9)).transpose(2, 0, 1), BAND_LOW, BAND_HIGH, hyp, cfg)
-    fast = range_posterior(prior, compiled, hyp)
-    slow = posterior_moments(prior + plain, hyp)
-    for name in ("range_m", "range_var_m2", "peak_range_m", "peak_var_m2", "peak_mass", "beyond"):
+    fast = range_posterior(prior, compiled, hyp, far_m=2.5)
+    slow = posterior_moments(prior, plain, hyp, far_m=2.5)
+    for name in (
+        "range_m",
+        "range_var_m2",
+        "peak_range_m",
+        "peak_var_m2",
+        "peak_mass",
+        "evidence_mass",
+        "beyond",
+        "far",
+    ):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12, err_msg=name)
 
 

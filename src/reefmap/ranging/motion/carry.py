@@ -11,9 +11,9 @@ point's range there (linear in inverse range between that block's hypotheses), s
 block's largest value is 0. The beyond state reads the beyond state of the block the ray's direction falls
 on. Where the point falls outside the previous frame (or behind it, or outside the sweep's ranges) that
 hypothesis gets the log of the mean likelihood of the block's carried ones: no preference for or against
-it. A block of which nothing is seen gets 0 everywhere. The carried evidence is multiplied by `decay` < 1: old evidence fades, so that a surface
-that changes (a fish, a wrong pose) is forgotten, and the count of frames behind it stays bounded
-(`frames` carries count * decay + 1 per frame: at most 1 / (1 - decay)).
+it. A block of which nothing is seen gets 0 everywhere. The carried evidence is multiplied by `decay` < 1:
+old evidence fades, so that a surface that changes (a fish, a wrong pose) is forgotten, and the count of
+frames behind it stays bounded (`frames` carries count * decay + 1 per frame: at most 1 / (1 - decay)).
 
 `carry_evidence` is compiled; `carry_evidence_reference` is the same in NumPy for tests.
 """

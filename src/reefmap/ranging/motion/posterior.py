@@ -23,11 +23,11 @@ mass the softmax spreads over the seen hypotheses shrinks to their share, and th
 by at most a factor of about (1 - outlier_share) K / outlier_share; it takes several sources that agree to
 make the posterior confident.
 
-Moments (`posterior_moments`): the log posterior's most likely hypothesis is refined by a parabola through
-it and its two neighbours (in inverse range), whose curvature gives the peak's own width. The peak's mass is
-that of the states within `PEAK_HALF_WIDTH` of it (the inlier probability); the rest of the in-sweep mass
-counts at its hypotheses. The range mean and variance are those of that mixture over the in-sweep states;
-`beyond` is the beyond state's probability.
+Moments (`posterior_moments`): the range mean and variance over the in-sweep states (each hypothesis standing
+for the stretch of range half a step either side of it); the peak: the most likely hypothesis refined by a
+parabola through it and its two neighbours (in inverse range), whose curvature gives the peak's own width,
+and its mass, that of the states within `PEAK_HALF_WIDTH` of it (the inlier probability of a depth filter);
+`beyond`, the beyond state's probability, and `far`, that of the surface lying at or beyond a given range.
 
 `sources_log_likelihood` and `range_posterior` are the compiled kernels of the likelihood and the moments;
 `sources_log_likelihood_reference` and `posterior_moments` are the same in NumPy.
@@ -104,7 +104,11 @@ class RangePosterior:
         peak_var_m2: (h, w) float64 the peak's own variance (from the curvature), m^2.
         peak_mass: (h, w) float64 share of the in-sweep mass within `PEAK_HALF_WIDTH` states of the peak:
             the probability that the peak is the surface (the inlier probability of a depth filter).
+        evidence_mass: (h, w) float64 share of the evidence alone (normalised over the states) within
+            `PEAK_HALF_WIDTH` states of the peak: near 1 where the motion made the peak, small where the prior did.
         beyond: (h, w) float64 probability of the beyond state in [0, 1].
+        far: (h, w) float64 probability that the surface lies at or beyond `far_m` (the beyond state
+            included): where a sensor that measures nearer than `far_m` must not measure.
     """
 
     range_m: NDArray[np.float64]
@@ -112,7 +116,9 @@ class RangePosterior:
     peak_range_m: NDArray[np.float64]
     peak_var_m2: NDArray[np.float64]
     peak_mass: NDArray[np.float64]
+    evidence_mass: NDArray[np.float64]
     beyond: NDArray[np.float64]
+    far: NDArray[np.float64]
 
 
 def _check_hypotheses(hypotheses_m: NDArray) -> NDArray[np.float64]:
@@ -203,14 +209,19 @@ def score_log_likelihood(scores: NDArray, texture_weight: NDArray, config: Range
     return np.log(np.concatenate([likelihood, beyond], axis=0))
 
 
-def posterior_moments(log_posterior: NDArray, hypotheses_m: NDArray) -> RangePosterior:
-    """The moments of an unnormalised (K + 1, h, w) log posterior (module docstring), in plain NumPy.
+def posterior_moments(
+    log_prior: NDArray, log_evidence: NDArray, hypotheses_m: NDArray, far_m: float = np.inf
+) -> RangePosterior:
+    """The moments of the posterior of an unnormalised (K + 1, h, w) log prior and log evidence (module
+    docstring), in plain NumPy; `far` is the probability of the hypotheses at or beyond `far_m` metres and of
+    the beyond state.
 
     Raises:
         ValueError: shapes that do not agree, or hypotheses not as described.
     """
     hyp = _check_hypotheses(hypotheses_m)
-    lp = np.asarray(log_posterior, dtype=np.float64)
+    ev = np.asarray(log_evidence, dtype=np.float64)
+    lp = np.asarray(log_prior, dtype=np.float64) + ev
     if lp.ndim != 3 or lp.shape[0] != len(hyp) + 1:
         raise ValueError(f"posterior_moments: log posterior (K + 1, h, w) for K = {len(hyp)}, got {lp.shape}")
     k_count = len(hyp)
@@ -233,12 +244,14 @@ def posterior_moments(log_posterior: NDArray, hypotheses_m: NDArray) -> RangePos
     index = np.arange(k_count)[:, None, None]
     in_peak = np.abs(index - m[None]) <= PEAK_HALF_WIDTH
     peak_mass = np.where(in_peak, inside, 0.0).sum(axis=0)
-    rest = np.where(in_peak, 0.0, inside)
+    evidence = np.exp(ev - ev.max(axis=0, keepdims=True))
+    evidence_mass = np.where(in_peak, evidence[:k_count], 0.0).sum(axis=0) / evidence.sum(axis=0)
     mass = inside.sum(axis=0)
+    # each hypothesis stands for the stretch of range half a step either side of it
+    spread = (hyp**2 * step) ** 2 / 12.0
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = (peak_mass * peak_range + np.einsum("k,khw->hw", hyp, rest)) / mass
-        second = peak_mass * (peak_var + peak_range**2) + np.einsum("k,khw->hw", hyp**2, rest)
-        var = np.maximum(second / mass - mean**2, 0.0)
+        mean = np.einsum("k,khw->hw", hyp, inside) / mass
+        var = np.maximum(np.einsum("k,khw->hw", hyp**2 + spread, inside) / mass - mean**2, 0.0)
         peak_share = peak_mass / mass
     found = mass > 0
     return RangePosterior(
@@ -247,7 +260,9 @@ def posterior_moments(log_posterior: NDArray, hypotheses_m: NDArray) -> RangePos
         peak_range_m=peak_range,
         peak_var_m2=peak_var,
         peak_mass=np.where(found, peak_share, 0.0),
+        evidence_mass=evidence_mass,
         beyond=post[k_count],
+        far=post[k_count] + inside[hyp >= far_m].sum(axis=0),
     )
 
 
@@ -294,16 +309,20 @@ def sources_log_likelihood(
     )
 
 
-def range_posterior(log_prior: NDArray, log_evidence: NDArray, hypotheses_m: NDArray) -> RangePosterior:
+def range_posterior(
+    log_prior: NDArray, log_evidence: NDArray, hypotheses_m: NDArray, far_m: float = np.inf
+) -> RangePosterior:
     """`posterior_moments` of prior times evidence, compiled: one pass per block, no (K + 1, h, w) temporaries.
 
     Args:
         log_prior: (K + 1, h, w) `class_log_prior` (the beyond state last).
         log_evidence: (K + 1, h, w) log likelihoods (`sources_log_likelihood`, plus what `carry_evidence` carries).
         hypotheses_m: (K,) the sweep's ranges, nearest first, evenly spaced in inverse range.
+        far_m: the range from which on the hypotheses count in `far`, metres.
 
     Returns:
-        `RangePosterior` on the (h, w) grid; equal to `posterior_moments(log_prior + log_evidence)` to rounding.
+        `RangePosterior` on the (h, w) grid; equal to `posterior_moments(log_prior, log_evidence, hypotheses_m,
+        far_m)` to rounding.
 
     Raises:
         ValueError: shapes that do not agree, or hypotheses not as described.
@@ -316,7 +335,7 @@ def range_posterior(log_prior: NDArray, log_evidence: NDArray, hypotheses_m: NDA
             f"range_posterior: need log_prior and log_evidence (K + 1, h, w), K = {len(hyp)}; got "
             f"{lp.shape} and {ev.shape}"
         )
-    out = _moments_kernel(np.ascontiguousarray(lp), np.ascontiguousarray(ev), hyp)
+    out = _moments_kernel(np.ascontiguousarray(lp), np.ascontiguousarray(ev), hyp, float(far_m))
     return RangePosterior(*out)
 
 
@@ -363,22 +382,41 @@ def _sources_kernel(scores, tex, temperature, eps):  # pragma: no cover - compil
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _moments_kernel(log_prior, log_evidence, hyp):  # pragma: no cover - compiled
+def _moments_kernel(log_prior, log_evidence, hyp, far_m):  # pragma: no cover - compiled
     n_states, h, w = log_prior.shape
-    out = np.empty((6, h, w))
+    out = np.empty((8, h, w))
     for r in numba.prange(h):
         lp = np.empty(n_states)
         for c in range(w):
             for k in range(n_states):
                 lp[k] = log_prior[k, r, c] + log_evidence[k, r, c]
-            _moments(lp, hyp, out[:, r, c])
+            _moments(lp, hyp, far_m, out[:, r, c])
+            out[5, r, c] = _window_share(log_evidence[:, r, c], out[5, r, c])
     return out
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _moments(lp, hyp, out):  # pragma: no cover - compiled
+def _window_share(values, centre):  # pragma: no cover - compiled
+    """Share of exp(values) (over all states) within PEAK_HALF_WIDTH of the hypothesis `centre`."""
+    top = -np.inf
+    for k in range(values.shape[0]):
+        top = max(top, values[k])
+    total = 0.0
+    inside = 0.0
+    m = int(centre)
+    for k in range(values.shape[0]):
+        e = math.exp(values[k] - top)
+        total += e
+        if k < values.shape[0] - 1 and abs(k - m) <= PEAK_HALF_WIDTH:
+            inside += e
+    return inside / total
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _moments(lp, hyp, far_m, out):  # pragma: no cover - compiled
     """posterior_moments of one block's (K + 1,) log posterior into out: mean, variance, peak range, peak
-    variance, peak mass, P(beyond)."""
+    variance, peak mass, the peak's hypothesis (replaced by the caller with the evidence mass), P(beyond),
+    P(far)."""
     k_count = hyp.shape[0]
     top = lp[0]
     best = 0
@@ -405,24 +443,28 @@ def _moments(lp, hyp, out):  # pragma: no cover - compiled
     peak_mass = 0.0
     first = 0.0
     second = 0.0
+    beyond = math.exp(lp[k_count] - top) / total
+    far = beyond
     for k in range(k_count):
         p = math.exp(lp[k] - top) / total
         mass += p
+        if hyp[k] >= far_m:
+            far += p
         if abs(k - m) <= PEAK_HALF_WIDTH:
             peak_mass += p
-        else:
-            first += p * hyp[k]
-            second += p * hyp[k] * hyp[k]
+        width = hyp[k] * hyp[k] * step
+        first += p * hyp[k]
+        second += p * (hyp[k] * hyp[k] + width * width / 12.0)
     out[2] = peak_range
     out[3] = peak_var
-    out[5] = math.exp(lp[k_count] - top) / total
+    out[5] = m
+    out[6] = beyond
+    out[7] = far
     if mass <= 0:
         out[0] = np.nan
         out[1] = np.nan
         out[4] = 0.0
         return
-    first += peak_mass * peak_range
-    second += peak_mass * (peak_var + peak_range * peak_range)
     mean = first / mass
     out[0] = mean
     out[1] = max(second / mass - mean * mean, 0.0)

@@ -1,0 +1,168 @@
+"""The posterior sensor: a textured floor flown over converges to its ranges; a blank one keeps the prior; a
+confident wrong prior yields to the motion; a refused frame leaves no trace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reefmap.geometry.transform import PoseWithCovariance, Transform
+from reefmap.mapping.config import MapConfig
+from reefmap.pipeline.motion_sensor import MotionSensorConfig
+from reefmap.pipeline.pipeline import Pipeline
+from reefmap.pipeline.posterior_sensor import PosteriorSensor, PosteriorSensorConfig, block_probabilities
+from reefmap.ranging.bins import RangeBins
+from reefmap.ranging.motion.plane_sweep import MotionStereoConfig
+from reefmap.ranging.motion.posterior import class_log_prior, posterior_moments
+from tests.textured_floor import CAMERA, map_from_sensor, render
+
+BINS = RangeBins()
+MOUNT = Transform(np.eye(3), np.zeros(3))
+STEP_M = 0.08
+SWEEP = MotionStereoConfig(lags_frames=(2, 4), downsample=2, max_range_m=6.0, hypotheses=48, window_px=5)
+EVEN = np.full((BINS.num_classes, CAMERA.height_px, CAMERA.width_px), 0.25, dtype=np.float32)
+
+
+def _vague(range_m: np.ndarray) -> np.ndarray:
+    """A network that knows open water when it sees it and nothing about the floor's range."""
+    probabilities = EVEN.copy()
+    water = ~np.isfinite(range_m)
+    probabilities[:, water] = 0.01
+    probabilities[BINS.free_class, water] = 0.97
+    return probabilities
+
+
+def _pose(index: int) -> PoseWithCovariance:
+    return PoseWithCovariance(map_from_sensor(STEP_M * index), np.diag([1e-6] * 3 + [1e-8] * 3))
+
+
+def _sensor(**kwargs) -> PosteriorSensor:
+    return PosteriorSensor(CAMERA, MOUNT, BINS, SWEEP, PosteriorSensorConfig(**kwargs), max_range_m=3.0)
+
+
+def _fly(sensor: PosteriorSensor, frames: int, probabilities=_vague, blank: bool = False):
+    measurements = None
+    for k in range(frames):
+        image, range_m = render(map_from_sensor(STEP_M * k))
+        if blank:
+            image = np.full_like(image, 128)
+        probs = probabilities(range_m) if callable(probabilities) else probabilities
+        measurements = sensor.measure(image, probs, _pose(k))
+        sensor.push(image, _pose(k))
+    return measurements, range_m
+
+
+def _true_range_at(measurements, range_m):
+    u, v = measurements.pixels_uv.T
+    # the block centre (u + 0.5, v + 0.5) of a 2 x 2 block: the mean of its four pixels' ranges
+    return (
+        range_m[v : v + 2, u : u + 2].mean()
+        if np.ndim(u) == 0
+        else np.array([range_m[b : b + 2, a : a + 2].mean() for a, b in zip(u, v, strict=True)])
+    )
+
+
+def test_a_textured_floor_converges_to_its_ranges_inside_two_sigma():
+    everything, range_m = _fly(_sensor(), 10)
+    truth = _true_range_at(everything, range_m)
+    # the open water says "free": nothing measures there but the few blocks whose NCC window reaches down onto
+    # the floor, and those widely
+    water = ~np.isfinite(truth)
+    assert water.sum() < 0.02 * len(everything)
+    assert np.all(np.sqrt(everything.range_var_m2[water]) > 1.0)
+    measurements, truth = everything.subset(~water), truth[~water]
+    assert len(measurements) > 300
+    error = measurements.range_m - truth
+    sigma = np.sqrt(measurements.range_var_m2)
+    assert np.mean(np.abs(error) <= 2 * sigma) >= 0.95
+    assert np.median(np.abs(error) / truth) < 0.02
+    # the motion decided nearly everywhere: most measurements are narrow (their variance inflated by the frames
+    # of evidence behind them, which the map will fuse again)
+    assert np.median(sigma / truth) < 0.1
+
+
+def test_a_blank_floor_keeps_the_prior():
+    sensor = _sensor()
+    probabilities = np.zeros_like(EVEN)
+    probabilities[0] = 0.9  # "near"
+    probabilities[1:] = 0.1 / 3
+    _fly(sensor, 6, probabilities, blank=True)
+    band_low = np.array([BINS.min_range_m, *BINS.edges_m])
+    band_high = np.array([*BINS.edges_m, np.inf])
+    prior = class_log_prior(
+        block_probabilities(probabilities, 2),
+        band_low,
+        band_high,
+        SWEEP.hypotheses_m,
+        PosteriorSensorConfig().likelihood,
+    )
+    alone = posterior_moments(prior, np.zeros_like(prior), SWEEP.hypotheses_m)
+    # the evidence is flat to rounding, which only picks another of the flat band's equal peaks: the
+    # moments lump the peak's five states at its centre, so the mean moves by a fraction of a step
+    np.testing.assert_allclose(sensor.last_posterior.range_m, alone.range_m, rtol=5e-3)
+    np.testing.assert_allclose(sensor.last_posterior.beyond, alone.beyond, rtol=1e-9)
+
+
+def test_a_confident_wrong_prior_is_overruled_by_consistent_motion():
+    wrong = np.zeros_like(EVEN)
+    wrong[2] = 0.97  # "far, 3-4 m" over a floor at 1-3 m
+    wrong[[0, 1, 3]] = 0.01
+    measurements, range_m = _fly(_sensor(), 10, wrong)
+    truth = _true_range_at(measurements, range_m)
+    near = truth < 2.5
+    assert near.sum() > 200
+    relative = np.abs(measurements.range_m[near] - truth[near]) / truth[near]
+    assert np.median(relative) < 0.03
+
+
+def test_the_first_frame_measures_with_its_prior_alone():
+    sensor = _sensor()
+    image, _ = render(map_from_sensor(0.0))
+    probabilities = np.zeros_like(EVEN)
+    probabilities[1] = 1.0  # "mid, 2-3 m" everywhere
+    measurements = sensor.measure(image, probabilities, _pose(0))
+    assert len(measurements) > 0
+    # a wide measurement in the band, pulled nearer by the prior's floor (spread evenly over the hypotheses,
+    # which are denser near)
+    assert np.all((measurements.range_m > 2.0) & (measurements.range_m < 2.6))
+    assert np.all(np.sqrt(measurements.range_var_m2) > 0.25)
+    # a class as wide as its range ("near", 0.45-2 m) is a stretch of the ray, not a point: no measurement
+    probabilities[[0, 1]] = [1.0, 0.0]
+    assert len(_sensor().measure(image, probabilities, _pose(0))) == 0
+
+
+def test_a_refused_frame_is_not_kept():
+    sensor = _sensor()
+    image, _ = render(map_from_sensor(0.0))
+    sensor.measure(image, EVEN, _pose(0))
+    other, _ = render(map_from_sensor(0.08))
+    with pytest.raises(ValueError, match="last given to measure"):
+        sensor.push(other, _pose(1))
+
+
+def test_the_pipeline_maps_a_floor_densely_in_posterior_mode():
+    motion = MotionSensorConfig(mode="posterior", sweep=SWEEP, max_range_m=3.0, confirm_scans=1, confirm_radius_cells=0)
+    pipeline = Pipeline(
+        None, CAMERA, MOUNT, MapConfig(resolution_m=0.05, length_m=(8.0, 6.0)), bins=BINS, motion_config=motion
+    )
+    for k in range(10):
+        image, range_m = render(map_from_sensor(STEP_M * k))
+        result = pipeline.process_probabilities(_vague(range_m), (k + 1) * 200_000_000, _pose(k), image=image)
+        # the vague prior alone measures nothing; from the first source on, the motion does
+        assert result.accepted and (result.measurements > 100) == (k >= 1)
+    fused = pipeline.fused()
+    elevation = fused["elevation"]
+    observed = np.isfinite(elevation)
+    assert observed.sum() > 1000
+    assert np.mean(np.abs(elevation[observed]) <= 0.05) > 0.8
+    # the floor z = 0 within the bounds
+    assert np.mean((fused["lower_bound"][observed] <= 0) & (fused["upper_bound"][observed] >= 0)) >= 0.95
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [({"decay": 1.0}, "decay"), ({"stride_blocks": 0}, "stride_blocks"), ({"min_peak_mass": 2.0}, "min_peak_mass")],
+)
+def test_bad_settings_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PosteriorSensorConfig(**kwargs)
