@@ -1,25 +1,27 @@
 """Height measurements from a range posterior per block: the network's classes as prior, the motion as evidence.
 
-Per frame (docs/pipeline.md, "The posterior sensor"):
-1. the plane sweep of the frame against each earlier frame of `motion.sweep.lags_frames` that the stream holds
-   (the oldest it holds while it holds none of them; none for the first frame), every block, every hypothesis (`reefmap.ranging.motion.plane_sweep`);
+Per frame (docs/pipeline.md, "The posterior sensor"), on the cells of every `stride_blocks`-th sweep block of
+each row and column:
+1. the plane sweep of the frame against each earlier frame of `motion.sweep.lags_frames` that the stream
+   holds (the oldest it holds while it holds none of them; none for the first frame), every hypothesis
+   (`reefmap.ranging.motion.plane_sweep.sweep_scores`);
 2. the evidence: those sources' log likelihoods plus the previous frame's evidence carried into this frame
-   with the relative pose and faded (`reefmap.ranging.motion.carry`), so that it accumulates for as long as a
-   surface stays in view;
+   with the relative pose and faded (`reefmap.ranging.motion.carry`), so that it accumulates for as long as
+   a surface stays in view;
 3. the posterior with the prior of this frame's class probabilities (block means), and its moments
    (`reefmap.ranging.motion.posterior`);
-4. on every `stride_blocks`-th block of each row and column, unless the surface is likely beyond
-   `max_range_m` or absent (`max_far`) or the range lies outside [the bins' minimum, `max_range_m`], one
-   measurement: the peak's
-   range where the peak holds at least `min_peak_mass` of the posterior and of the evidence alone (the motion
-   decided), with variance
-   `peak_variance_gain` x the peak's own + (`range_scale_sd` x r)^2 (a relative pose's scale error moves the
-   whole curve); elsewhere the posterior's mean and variance (the network's coarse range where the motion
-   says nothing, the spread of several peaks where it cannot decide).
+4. one measurement per cell, unless the surface is likely beyond `max_range_m` or absent (`max_far`), the
+   range lies outside [the bins' minimum, `max_range_m`] or its standard deviation exceeds `max_relative_sd`
+   of it (a stretch of the ray, not a point): the peak's range where the peak holds at least `min_peak_mass`
+   of the posterior and of the evidence alone (the motion decided), with variance `peak_variance_gain` x the
+   peak's own; elsewhere the posterior's mean and variance (the network's coarse range where the motion says
+   nothing, the spread of several peaks where it cannot decide). (`range_scale_sd` x r)^2 is added to both:
+   a relative pose's scale error moves the whole curve.
 
 A frame's carried evidence holds the evidence of up to 1 / (1 - decay) frames, and every frame sends its
-measurements to the map, which fuses them as independent: the peak variance is multiplied by the number of
-frames behind it, so that the map's variance after many frames is about the posterior's, not a fraction of it.
+measurements to the map, which fuses them as independent: the variance is multiplied by the number of frames
+behind it (to the power `frame_correlation`), so that the map's variance after many frames is about the
+posterior's, not a fraction of it.
 """
 
 from __future__ import annotations
@@ -142,6 +144,12 @@ class PosteriorSensor:
         self.max_range_m = max_range_m
         self._history: deque[tuple[NDArray[np.float64], Transform]] = deque(maxlen=max(sweep.lags_frames))
         self._grid = block_rays(camera, sweep.downsample)
+        stride = config.stride_blocks
+        # the posterior lives on every stride-th block: the cells that measure
+        self._cells = np.zeros(self._grid[1].shape[:2], dtype=bool)
+        self._cells[::stride, ::stride] = True
+        self._cell_uv = self._grid[0][::stride, ::stride]
+        self._cell_rays = self._grid[1][::stride, ::stride]
         self._hypotheses = sweep.hypotheses_m
         edges = np.asarray(bins.edges_m, dtype=np.float64)
         self._band_low = np.concatenate([[bins.min_range_m], edges])
@@ -178,8 +186,13 @@ class PosteriorSensor:
         map_from_sensor = map_from_base.transform @ self.base_from_sensor
         grey = grey_blocks(img, s)
         evidence, frames = self._evidence_now(grey, map_from_sensor)
+        stride = self.config.stride_blocks
         prior = class_log_prior(
-            block_probabilities(probs, s), self._band_low, self._band_high, self._hypotheses, self.config.likelihood
+            block_probabilities(probs, s)[:, ::stride, ::stride],
+            self._band_low,
+            self._band_high,
+            self._hypotheses,
+            self.config.likelihood,
         )
         posterior = range_posterior(prior, evidence, self._hypotheses, far_m=self.max_range_m)
         self._pending = (image, grey, evidence, frames, map_from_sensor)
@@ -209,8 +222,8 @@ class PosteriorSensor:
         self, grey: NDArray[np.float64], map_from_sensor: Transform
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(K + 1, h, w) log evidence of this frame and (h, w) the frames it holds."""
-        rays = self._grid[1]
-        h, w = rays.shape[:2]
+        h, w = self._cell_rays.shape[:2]
+        stride = self.config.stride_blocks
         k_count = len(self._hypotheses)
         # until the stream holds a lag, the oldest frame it holds is the source (the first frames' floor is
         # seen by them alone)
@@ -220,9 +233,18 @@ class PosteriorSensor:
             sources = [self._history[-lag] for lag in lags]
             moves = [source_from_map @ map_from_sensor for source_from_map in (t.inverse() for _, t in sources)]
             scores, texture = sweep_scores(
-                grey, [g for g, _ in sources], moves, rays, self._hypotheses, self.camera, self.sweep
+                grey,
+                [g for g, _ in sources],
+                moves,
+                self._grid[1],
+                self._hypotheses,
+                self.camera,
+                self.sweep,
+                active=self._cells,
             )
-            evidence = sources_log_likelihood(scores, texture, self.config.likelihood)
+            evidence = sources_log_likelihood(
+                scores[:, :, ::stride, ::stride], texture[::stride, ::stride], self.config.likelihood
+            )
         else:
             evidence = np.zeros((k_count + 1, h, w))
         frames = np.ones((h, w))
@@ -231,10 +253,11 @@ class PosteriorSensor:
                 self._evidence,
                 self._frames,
                 self._evidence_from.inverse() @ map_from_sensor,
-                rays,
+                self._cell_rays,
                 self._hypotheses,
                 self.camera,
-                self.sweep.downsample,
+                self.sweep.downsample * stride,
+                (self.sweep.downsample - 1) / 2.0,
                 self.config.decay,
             )
             evidence = evidence + carried
@@ -245,24 +268,19 @@ class PosteriorSensor:
         self, posterior: RangePosterior, frames: NDArray[np.float64], map_from_base: PoseWithCovariance
     ) -> SensorMeasurements:
         cfg = self.config
-        stride = cfg.stride_blocks
-        pixels_uv = self._grid[0][::stride, ::stride]
-        peak_range = posterior.peak_range_m[::stride, ::stride]
+        pixels_uv = self._cell_uv
+        peak_range = posterior.peak_range_m
         # a peak at the sweep's ends may be a surface beyond them, whose best match is the end itself
         inner = (peak_range > self._hypotheses[PEAK_HALF_WIDTH]) & (peak_range < self._hypotheses[-1 - PEAK_HALF_WIDTH])
-        peak = (
-            inner
-            & (posterior.peak_mass[::stride, ::stride] >= cfg.min_peak_mass)
-            & (posterior.evidence_mass[::stride, ::stride] >= cfg.min_peak_mass)
-        )
-        inflation = frames[::stride, ::stride] ** cfg.frame_correlation
-        peak_var = cfg.peak_variance_gain * posterior.peak_var_m2[::stride, ::stride]
-        rng = np.where(peak, peak_range, posterior.range_m[::stride, ::stride])
-        var = np.where(peak, peak_var, posterior.range_var_m2[::stride, ::stride]) * inflation
+        peak = inner & (posterior.peak_mass >= cfg.min_peak_mass) & (posterior.evidence_mass >= cfg.min_peak_mass)
+        inflation = frames**cfg.frame_correlation
+        peak_var = cfg.peak_variance_gain * posterior.peak_var_m2
+        rng = np.where(peak, peak_range, posterior.range_m)
+        var = np.where(peak, peak_var, posterior.range_var_m2) * inflation
         var = var + (cfg.range_scale_sd * rng) ** 2
         with np.errstate(invalid="ignore"):
             keep = (
-                (posterior.far[::stride, ::stride] <= cfg.max_far)
+                (posterior.far <= cfg.max_far)
                 & np.isfinite(rng)
                 & np.isfinite(var)
                 & (var <= (cfg.max_relative_sd * rng) ** 2)

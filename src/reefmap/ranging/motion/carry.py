@@ -50,9 +50,8 @@ def _check(evidence, frames, rays, hypotheses_m, decay):
     return ev, count, hyp, ray
 
 
-def _pixel_to_block(u: NDArray, v: NDArray, downsample: int) -> tuple[NDArray, NDArray]:
-    offset = (downsample - 1) / 2.0
-    return (u - offset) / downsample, (v - offset) / downsample
+def _pixel_to_cell(u: NDArray, v: NDArray, pitch_px: float, offset_px: float) -> tuple[NDArray, NDArray]:
+    return (u - offset_px) / pitch_px, (v - offset_px) / pitch_px
 
 
 def carry_evidence_reference(
@@ -62,7 +61,8 @@ def carry_evidence_reference(
     rays: NDArray,
     hypotheses_m: NDArray,
     camera: PinholeCamera,
-    downsample: int,
+    pitch_px: float,
+    offset_px: float,
     decay: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """`carry_evidence` in plain NumPy (the reference for the compiled kernel).
@@ -82,7 +82,7 @@ def carry_evidence_reference(
 
     def block_of(points):
         uv = camera.project(points)
-        gu, gv = _pixel_to_block(uv[:, 0], uv[:, 1], downsample)
+        gu, gv = _pixel_to_cell(uv[:, 0], uv[:, 1], pitch_px, offset_px)
         with np.errstate(invalid="ignore"):
             bu, bv = np.rint(gu), np.rint(gv)
             inside = np.isfinite(bu) & np.isfinite(bv) & (bu >= 0) & (bu <= w - 1) & (bv >= 0) & (bv <= h - 1)
@@ -119,7 +119,8 @@ def carry_evidence(
     rays: NDArray,
     hypotheses_m: NDArray,
     camera: PinholeCamera,
-    downsample: int,
+    pitch_px: float,
+    offset_px: float,
     decay: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The previous frame's evidence and frame count, looked up from the new frame's blocks (module docstring).
@@ -131,7 +132,8 @@ def carry_evidence(
         rays: (h, w, 3) unit rays of the new frame's block centres (`block_rays`).
         hypotheses_m: (K,) ranges, nearest first, evenly spaced in inverse range.
         camera: the full-size camera.
-        downsample: block size, pixels.
+        pitch_px, offset_px: the grid: cell (r, c) is centred on pixel (c * pitch_px + offset_px, r * pitch_px
+            + offset_px) (a block grid of `downsample` s: pitch s, offset (s - 1) / 2).
         decay: factor in [0, 1) on the carried evidence and count.
 
     Returns:
@@ -151,13 +153,14 @@ def carry_evidence(
         hyp,
         intrinsics,
         np.asarray(camera.distortion, dtype=np.float64),
-        int(downsample),
+        float(pitch_px),
+        float(offset_px),
         float(decay),
     )
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _project_block(p, intrinsics, distortion, s, h, w):  # pragma: no cover - compiled
+def _project_block(p, intrinsics, distortion, pitch, offset, h, w):  # pragma: no cover - compiled
     """Nearest block (row, col) of a sensor-frame point, or (-1, -1) when it is behind or outside."""
     if p[2] <= 0:
         return -1, -1
@@ -168,9 +171,8 @@ def _project_block(p, intrinsics, distortion, s, h, w):  # pragma: no cover - co
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
     yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
-    offset = (s - 1.0) / 2.0
-    gu = (intrinsics[0] * xd + intrinsics[2] - offset) / s
-    gv = (intrinsics[1] * yd + intrinsics[3] - offset) / s
+    gu = (intrinsics[0] * xd + intrinsics[2] - offset) / pitch
+    gv = (intrinsics[1] * yd + intrinsics[3] - offset) / pitch
     bu = np.rint(gu)
     bv = np.rint(gv)
     if not (bu >= 0 and bu <= w - 1 and bv >= 0 and bv <= h - 1):
@@ -179,7 +181,9 @@ def _project_block(p, intrinsics, distortion, s, h, w):  # pragma: no cover - co
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _carry_kernel(ev, count, rotation, translation, rays, hyp, intrinsics, distortion, s, decay):  # pragma: no cover
+def _carry_kernel(
+    ev, count, rotation, translation, rays, hyp, intrinsics, distortion, pitch, offset, decay
+):  # pragma: no cover
     k_count = hyp.shape[0]
     n_states, h, w = ev.shape
     top = np.empty((h, w))
@@ -205,7 +209,7 @@ def _carry_kernel(ev, count, rotation, translation, rays, hyp, intrinsics, disto
                 p[0] = hyp[k] * d0 + translation[0]
                 p[1] = hyp[k] * d1 + translation[1]
                 p[2] = hyp[k] * d2 + translation[2]
-                br, bc = _project_block(p, intrinsics, distortion, s, h, w)
+                br, bc = _project_block(p, intrinsics, distortion, pitch, offset, h, w)
                 if br < 0:
                     continue
                 position = (inverse0 - 1.0 / math.sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])) / step
@@ -216,7 +220,7 @@ def _carry_kernel(ev, count, rotation, translation, rays, hyp, intrinsics, disto
                 out[k, r, c] = (1.0 - frac) * ev[lo, br, bc] + frac * ev[lo + 1, br, bc] - top[br, bc]
                 seen[k] = True
             p[0], p[1], p[2] = d0, d1, d2
-            br, bc = _project_block(p, intrinsics, distortion, s, h, w)
+            br, bc = _project_block(p, intrinsics, distortion, pitch, offset, h, w)
             if br >= 0:
                 out[k_count, r, c] = ev[k_count, br, bc] - top[br, bc]
                 seen[k_count] = True

@@ -443,6 +443,7 @@ def sweep_scores(
     camera: PinholeCamera,
     config: MotionStereoConfig,
     *,
+    active: NDArray[np.bool_] | None = None,
     reference_kernel: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Every block's whole score curve against each source on its own (the range posterior's evidence).
@@ -455,11 +456,12 @@ def sweep_scores(
         hypotheses_m: (K,) ranges.
         camera: the full-size camera.
         config: `downsample` and `window_px`.
+        active: (h, w) bool, the blocks to score (default all; the others get -1 and cost less).
         reference_kernel: score with `sweep_scores_reference` instead of the compiled kernel; for tests.
 
     Returns:
-        (scores (S, K, h, w): NCC of each source, -1 where it does not see the point; (h, w) the reference
-        windows' grey variance).
+        (scores (S, K, h, w): NCC of each source, -1 where it does not see the point or the block is not
+        active; (h, w) the reference windows' grey variance).
 
     Raises:
         ValueError: no sources, a count mismatch, or blocks not of the rays' grid.
@@ -475,7 +477,9 @@ def sweep_scores(
         if np.shape(grey) != (h, w):
             raise ValueError(f"{name}: expected shape {(h, w)} (the block grid), got {np.shape(grey)}")
     score = sweep_scores_reference if reference_kernel else _sweep_scores_fast
-    every = np.ones((h, w), dtype=bool)
+    every = np.ones((h, w), dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    if every.shape != (h, w):
+        raise ValueError(f"active: expected shape {(h, w)} (the block grid), got {every.shape}")
     curves = []
     variance = np.zeros((h, w))
     for grey, transform in zip(source_greys, source_from_reference, strict=True):
