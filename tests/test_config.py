@@ -90,7 +90,7 @@ def test_a_partial_nested_section_keeps_every_default_it_does_not_name():
 
     config = config_from_dict(PipelineConfig, {"motion": {"sweep": {"lags_frames": [3, 6]}}})
     assert config == PipelineConfig()
-    assert config.motion.sweep.max_range_m == 4.0 and config.motion.sweep.hypotheses == 32
+    assert config.motion.sweep.max_range_m == 6.0 and config.motion.sweep.hypotheses == 40
     changed = config_from_dict(PipelineConfig, {"motion": {"sweep": {"hypotheses": 40}}})
     assert changed.motion.sweep == replace(PipelineConfig().motion.sweep, hypotheses=40)
     assert changed.motion.max_range_m == PipelineConfig().motion.max_range_m

@@ -74,6 +74,20 @@ def test_experiment_sim2_writes_metrics_and_figures(tmp_path):
         assert (out / name).stat().st_size > 0, name
 
 
+def test_experiment_reef_maps_the_cast_frames_beside_the_plain_ones(tmp_path, capsys):
+    out = tmp_path / "reef"
+    args = ["experiment", "reef", "--out", str(out), "--frames", "12", "--variants", "color_cast", "--no-progress"]
+    assert main(args) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["experiment"] == "reef" and set(metrics["variants"]) == {"default", "color_cast"}
+    plain, cast = metrics["variants"]["default"], metrics["variants"]["color_cast"]
+    assert cast["color_cast"] and not plain["color_cast"]
+    # the network and the sweep saw other images: another map, scored the same way
+    assert cast["observed_cells"] > 0 and cast["observed_cells"] != plain["observed_cells"]
+    assert 0 <= cast["useful_coverage"] <= cast["coverage"] <= 1
+    assert "useful" in capsys.readouterr().out
+
+
 def test_experiment_on_several_seeds_summarises_them(tmp_path, capsys):
     out = tmp_path / "seeds"
     # 30 frames (2.4 m flown): the first cells of the transect are seen, inside the flown span
@@ -86,6 +100,7 @@ def test_experiment_on_several_seeds_summarises_them(tmp_path, capsys):
     assert transect["per_seed"] == [m["variants"]["oracle"]["transect_max_abs_error_m"] for m in per_seed]
     assert transect["seeds_scored"] == 2 and transect["min"] <= transect["median"] <= transect["max"]
     assert transect["min"] < transect["max"]  # two terrains, two different maps
+    assert len(summary["variants"]["default"]["useful_coverage"]["per_seed"]) == 2
     worst = summary["variants"]["default"]["cross_section_max_abs_error_m"]["per_seed"][0]
     assert worst == max(c["max_abs_error_m"] for c in per_seed[0]["cross_sections"].values())
     assert "median [min, max]" in capsys.readouterr().out

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reefmap.eval.map_scores import experiment_scores, line_scores, relief_gain
+from reefmap.eval.map_scores import experiment_scores, line_scores, relief_gain, score_map
 from reefmap.eval.truth import anchor_world_from_map, truth_on_grid
 from reefmap.geometry.rotations import matrix_from_ypr
 from reefmap.geometry.transform import Transform
@@ -113,3 +113,18 @@ def test_relief_gain_undefined_cases():
 def test_relief_gain_recovers_the_slope_of_any_linear_map(seed, gain, offset):
     truth = np.random.default_rng(seed).normal(0.0, 0.2, 50)
     assert relief_gain(offset + gain * truth, truth) == pytest.approx(gain, abs=1e-9)
+
+
+def test_useful_coverage_by_hand():
+    """Useful: observed within 0.10 m of the truth with the truth inside the bounds, over the visible cells."""
+    truth = np.zeros((2, 3))
+    elevation = np.array([[0.05, 0.2, 0.0], [np.nan, -0.09, 0.02]])
+    lower = np.array([[-0.1, -0.1, 0.01], [np.nan, -0.2, -0.1]])  # cell (0, 2): truth below its bounds
+    upper = elevation + 0.3
+    visible = np.array([[True, True, True], [True, True, False]])
+    scores = score_map(elevation, lower, upper, truth, visible)
+    # (0, 0) and (1, 1) are useful; (0, 1) is 0.2 off, (0, 2) does not contain the truth, (1, 2) is not visible
+    assert scores.useful_coverage == pytest.approx(2 / 5)
+    assert scores.coverage == pytest.approx(4 / 5)
+    empty = score_map(np.full((2, 3), np.nan), lower, upper, truth, visible)
+    assert empty.useful_coverage == 0.0 and empty.coverage == 0.0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,13 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.io.config import ConfigError, load_config
 from reefmap.mapping.config import MapConfig
 from reefmap.pipeline.config import PipelineConfig
-from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig, map_config_with_motion, neighbours_agree
+from reefmap.pipeline.motion_sensor import (
+    MotionSensor,
+    MotionSensorConfig,
+    gated_motion_config,
+    map_config_with_motion,
+    neighbours_agree,
+)
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.ranging.motion.plane_sweep import MotionStereoConfig
@@ -32,7 +40,7 @@ def _frame(index: int):
 
 def _config(**kwargs) -> MotionSensorConfig:
     sweep = MotionStereoConfig(lags_frames=(2, 4), downsample=1, max_range_m=4.0, hypotheses=40, window_px=5)
-    return MotionSensorConfig(enabled=True, sweep=sweep, **kwargs)
+    return replace(gated_motion_config(), sweep=sweep, **kwargs)
 
 
 def _fly(pipeline: Pipeline, frames: int):
@@ -150,7 +158,14 @@ def test_the_motion_section_loads_from_yaml(tmp_path):
     config = load_config(PipelineConfig, path)
     assert config.motion.enabled and config.motion.max_range_m == 2.0
     # the section's other keys keep the motion sensor's own sweep defaults (not MotionStereoConfig's)
-    assert config.motion.sweep.lags_frames == (2, 5) and config.motion.sweep.max_range_m == 4.0
+    assert config.motion.sweep.lags_frames == (2, 5) and config.motion.sweep.max_range_m == 6.0
+    path.write_text("motion:\n  mode: posterior\n  posterior: {decay: 0.7, likelihood: {outlier_share: 0.5}}\n")
+    posterior = load_config(PipelineConfig, path).motion.posterior
+    assert posterior.decay == 0.7 and posterior.likelihood.outlier_share == 0.5
+    assert posterior.likelihood.score_temperature == MotionSensorConfig().posterior.likelihood.score_temperature
+    path.write_text("motion:\n  mode: best\n")
+    with pytest.raises(ConfigError, match="mode"):
+        load_config(PipelineConfig, path)
     path.write_text("motion:\n  sweep:\n    lags: [2]\n")
     with pytest.raises(ConfigError, match="lags"):
         load_config(PipelineConfig, path)
@@ -160,6 +175,8 @@ def test_the_motion_section_loads_from_yaml(tmp_path):
 def test_the_default_mode_measures_from_the_motion_and_the_class_modes_do_not():
     variants = {v.name: v for v in default_variants(stereo=False)}
     assert variants["default"].motion == MotionSensorConfig() and variants["default"].pose == "estimated"
+    assert variants["default"].motion.mode == "posterior" and variants["gated"].motion == gated_motion_config()
+    assert variants["color_cast"].motion == MotionSensorConfig() and variants["color_cast"].color_cast
     assert variants["default_true_pose"].motion.enabled and variants["default_true_pose"].pose == "true"
     for name in ("classes", "classes_smoothed", "paper", "oracle", "oracle_true_pose", "all_pixels"):
         assert not variants[name].motion.enabled, name
@@ -204,8 +221,11 @@ def test_the_motion_sensor_raises_the_maps_confirmation_and_the_class_modes_keep
     assert map_config_with_motion(strict, _config()) == strict
     assert map_config_with_motion(SMALL_MAP, MotionSensorConfig(enabled=False)) == SMALL_MAP
     assert map_config_with_motion(SMALL_MAP, None) == SMALL_MAP
+    gated = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=gated_motion_config())
+    assert (gated.map_config.min_support_scans, gated.map_config.support_radius_cells) == (2, 2)
+    # the posterior's evidence is already several frames': the default asks the map for no confirmation
     default = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=MotionSensorConfig())
-    assert (default.map_config.min_support_scans, default.map_config.support_radius_cells) == (2, 2)
+    assert default.map_config == SMALL_MAP
     classes = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS)
     assert classes.map_config == SMALL_MAP
 

@@ -5,8 +5,10 @@
   2 cm), with fusion of the whole map at 5 Hz beside it; rendering excluded (frames are rendered first).
   A second of stream holds fps frames and 5 fusions: fps = (1 - 5 t_fuse) / t_frame, with t_frame and t_fuse
   the medians. The parts are reported too (`frame_inference_ms`, `frame_sensor_map_ms`, `fuse_ms`).
-  The pipeline is the default one (`PipelineConfig().motion`: two plane sweeps a frame), timed over the frames
-  after the stream holds the longest lag (before that, a frame costs only its inference).
+  The pipeline is the default one (`PipelineConfig().motion`: the posterior sensor, two plane sweeps a frame),
+  timed over the frames after the stream holds the longest lag (before that, a frame sweeps fewer sources).
+- end_to_end_fps_gated: the same with the gated motion sensor (`gated_motion_config()`), timed A/B in the same
+  run on the same frames.
 - end_to_end_fps_classes: the same with the class edges measuring (no motion sensor).
 - stereo_sgbm_ratio: our per-frame ranging time (inference) over OpenCV StereoSGBM's on the same frame's
   stereo pair (the simulator's right image); below 1 means the network is faster.
@@ -21,6 +23,7 @@ from reefmap.bench.timing import median_seconds
 from reefmap.mapping.config import MapConfig
 from reefmap.peers.stereo import SgbmStereo
 from reefmap.pipeline.config import PipelineConfig
+from reefmap.pipeline.motion_sensor import gated_motion_config
 from reefmap.pipeline.pipeline import Pipeline
 from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
@@ -41,15 +44,20 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     estimator = RangeEstimator()
     estimator.probabilities(frames[0].image)  # warm
     camera, mount = sim.camera.camera(), sim.camera.base_from_sensor()
-    default = Pipeline(estimator, camera, mount, MapConfig(), motion_config=PipelineConfig().motion)
-    frame_s, inference_s, fuse_s = _time_stream(default, frames)
-    classes_s = _time_stream(Pipeline(estimator, camera, mount, MapConfig()), frames)[0]
+    motion = PipelineConfig().motion
+    default = Pipeline(estimator, camera, mount, MapConfig(), motion_config=motion)
+    warm_up = max(motion.sweep.lags_frames)
+    frame_s, inference_s, fuse_s = _time_stream(default, frames, warm_up)
+    gated = Pipeline(estimator, camera, mount, MapConfig(), motion_config=gated_motion_config())
+    gated_s = _time_stream(gated, frames, warm_up)[0]
+    classes_s = _time_stream(Pipeline(estimator, camera, mount, MapConfig()), frames, 0)[0]
     t_frame, t_fuse, t_inference = (statistics.median(v) for v in (frame_s, fuse_s, inference_s))
     stereo = SgbmStereo(sim.camera.camera(), sim.camera.stereo_baseline_m)
     pair = frames[len(frames) // 2]
     stereo_s = median_seconds(lambda: stereo(pair.image, pair.right_image), repeats=max(5, repeats // 3))
     return {
         "end_to_end_fps": (1.0 - FUSION_RATE_HZ * t_fuse) / t_frame,
+        "end_to_end_fps_gated": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(gated_s),
         "end_to_end_fps_classes": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(classes_s),
         "frame_inference_ms": 1e3 * t_inference,
         "frame_sensor_map_ms": 1e3 * (t_frame - t_inference),
@@ -59,12 +67,12 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     }
 
 
-def _time_stream(pipeline: Pipeline, frames: list) -> tuple[list[float], list[float], list[float]]:
-    """(frame, inference, fusion) seconds of each frame after the motion sensor's stream is full (of every
-    frame for a pipeline without one)."""
+def _time_stream(pipeline: Pipeline, frames: list, warm_up: int) -> tuple[list[float], list[float], list[float]]:
+    """(frame, inference, fusion) seconds of each frame after the first `warm_up` (the motion sensor's stream
+    holds the longest lag from then on)."""
     frame_s, inference_s, fuse_s = [], [], []
-    for frame in frames:
-        steady = pipeline.motion is None or pipeline.motion.ready
+    for index, frame in enumerate(frames):
+        steady = index >= warm_up
         start = time.perf_counter()
         result = pipeline.process(frame.image, frame.stamp_ns, frame.estimate)
         elapsed = time.perf_counter() - start

@@ -24,7 +24,7 @@ from reefmap.eval.truth import TruthGrid
 from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
-from reefmap.pipeline.motion_sensor import MotionSensorConfig
+from reefmap.pipeline.motion_sensor import MotionSensorConfig, gated_motion_config
 from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.bins import RangeBins, labels_from_range
@@ -102,8 +102,10 @@ def default_variants(stereo: bool = True) -> list[Variant]:
     """The rows of docs/results.md: the paper's mode, each alternative, oracle labels, true pose, stereo.
 
     "default" is `SensorModelConfig()` with `MotionSensorConfig()`, the mode reefmap maps with unless told
-    otherwise: the camera's motion measures, the class edges gate. "classes" is the class edges alone (the
-    default before the motion sensor), and the variants named classes_* and far_edge / paper* / all_pixels /
+    otherwise: a range posterior per block, the classes as prior and the camera's motion as evidence;
+    "color_cast" is the same on frames with the blue-green cast of real water. "gated" is the gated motion
+    sensor (`gated_motion_config()`: the sweep's best ranges where they pass its tests, the class edges gate).
+    "classes" is the class edges alone, and the variants named classes_* and far_edge / paper* / all_pixels /
     oracle* measure from the class edges too.
     """
     paper = SensorModelConfig(pixels="top_edge", range_source="mean", skip_occlusion_edges=False)
@@ -117,6 +119,7 @@ def default_variants(stereo: bool = True) -> list[Variant]:
         Variant("default_no_cleanup", sensor=edges, motion=motion, visibility_cleanup=False),
         Variant("default_true_pose", pose="true", sensor=edges, motion=motion),
         Variant("color_cast", sensor=edges, motion=motion, color_cast=True),
+        Variant("gated", sensor=edges, motion=gated_motion_config()),
         Variant("classes", sensor=edges),
         Variant("classes_no_cleanup", sensor=edges, visibility_cleanup=False),
         Variant("classes_smoothed", sensor=replace(edges, smoothing_px=5)),

@@ -39,7 +39,14 @@ from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilitie
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion.plane_sweep import MotionStereoConfig, block_rays, grey_blocks, sweep_blocks
 
-__all__ = ["MOTION_MODES", "MotionSensor", "MotionSensorConfig", "map_config_with_motion", "neighbours_agree"]
+__all__ = [
+    "MOTION_MODES",
+    "MotionSensor",
+    "MotionSensorConfig",
+    "gated_motion_config",
+    "map_config_with_motion",
+    "neighbours_agree",
+]
 
 MotionMode = Literal["posterior", "gated"]
 MOTION_MODES: tuple[str, ...] = typing.get_args(MotionMode)
@@ -85,30 +92,31 @@ class MotionSensorConfig:
     """Whether and how the camera's motion gives measurements (YAML section `motion`)."""
 
     enabled: bool = True
-    """Measure from the camera's motion once the stream holds the longest lag. On by default (the mode that maps
-    both of the paper's scenarios best, docs/results.md); off, the class edges measure (`sensor`), which needs
-    no frame history and costs a fifth of the time."""
-    mode: MotionMode = "gated"
-    """"posterior": a range posterior per block, the classes as prior (`reefmap.pipeline.posterior_sensor`,
-    section `posterior`); "gated": the sweep's best ranges where they pass the tests below (this module)."""
+    """Measure from the camera's motion (with the classes). On by default (docs/results.md); off, the class
+    edges measure (`sensor`), which needs no frame history and costs a fraction of the time."""
+    mode: MotionMode = "posterior"
+    """"posterior" (the default): a range posterior per block, the classes as its prior and the sweep's score
+    curves as evidence (`reefmap.pipeline.posterior_sensor`, section `posterior`); "gated": the sweep's best
+    ranges where they pass the tests below (this module; `gated_motion_config()` holds its settings)."""
     posterior: PosteriorSensorConfig = field(default_factory=PosteriorSensorConfig)
     """The posterior mode's settings."""
-    sweep: MotionStereoConfig = field(default_factory=lambda: MotionStereoConfig(max_range_m=4.0, hypotheses=32))
-    """Plane-sweep settings (lags in accepted frames; the hypotheses reach past `max_range_m` so that a range
-    near it is not at the sweep's end). A `sweep` section in YAML changes only the fields it names."""
-    max_range_m: float = 2.5
+    sweep: MotionStereoConfig = field(default_factory=lambda: MotionStereoConfig(max_range_m=6.0, hypotheses=40))
+    """Plane-sweep settings (lags in accepted frames; the hypotheses reach past `max_range_m` and the free
+    class's 4 m edge, so that the posterior can tell far floor from open water). A `sweep` section in YAML
+    changes only the fields it names."""
+    max_range_m: float = 3.0
     """Farthest range that measures, metres."""
     lag_agreement: float = 0.05
-    """Largest spread of the lags' ranges, as a share of the range (with one lag: not used)."""
+    """Gated mode: largest spread of the lags' ranges, as a share of the range (with one lag: not used)."""
     class_margin_m: float = 0.3
-    """How far outside its most likely class's range band a range may lie, metres."""
+    """Gated mode: how far outside its most likely class's range band a range may lie, metres."""
     range_sd_per_m2: float = 0.025
-    """Range standard deviation at 1 m, metres; it grows with the square of the range."""
+    """Gated mode: range standard deviation at 1 m, metres; it grows with the square of the range."""
     neighbour_agreement: float = 0.05
-    """Largest difference from the median of the kept ranges of the 8 neighbouring blocks, as a share of the
+    """Gated mode: largest difference from the median of the kept ranges of the 8 neighbouring blocks, as a share of the
     range: a false match is mostly a lone one."""
     min_neighbours: int = 6
-    """Least number of kept neighbouring blocks (of 8) of a kept range."""
+    """Gated mode: least number of kept neighbouring blocks (of 8) of a kept range."""
     classes_beyond_m: float = float("inf")
     """Once the sweep measures, also take the class measurements with a range beyond this (metres; inf: none),
     their variances multiplied by `class_variance_gain`: the map then covers what the sweep does not reach,
@@ -116,15 +124,16 @@ class MotionSensorConfig:
     class_variance_gain: float = 10.0
     """Factor on the variances of those class measurements (>= 1)."""
     classes_until_ready: bool = False
-    """Measure from the classes until the stream holds the longest lag (False: no measurements then; the
+    """Gated mode: measure from the classes until the stream holds the longest lag (False: no measurements then; the
     class edges' bias would stay in the cells the first frames see, against the sweep's ranges)."""
-    confirm_scans: int = 2
+    confirm_scans: int = 1
     """While the sweep measures, the map shows a cell only once this many scans support it, or an agreeing cell
     of another scan lies within `confirm_radius_cells` (the map's `min_support_scans` is raised to this,
-    `reefmap.mapping.support`): a false match that passed the gates above is mostly one frame's. 1: every
-    measured cell shows. The class edges need none (their cells move with the vehicle, so another scan
+    `reefmap.mapping.support`). 1 (the default): every measured cell shows; the gated mode takes 2 (a false
+    match that passed its gates is mostly one frame's); the posterior needs none (its evidence is already that
+    of several frames). The class edges need none either (their cells move with the vehicle, so another scan
     rarely confirms them: on short runs they lost most of their cells)."""
-    confirm_radius_cells: int = 2
+    confirm_radius_cells: int = 0
     """Neighbourhood of the confirmation, cells (the map's `support_radius_cells` is raised to this): two frames
     rarely put points on the same 2 cm cell."""
 
@@ -155,6 +164,18 @@ class MotionSensorConfig:
                 f"motion: max_range_m ({self.max_range_m}) must exceed sweep.min_range_m "
                 f"({self.sweep.min_range_m}) and range_sd_per_m2 must be > 0"
             )
+
+
+def gated_motion_config() -> MotionSensorConfig:
+    """The gated mode with the settings it was tuned with (docs/results.md, row "gated"): measurements within
+    2.5 m, a sweep to 4 m in 32 hypotheses, and the map's confirmation by a second frame within 2 cells."""
+    return MotionSensorConfig(
+        mode="gated",
+        sweep=MotionStereoConfig(max_range_m=4.0, hypotheses=32),
+        max_range_m=2.5,
+        confirm_scans=2,
+        confirm_radius_cells=2,
+    )
 
 
 def map_config_with_motion(map_config: MapConfig, motion_config: MotionSensorConfig | None) -> MapConfig:

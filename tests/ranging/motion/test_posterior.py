@@ -101,8 +101,8 @@ def test_a_confident_wrong_class_is_overruled_by_agreeing_sources():
     inverse = 1.0 / hyp
     curve = 1.0 - 40.0 * (inverse - inverse[k]) ** 2  # a smooth NCC peak at 1.2 m
     scores = np.stack([curve[:, None, None]] * 4)
-    post = range_posterior(prior, sources_log_likelihood(scores, np.ones((1, 1)), cfg), hyp)
-    assert post.peak_mass[0, 0] > 0.9
+    post = range_posterior(prior, sources_log_likelihood(scores, np.ones((1, 1)), cfg), hyp, far_m=3.0)
+    assert post.far[0, 0] < 0.01  # the class's band and beyond: ruled out
     assert post.peak_range_m[0, 0] == pytest.approx(hyp[k], rel=0.03)
     assert post.range_m[0, 0] < 2.0
     # the prior alone puts the block in its band

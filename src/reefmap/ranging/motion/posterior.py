@@ -68,8 +68,10 @@ class RangePosteriorConfig:
 
     score_temperature: float = 0.05
     """T of the softmax over a source's NCC curve: a smaller T trusts a sharper peak more."""
-    outlier_share: float = 0.2
-    """Share of each source's likelihood spread evenly over the hypotheses (a wrong match's ceiling)."""
+    outlier_share: float = 0.6
+    """Share of each source's likelihood spread evenly over the hypotheses: one source moves the odds of a
+    hypothesis by at most about (1 - share) K / share (27 for 40 hypotheses), so that it takes two sources that
+    agree to make a posterior confident, and one wrong match cannot."""
     prior_floor: float = 0.3
     """Share of the prior spread evenly over every state: the weight the network's classes do not get."""
     texture_variance: float = 1e-4
