@@ -1,6 +1,6 @@
-"""Markdown table of `reefmap experiment sim1|sim2` results: one row per variant, every DESIGN §8 metric.
+"""Markdown table of `reefmap experiment sim1|sim2|reef` results: one row per variant, every DESIGN §8 metric.
 
-python benchmarks/results_table.py out/sim1/metrics.json out/sim2/metrics.json
+python benchmarks/results_table.py out/sim1/metrics.json out/sim2/metrics.json out/reef/metrics.json
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ COLUMNS = [
     ("rmse_m", "RMSE [m]"),
     ("mae_m", "MAE [m]"),
     ("coverage", "coverage"),
+    ("useful_coverage", "useful coverage"),
     ("bounds_containment", "in bounds"),
     ("mean_bound_width_m", "bound width [m]"),
 ]

@@ -127,7 +127,7 @@ def test_the_first_frame_measures_with_its_prior_alone():
     assert np.all((measurements.range_m > 2.0) & (measurements.range_m < 2.6))
     assert np.all(np.sqrt(measurements.range_var_m2) > 0.25)
     # a class as wide as its range ("near", 0.45-2 m) is a stretch of the ray, not a point: no measurement
-    probabilities[[0, 1]] = [1.0, 0.0]
+    probabilities[0], probabilities[1] = 1.0, 0.0
     assert len(_sensor().measure(image, probabilities, _pose(0))) == 0
 
 
@@ -148,8 +148,9 @@ def test_the_pipeline_maps_a_floor_densely_in_posterior_mode():
     for k in range(10):
         image, range_m = render(map_from_sensor(STEP_M * k))
         result = pipeline.process_probabilities(_vague(range_m), (k + 1) * 200_000_000, _pose(k), image=image)
-        # the vague prior alone measures nothing; from the first source on, the motion does
-        assert result.accepted and (result.measurements > 100) == (k >= 1)
+        # the vague prior alone measures nothing, nor does one source (a single match cannot make a posterior
+        # confident); from the second on, the motion does
+        assert result.accepted and (result.measurements > 100) == (k >= 2)
     fused = pipeline.fused()
     elevation = fused["elevation"]
     observed = np.isfinite(elevation)

@@ -99,7 +99,7 @@ def test_a_confident_wrong_class_is_overruled_by_agreeing_sources():
     prior = class_log_prior(far, BAND_LOW, BAND_HIGH, hyp, cfg)
     k = int(np.argmin(np.abs(hyp - 1.2)))
     inverse = 1.0 / hyp
-    curve = 1.0 - 40.0 * (inverse - inverse[k]) ** 2  # a smooth NCC peak at 1.2 m
+    curve = np.clip(1.0 - 40.0 * (inverse - inverse[k]) ** 2, -0.9, 1.0)  # a smooth NCC peak at 1.2 m
     scores = np.stack([curve[:, None, None]] * 4)
     post = range_posterior(prior, sources_log_likelihood(scores, np.ones((1, 1)), cfg), hyp, far_m=3.0)
     assert post.far[0, 0] < 0.01  # the class's band and beyond: ruled out

@@ -72,8 +72,10 @@ class RangePosteriorConfig:
     """Share of each source's likelihood spread evenly over the hypotheses: one source moves the odds of a
     hypothesis by at most about (1 - share) K / share (27 for 40 hypotheses), so that it takes two sources that
     agree to make a posterior confident, and one wrong match cannot."""
-    prior_floor: float = 0.3
-    """Share of the prior spread evenly over every state: the weight the network's classes do not get."""
+    prior_floor: float = 0.1
+    """Share of the prior spread evenly over every state: the weight the network's classes do not get. With
+    the default outlier share, two agreeing sources overrule a class that is certain (odds of about 27^2
+    against the class's 1 / prior_floor x K / band size)."""
     texture_variance: float = 1e-4
     """Grey variance (images in [0, 1]) at which a window's curve counts half: w = var / (var + this)."""
     free_beyond_share: float = 0.5
