@@ -9,15 +9,14 @@ from reefmap.io.map_archive import load_map_npz
 
 def test_map_a_dataset_then_score_it(tmp_path, capsys):
     data, mapped, scored = tmp_path / "sim2", tmp_path / "map", tmp_path / "eval"
-    # 10 frames: the default mode (the motion sensor) measures once the stream holds 6
+    # 10 frames: the default mode (the posterior sensor) measures from the first frame on
     assert main(["simulate", "scenario", "sim2", "--out", str(data), "--frames", "10", "--no-progress"]) == 0
     assert main(["map", str(data), "--out", str(mapped), "--no-progress"]) == 0
     for name in ("map.npz", "summary.json", "config.yaml", "map_overview.png", "cross_sections.png"):
         assert (mapped / name).stat().st_size > 0, name
     summary = json.loads((mapped / "summary.json").read_text())
-    # four sweeps, and the map shows only the cells another sweep confirms (293 cells unconfirmed, 103 with)
-    assert summary["frames"] == 10 and summary["frames_skipped"] == 0 and summary["observed_cells"] > 50
-    assert summary["frames_motion_measured"] == 4
+    assert summary["frames"] == 10 and summary["frames_skipped"] == 0 and summary["observed_cells"] > 1000
+    assert summary["frames_motion_measured"] == 10
     grids, meta = load_map_npz(mapped / "map.npz")
     assert "fused" in grids and meta["first_frame"] == 0 and "sensor" in meta["config"]
     assert main(["evaluate", "map", str(mapped), "--truth", str(data), "--out", str(scored)]) == 0
@@ -28,6 +27,7 @@ def test_map_a_dataset_then_score_it(tmp_path, capsys):
         "rmse_m",
         "mae_m",
         "coverage",
+        "useful_coverage",
         "bounds_containment",
         "mean_bound_width_m",
         "cross_sections",
