@@ -148,9 +148,9 @@ def test_the_pipeline_maps_a_floor_densely_in_posterior_mode():
     for k in range(10):
         image, range_m = render(map_from_sensor(STEP_M * k))
         result = pipeline.process_probabilities(_vague(range_m), (k + 1) * 200_000_000, _pose(k), image=image)
-        # the vague prior alone measures nothing, nor does one source (a single match cannot make a posterior
-        # confident); from the second on, the motion does
-        assert result.accepted and (result.measurements > 100) == (k >= 2)
+        # the vague prior alone measures nothing, nor do one or two sources (a peak must hold 0.8 of the
+        # posterior); from the fourth frame on, the motion does
+        assert result.accepted and (result.measurements > 100) == (k >= 3)
     fused = pipeline.fused()
     elevation = fused["elevation"]
     observed = np.isfinite(elevation)

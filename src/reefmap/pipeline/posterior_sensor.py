@@ -65,9 +65,10 @@ class PosteriorSensorConfig:
     """Measure every n-th block of each row and column."""
     max_far: float = 0.5
     """Largest probability that a measuring block's surface lies beyond `max_range_m` (or that there is none)."""
-    min_peak_mass: float = 0.5
+    min_peak_mass: float = 0.8
     """Least mass of the peak, in the posterior and in the evidence alone, for the peak to measure (the motion
-    made it, not a flat band of the prior); elsewhere the posterior's mean and variance measure."""
+    made it, not a flat band of the prior); elsewhere the posterior's mean and variance measure. At 0.5 the
+    first frames' short baselines let wrong near peaks through at the start of a transect (docs/experiments.md)."""
     peak_variance_gain: float = 2.0
     """Factor on the peak's own variance (the curvature of a product of NCC curves is narrower than the
     spread of the peak's errors)."""
