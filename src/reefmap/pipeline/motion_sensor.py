@@ -33,7 +33,6 @@ from numpy.typing import NDArray
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig, require_integer
-from reefmap.pipeline.measurement import height_measurements
 from reefmap.pipeline.posterior_sensor import PosteriorSensorConfig
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities, labels_of
 from reefmap.ranging.bins import RangeBins
@@ -297,15 +296,4 @@ class MotionSensor:
         rng = range_m[keep]
         uv = pixels_uv[keep]
         range_var = (cfg.range_sd_per_m2 * rng * rng) ** 2
-        points_sensor = self.camera.rays(uv) * rng[:, None]
-        if not len(rng):
-            return SensorMeasurements.empty()
-        points_map, height_var = height_measurements(points_sensor, range_var, map_from_base, self.base_from_sensor)
-        return SensorMeasurements(
-            pixels_uv=np.floor(uv).astype(np.int64),
-            range_m=rng,
-            range_var_m2=range_var,
-            points_sensor=points_sensor,
-            points_map=points_map,
-            height_var_m2=height_var,
-        )
+        return SensorMeasurements.along_rays(self.camera, uv, rng, range_var, map_from_base, self.base_from_sensor)

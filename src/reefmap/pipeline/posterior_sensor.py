@@ -36,7 +36,6 @@ from numpy.typing import NDArray
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import require_integer
-from reefmap.pipeline.measurement import height_measurements
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion.carry import carry_evidence
@@ -288,16 +287,6 @@ class PosteriorSensor:
                 & (rng >= self.bins.min_range_m)
                 & (rng <= self.max_range_m)
             )
-        if not np.any(keep):
-            return SensorMeasurements.empty()
-        rng, var, uv = rng[keep], var[keep], pixels_uv[keep]
-        points_sensor = self.camera.rays(uv) * rng[:, None]
-        points_map, height_var = height_measurements(points_sensor, var, map_from_base, self.base_from_sensor)
-        return SensorMeasurements(
-            pixels_uv=np.floor(uv).astype(np.int64),
-            range_m=rng,
-            range_var_m2=var,
-            points_sensor=points_sensor,
-            points_map=points_map,
-            height_var_m2=height_var,
+        return SensorMeasurements.along_rays(
+            self.camera, pixels_uv[keep], rng[keep], var[keep], map_from_base, self.base_from_sensor
         )

@@ -120,6 +120,36 @@ class SensorMeasurements:
             height_var_m2=np.zeros(0),
         )
 
+    @classmethod
+    def along_rays(
+        cls,
+        camera: PinholeCamera,
+        pixels_uv: NDArray,
+        range_m: NDArray,
+        range_var_m2: NDArray,
+        map_from_base: PoseWithCovariance,
+        base_from_sensor: Transform,
+    ) -> SensorMeasurements:
+        """Measurements at ranges along the rays of (N, 2) sub-pixel (column, row) positions (the motion
+        sensors' block centres; `pixels_uv` keeps them rounded down).
+
+        Raises:
+            ValueError: as `height_measurements`.
+        """
+        uv = np.asarray(pixels_uv, dtype=np.float64)
+        if not len(uv):
+            return cls.empty()
+        points_sensor = camera.rays(uv) * np.asarray(range_m)[:, None]
+        points_map, height_var = height_measurements(points_sensor, range_var_m2, map_from_base, base_from_sensor)
+        return cls(
+            pixels_uv=np.floor(uv).astype(np.int64),
+            range_m=np.asarray(range_m, dtype=np.float64),
+            range_var_m2=np.asarray(range_var_m2, dtype=np.float64),
+            points_sensor=points_sensor,
+            points_map=points_map,
+            height_var_m2=height_var,
+        )
+
     def scaled_variance(self, gain: float) -> SensorMeasurements:
         """The same measurements with their range and height variances multiplied by `gain` (>= 0)."""
         return replace(self, range_var_m2=self.range_var_m2 * gain, height_var_m2=self.height_var_m2 * gain)
