@@ -333,3 +333,36 @@ def test_evaluating_a_map_into_its_own_folder_is_refused_and_the_map_kept(sim2, 
     assert main(["evaluate", "map", str(dataset_map), "--truth", str(sim2), "--out", str(dataset_map)]) == 2
     assert "would replace or lie inside the input" in capsys.readouterr().err
     assert sorted(p.name for p in dataset_map.iterdir()) == before
+
+
+def test_a_wider_camera_is_cropped_to_the_models_aspect(sim2, tmp_path):
+    """Frames padded to 600x384 with the principal point moved by the padding map exactly as the frames
+    themselves: the centred 4:3 window is the original image and its camera the original camera."""
+    from dataclasses import replace
+
+    from PIL import Image
+
+    reader = DatasetReader(sim2)
+    cam = reader.camera()
+    rows = [["stamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw"]]
+    for folder in ("plain", "wide"):
+        (tmp_path / folder).mkdir()
+    for record in reader.poses()[:4]:
+        stamp = 10**18 + record.stamp_ns
+        image = reader.image(record.frame)
+        Image.fromarray(image).save(tmp_path / "plain" / f"{stamp}.png")
+        Image.fromarray(np.pad(image, ((0, 0), (44, 44), (0, 0)))).save(tmp_path / "wide" / f"{stamp}.png")
+        t = record.estimate.transform
+        rows.append([stamp, *t.translation_m, *t.quaternion_xyzw])
+    with open(tmp_path / "p.csv", "w", newline="") as handle:
+        csv.writer(handle).writerows(rows)
+    wide_cam = replace(cam, width_px=600, cx_px=cam.cx_px + 44)
+    maps = {}
+    for folder, camera in (("plain", cam), ("wide", wide_cam)):
+        calib = write_camera_info_yaml(camera, tmp_path / f"{folder}.yaml")
+        out = tmp_path / f"map_{folder}"
+        args = ["map", str(tmp_path / folder), "--poses", str(tmp_path / "p.csv"), "--calib", str(calib)]
+        assert main([*args, "--out", str(out), "--formats", "npz", "--no-progress"]) == 0
+        maps[folder] = load_map_npz(out / "map.npz")[0]
+    assert np.isfinite(maps["plain"]["fused"]["elevation"]).any()
+    np.testing.assert_array_equal(maps["wide"]["fused"]["elevation"], maps["plain"]["fused"]["elevation"])

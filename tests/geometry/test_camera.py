@@ -79,3 +79,17 @@ def test_shape_errors():
         DISTORTED.project(np.zeros((3, 2)))
     with pytest.raises(ValueError, match="pixels"):
         DISTORTED.rays(np.zeros((3, 3)))
+
+
+def test_cropped_camera_projects_as_the_window_of_the_full_image(rng):
+    cam = PinholeCamera(640, 480, 500.0, 510.0, 321.0, 239.0, (-0.1, 0.02, 0.001, -0.002, 0.0))
+    window = cam.cropped(40, 30, 400, 300)
+    points = np.column_stack([rng.uniform(-0.3, 0.3, 50), rng.uniform(-0.2, 0.2, 50), rng.uniform(1, 3, 50)])
+    np.testing.assert_allclose(window.project(points), cam.project(points) - [40, 30], atol=1e-9)
+    assert (window.width_px, window.height_px) == (400, 300)
+
+
+@pytest.mark.parametrize("window", [(0, 0, 0, 10), (-1, 0, 10, 10), (600, 0, 41, 10), (0, 400, 10, 81)])
+def test_cropped_outside_the_image_is_rejected(window):
+    with pytest.raises(ValueError, match="not inside"):
+        PinholeCamera(640, 480, 500.0, 500.0, 320.0, 240.0).cropped(*window)

@@ -100,6 +100,21 @@ class PinholeCamera:
             self.distortion,
         )
 
+    def cropped(self, x0_px: int, y0_px: int, width_px: int, height_px: int) -> PinholeCamera:
+        """The same camera for the window of the image whose top-left pixel is (x0_px, y0_px): the principal
+        point moves by the offset, the focal lengths and distortion stay.
+
+        Raises:
+            ValueError: a window that is empty or leaves the image.
+        """
+        x0, y0, w, h = int(x0_px), int(y0_px), int(width_px), int(height_px)
+        if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > self.width_px or y0 + h > self.height_px:
+            raise ValueError(
+                f"PinholeCamera.cropped: window {w}x{h} at ({x0}, {y0}) is not inside the "
+                f"{self.width_px}x{self.height_px} image"
+            )
+        return PinholeCamera(w, h, self.fx_px, self.fy_px, self.cx_px - x0, self.cy_px - y0, self.distortion)
+
     @property
     def intrinsic_matrix(self) -> NDArray[np.float64]:
         """(3, 3) K matrix."""

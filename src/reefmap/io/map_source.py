@@ -9,11 +9,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
 from reefmap.io.frame_source import in_window
+from reefmap.io.model_input import camera_for_model, fit_image
 from reefmap.pipeline.config import InputConfig
 from reefmap.pipeline.stream import SourceFrame
 
@@ -180,7 +180,8 @@ def _image_folder_source(
 def fit_frames(
     frames: Iterable[SourceFrame], camera: PinholeCamera, size_px: tuple[int, int], name: str
 ) -> Iterator[SourceFrame]:
-    """The frames at the model's (width, height) `size_px`, resized where the camera's size differs.
+    """The frames at the model's (width, height) `size_px`: cropped to the model's aspect and resized where the
+    camera's size differs (`reefmap.io.model_input`; `camera_for_model` is their camera).
 
     A frame whose image is not the calibration's size is skipped (its reason names the sizes); the first
     image of the recording must match, since otherwise every frame would be skipped.
@@ -201,22 +202,14 @@ def fit_frames(
                 raise ValueError(f"{name}: {message}")
             yield SourceFrame(frame.stamp_ns, None, frame.pose, message)
             continue
-        checked = True
+        if not checked:
+            checked = True
+            if expected != tuple(size_px):
+                logger.info(
+                    "images of %dx%d are cropped to the model's aspect and resized to its %dx%d (camera with them)",
+                    *expected,
+                    *size_px,
+                )
         if expected != tuple(size_px):
-            image = np.asarray(Image.fromarray(frame.image).resize(tuple(size_px), Image.BILINEAR))
-            frame = SourceFrame(frame.stamp_ns, image, frame.pose, frame.skip_reason)
+            frame = SourceFrame(frame.stamp_ns, fit_image(frame.image, size_px), frame.pose, frame.skip_reason)
         yield frame
-
-
-def camera_for_model(camera: PinholeCamera, size_px: tuple[int, int]) -> PinholeCamera:
-    """The camera of the frames `fit_frames` yields: `camera`, scaled to the model's (width, height) where its
-    size differs."""
-    if (camera.width_px, camera.height_px) == tuple(size_px):
-        return camera
-    logger.info(
-        "images of %dx%d are resized to the model's %dx%d (camera scaled with them)",
-        camera.width_px,
-        camera.height_px,
-        *size_px,
-    )
-    return camera.scaled(*size_px)

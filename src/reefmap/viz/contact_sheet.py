@@ -14,13 +14,16 @@ __all__ = ["CLASS_COLOURS", "overlay_labels", "write_contact_sheet"]
 
 # near red, mid green, far blue, free: none (as the founding paper's figures)
 CLASS_COLOURS = np.array([[230, 40, 40], [40, 200, 60], [50, 90, 230], [0, 0, 0]], dtype=np.float32)
+HOLE_GREY = np.array([128, 128, 128], dtype=np.float32)
 
 
 def overlay_labels(image: np.ndarray, labels: np.ndarray, alpha: float = 0.35) -> np.ndarray:
-    """(H, W, 3) uint8: the image with class colours blended over the non-free pixels."""
+    """(H, W, 3) uint8: the image with class colours blended over the non-free pixels, and labels past the
+    classes (IGNORE_LABEL: unmeasured) painted mid grey."""
     colour = CLASS_COLOURS[np.minimum(labels, 3)]
     weight = np.where(labels[..., None] < 3, alpha, 0.0)
-    return (image * (1 - weight) + colour * weight).astype(np.uint8)
+    blended = image * (1 - weight) + colour * weight
+    return np.where(labels[..., None] > 3, HOLE_GREY, blended).astype(np.uint8)
 
 
 def write_contact_sheet(dataset_dir: str | os.PathLike, path: str | os.PathLike, count: int = 16) -> Path:

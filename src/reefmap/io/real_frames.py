@@ -1,0 +1,196 @@
+"""Real frames with measured depth for scoring the range model (`reefmap evaluate real`).
+
+Layout (as `../shared/realdata/flsea`): `images/` with one image a frame, `depth_m.npz` with one array
+`depth_<frame>` (H, W) a frame in metres along the optical axis (0 = no data), and `frames.csv` with at least
+the columns `frame, image, fx_px, fy_px, cx_px, cy_px` (the image path relative to the folder, the pinhole
+intrinsics of the full image in pixels). Depth is turned into range along each pixel's ray,
+r = z |((u - cx) / fx, (v - cy) / fy, 1)|, and image and range are fitted to the model's input
+(`reefmap.io.model_input`). A frame that cannot be used is skipped with its reason counted; only a folder
+that cannot be read at all raises.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import zipfile
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.io.frame_source import read_image_rgb
+from reefmap.io.model_input import camera_for_model, fit_image, fit_nearest
+
+__all__ = ["REQUIRED_COLUMNS", "RealFrame", "RealFrames", "open_real_frames", "range_from_depth"]
+
+REQUIRED_COLUMNS = ("frame", "image", "fx_px", "fy_px", "cx_px", "cy_px")
+MAX_DEPTH_M = 1000.0
+"""Depths above this are taken for a corrupt array, not for water."""
+
+
+@dataclass(frozen=True)
+class RealFrame:
+    """One real frame at the model's input size.
+
+    Attributes:
+        frame: the frame's name in frames.csv.
+        image: (h, w, 3) uint8 RGB, fitted to the model.
+        range_m: (h, w) float32 range along the ray, metres; NaN = no data.
+        camera: the fitted image's camera.
+        image_full: (H, W, 3) uint8, the image as stored (twins such as a white-balanced one are made from it).
+    """
+
+    frame: str
+    image: NDArray[np.uint8]
+    range_m: NDArray[np.float32]
+    camera: PinholeCamera
+    image_full: NDArray[np.uint8]
+
+
+@dataclass
+class RealFrames:
+    """The frames of a real-frame folder, read one at a time (`frames()`), with the skips counted.
+
+    Attributes:
+        folder: the folder.
+        rows: frames.csv's rows.
+        size_px: the model's (width, height).
+        skipped: reason -> frames skipped for it (filled as `frames()` runs).
+    """
+
+    folder: Path
+    rows: list[dict[str, str]]
+    size_px: tuple[int, int]
+    skipped: Counter = field(default_factory=Counter)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def frames(self) -> Iterator[RealFrame]:
+        """The usable frames in frames.csv's order; each unusable one adds its reason to `skipped`.
+
+        Raises:
+            ValueError: depth_m.npz missing or not an npz archive.
+        """
+        path = self.folder / "depth_m.npz"
+        try:
+            archive = np.load(path, allow_pickle=False)
+        except FileNotFoundError as exc:
+            raise ValueError(f"{path}: depth archive not found") from exc
+        except (OSError, EOFError, ValueError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{path}: not a readable npz archive ({type(exc).__name__}: {exc})") from exc
+        with archive:
+            for row in self.rows:
+                frame, reason = self._read(row, archive)
+                if frame is None:
+                    self.skipped[reason] += 1
+                    continue
+                yield frame
+
+    def _read(self, row: dict[str, str], archive) -> tuple[RealFrame | None, str]:
+        if any(not row.get(c) for c in REQUIRED_COLUMNS):
+            return None, "row incomplete"
+        name = row["frame"]
+        try:
+            camera_full = _camera(row)
+        except ValueError:
+            return None, "intrinsics not positive finite numbers"
+        image_path = (self.folder / row["image"]).resolve()
+        if not image_path.is_relative_to(self.folder.resolve()):
+            return None, "image path outside the folder"
+        try:
+            image = read_image_rgb(image_path)
+        except ValueError:
+            return None, "image missing or unreadable"
+        key = f"depth_{name}"
+        if key not in archive.files:
+            return None, "no depth array"
+        try:
+            depth = np.asarray(archive[key], dtype=np.float32)
+        except (OSError, EOFError, ValueError, zipfile.BadZipFile):
+            return None, "depth array unreadable"
+        if depth.shape != image.shape[:2]:
+            return None, "depth and image sizes differ"
+        if not np.all(np.isfinite(depth)) or depth.min() < 0 or depth.max() > MAX_DEPTH_M:
+            return None, "depth negative, non-finite or absurd"
+        h, w = depth.shape
+        camera_full = PinholeCamera(w, h, camera_full.fx_px, camera_full.fy_px, camera_full.cx_px, camera_full.cy_px)
+        range_full = range_from_depth(depth, camera_full)
+        return (
+            RealFrame(
+                frame=name,
+                image=fit_image(image, self.size_px),
+                range_m=fit_nearest(range_full, self.size_px).astype(np.float32),
+                camera=camera_for_model(camera_full, self.size_px),
+                image_full=image,
+            ),
+            "",
+        )
+
+
+def range_from_depth(depth_m: NDArray, camera: PinholeCamera) -> NDArray[np.float32]:
+    """(H, W) float32 range along each pixel's pinhole ray of a depth map along the optical axis; 0 (no data)
+    becomes NaN.
+
+    Args:
+        depth_m: (H, W) depth, metres, 0 = no data.
+        camera: the depth map's camera (its size must be the map's; distortion is not applied).
+
+    Raises:
+        ValueError: a depth map that is not the camera's size.
+    """
+    z = np.asarray(depth_m, dtype=np.float64)
+    if z.shape != (camera.height_px, camera.width_px):
+        raise ValueError(f"range_from_depth: depth {z.shape} is not the camera's {camera.height_px}x{camera.width_px}")
+    x = (np.arange(camera.width_px) - camera.cx_px) / camera.fx_px
+    y = (np.arange(camera.height_px) - camera.cy_px) / camera.fy_px
+    stretch = np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2)
+    return np.where(z > 0, z * stretch, np.nan).astype(np.float32)
+
+
+def open_real_frames(folder: str | os.PathLike, size_px: tuple[int, int]) -> RealFrames:
+    """The real-frame folder's frames.csv, checked; the frames are read by `RealFrames.frames()`.
+
+    Raises:
+        ValueError: folder or frames.csv missing, a required column missing, no rows, or a frame name twice.
+    """
+    root = Path(folder)
+    if not root.is_dir():
+        raise ValueError(f"{root}: real-frame folder not found")
+    table = root / "frames.csv"
+    try:
+        with open(table, newline="") as f:
+            reader = csv.DictReader(f)
+            missing = [c for c in REQUIRED_COLUMNS if c not in (reader.fieldnames or [])]
+            if missing:
+                raise ValueError(f"{table}: missing columns {', '.join(missing)} (need {', '.join(REQUIRED_COLUMNS)})")
+            rows = [dict(r) for r in reader]
+    except FileNotFoundError as exc:
+        raise ValueError(f"{table}: not found") from exc
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ValueError(f"{table}: not a CSV table ({exc})") from exc
+    if not rows:
+        raise ValueError(f"{table}: no frames")
+    names = Counter(r["frame"] for r in rows)
+    twice = sorted(n for n, k in names.items() if k > 1)
+    if twice:
+        raise ValueError(f"{table}: frame {twice[0]!r} listed {names[twice[0]]} times")
+    return RealFrames(root, rows, tuple(int(v) for v in size_px))
+
+
+def _camera(row: dict[str, str]) -> PinholeCamera:
+    values = []
+    for key in ("fx_px", "fy_px", "cx_px", "cy_px"):
+        try:
+            values.append(float(row[key]))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{key}: not a number") from exc
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError("intrinsics not finite")
+    return PinholeCamera(1, 1, *values)
