@@ -7,6 +7,7 @@ DEMO_OUT ?= out/demo
 
 .PHONY: demo test lint bench model clean
 MODEL_DATA ?= data
+REAL_DATA ?= ../shared/realdata/flsea
 R := $(VENV)/bin/reefmap
 
 $(VENV)/.installed-base: pyproject.toml requirements.txt
@@ -59,9 +60,12 @@ model: $(VENV)/.installed-dev
 	$(EXPORT) --out $(MODEL_DATA)/model
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/train3k --split test --out $(MODEL_DATA)/eval_test
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/test_water_I --split all --out $(MODEL_DATA)/eval_water_I
+	@# The real-water validation set (docs/ranging.md, "Real water"), where this checkout has it: scored, never trained on.
+	$(if $(wildcard $(REAL_DATA)/frames.csv),$(R) evaluate real $(REAL_DATA) --model $(MODEL_DATA)/model --out $(MODEL_DATA)/eval_real)
 	$(EXPORT) --out src/reefmap/ranging/models \
 		--metrics heldout_terrains=$(MODEL_DATA)/eval_test/metrics.json \
 		--metrics unseen_water_I=$(MODEL_DATA)/eval_water_I/metrics.json \
+		$(if $(wildcard $(REAL_DATA)/frames.csv),--metrics real_flsea=$(MODEL_DATA)/eval_real/metrics.json) \
 		--recipe "make model (seeds: datasets 1, 1, 3, 4, unseen-water test set 99, training 0, configs/train_shipped.yaml; see the Makefile)"
 
 clean:

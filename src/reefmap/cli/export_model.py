@@ -162,8 +162,10 @@ def _markdown(card: dict) -> str:
         ]
         for name, m in card["metrics"].items():
             iou = ", ".join("-" if v is None else f"{v:.3f}" for v in m.get("per_class_iou", []))
+            # `reefmap evaluate real` lists its frames' scores under "frames" and counts them in "frames_scored".
+            frames = m.get("frames_scored", m.get("frames"))
             lines.append(
-                f"| {name} | {m.get('frames')} | {m.get('pixel_accuracy', float('nan')):.3f} | "
+                f"| {name} | {frames} | {m.get('pixel_accuracy', float('nan')):.3f} | "
                 f"{m.get('mean_iou', float('nan')):.3f} | {iou} | {m.get('nll', float('nan')):.3f} | "
                 f"{m.get('ece', float('nan')):.3f} |"
             )
