@@ -144,3 +144,16 @@ def test_an_exponent_without_a_decimal_point_is_a_number(tmp_path):
         config_from_dict(MapConfig, {"resolution_m": "fine"})
     with pytest.raises(ConfigError, match="expected an integer"):
         config_from_dict(MapConfig, {"min_support_scans": "1e1"})
+
+
+def test_a_config_file_fills_in_from_given_defaults(tmp_path):
+    from reefmap.ranging.network.train import TrainConfig, finetune_config
+
+    path = tmp_path / "ft.yaml"
+    path.write_text("epochs: 3\nmodel: {dropout: 0.1}\n")
+    cfg = load_config(TrainConfig, path, defaults=finetune_config())
+    assert cfg.epochs == 3 and cfg.keep == "last" and cfg.learning_rate == finetune_config().learning_rate
+    assert cfg.model.dropout == 0.1 and cfg.model.input_stride == 4
+    path.write_text("epoch: 3\n")
+    with pytest.raises(ConfigError, match="epoch"):
+        load_config(TrainConfig, path, defaults=finetune_config())

@@ -106,3 +106,24 @@ def test_a_pickled_depth_array_is_not_loaded(tmp_path):
     frames = open_real_frames(root, SIZE)
     assert list(frames.frames()) == []
     assert frames.skipped == {"depth array unreadable": 1}
+
+
+@pytest.mark.parametrize(
+    ("selection", "chosen"),
+    [
+        ("0001-0002", ["0001", "0002"]),
+        ("0000,0002", ["0000", "0002"]),
+        ("0002", ["0002"]),
+        (None, ["0000", "0001", "0002"]),
+    ],
+)
+def test_frame_selection(tmp_path, selection, chosen):
+    root = write_real_folder(tmp_path / "d", ["0000", "0001", "0002"])
+    assert [f.frame for f in open_real_frames(root, SIZE, selection).frames()] == chosen
+
+
+@pytest.mark.parametrize("selection", ["0002-0001", "-0001", "0000,,0001"])
+def test_a_malformed_selection_is_refused(tmp_path, selection):
+    root = write_real_folder(tmp_path / "d", ["0000"])
+    with pytest.raises(ValueError, match="frames"):
+        open_real_frames(root, SIZE, selection)

@@ -96,3 +96,26 @@ def test_the_class_counts_span_the_chunks():
     labels[-10:] = 1  # only in the second chunk
     weights = median_frequency_weights(labels, 4)
     assert weights[1] > 0 and weights[2] == weights[3] == 0
+
+
+def test_median_frequency_weights_leave_ignored_pixels_out():
+    from reefmap.ranging.measured import IGNORE_LABEL
+    from reefmap.ranging.network.train import median_frequency_weights
+
+    labels = np.array([0, 0, 1, 1, IGNORE_LABEL, IGNORE_LABEL, IGNORE_LABEL], dtype=np.uint8)
+    np.testing.assert_allclose(median_frequency_weights(labels, 4), [1.0, 1.0, 0.0, 0.0])
+
+
+def test_real_folders_load_with_holes_ignored_and_a_selection(tmp_path):
+    from reefmap.io.training_data import is_real_folder, load_real_split
+    from reefmap.ranging.measured import IGNORE_LABEL
+    from tests.io.test_real_frames import write_real_folder
+
+    root = write_real_folder(tmp_path / "real", ["0000", "0001", "0002"])
+    assert is_real_folder(root) and not is_real_folder(tmp_path)
+    split = load_real_split([root], (64, 48), frames="0001-0002")
+    assert split.images.shape == (2, 48, 64, 3) and split.labels.shape == (2, 48, 64)
+    assert split.terrain_seeds == [-1, -1] and split.log_ranges is None
+    assert (split.labels == IGNORE_LABEL).any() and (split.labels == 1).any()  # 2 m and more along the rays: mid
+    with pytest.raises(ValueError, match="no frame in the selection"):
+        load_real_split([root], (64, 48), frames="0005-0009")

@@ -19,18 +19,25 @@ __all__ = ["run_evaluate_real"]
 
 
 def run_evaluate_real(
-    data: str, out: str, *, model: str | None = None, backend: str = "onnxruntime", figures: bool = True
+    data: str,
+    out: str,
+    *,
+    model: str | None = None,
+    backend: str = "onnxruntime",
+    figures: bool = True,
+    frames: str | None = None,
 ) -> dict:
     """Score a model on a real-frame folder (`reefmap.io.real_frames`): metrics.json with the pooled scores,
     the per-frame scores, the scores of each frame's grey-world white-balanced twin (`grey_world`) and the
     skipped frames by reason; a figure per frame in OUT/frames/ (image | predicted | true classes, holes grey).
+    `frames` scores only those frames ("FIRST-LAST" or "A,B,C", `open_real_frames`).
 
     Raises:
         ValueError: bad model or folder, or no frame with a valid pixel.
     """
     estimator = RangeEstimator(model, backend=backend)
     size = (estimator.width_px, estimator.height_px)
-    source = open_real_frames(data, size)
+    source = open_real_frames(data, size, frames)
     plain = LabelledScores(estimator.num_classes)
     twins = LabelledScores(estimator.num_classes)
     out_dir = Path(out)
@@ -65,6 +72,7 @@ def run_evaluate_real(
     scores.update(
         {
             "data": str(data),
+            "selection": frames,
             "frames_listed": len(source),
             "frames_scored": len(plain.frames),
             "skipped_by_reason": dict(source.skipped),
@@ -103,7 +111,10 @@ def register(groups: CommandGroups) -> None:
     real.add_argument("--out", required=True, help="output folder for metrics.json and frames/")
     real.add_argument("--model", help="model folder (default: the shipped model)")
     real.add_argument("--backend", default="onnxruntime", choices=["onnxruntime", "torch"])
+    real.add_argument("--frames", help="score these frames only (FIRST-LAST or A,B,C; default all)")
     real.add_argument("--no-figures", action="store_true", help="skip the per-frame figures")
     real.set_defaults(
-        handler=lambda a: run_evaluate_real(a.data, a.out, model=a.model, backend=a.backend, figures=not a.no_figures)
+        handler=lambda a: run_evaluate_real(
+            a.data, a.out, model=a.model, backend=a.backend, figures=not a.no_figures, frames=a.frames
+        )
     )

@@ -16,8 +16,9 @@ __all__ = ["load_config", "save_config"]
 ConfigT = TypeVar("ConfigT")
 
 
-def load_config(cls: type[ConfigT], path: str | os.PathLike) -> ConfigT:
-    """Read a YAML file into the config dataclass `cls`.
+def load_config(cls: type[ConfigT], path: str | os.PathLike, defaults: ConfigT | None = None) -> ConfigT:
+    """Read a YAML file into the config dataclass `cls`; the fields it does not name take `defaults`' values
+    (default: the class's own defaults).
 
     Raises:
         ConfigError: missing or unreadable file, invalid YAML, unknown keys or bad values; the message
@@ -32,6 +33,8 @@ def load_config(cls: type[ConfigT], path: str | os.PathLike) -> ConfigT:
         data: Any = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{p}: invalid YAML ({str(exc).splitlines()[0]})") from exc
+    if defaults is not None and (data is None or isinstance(data, dict)):
+        data = _merged(config_to_dict(defaults), data or {})
     try:
         return config_from_dict(cls, data)
     except ConfigError as exc:
@@ -46,3 +49,11 @@ def save_config(config: Any, path: str | os.PathLike) -> Path:
     """
     text = yaml.safe_dump(config_to_dict(config), sort_keys=False)
     return write_atomic(path, lambda handle: handle.write(text.encode("utf-8")))
+
+
+def _merged(base: dict, override: dict) -> dict:
+    """`base` with `override`'s values, nested sections merged key by key."""
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = _merged(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return out

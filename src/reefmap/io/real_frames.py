@@ -154,11 +154,18 @@ def range_from_depth(depth_m: NDArray, camera: PinholeCamera) -> NDArray[np.floa
     return np.where(z > 0, z * stretch, np.nan).astype(np.float32)
 
 
-def open_real_frames(folder: str | os.PathLike, size_px: tuple[int, int]) -> RealFrames:
+def open_real_frames(folder: str | os.PathLike, size_px: tuple[int, int], frames: str | None = None) -> RealFrames:
     """The real-frame folder's frames.csv, checked; the frames are read by `RealFrames.frames()`.
 
+    Args:
+        folder: the folder.
+        size_px: the model's (width, height).
+        frames: only these frames: "FIRST-LAST" (names from FIRST to LAST inclusive, in the order of the
+            names as text, as zero-padded numbers sort) or "A,B,C"; None: all.
+
     Raises:
-        ValueError: folder or frames.csv missing, a required column missing, no rows, or a frame name twice.
+        ValueError: folder or frames.csv missing, a required column missing, no rows, a frame name twice, or a
+            selection that is malformed or names no frame.
     """
     root = Path(folder)
     if not root.is_dir():
@@ -181,7 +188,23 @@ def open_real_frames(folder: str | os.PathLike, size_px: tuple[int, int]) -> Rea
     twice = sorted(n for n, k in names.items() if k > 1)
     if twice:
         raise ValueError(f"{table}: frame {twice[0]!r} listed {names[twice[0]]} times")
+    if frames is not None:
+        rows = [r for r in rows if _selected(r["frame"], frames)]
+        if not rows:
+            raise ValueError(f"{table}: no frame in the selection {frames!r}")
     return RealFrames(root, rows, tuple(int(v) for v in size_px))
+
+
+def _selected(name: str, selection: str) -> bool:
+    parts = [p.strip() for p in selection.split(",")]
+    if len(parts) == 1 and parts[0].count("-") == 1:
+        first, last = (p.strip() for p in parts[0].split("-"))
+        if not first or not last or first > last:
+            raise ValueError(f"frames {selection!r}: expected FIRST-LAST with FIRST <= LAST, or A,B,C")
+        return first <= name <= last
+    if not all(parts):
+        raise ValueError(f"frames {selection!r}: an empty name in the list")
+    return name in parts
 
 
 def _camera(row: dict[str, str]) -> PinholeCamera:

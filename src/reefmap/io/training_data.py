@@ -4,15 +4,21 @@ all frames of a scenario folder (`reefmap simulate scenario`: one terrain, no fr
 from __future__ import annotations
 
 import csv
+import logging
 import os
 from pathlib import Path
 
 import numpy as np
 
 from reefmap.io.dataset import DatasetReader, read_png, read_range_npz
+from reefmap.io.real_frames import open_real_frames
+from reefmap.ranging.bins import RangeBins
+from reefmap.ranging.measured import labels_with_holes
 from reefmap.ranging.network.training_split import SplitArrays, log_range_target, split_of_terrain
 
-__all__ = ["load_split"]
+__all__ = ["is_real_folder", "load_real_split", "load_split"]
+
+logger = logging.getLogger(__name__)
 
 
 def load_split(
@@ -85,3 +91,38 @@ def _log_range(path: Path, shape: tuple[int, ...]) -> np.ndarray:
         return log_range_target(range_m)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
+
+
+def is_real_folder(folder: str | os.PathLike) -> bool:
+    """Whether `folder` is in the real-frame layout (`reefmap.io.real_frames`: depth_m.npz beside frames.csv)."""
+    root = Path(folder)
+    return (root / "depth_m.npz").is_file() and (root / "frames.csv").is_file()
+
+
+def load_real_split(
+    folders: list[str | os.PathLike], size_px: tuple[int, int], frames: str | None = None, bins: RangeBins | None = None
+) -> SplitArrays:
+    """The frames of real-frame folders as training arrays: images fitted to the model's (width, height),
+    labels from the measured ranges with IGNORE_LABEL at the holes (`labels_with_holes`); terrain seed -1
+    (real frames have none), no log-range targets.
+
+    Args:
+        folders: real-frame folders.
+        size_px: the model's input size.
+        frames: the frames of each folder to use (`open_real_frames`'s selection), None: all.
+        bins: the range classes.
+
+    Raises:
+        ValueError: an unreadable folder, a selection that names no frame, or no usable frame.
+    """
+    images, labels = [], []
+    for folder in folders:
+        source = open_real_frames(folder, size_px, frames)
+        for frame in source.frames():
+            images.append(frame.image)
+            labels.append(labels_with_holes(frame.range_m, bins))
+        if source.skipped:
+            logger.warning("%s: skipped %s", folder, dict(source.skipped))
+    if not images:
+        raise ValueError(f"no usable real frames in {', '.join(map(str, folders))}")
+    return SplitArrays(np.stack(images), np.stack(labels), [-1] * len(images))

@@ -34,3 +34,12 @@ def test_class_weights_weigh_the_pixels_and_smoothing_is_checked():
     )
     with pytest.raises(ValueError, match="smoothing"):
         focal_loss(logits, labels, ONES, 2.0, torch.zeros(2))
+
+
+def test_ignored_pixels_weigh_nothing():
+    from reefmap.ranging.measured import IGNORE_LABEL
+
+    logits = torch.cat([_confident(0), _confident(3), _confident(2)], dim=3)
+    labels = torch.tensor([[[0, 1, IGNORE_LABEL]]])
+    kept = focal_loss(logits[..., :2], labels[..., :2], ONES, 2.0)
+    assert focal_loss(logits, labels, ONES, 2.0).item() == pytest.approx(kept.item())

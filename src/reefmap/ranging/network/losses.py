@@ -26,7 +26,7 @@ def focal_loss(
 
     Args:
         logits: (N, C, H, W) class logits.
-        labels: (N, H, W) int64 class indices in [0, C).
+        labels: (N, H, W) int64 class indices in [0, C); any other value (IGNORE_LABEL: unmeasured) weighs 0.
         weights: (C,) class weights.
         gamma: focal exponent (0: cross-entropy).
         smoothing: (N,) per-sample eps in [0, 1), or None.
@@ -36,6 +36,8 @@ def focal_loss(
     """
     log_p = functional.log_softmax(logits, dim=1)
     focal = -((1 - log_p.exp()) ** gamma) * log_p  # (N, C, H, W)
+    valid = (labels >= 0) & (labels < logits.shape[1])
+    labels = torch.where(valid, labels, torch.zeros_like(labels))
     per_pixel = focal.gather(1, labels.unsqueeze(1)).squeeze(1)
     if smoothing is not None:
         if smoothing.shape != (logits.shape[0],):
@@ -44,5 +46,5 @@ def focal_loss(
             )
         eps = smoothing.view(-1, 1, 1).to(logits.dtype)
         per_pixel = (1 - eps) * per_pixel + eps * focal.mean(dim=1)
-    w = weights[labels]
+    w = weights[labels] * valid
     return (w * per_pixel).sum() / w.sum().clamp_min(1e-12)

@@ -30,6 +30,7 @@ from scipy.ndimage import uniform_filter
 from torch.nn import functional
 from tqdm import tqdm
 
+from reefmap.ranging.measured import IGNORE_LABEL
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.network.degradation import (
     degradation_smoothing,
@@ -49,6 +50,7 @@ __all__ = [
     "TrainConfig",
     "WeightAverage",
     "budget_epochs",
+    "finetune_config",
     "focal_loss",
     "log_range_loss",
     "log_range_target",
@@ -127,7 +129,13 @@ class TrainConfig:
     corners fall on the pooled grid. Needs input_stride > 1. Validation and inference always run on
     full-resolution frames."""
 
+    keep: str = "best_validation"
+    """What best.pt holds: "best_validation", the epoch with the best validation mean IoU, or "last", the last
+    epoch's weights (fine-tuning on a few frames of a user's water has no held-out frames to choose by)."""
+
     def __post_init__(self) -> None:
+        if self.keep not in ("best_validation", "last"):
+            raise ValueError(f"keep must be 'best_validation' or 'last', got {self.keep!r}")
         if self.pooled_augmentation and self.model.input_stride == 1:
             raise ValueError("pooled_augmentation needs model.input_stride > 1")
         if self.loss_stride_px < 1 or self.model.input_stride % self.loss_stride_px:
@@ -150,18 +158,40 @@ class TrainConfig:
             raise ValueError("range_loss_weight > 0 needs model.range_head: true")
 
 
+def finetune_config() -> TrainConfig:
+    """The defaults of fine-tuning a trained network on a few frames of a user's water (`reefmap train --init`):
+    whole frames, a tenth of the training rate, 40 passes, the last weights kept (no held-out frames to
+    choose by), no range loss (measured depth has holes), the photometric augmentation of training. The
+    architecture is the initial network's."""
+    return TrainConfig(
+        model=ERFNetConfig(position_input=True, input_stride=4),
+        epochs=40,
+        batch_size=6,
+        crop_width_px=512,
+        crop_height_px=384,
+        learning_rate=1e-4,
+        lr_step_epochs=30,
+        loss_stride_px=4,
+        pooled_augmentation=True,
+        max_minutes=30.0,
+        keep="last",
+    )
+
+
 def median_frequency_weights(labels: np.ndarray, num_classes: int) -> np.ndarray:
-    """w_c = median(f) / f_c with f_c the pixel share of class c (absent classes weigh 0).
+    """w_c = median(f) / f_c with f_c the pixel share of class c (absent classes weigh 0); IGNORE_LABEL pixels
+    (unmeasured) are not counted.
 
     Raises:
-        ValueError: if no labels are given, or a label is not below num_classes.
+        ValueError: if no labels are given, or a label is neither below num_classes nor IGNORE_LABEL.
     """
     # counted a few million labels at a time: bincount casts its input to int64, which for the 1.6 G labels
     # of an 8,000-frame training set was a 12.6 GB temporary
     flat = np.asarray(labels).reshape(-1)
     counts = np.zeros(num_classes, dtype=np.float64)
     for start in range(0, flat.size, 1 << 22):
-        chunk = np.bincount(flat[start : start + (1 << 22)], minlength=num_classes)
+        part = flat[start : start + (1 << 22)]
+        chunk = np.bincount(part[part != IGNORE_LABEL], minlength=num_classes)
         if len(chunk) > num_classes:
             raise ValueError(f"median_frequency_weights: label {len(chunk) - 1} outside the {num_classes} classes")
         counts += chunk
@@ -241,7 +271,8 @@ def _crops(frames: np.ndarray, windows: list, size: tuple[int, int], flip: np.nd
 
 
 def evaluate_arrays(model: RangeNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, object]:
-    """Segmentation scores of a torch model on uint8 images (N, H, W, 3) and labels (N, H, W)."""
+    """Segmentation scores of a torch model on uint8 images (N, H, W, 3) and labels (N, H, W), IGNORE_LABEL
+    pixels left out."""
     model.eval()
     num_classes = model.config.num_classes
     cm = np.zeros((num_classes, num_classes), dtype=np.int64)
@@ -249,7 +280,9 @@ def evaluate_arrays(model: RangeNet, images: np.ndarray, labels: np.ndarray, bat
         for start in range(0, len(images), batch):
             logits = model(torch.from_numpy(normalise(images[start : start + batch])))
             pred = logits.argmax(dim=1).numpy()
-            cm += confusion_matrix(labels[start : start + batch], pred, num_classes)
+            truth = labels[start : start + batch]
+            valid = truth != IGNORE_LABEL
+            cm += confusion_matrix(truth[valid], pred[valid], num_classes)
     return segmentation_scores(cm)
 
 
@@ -446,22 +479,35 @@ def train(
     *,
     progress: bool = True,
     on_epoch=None,
+    init: RangeNet | None = None,
 ) -> dict[str, object]:
-    """Train, keeping the best-validation-mIoU weights in OUT/best.pt; resumes from OUT/last.pt.
+    """Train, keeping the best-validation-mIoU (or, with `cfg.keep` "last", the last) weights in OUT/best.pt;
+    resumes from OUT/last.pt.
 
     Args:
-        train_split, val_split: the data (see `reefmap.io.training_data.load_split`).
+        train_split, val_split: the data (see `reefmap.io.training_data.load_split`); labels may hold
+            IGNORE_LABEL where a pixel has no measurement.
         out_dir: checkpoints, history and summary go here.
         cfg: training parameters.
         progress: show a progress bar.
         on_epoch: called with the history after each epoch (e.g. to draw the training curve).
+        init: start from this network's weights and architecture (fine-tuning; `cfg.model` is not used).
 
     Returns:
         The summary written to OUT/training.json.
 
     Raises:
-        ValueError: an empty split, or a range loss without range targets.
+        ValueError: an empty split, a range loss without range targets, or an `init` network made for frames
+            of another size than the data's.
     """
+    if init is not None:
+        frame = (int(train_split.images.shape[2]), int(train_split.images.shape[1]))
+        if tuple(init.config.frame_size_px) != frame:
+            raise ValueError(
+                f"train: the initial network takes {init.config.frame_size_px[0]}x{init.config.frame_size_px[1]} "
+                f"frames, the data's are {frame[0]}x{frame[1]}"
+            )
+        cfg = replace(cfg, model=init.config)
     if len(train_split.images) == 0 or len(val_split.images) == 0:
         raise ValueError("train: the training and validation splits must not be empty")
     with_range = cfg.range_loss_weight > 0
@@ -474,7 +520,7 @@ def train(
     # is turned off again after training (with it on, hypothesis, for one, refuses to draw floats).
     torch.set_flush_denormal(True)
     try:
-        return _train_run(train_split, val_split, out_dir, cfg, progress, on_epoch)
+        return _train_run(train_split, val_split, out_dir, cfg, progress, on_epoch, init)
     finally:
         torch.set_flush_denormal(False)
 
@@ -607,7 +653,13 @@ def _save_atomic(write, path: Path) -> None:
 
 
 def _train_run(
-    train_split: SplitArrays, val_split: SplitArrays, out_dir: str | Path, cfg: TrainConfig, progress: bool, on_epoch
+    train_split: SplitArrays,
+    val_split: SplitArrays,
+    out_dir: str | Path,
+    cfg: TrainConfig,
+    progress: bool,
+    on_epoch,
+    init: RangeNet | None,
 ) -> dict[str, object]:
     """The training run of `train` (its arguments, checked)."""
     torch.manual_seed(cfg.seed)
@@ -623,7 +675,10 @@ def _train_run(
     model_config = replace(cfg.model, frame_size_px=(int(train_x.shape[2]), int(train_x.shape[1])))
     # Channels-last tensors let oneDNN pick faster convolution kernels on CPU: a whole-frame step at input
     # stride 4 (network and loss only) took 0.149 s instead of 0.216 s (batch 12, 2 threads); crops the same.
-    model = RangeNet(model_config).to(memory_format=torch.channels_last)
+    model = RangeNet(model_config)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
+    model = model.to(memory_format=torch.channels_last)
     optimiser = torch.optim.Adam(
         model.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps, weight_decay=cfg.weight_decay
     )
@@ -662,7 +717,7 @@ def _train_run(
         }
         record.history.append(row)
         logger.info("epoch %d: %s", epoch + 1, row)
-        if scores["mean_iou"] > record.best_iou:
+        if cfg.keep == "last" or scores["mean_iou"] > record.best_iou:
             record.best_iou = float(scores["mean_iou"])
             best = {"model": kept.state_dict(), "config": asdict(model_config), "epoch": epoch + 1, "val": scores}
             _save_atomic(lambda handle, best=best: torch.save(best, handle), out / "best.pt")
