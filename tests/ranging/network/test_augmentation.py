@@ -2,6 +2,7 @@
 per-frame float pipeline it replaced (u / 255, ** gamma, * cast, box blur, noise, clip, normalise)."""
 
 import numpy as np
+import pytest
 import torch
 from scipy.ndimage import uniform_filter
 
@@ -101,3 +102,11 @@ def test_batches_made_in_a_worker_thread_are_those_of_a_serial_loop():
         for name in ("x", "origin", "labels", "smoothing", "log_range"):
             assert torch.equal(getattr(a, name), getattr(b, name)), name
     assert not torch.equal(expected[0].x, expected[1].x)
+
+
+def test_tone_ranges_are_checked():
+    from reefmap.ranging.network.degradation import ToneRanges
+
+    for bad in ({"gamma": (0.0, 1.0)}, {"cast": (1.2, 1.1)}, {"white_balance_share": 1.5}):
+        with pytest.raises(ValueError, match="tone"):
+            ToneRanges(**bad)

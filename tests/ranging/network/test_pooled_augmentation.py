@@ -71,6 +71,33 @@ def test_pooled_augmentation_draws_as_the_full_one_and_equals_it_without_noise()
     assert pooled.min() >= 0.0 and pooled.max() <= 1.0
 
 
+def test_white_balance_is_drawn_and_applied_alike_at_both_resolutions():
+    """Every frame balanced, no gamma or cast: the pooled path is the pooled full one where no noise was drawn,
+    and a balanced frame's unclipped channel means agree."""
+    from reefmap.ranging.network.degradation import ToneRanges
+
+    tone = ToneRanges(gamma=(1.0, 1.0), cast=(1.0, 1.0), white_balance_share=1.0)
+    stride = 4
+    frames = _block_constant(16, 48, 64, stride, 5, top=120)
+    frames[..., 0] //= 3  # a red-poor cast, as in water
+    full, smoothing_full = _augment(frames, np.random.default_rng(3), tone)
+    pooled, smoothing = augment_pooled(_pooled_frames(frames, stride), np.random.default_rng(3), stride, tone)
+    np.testing.assert_array_equal(smoothing, smoothing_full)
+    rng = np.random.default_rng(3)
+    rng.integers(2**62)
+    plain = []
+    for k in range(16):
+        assert draw_tone(rng, tone)[2]
+        size, sigma = draw_degradation(rng)
+        if sigma == 0 and size == 1:
+            plain.append(k)
+    assert plain
+    expected = _pool(full * 0.25 + 0.5, stride)
+    np.testing.assert_allclose(pooled[plain], expected[plain], atol=2e-5)
+    means = pooled[plain].reshape(len(plain), -1, 3).mean(axis=1)
+    np.testing.assert_allclose(means, np.repeat(means.mean(axis=1, keepdims=True), 3, axis=1), rtol=1e-4)
+
+
 def _replayed_degradations(count, seed):
     """The (blur, sigma) draws of a batch of `count` frames, replayed in the augmentation's order."""
     rng = np.random.default_rng(seed)

@@ -4,6 +4,9 @@ by the full-resolution and the pooled augmentation so that both draw the same in
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -11,6 +14,8 @@ __all__ = [
     "BLUR_KERNELS_PX",
     "BLUR_KERNEL_SHARES",
     "MAX_NOISE_SIGMA",
+    "ToneRanges",
+    "balance_gains",
     "degradation_smoothing",
     "draw_degradation",
     "draw_tone",
@@ -55,14 +60,51 @@ def draw_degradation(rng: np.random.Generator) -> tuple[int, float]:
     return size, sigma
 
 
-def draw_tone(rng: np.random.Generator) -> tuple[float, np.ndarray]:
-    """(gamma in [0.8, 1.25], colour cast (3,) float32 in [0.9, 1.1] per channel) of one training image.
+@dataclass(frozen=True)
+class ToneRanges:
+    """How far the training augmentation moves an image's tone."""
+
+    gamma: tuple[float, float] = (0.8, 1.25)
+    """Range of the gamma exponent, drawn uniformly."""
+    cast: tuple[float, float] = (0.9, 1.1)
+    """Range of each channel's factor, drawn uniformly per channel: a colour cast (the water's colour)."""
+    white_balance_share: float = 0.0
+    """Share of the images white-balanced (grey world, `balance_gains`) before the cast: the network also sees
+    its frames without the water's colour."""
+
+    def __post_init__(self) -> None:
+        for name in ("gamma", "cast"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+                raise ValueError(f"tone.{name}: expected 0 < low <= high, got {getattr(self, name)}")
+        if not 0.0 <= self.white_balance_share <= 1.0:
+            raise ValueError(f"tone.white_balance_share must be in [0, 1], got {self.white_balance_share}")
+
+
+def draw_tone(rng: np.random.Generator, tone: ToneRanges | None = None) -> tuple[float, np.ndarray, bool]:
+    """(gamma, colour cast (3,) float32, whether to white-balance) of one training image, in `tone`'s ranges
+    (default `ToneRanges()`: gamma in [0.8, 1.25], casts in [0.9, 1.1], never balanced). The balance is drawn
+    only where its share is above 0, so the default draws the same stream as a tone without it.
 
     Raises:
         nothing: every draw is valid.
     """
-    gamma = rng.uniform(0.8, 1.25)
-    return gamma, rng.uniform(0.9, 1.1, 3).astype(np.float32)
+    tone = tone or ToneRanges()
+    gamma = rng.uniform(*tone.gamma)
+    cast = rng.uniform(*tone.cast, 3).astype(np.float32)
+    balance = bool(tone.white_balance_share > 0 and rng.random() < tone.white_balance_share)
+    return gamma, cast, balance
+
+
+def balance_gains(channel_means: np.ndarray, max_gain: float = 8.0) -> np.ndarray:
+    """(3,) float32 grey-world gains: each channel scaled to the mean of the three channel means, at most
+    `max_gain` (the same as `reefmap.ranging.white_balance.grey_world`).
+
+    Raises:
+        nothing: a dark channel gets `max_gain`.
+    """
+    m = np.asarray(channel_means, dtype=np.float64)
+    return np.minimum(m.mean() / np.maximum(m, 1e-6), max_gain).astype(np.float32)
 
 
 def noise_generator(rng: np.random.Generator) -> torch.Generator:

@@ -28,6 +28,8 @@ from scipy.ndimage import convolve1d, uniform_filter1d
 from scipy.special import ndtr
 
 from reefmap.ranging.network.degradation import (
+    ToneRanges,
+    balance_gains,
     degradation_smoothing,
     draw_degradation,
     draw_tone,
@@ -83,7 +85,9 @@ def clipped_noise_moments(mean: np.ndarray, sigma: float) -> tuple[np.ndarray, n
     return first, np.maximum(second - first * first, 0.0)
 
 
-def augment_pooled(pooled: np.ndarray, rng: np.random.Generator, stride: int) -> tuple[np.ndarray, np.ndarray]:
+def augment_pooled(
+    pooled: np.ndarray, rng: np.random.Generator, stride: int, tone: ToneRanges | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Gamma, colour cast, blur and noise of pooled frames (N, h, w, 3) float32 in [0, 1], as if applied to
     the full-resolution frames before their pooling by `stride` (module docstring).
 
@@ -91,6 +95,7 @@ def augment_pooled(pooled: np.ndarray, rng: np.random.Generator, stride: int) ->
         pooled: the frames' block means.
         rng: the run's random stream (drawn from as by the full-resolution augmentation).
         stride: the pooling factor the frames were made with.
+        tone: the ranges of gamma, cast and white balance (default `ToneRanges()`).
 
     Returns:
         The augmented frames in [0, 1], (N, h, w, 3) float32, and each one's target smoothing (N,) float32.
@@ -104,7 +109,9 @@ def augment_pooled(pooled: np.ndarray, rng: np.random.Generator, stride: int) ->
     smoothing = np.zeros(len(pooled), dtype=np.float32)
     noise = noise_generator(rng)
     for k, image in enumerate(pooled):
-        gamma, cast = draw_tone(rng)
+        gamma, cast, balance = draw_tone(rng, tone)
+        if balance:  # the block means' channel means are the frame's
+            cast = cast * balance_gains(image.reshape(-1, 3).mean(axis=0))
         x = image ** np.float32(gamma) * cast
         size, sigma = draw_degradation(rng)
         if size > 1:

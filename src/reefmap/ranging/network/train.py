@@ -33,6 +33,8 @@ from tqdm import tqdm
 from reefmap.ranging.measured import IGNORE_LABEL
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.network.degradation import (
+    ToneRanges,
+    balance_gains,
     degradation_smoothing,
     draw_degradation,
     draw_tone,
@@ -129,6 +131,8 @@ class TrainConfig:
     corners fall on the pooled grid. Needs input_stride > 1. Validation and inference always run on
     full-resolution frames."""
 
+    tone: ToneRanges = field(default_factory=ToneRanges)
+    """The photometric augmentation's ranges of gamma, colour cast and white balance."""
     keep: str = "best_validation"
     """What best.pt holds: "best_validation", the epoch with the best validation mean IoU, or "last", the last
     epoch's weights (fine-tuning on a few frames of a user's water has no held-out frames to choose by)."""
@@ -209,8 +213,11 @@ def log_range_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tenso
     return functional.smooth_l1_loss(predicted, target.to(predicted.dtype), beta=0.1)
 
 
-def _augment(batch_u8: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Photometric augmentation of uint8 images (N, H, W, 3): gamma, colour cast, blur, noise.
+def _augment(
+    batch_u8: np.ndarray, rng: np.random.Generator, tone: ToneRanges | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Photometric augmentation of uint8 images (N, H, W, 3): gamma, colour cast (after a grey-world balance
+    for `tone.white_balance_share` of them), blur, noise, in `tone`'s ranges (default `ToneRanges()`).
 
     Blur and noise reach the strengths of the degradation experiment (kernels to 21 px, sigma to 0.3, both
     mostly mild). Returns the images as network input in the frames' own (N, H, W, 3) float32 layout
@@ -229,7 +236,9 @@ def _augment(batch_u8: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray
     # Index of (pixel value, channel) into a channel-major table of 3 x 256 entries.
     channel_offset = np.array([0, 256, 512], dtype=np.uint16)
     for k, image in enumerate(batch_u8):
-        gamma, cast = draw_tone(rng)
+        gamma, cast, balance = draw_tone(rng, tone)
+        if balance:
+            cast = cast * balance_gains(image.reshape(-1, 3).mean(axis=0) / np.float32(255.0))
         table = (levels[None, :] ** gamma * cast[:, None]).ravel()
         x = table[image + channel_offset]
         size, sigma = draw_degradation(rng)
@@ -359,14 +368,15 @@ class _BatchMaker:
         # A mirrored crop is the crop of the mirrored frame at the mirrored place.
         origin = torch.from_numpy(np.stack([top, np.where(flip, w - cw - left, left)], axis=1))
         if self.pooled is None:
-            x, smoothing = _augment(_crops(self.split.images, windows, (ch, cw), flip), rng)
+            x, smoothing = _augment(_crops(self.split.images, windows, (ch, cw), flip), rng, cfg.tone)
             labels = _crops(self.split.labels, windows, (ch, cw), flip)[:, on_grid, on_grid]
             log_range = None
             if cfg.range_loss_weight > 0:
                 log_range = _crops(self.split.log_ranges, windows, (ch, cw), flip)[:, on_grid, on_grid]
         else:
             pooled_windows = [(i, t // s, x0 // s) for i, t, x0 in windows]
-            x, smoothing = augment_pooled(_crops(self.pooled, pooled_windows, (ch // s, cw // s), flip), rng, s)
+            crops = _crops(self.pooled, pooled_windows, (ch // s, cw // s), flip)
+            x, smoothing = augment_pooled(crops, rng, s, cfg.tone)
             x -= INPUT_MEAN
             x /= INPUT_STD
             # Crop corners are multiples of the loss stride (it divides s): crops of the loss-grid samples.
