@@ -127,3 +127,23 @@ def test_a_malformed_selection_is_refused(tmp_path, selection):
     root = write_real_folder(tmp_path / "d", ["0000"])
     with pytest.raises(ValueError, match="frames"):
         open_real_frames(root, SIZE, selection)
+
+
+def test_the_writer_writes_what_the_reader_reads(tmp_path):
+    from reefmap.geometry.camera import PinholeCamera
+    from reefmap.io.real_frames import RealFolderWriter
+
+    cam = PinholeCamera(80, 50, 90.0, 90.0, 39.5, 24.5)
+    writer = RealFolderWriter(tmp_path / "w")
+    depth = np.full((50, 80), 1.5, np.float32)
+    depth[0, 0] = np.nan
+    writer.add("a", np.zeros((50, 80, 3), np.uint8), depth, cam)
+    for bad in ("a", "../b", ""):
+        with pytest.raises(ValueError, match="plain, new name"):
+            writer.add(bad, np.zeros((50, 80, 3), np.uint8), depth, cam)
+    with pytest.raises(ValueError, match="differ"):
+        writer.add("c", np.zeros((40, 80, 3), np.uint8), depth, cam)
+    writer.close()
+    (frame,) = open_real_frames(tmp_path / "w", (80, 50)).frames()
+    assert np.isnan(frame.range_m[0, 0])
+    np.testing.assert_allclose(frame.range_m[25, 40], 1.5 * np.sqrt(1 + (0.5 / 90) ** 2 + (0.5 / 90) ** 2), rtol=1e-6)

@@ -12,6 +12,7 @@ that cannot be read at all raises.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 import zipfile
@@ -27,7 +28,14 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.io.frame_source import read_image_rgb
 from reefmap.io.model_input import camera_for_model, fit_image, fit_nearest
 
-__all__ = ["REQUIRED_COLUMNS", "RealFrame", "RealFrames", "open_real_frames", "range_from_depth"]
+__all__ = [
+    "REQUIRED_COLUMNS",
+    "RealFolderWriter",
+    "RealFrame",
+    "RealFrames",
+    "open_real_frames",
+    "range_from_depth",
+]
 
 REQUIRED_COLUMNS = ("frame", "image", "fx_px", "fy_px", "cx_px", "cy_px")
 MAX_DEPTH_M = 1000.0
@@ -217,3 +225,55 @@ def _camera(row: dict[str, str]) -> PinholeCamera:
     if not all(math.isfinite(v) for v in values):
         raise ValueError("intrinsics not finite")
     return PinholeCamera(1, 1, *values)
+
+
+class RealFolderWriter:
+    """Writes a real-frame folder (the layout `open_real_frames` reads) a frame at a time; `close()` writes
+    depth_m.npz and frames.csv, each atomically.
+
+    Args:
+        folder: the folder to write (created).
+
+    Raises:
+        OSError: a folder that cannot be written.
+    """
+
+    def __init__(self, folder: str | os.PathLike) -> None:
+        self.folder = Path(folder)
+        (self.folder / "images").mkdir(parents=True, exist_ok=True)
+        self._depths: dict[str, NDArray[np.float32]] = {}
+        self._rows: list[list] = []
+
+    def add(self, name: str, image: NDArray[np.uint8], depth_m: NDArray, camera: PinholeCamera) -> None:
+        """One frame: its image, its depth along the optical axis (metres; NaN or 0: none) and its camera.
+
+        Raises:
+            ValueError: a name that is not a plain file stem or is taken, or sizes that differ.
+        """
+        if not name or Path(name).name != name or f"depth_{name}" in self._depths:
+            raise ValueError(f"RealFolderWriter: frame name {name!r} is not a plain, new name")
+        depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        if depth.shape != image.shape[:2] or depth.shape != (camera.height_px, camera.width_px):
+            raise ValueError(f"RealFolderWriter: {name}: image {image.shape}, depth {depth.shape} and camera differ")
+        from reefmap.io.dataset import write_png  # PIL: loaded by the writer only
+
+        write_png(self.folder / "images" / f"{name}.png", image)
+        self._depths[f"depth_{name}"] = np.maximum(depth, 0.0)
+        valid = float(np.count_nonzero(depth > 0) / depth.size)
+        self._rows.append([name, f"images/{name}.png", camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px, valid])
+
+    def close(self) -> Path:
+        """Write depth_m.npz and frames.csv; returns the folder.
+
+        Raises:
+            OSError: not writable.
+        """
+        from reefmap.io.atomic import write_atomic
+
+        write_atomic(self.folder / "depth_m.npz", lambda h: np.savez_compressed(h, **self._depths))
+        buffer = io.StringIO()
+        writer = csv.writer(buffer)
+        writer.writerow([*REQUIRED_COLUMNS, "valid_fraction"])
+        writer.writerows(self._rows)
+        write_atomic(self.folder / "frames.csv", lambda h: h.write(buffer.getvalue().encode("utf-8")))
+        return self.folder
