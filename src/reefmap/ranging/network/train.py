@@ -168,7 +168,7 @@ def finetune_config() -> TrainConfig:
     choose by), no range loss (measured depth has holes), the photometric augmentation of training. The
     architecture is the initial network's."""
     return TrainConfig(
-        model=ERFNetConfig(position_input=True, input_stride=4),
+        model=ERFNetConfig(position_input=True, input_stride=4, range_head=True),
         epochs=40,
         batch_size=6,
         crop_width_px=512,
