@@ -20,7 +20,7 @@ ROWS = [
     ("frame_inference_ms", "of which range inference", "ms", "", ""),
     ("frame_sensor_map_ms", "of which sensor model + map update", "ms", "", ""),
     ("fuse_ms", "fusion of the live 5 x 5 m map at 2 cm", "ms", "", ""),
-    ("end_to_end_fps_gated", "the same with the gated motion sensor (`mode: gated`), timed A/B in the same run", "fps", "", ""),
+    ("end_to_end_fps_gated", "the same with the gated motion sensor (`mode: gated`), same run", "fps", "", ""),
     ("end_to_end_fps_classes", "the same with the class edges measuring (no motion sensor)", "fps", "", ""),
     ("stereo_sgbm_ratio", "our inference time / OpenCV StereoSGBM on the same frame's pair", "", "", ""),
     ("map_update_hz", "2,000 points into 250 x 250 at 2 cm", "Hz", "≥ 1,000", "`ElevationMap.add`"),
