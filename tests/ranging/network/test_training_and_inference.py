@@ -1,5 +1,5 @@
 import json
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -180,7 +180,7 @@ def test_tiny_training_lowers_the_loss_and_exports(tmp_path):
         split,
         SplitArrays(images[:2], labels[:2], [1, 1]),
         tmp_path,
-        TrainConfig(**{**asdict(cfg), "model": cfg.model, "epochs": 16}),
+        replace(cfg, epochs=16),
         progress=False,
     )
     assert more["epochs_run"] == 16
