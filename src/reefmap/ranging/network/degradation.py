@@ -15,7 +15,6 @@ __all__ = [
     "BLUR_KERNEL_SHARES",
     "MAX_NOISE_SIGMA",
     "ToneRanges",
-    "balance_gains",
     "degradation_smoothing",
     "draw_degradation",
     "draw_tone",
@@ -69,8 +68,8 @@ class ToneRanges:
     cast: tuple[float, float] = (0.9, 1.1)
     """Range of each channel's factor, drawn uniformly per channel: a colour cast (the water's colour)."""
     white_balance_share: float = 0.0
-    """Share of the images white-balanced (grey world, `balance_gains`) before the cast: the network also sees
-    its frames without the water's colour."""
+    """Share of the images white-balanced (grey world, `reefmap.ranging.white_balance.balance_gains`) before
+    the cast: the network also sees its frames without the water's colour."""
 
     def __post_init__(self) -> None:
         for name in ("gamma", "cast"):
@@ -94,17 +93,6 @@ def draw_tone(rng: np.random.Generator, tone: ToneRanges | None = None) -> tuple
     cast = rng.uniform(*tone.cast, 3).astype(np.float32)
     balance = bool(tone.white_balance_share > 0 and rng.random() < tone.white_balance_share)
     return gamma, cast, balance
-
-
-def balance_gains(channel_means: np.ndarray, max_gain: float = 8.0) -> np.ndarray:
-    """(3,) float32 grey-world gains: each channel scaled to the mean of the three channel means, at most
-    `max_gain` (the same as `reefmap.ranging.white_balance.grey_world`).
-
-    Raises:
-        nothing: a dark channel gets `max_gain`.
-    """
-    m = np.asarray(channel_means, dtype=np.float64)
-    return np.minimum(m.mean() / np.maximum(m, 1e-6), max_gain).astype(np.float32)
 
 
 def noise_generator(rng: np.random.Generator) -> torch.Generator:

@@ -29,13 +29,13 @@ from scipy.special import ndtr
 
 from reefmap.ranging.network.degradation import (
     ToneRanges,
-    balance_gains,
     degradation_smoothing,
     draw_degradation,
     draw_tone,
     noise_generator,
     standard_normal,
 )
+from reefmap.ranging.white_balance import balance_gains
 
 __all__ = ["augment_pooled", "clipped_noise_moments", "pooled_box_kernel"]
 
@@ -111,7 +111,7 @@ def augment_pooled(
     for k, image in enumerate(pooled):
         gamma, cast, balance = draw_tone(rng, tone)
         if balance:  # the block means' channel means are the frame's
-            cast = cast * balance_gains(image.reshape(-1, 3).mean(axis=0))
+            cast = cast * balance_gains(image.reshape(-1, 3).mean(axis=0)).astype(np.float32)
         x = image ** np.float32(gamma) * cast
         size, sigma = draw_degradation(rng)
         if size > 1:

@@ -34,7 +34,6 @@ from reefmap.ranging.measured import IGNORE_LABEL
 from reefmap.ranging.metrics import confusion_matrix, segmentation_scores
 from reefmap.ranging.network.degradation import (
     ToneRanges,
-    balance_gains,
     degradation_smoothing,
     draw_degradation,
     draw_tone,
@@ -46,6 +45,7 @@ from reefmap.ranging.network.losses import focal_loss
 from reefmap.ranging.network.model import ERFNetConfig, RangeNet
 from reefmap.ranging.network.pooled_augmentation import augment_pooled
 from reefmap.ranging.network.training_split import SplitArrays, log_range_target, split_of_terrain
+from reefmap.ranging.white_balance import balance_gains
 
 __all__ = [
     "SplitArrays",
@@ -238,7 +238,7 @@ def _augment(
     for k, image in enumerate(batch_u8):
         gamma, cast, balance = draw_tone(rng, tone)
         if balance:
-            cast = cast * balance_gains(image.reshape(-1, 3).mean(axis=0) / np.float32(255.0))
+            cast = cast * balance_gains(image.reshape(-1, 3).mean(axis=0) / np.float32(255.0)).astype(np.float32)
         table = (levels[None, :] ** gamma * cast[:, None]).ravel()
         x = table[image + channel_offset]
         size, sigma = draw_degradation(rng)
