@@ -6,8 +6,6 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
-
 from reefmap.cli.commands import CommandGroups
 from reefmap.io.calibration import load_calibration
 from reefmap.io.frame_source import IMAGE_SUFFIXES, read_image_rgb
@@ -66,8 +64,7 @@ def run_label_stereo(
         if any(image.shape[:2] != (camera.height_px, camera.width_px) for image in pair):
             skipped["not the calibration's size"] += 1
             continue
-        depth = matcher(*pair) * ray_z
-        writer.add(path.stem, pair[0], np.where(np.isfinite(depth), depth, 0.0), camera)
+        writer.add(path.stem, pair[0], matcher(*pair) * ray_z, camera)  # NaN: unmatched, written as 0
         labelled += 1
     if not labelled:
         raise ValueError(f"{left_dir}: no stereo pair could be labelled ({dict(skipped) or 'no images'})")

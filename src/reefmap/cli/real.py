@@ -41,6 +41,8 @@ def run_evaluate_real(
     plain = LabelledScores(estimator.num_classes)
     twins = LabelledScores(estimator.num_classes)
     out_dir = Path(out)
+    if figures:
+        from reefmap.viz.frames import plot_frames  # matplotlib: loaded only to draw
     for frame in source.frames():
         labels = labels_with_holes(frame.range_m, estimator.bins)[None]
         probs = estimator.probabilities(frame.image)
@@ -48,8 +50,6 @@ def run_evaluate_real(
         twin = fit_image(grey_world(frame.image_full), size)
         twins.add(estimator.probabilities(twin), labels, [frame.frame])
         if figures:
-            from reefmap.viz.frames import plot_frames
-
             accuracy = "-" if scored["pixel_accuracy"] is None else f"{scored['pixel_accuracy']:.2f}"
             caption = f"{frame.frame}: pixel accuracy {accuracy} ({scored['valid_pixels']} valid pixels)"
             plot_frames([(frame.image, probs[0], labels[0], caption)], out_dir / "frames" / f"{frame.frame}.png")

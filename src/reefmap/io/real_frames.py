@@ -17,7 +17,7 @@ import math
 import os
 import zipfile
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -105,9 +105,8 @@ class RealFrames:
         if any(not row.get(c) for c in REQUIRED_COLUMNS):
             return None, "row incomplete"
         name = row["frame"]
-        try:
-            camera_full = _camera(row)
-        except ValueError:
+        intrinsics = _intrinsics(row)
+        if intrinsics is None:
             return None, "intrinsics not positive finite numbers"
         image_path = (self.folder / row["image"]).resolve()
         if not image_path.is_relative_to(self.folder.resolve()):
@@ -128,7 +127,7 @@ class RealFrames:
         if not np.all(np.isfinite(depth)) or depth.min() < 0 or depth.max() > MAX_DEPTH_M:
             return None, "depth negative, non-finite or absurd"
         h, w = depth.shape
-        camera_full = PinholeCamera(w, h, camera_full.fx_px, camera_full.fy_px, camera_full.cx_px, camera_full.cy_px)
+        camera_full = PinholeCamera(w, h, *intrinsics)
         range_full = range_from_depth(depth, camera_full)
         return (
             RealFrame(
@@ -148,7 +147,7 @@ def range_from_depth(depth_m: NDArray, camera: PinholeCamera) -> NDArray[np.floa
 
     Args:
         depth_m: (H, W) depth, metres, 0 = no data.
-        camera: the depth map's camera (its size must be the map's; distortion is not applied).
+        camera: the depth map's camera (its size must be the map's).
 
     Raises:
         ValueError: a depth map that is not the camera's size.
@@ -156,10 +155,8 @@ def range_from_depth(depth_m: NDArray, camera: PinholeCamera) -> NDArray[np.floa
     z = np.asarray(depth_m, dtype=np.float64)
     if z.shape != (camera.height_px, camera.width_px):
         raise ValueError(f"range_from_depth: depth {z.shape} is not the camera's {camera.height_px}x{camera.width_px}")
-    x = (np.arange(camera.width_px) - camera.cx_px) / camera.fx_px
-    y = (np.arange(camera.height_px) - camera.cy_px) / camera.fy_px
-    stretch = np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2)
-    return np.where(z > 0, z * stretch, np.nan).astype(np.float32)
+    # a unit ray's z is 1 / |((u - cx) / fx, (v - cy) / fy, 1)|
+    return np.where(z > 0, z / camera.pixel_rays[..., 2], np.nan).astype(np.float32)
 
 
 def open_real_frames(folder: str | os.PathLike, size_px: tuple[int, int], frames: str | None = None) -> RealFrames:
@@ -197,34 +194,39 @@ def open_real_frames(folder: str | os.PathLike, size_px: tuple[int, int], frames
     if twice:
         raise ValueError(f"{table}: frame {twice[0]!r} listed {names[twice[0]]} times")
     if frames is not None:
-        rows = [r for r in rows if _selected(r["frame"], frames)]
+        selected = _selection(frames)
+        rows = [r for r in rows if selected(r["frame"])]
         if not rows:
             raise ValueError(f"{table}: no frame in the selection {frames!r}")
     return RealFrames(root, rows, tuple(int(v) for v in size_px))
 
 
-def _selected(name: str, selection: str) -> bool:
+def _selection(selection: str) -> Callable[[str], bool]:
+    """Whether a frame name is in "FIRST-LAST" (inclusive, names compared as text) or in "A,B,C".
+
+    Raises:
+        ValueError: a malformed selection.
+    """
     parts = [p.strip() for p in selection.split(",")]
     if len(parts) == 1 and parts[0].count("-") == 1:
         first, last = (p.strip() for p in parts[0].split("-"))
         if not first or not last or first > last:
             raise ValueError(f"frames {selection!r}: expected FIRST-LAST with FIRST <= LAST, or A,B,C")
-        return first <= name <= last
+        return lambda name: first <= name <= last
     if not all(parts):
         raise ValueError(f"frames {selection!r}: an empty name in the list")
-    return name in parts
+    return set(parts).__contains__
 
 
-def _camera(row: dict[str, str]) -> PinholeCamera:
-    values = []
-    for key in ("fx_px", "fy_px", "cx_px", "cy_px"):
-        try:
-            values.append(float(row[key]))
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{key}: not a number") from exc
-    if not all(math.isfinite(v) for v in values):
-        raise ValueError("intrinsics not finite")
-    return PinholeCamera(1, 1, *values)
+def _intrinsics(row: dict[str, str]) -> tuple[float, float, float, float] | None:
+    """(fx, fy, cx, cy) of a frames.csv row, pixels; None unless all are finite numbers and fx, fy > 0."""
+    try:
+        fx, fy, cx, cy = (float(row[key]) for key in ("fx_px", "fy_px", "cx_px", "cy_px"))
+    except (TypeError, ValueError):
+        return None
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        return None
+    return fx, fy, cx, cy
 
 
 class RealFolderWriter:
