@@ -101,18 +101,22 @@ class PosteriorSensorConfig:
             raise ValueError(f"motion.posterior.range_scale_sd: must be >= 0, got {self.range_scale_sd}")
 
 
-def block_probabilities(probabilities: NDArray, downsample: int) -> NDArray[np.float64]:
-    """(C, H / s, W / s) means of (C, H, W) class probabilities over s x s blocks (NaN where any is NaN).
+def block_probabilities(probabilities: NDArray, downsample: int, stride: int = 1) -> NDArray[np.float64]:
+    """(C, ceil(H / s / stride), ceil(W / s / stride)) means of (C, H, W) class probabilities over the s x s
+    blocks of every stride-th block from (0, 0) (NaN where any is NaN).
 
     Raises:
-        ValueError: not 3-D, or a size not divisible by `downsample`.
+        ValueError: not 3-D, a size not divisible by `downsample`, or a stride under 1.
     """
     probs = np.asarray(probabilities)
     s = int(downsample)
     if probs.ndim != 3 or probs.shape[1] % s or probs.shape[2] % s:
         raise ValueError(f"probabilities: need (C, H, W) with H and W divisible by {s}, got {probs.shape}")
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride: must be a whole number >= 1, got {stride}")
     c, h, w = probs.shape
-    return probs.reshape(c, h // s, s, w // s, s).mean(axis=(2, 4), dtype=np.float64)
+    blocks = probs.reshape(c, h // s, s, w // s, s)[:, ::stride, :, ::stride, :]
+    return blocks.mean(axis=(2, 4), dtype=np.float64)
 
 
 class PosteriorSensor:
@@ -146,8 +150,6 @@ class PosteriorSensor:
         self._grid = block_rays(camera, sweep.downsample)
         stride = config.stride_blocks
         # the posterior lives on every stride-th block: the cells that measure
-        self._cells = np.zeros(self._grid[1].shape[:2], dtype=bool)
-        self._cells[::stride, ::stride] = True
         self._cell_uv = self._grid[0][::stride, ::stride]
         self._cell_rays = self._grid[1][::stride, ::stride]
         self._hypotheses = sweep.hypotheses_m
@@ -188,7 +190,7 @@ class PosteriorSensor:
         evidence, frames = self._evidence_now(grey, map_from_sensor)
         stride = self.config.stride_blocks
         prior = class_log_prior(
-            block_probabilities(probs, s)[:, ::stride, ::stride],
+            block_probabilities(probs, s, stride),
             self._band_low,
             self._band_high,
             self._hypotheses,
@@ -240,11 +242,9 @@ class PosteriorSensor:
                 self._hypotheses,
                 self.camera,
                 self.sweep,
-                active=self._cells,
+                stride=stride,
             )
-            evidence = sources_log_likelihood(
-                scores[:, :, ::stride, ::stride], texture[::stride, ::stride], self.config.likelihood
-            )
+            evidence = sources_log_likelihood(scores, texture, self.config.likelihood)
         else:
             evidence = np.zeros((k_count + 1, h, w))
         frames = np.ones((h, w))

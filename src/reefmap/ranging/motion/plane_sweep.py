@@ -36,6 +36,7 @@ from scipy.ndimage import map_coordinates, uniform_filter
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
+from reefmap.ranging.motion.sweep_kernel import cell_scores
 
 __all__ = [
     "MotionStereoConfig",
@@ -166,9 +167,9 @@ def sweep_scores_reference(
     camera: PinholeCamera,
     downsample: int,
     window_px: int,
-    active: NDArray[np.bool_],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The sweep's scores, written plainly (the reference for the compiled kernel `plane_sweep` uses).
+    """The sweep's scores on every block, written plainly (the reference for the compiled kernel
+    `reefmap.ranging.motion.sweep_kernel.cell_scores`).
 
     Args:
         reference: (h, w) grey blocks of the reference frame.
@@ -179,20 +180,18 @@ def sweep_scores_reference(
         camera: the full-size camera (projection with distortion).
         downsample: block size in pixels.
         window_px: NCC window side, in blocks.
-        active: (h, w) bool, the blocks to score (-1 elsewhere).
 
     Returns:
-        (scores (K, h, w): mean NCC over the sources, -1 from a source that does not see the point;
+        (scores (S, K, h, w): each source's NCC, -1 where it does not see the point;
         reference_variance (h, w): the reference windows' grey variance).
     """
     h, w = reference.shape
     s = downsample
     flat_rays = rays.reshape(-1, 3)
-    scores = np.empty((len(hypotheses_m), h, w))
+    scores = np.empty((len(sources), len(hypotheses_m), h, w))
     variance_ref = np.zeros((h, w))
-    for k, range_m in enumerate(hypotheses_m):
-        total = np.zeros((h, w))
-        for src, transform in zip(sources, source_from_reference, strict=True):
+    for n, (src, transform) in enumerate(zip(sources, source_from_reference, strict=True)):
+        for k, range_m in enumerate(hypotheses_m):
             uv = camera.project(transform.apply(flat_rays * range_m))
             # full-image pixel -> block grid coordinate
             gu = (uv[:, 0] - (s - 1) / 2.0) / s
@@ -202,236 +201,8 @@ def sweep_scores_reference(
                 src, [np.where(seen, gv, 0.0), np.where(seen, gu, 0.0)], order=1, mode="nearest"
             ).reshape(h, w)
             ncc, variance_ref = window_ncc(reference, warped, window_px)
-            total += np.where(seen.reshape(h, w), ncc, -1.0)
-        scores[k] = np.where(active, total / len(sources), -1.0)
+            scores[n, k] = np.where(seen.reshape(h, w), ncc, -1.0)
     return scores, variance_ref
-
-
-def _sweep_scores_fast(
-    reference: NDArray,
-    sources: Sequence[NDArray],
-    source_from_reference: Sequence[Transform],
-    rays: NDArray,
-    hypotheses_m: NDArray,
-    camera: PinholeCamera,
-    downsample: int,
-    window_px: int,
-    active: NDArray[np.bool_],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """`sweep_scores_reference`, compiled (same arguments and results, to rounding)."""
-    flat = rays.reshape(-1, 3)
-    # A point r * ray lands at r * (R ray) + t in a source: R ray is computed once per source.
-    rotated = np.stack([(flat @ t.rotation.T).reshape(rays.shape) for t in source_from_reference])
-    translations = np.stack([t.translation_m for t in source_from_reference]).astype(np.float64)
-    intrinsics = np.array([camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px], dtype=np.float64)
-    ref = np.ascontiguousarray(reference, dtype=np.float64)
-    half = window_px // 2
-    rows = np.flatnonzero(active.any(axis=1))
-    if len(rows) == 0:
-        return np.full((len(hypotheses_m), *active.shape), -1.0), np.zeros(active.shape)
-    r_lo, r_hi = int(rows[0]), int(rows[-1])
-    # an active block's window reads the warped source within `half` blocks of it
-    needed = _box_mean(active.astype(np.float64), half) > 0
-    mean_r = _box_mean(ref, half)
-    var_r = np.maximum(_box_mean(ref * ref, half) - mean_r * mean_r, 0.0)
-    scores = _sweep_kernel(
-        ref,
-        mean_r,
-        var_r,
-        np.ascontiguousarray(np.stack(sources), dtype=np.float64),
-        np.ascontiguousarray(rotated, dtype=np.float64),
-        translations,
-        np.ascontiguousarray(hypotheses_m, dtype=np.float64),
-        intrinsics,
-        np.asarray(camera.distortion, dtype=np.float64),
-        float(downsample),
-        half,
-        np.ascontiguousarray(active, dtype=np.bool_),
-        np.ascontiguousarray(needed, dtype=np.bool_),
-        r_lo,
-        r_hi,
-    )
-    return scores, var_r
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _box_mean(image: NDArray, half: int) -> NDArray:  # pragma: no cover - compiled
-    """Mean over (2 half + 1)^2 windows with edge replication (scipy's uniform_filter, mode "nearest")."""
-    out = np.empty(image.shape)
-    _box_mean_rows(image, half, 0, image.shape[0] - 1, out)
-    return out
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _warp(src, rotated, translation, range_m, intrinsics, distortion, s, needed, warped, seen):  # pragma: no cover
-    """Sample `src` where each needed block's point at `range_m` lands (bilinear, as map_coordinates' order 1);
-    unseen points sample the grid's origin, as the reference does; blocks not needed get 0."""
-    h, w = warped.shape
-    fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
-    k1, k2, p1, p2, k3 = distortion[0], distortion[1], distortion[2], distortion[3], distortion[4]
-    offset = (s - 1.0) / 2.0
-    for r in range(h):
-        for c in range(w):
-            if not needed[r, c]:
-                warped[r, c] = 0.0
-                seen[r, c] = False
-                continue
-            px = range_m * rotated[r, c, 0] + translation[0]
-            py = range_m * rotated[r, c, 1] + translation[1]
-            pz = range_m * rotated[r, c, 2] + translation[2]
-            gu = 0.0
-            gv = 0.0
-            ok = pz > 0
-            if ok:
-                xn = px / pz
-                yn = py / pz
-                r2 = xn * xn + yn * yn
-                radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-                xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
-                yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
-                gu = (fx * xd + cx - offset) / s
-                gv = (fy * yd + cy - offset) / s
-                ok = gu >= 0 and gu <= w - 1 and gv >= 0 and gv <= h - 1
-            if not ok:
-                gu = 0.0
-                gv = 0.0
-            seen[r, c] = ok
-            u0 = min(int(np.floor(gu)), w - 1)
-            v0 = min(int(np.floor(gv)), h - 1)
-            u1 = min(u0 + 1, w - 1)
-            v1 = min(v0 + 1, h - 1)
-            fu = gu - u0
-            fv = gv - v0
-            warped[r, c] = (1.0 - fv) * ((1.0 - fu) * src[v0, u0] + fu * src[v0, u1]) + fv * (
-                (1.0 - fu) * src[v1, u0] + fu * src[v1, u1]
-            )
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _score_hypothesis(
-    out,
-    reference,
-    mean_r,
-    var_r,
-    sources,
-    rotated,
-    translations,
-    range_m,
-    intrinsics,
-    distortion,
-    s,
-    half,
-    active,
-    needed,
-    r_lo,
-    r_hi,
-):  # pragma: no cover - compiled
-    """Mean NCC over the sources of every active block's point at `range_m`, into `out` (h, w); -1 elsewhere.
-    Only rows r_lo .. r_hi hold active blocks, so only they (and `half` rows around) are computed."""
-    h, w = reference.shape
-    warped = np.empty((h, w))
-    seen = np.empty((h, w), dtype=np.bool_)
-    product = np.empty((h, w))
-    squared = np.empty((h, w))
-    mean_s = np.empty((h, w))
-    mean_ss = np.empty((h, w))
-    mean_rs = np.empty((h, w))
-    for r in range(h):
-        for c in range(w):
-            out[r, c] = 0.0
-    n_sources = sources.shape[0]
-    lo, hi = max(r_lo - half, 0), min(r_hi + half, h - 1)
-    for n in range(n_sources):
-        _warp(sources[n], rotated[n], translations[n], range_m, intrinsics, distortion, s, needed, warped, seen)
-        for r in range(lo, hi + 1):
-            for c in range(w):
-                product[r, c] = reference[r, c] * warped[r, c]
-                squared[r, c] = warped[r, c] * warped[r, c]
-        _box_mean_rows(warped, half, r_lo, r_hi, mean_s)
-        _box_mean_rows(squared, half, r_lo, r_hi, mean_ss)
-        _box_mean_rows(product, half, r_lo, r_hi, mean_rs)
-        for r in range(r_lo, r_hi + 1):
-            for c in range(w):
-                if not seen[r, c]:
-                    out[r, c] -= 1.0
-                    continue
-                var_s = max(mean_ss[r, c] - mean_s[r, c] * mean_s[r, c], 0.0)
-                denom = np.sqrt(var_r[r, c] * var_s)
-                ncc = (mean_rs[r, c] - mean_r[r, c] * mean_s[r, c]) / denom if denom > 1e-12 else 0.0
-                out[r, c] += min(max(ncc, -1.0), 1.0)
-    for r in range(h):
-        for c in range(w):
-            out[r, c] = out[r, c] / n_sources if active[r, c] and r_lo <= r <= r_hi else -1.0
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _box_mean_rows(image, half, r_lo, r_hi, out):  # pragma: no cover - compiled
-    """`_box_mean` of `image` on rows r_lo .. r_hi only, into those rows of `out` (the rest untouched)."""
-    h, w = image.shape
-    size = 2 * half + 1
-    lo, hi = max(r_lo - half, 0), min(r_hi + half, h - 1)
-    rows = np.empty((h, w))
-    for r in range(lo, hi + 1):
-        acc = 0.0
-        for d in range(-half, half + 1):
-            acc += image[r, min(max(d, 0), w - 1)]
-        rows[r, 0] = acc
-        for c in range(1, w):
-            acc += image[r, min(c + half, w - 1)] - image[r, max(c - half - 1, 0)]
-            rows[r, c] = acc
-    scale = 1.0 / (size * size)
-    for c in range(w):
-        acc = 0.0
-        for d in range(r_lo - half, r_lo + half + 1):
-            acc += rows[min(max(d, 0), h - 1), c]
-        out[r_lo, c] = acc * scale
-        for r in range(r_lo + 1, r_hi + 1):
-            acc += rows[min(r + half, h - 1), c] - rows[max(r - half - 1, 0), c]
-            out[r, c] = acc * scale
-
-
-@numba.njit(cache=True, parallel=True, error_model="numpy")
-def _sweep_kernel(
-    reference,
-    mean_r,
-    var_r,
-    sources,
-    rotated,
-    translations,
-    hypotheses,
-    intrinsics,
-    distortion,
-    s,
-    half,
-    active,
-    needed,
-    r_lo,
-    r_hi,
-):  # pragma: no cover - compiled
-    h, w = reference.shape
-    scores = np.empty((len(hypotheses), h, w))
-    # One hypothesis per parallel iteration, its body one serial call (small parallel IR: fast compile).
-    for i in numba.prange(len(hypotheses)):
-        k = np.int64(i)
-        _score_hypothesis(
-            scores[k],
-            reference,
-            mean_r,
-            var_r,
-            sources,
-            rotated,
-            translations,
-            hypotheses[k],
-            intrinsics,
-            distortion,
-            s,
-            half,
-            active,
-            needed,
-            r_lo,
-            r_hi,
-        )
-    return scores
 
 
 def sweep_scores(
@@ -443,10 +214,10 @@ def sweep_scores(
     camera: PinholeCamera,
     config: MotionStereoConfig,
     *,
-    active: NDArray[np.bool_] | None = None,
+    stride: int = 1,
     reference_kernel: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Every block's whole score curve against each source on its own (the range posterior's evidence).
+    """Every cell's whole score curve against each source on its own (the range posterior's evidence).
 
     Args:
         reference_grey: (h, w) grey blocks of the reference frame.
@@ -456,38 +227,64 @@ def sweep_scores(
         hypotheses_m: (K,) ranges.
         camera: the full-size camera.
         config: `downsample` and `window_px`.
-        active: (h, w) bool, the blocks to score (default all; the others get -1 and cost less).
+        stride: the cells scored are every stride-th block in both directions from block (0, 0); each cell's
+            window still reads every block around it.
         reference_kernel: score with `sweep_scores_reference` instead of the compiled kernel; for tests.
 
     Returns:
-        (scores (S, K, h, w): NCC of each source, -1 where it does not see the point or the block is not
-        active; (h, w) the reference windows' grey variance).
+        (scores (S, K, hc, wc): NCC of each source at each cell, -1 where it does not see the point;
+        (hc, wc) the reference windows' grey variance), with hc, wc = ceil(h / stride), ceil(w / stride).
 
     Raises:
-        ValueError: no sources, a count mismatch, or blocks not of the rays' grid.
+        ValueError: no sources, a count mismatch, blocks not of the rays' grid, a grid under 2 x 2 blocks,
+            or a stride under 1.
     """
     if not source_greys or len(source_greys) != len(source_from_reference):
         raise ValueError(
             f"sweep_scores: need one transform per source, got {len(source_greys)} and {len(source_from_reference)}"
         )
     h, w = np.shape(rays)[:2]
+    if h < 2 or w < 2:
+        raise ValueError(f"rays: need a block grid of at least 2 x 2, got {w}x{h}")
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride: must be a whole number >= 1, got {stride}")
     for name, grey in [("reference_grey", reference_grey)] + [
         (f"source_greys[{i}]", g) for i, g in enumerate(source_greys)
     ]:
         if np.shape(grey) != (h, w):
             raise ValueError(f"{name}: expected shape {(h, w)} (the block grid), got {np.shape(grey)}")
-    score = sweep_scores_reference if reference_kernel else _sweep_scores_fast
-    every = np.ones((h, w), dtype=bool) if active is None else np.asarray(active, dtype=bool)
-    if every.shape != (h, w):
-        raise ValueError(f"active: expected shape {(h, w)} (the block grid), got {every.shape}")
-    curves = []
-    variance = np.zeros((h, w))
-    for grey, transform in zip(source_greys, source_from_reference, strict=True):
-        curve, variance = score(
-            reference_grey, [grey], [transform], rays, hypotheses_m, camera, config.downsample, config.window_px, every
+    if reference_kernel:
+        scores, variance = sweep_scores_reference(
+            np.asarray(reference_grey, dtype=np.float64),
+            [np.asarray(g, dtype=np.float64) for g in source_greys],
+            source_from_reference,
+            rays,
+            hypotheses_m,
+            camera,
+            config.downsample,
+            config.window_px,
         )
-        curves.append(curve)
-    return np.stack(curves), variance
+        return scores[:, :, ::stride, ::stride], variance[::stride, ::stride]
+    flat = np.asarray(rays, dtype=np.float64).reshape(-1, 3)
+    # a point r * ray lands at r * (R ray) + t in a source: R ray is computed once per source
+    rotated = np.stack([(t.rotation @ flat.T).reshape(3, h, w) for t in source_from_reference])
+    translations = np.stack([t.translation_m for t in source_from_reference])
+    s = float(config.downsample)
+    offset = (s - 1.0) / 2.0
+    intrinsics = np.array(
+        [camera.fx_px / s, camera.fy_px / s, (camera.cx_px - offset) / s, (camera.cy_px - offset) / s]
+    )
+    return cell_scores(
+        np.asarray(reference_grey, dtype=np.float64),
+        np.stack(source_greys),
+        rotated,
+        translations,
+        hypotheses_m,
+        intrinsics,
+        np.asarray(camera.distortion, dtype=np.float64),
+        config.window_px // 2,
+        int(stride),
+    )
 
 
 def block_rays(camera: PinholeCamera, downsample: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -528,7 +325,7 @@ def plane_sweep(
         camera: the calibrated camera, H x W.
         config: sweep settings (default `MotionStereoConfig()`; its lags are not used here).
         active: (H / downsample, W / downsample) bool, the blocks to range (default: all); the others get no
-            range and a score of -1, and cost nothing (the motion sensor skips blocks its classes would veto).
+            range and a score of -1 (the gated motion sensor skips blocks its classes would veto).
         reference_kernel: score with `sweep_scores_reference` (NumPy and SciPy, slow) instead of the compiled
             kernel; for tests.
 
@@ -598,18 +395,20 @@ def sweep_blocks(
     if mask.shape != (h, w):
         raise ValueError(f"active: expected shape {(h, w)} (the block grid), got {mask.shape}")
     hypotheses = cfg.hypotheses_m
-    sweep_scores = sweep_scores_reference if reference_kernel else _sweep_scores_fast
-    scores, variance_ref = sweep_scores(
-        reference_grey,
-        source_greys,
-        source_from_reference,
-        rays,
-        hypotheses,
-        camera,
-        cfg.downsample,
-        cfg.window_px,
-        mask,
-    )
+    if not mask.any():
+        scores, variance_ref = np.full((len(hypotheses), h, w), -1.0), np.zeros((h, w))
+    else:
+        per_source, variance_ref = sweep_scores(
+            reference_grey,
+            source_greys,
+            source_from_reference,
+            rays,
+            hypotheses,
+            camera,
+            cfg,
+            reference_kernel=reference_kernel,
+        )
+        scores = np.where(mask, per_source.mean(axis=0), -1.0)
     inverse = 1.0 / hypotheses
     best, best_score, inverse_best = _best_hypotheses(scores, inverse)
     inner = (best > 0) & (best < len(hypotheses) - 1)
