@@ -19,13 +19,12 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = ["cells_seen_through", "validate_rays"]
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _mark(
-    elevation, variance, origin, points, stop, start_row, start_col, x0, y0, res, margin, marks
-):  # pragma: no cover - compiled
-    rows, cols = elevation.shape
-    count = 0
-    for i in range(points.shape[0]):
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _mark(lower, origin, points, stop, start_row, start_col, x0, y0, res, margin, marks):  # pragma: no cover
+    # Rays in parallel: a cell's mark depends only on the read-only lower limits and the ray, so rays that
+    # cross the same cell set it to the same value in any order.
+    rows, cols = lower.shape
+    for i in numba.prange(points.shape[0]):
         dx = points[i, 0] - origin[0]
         dy = points[i, 1] - origin[1]
         dz = points[i, 2] - origin[2]
@@ -46,13 +45,9 @@ def _mark(
                 continue
             r = (ur + start_row) % rows
             c = (uc + start_col) % cols
-            h = elevation[r, c]
-            if not np.isfinite(h) or marks[r, c]:
-                continue
-            if h - 2.0 * np.sqrt(variance[r, c]) > pz + margin:
+            # NaN (an empty cell) fails the test
+            if not marks[r, c] and lower[r, c] > pz + margin:
                 marks[r, c] = True
-                count += 1
-    return count
 
 
 def validate_rays(
@@ -112,9 +107,11 @@ def cells_seen_through(
         stop = np.clip((ranges - 2.0 * std - 2.0 * resolution_m) / ranges, 0.0, 1.0)
     stop = np.where(np.isfinite(stop), stop, 0.0)
     marks = np.zeros(elevation.shape, dtype=np.bool_)
+    height = np.asarray(elevation, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        lower = np.where(np.isfinite(height), height - 2.0 * np.sqrt(np.asarray(variance, dtype=np.float64)), np.nan)
     _mark(
-        elevation,
-        variance,
+        lower,
         origin,
         points,
         stop,

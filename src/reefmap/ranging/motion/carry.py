@@ -159,27 +159,6 @@ def carry_evidence(
     )
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _project_block(p, intrinsics, distortion, pitch, offset, h, w):  # pragma: no cover - compiled
-    """Nearest block (row, col) of a sensor-frame point, or (-1, -1) when it is behind or outside."""
-    if p[2] <= 0:
-        return -1, -1
-    k1, k2, p1, p2, k3 = distortion[0], distortion[1], distortion[2], distortion[3], distortion[4]
-    xn = p[0] / p[2]
-    yn = p[1] / p[2]
-    r2 = xn * xn + yn * yn
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
-    yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
-    gu = (intrinsics[0] * xd + intrinsics[2] - offset) / pitch
-    gv = (intrinsics[1] * yd + intrinsics[3] - offset) / pitch
-    bu = np.rint(gu)
-    bv = np.rint(gv)
-    if not (bu >= 0 and bu <= w - 1 and bv >= 0 and bv <= h - 1):
-        return -1, -1
-    return int(bv), int(bu)
-
-
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _carry_kernel(
     ev, count, rotation, translation, rays, hyp, intrinsics, distortion, pitch, offset, decay
@@ -187,57 +166,99 @@ def _carry_kernel(
     k_count = hyp.shape[0]
     n_states, h, w = ev.shape
     top = np.empty((h, w))
-    for r in range(h):
+    for r in numba.prange(h):
         for c in range(w):
             best = -np.inf
             for k in range(n_states):
                 best = max(best, ev[k, r, c])
             top[r, c] = best
-    inverse0 = 1.0 / hyp[0]
-    step = inverse0 - 1.0 / hyp[1]
     out = np.zeros((n_states, h, w))
     frames = np.zeros((h, w))
+    # One row of new blocks per parallel item; each hypothesis is a loop along the row (vector code), its
+    # lookups a second loop.
     for r in numba.prange(h):
-        p = np.empty(3)
-        seen = np.empty(n_states, dtype=np.bool_)
-        for c in range(w):
-            seen[:] = False
-            d0 = rotation[0, 0] * rays[r, c, 0] + rotation[0, 1] * rays[r, c, 1] + rotation[0, 2] * rays[r, c, 2]
-            d1 = rotation[1, 0] * rays[r, c, 0] + rotation[1, 1] * rays[r, c, 1] + rotation[1, 2] * rays[r, c, 2]
-            d2 = rotation[2, 0] * rays[r, c, 0] + rotation[2, 1] * rays[r, c, 1] + rotation[2, 2] * rays[r, c, 2]
-            for k in range(k_count):
-                p[0] = hyp[k] * d0 + translation[0]
-                p[1] = hyp[k] * d1 + translation[1]
-                p[2] = hyp[k] * d2 + translation[2]
-                br, bc = _project_block(p, intrinsics, distortion, pitch, offset, h, w)
-                if br < 0:
+        direction = np.empty((3, w))
+        for i in range(3):
+            for c in range(w):
+                direction[i, c] = (
+                    rotation[i, 0] * rays[r, c, 0] + rotation[i, 1] * rays[r, c, 1] + (rotation[i, 2] * rays[r, c, 2])
+                )
+        block = np.empty(w, dtype=np.int64)
+        position = np.empty(w)
+        seen = np.zeros((n_states, w), dtype=np.bool_)
+        for k in range(n_states):
+            # the beyond state (k = K) follows the ray's direction, the hypotheses their points
+            scale = hyp[k] if k < k_count else 1.0
+            shift = 1.0 if k < k_count else 0.0
+            _blocks(
+                direction, scale, shift, translation, intrinsics, distortion, pitch, offset, h, w, hyp, block, position
+            )
+            values = out[k, r]
+            for c in range(w):
+                b = block[c]
+                if b < 0:
                     continue
-                position = (inverse0 - 1.0 / math.sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])) / step
-                if position < -_EDGE or position > k_count - 1 + _EDGE:
-                    continue
-                lo = min(max(int(math.floor(position)), 0), k_count - 2)
-                frac = position - lo
-                out[k, r, c] = (1.0 - frac) * ev[lo, br, bc] + frac * ev[lo + 1, br, bc] - top[br, bc]
-                seen[k] = True
-            p[0], p[1], p[2] = d0, d1, d2
-            br, bc = _project_block(p, intrinsics, distortion, pitch, offset, h, w)
-            if br >= 0:
-                out[k_count, r, c] = ev[k_count, br, bc] - top[br, bc]
-                seen[k_count] = True
-                frames[r, c] = count[br, bc] * decay
-            _fill_unseen(out[:, r, c], seen, decay)
+                br, bc = b // w, b - (b // w) * w
+                if k < k_count:
+                    lo = min(max(int(math.floor(position[c])), 0), k_count - 2)
+                    frac = position[c] - lo
+                    if position[c] < -_EDGE or position[c] > k_count - 1 + _EDGE:
+                        continue
+                    values[c] = (1.0 - frac) * ev[lo, br, bc] + frac * ev[lo + 1, br, bc] - top[br, bc]
+                else:
+                    values[c] = ev[k_count, br, bc] - top[br, bc]
+                    frames[r, c] = count[br, bc] * decay
+                seen[k, c] = True
+        _fill_unseen_row(out, r, seen, decay)
     return out, frames
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _fill_unseen(values, seen, decay):  # pragma: no cover - compiled
-    """Unseen states get the log mean likelihood of the seen ones (no preference); all times `decay`."""
-    total = 0.0
-    n_seen = 0
-    for k in range(values.shape[0]):
-        if seen[k]:
-            total += math.exp(values[k])
-            n_seen += 1
-    neutral = math.log(total / n_seen) if n_seen > 0 else 0.0
-    for k in range(values.shape[0]):
-        values[k] = (values[k] if seen[k] else neutral) * decay
+def _blocks(
+    direction, scale, shift, translation, intrinsics, distortion, pitch, offset, h, w, hyp, block, position
+):  # pragma: no cover - compiled
+    """For a row of points scale * direction + shift * translation (previous sensor frame): the nearest block
+    of the previous grid (row * w + col, -1 when behind or outside) and the point's position on the previous
+    block's hypotheses (fractional index, linear in inverse range)."""
+    fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
+    k1, k2, p1, p2, k3 = distortion[0], distortion[1], distortion[2], distortion[3], distortion[4]
+    inverse0 = 1.0 / hyp[0]
+    step = inverse0 - 1.0 / hyp[1]
+    tx, ty, tz = shift * translation[0], shift * translation[1], shift * translation[2]
+    for c in range(direction.shape[1]):
+        px = scale * direction[0, c] + tx
+        py = scale * direction[1, c] + ty
+        pz = scale * direction[2, c] + tz
+        xn = px / pz
+        yn = py / pz
+        r2 = xn * xn + yn * yn
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
+        yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
+        bu = np.rint((fx * xd + cx - offset) / pitch)
+        bv = np.rint((fy * yd + cy - offset) / pitch)
+        inside = (pz > 0) & (bu >= 0) & (bu <= w - 1) & (bv >= 0) & (bv <= h - 1)
+        block[c] = np.int64(bv * w + bu) if inside else -1
+        position[c] = (inverse0 - 1.0 / math.sqrt(px * px + py * py + pz * pz)) / step
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fill_unseen_row(out, r, seen, decay):  # pragma: no cover - compiled
+    """Unseen states of row r get the log mean likelihood of the seen ones (no preference); all times `decay`."""
+    n_states, _, w = out.shape
+    total = np.zeros(w)
+    n_seen = np.zeros(w)
+    for k in range(n_states):
+        values, flags = out[k, r], seen[k]
+        for c in range(w):
+            if flags[c]:
+                total[c] += math.exp(values[c])
+                n_seen[c] += 1.0
+    neutral = np.zeros(w)
+    for c in range(w):
+        if n_seen[c] > 0:
+            neutral[c] = math.log(total[c] / n_seen[c])
+    for k in range(n_states):
+        values, flags = out[k, r], seen[k]
+        for c in range(w):
+            values[c] = (values[c] if flags[c] else neutral[c]) * decay

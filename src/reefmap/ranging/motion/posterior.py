@@ -391,10 +391,11 @@ def _moments_kernel(log_prior, log_evidence, hyp, far_m):  # pragma: no cover - 
     out = np.empty((8, h, w))
     for r in numba.prange(h):
         lp = np.empty(n_states)
+        weights = np.empty(n_states)
         for c in range(w):
             for k in range(n_states):
                 lp[k] = log_prior[k, r, c] + log_evidence[k, r, c]
-            _moments(lp, hyp, far_m, out[:, r, c])
+            _moments(lp, hyp, far_m, weights, out[:, r, c])
             out[5, r, c] = _window_share(log_evidence[:, r, c], out[5, r, c])
     return out
 
@@ -417,10 +418,10 @@ def _window_share(values, centre):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _moments(lp, hyp, far_m, out):  # pragma: no cover - compiled
+def _moments(lp, hyp, far_m, weights, out):  # pragma: no cover - compiled
     """posterior_moments of one block's (K + 1,) log posterior into out: mean, variance, peak range, peak
     variance, peak mass, the peak's hypothesis (replaced by the caller with the evidence mass), P(beyond),
-    P(far)."""
+    P(far). `weights` (K + 1,) is scratch space."""
     k_count = hyp.shape[0]
     top = lp[0]
     best = 0
@@ -430,7 +431,8 @@ def _moments(lp, hyp, far_m, out):  # pragma: no cover - compiled
     top = max(lp[best], lp[k_count])
     total = 0.0
     for k in range(k_count + 1):
-        total += math.exp(lp[k] - top)
+        weights[k] = math.exp(lp[k] - top)
+        total += weights[k]
     step = 1.0 / hyp[0] - 1.0 / hyp[1]
     m = min(max(best, 1), k_count - 2)
     left, mid, right = lp[m - 1], lp[m], lp[m + 1]
@@ -447,10 +449,10 @@ def _moments(lp, hyp, far_m, out):  # pragma: no cover - compiled
     peak_mass = 0.0
     first = 0.0
     second = 0.0
-    beyond = math.exp(lp[k_count] - top) / total
+    beyond = weights[k_count] / total
     far = beyond
     for k in range(k_count):
-        p = math.exp(lp[k] - top) / total
+        p = weights[k] / total
         mass += p
         if hyp[k] >= far_m:
             far += p
