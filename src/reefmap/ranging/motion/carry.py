@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.distortion_kernel import distort
 from reefmap.geometry.transform import Transform
 
 __all__ = ["carry_evidence", "carry_evidence_reference"]
@@ -221,7 +222,6 @@ def _blocks(
     of the previous grid (row * w + col, -1 when behind or outside) and the point's position on the previous
     block's hypotheses (fractional index, linear in inverse range)."""
     fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
-    k1, k2, p1, p2, k3 = distortion[0], distortion[1], distortion[2], distortion[3], distortion[4]
     inverse0 = 1.0 / hyp[0]
     step = inverse0 - 1.0 / hyp[1]
     tx, ty, tz = shift * translation[0], shift * translation[1], shift * translation[2]
@@ -229,12 +229,7 @@ def _blocks(
         px = scale * direction[0, c] + tx
         py = scale * direction[1, c] + ty
         pz = scale * direction[2, c] + tz
-        xn = px / pz
-        yn = py / pz
-        r2 = xn * xn + yn * yn
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
-        yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
+        xd, yd = distort(px / pz, py / pz, distortion)
         bu = np.rint((fx * xd + cx - offset) / pitch)
         bv = np.rint((fy * yd + cy - offset) / pitch)
         inside = (pz > 0) & (bu >= 0) & (bu <= w - 1) & (bv >= 0) & (bv <= h - 1)

@@ -23,6 +23,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.geometry.distortion_kernel import distort
+
 __all__ = ["box_mean", "cell_scores"]
 
 
@@ -133,7 +135,6 @@ def _project(rot, t, range_m, intrinsics, distortion, distorted, index, frac_u, 
     neighbour of the bilinear sample (v0 w + u0, -1 where unseen), `frac_u`, `frac_v` its weights."""
     h, w = index.shape
     fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
-    k1, k2, p1, p2, k3 = distortion[0], distortion[1], distortion[2], distortion[3], distortion[4]
     tx, ty, tz = t[0], t[1], t[2]
     # a sample at the last row or column is the bilinear mix of the two before it with weight 1 on the last
     u_top, v_top = w - 2.0, h - 2.0
@@ -145,11 +146,7 @@ def _project(rot, t, range_m, intrinsics, distortion, distorted, index, frac_u, 
             xn = (range_m * rx[c] + tx) / pz
             yn = (range_m * ry[c] + ty) / pz
             if distorted:
-                r2 = xn * xn + yn * yn
-                radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-                xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
-                yn = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
-                xn = xd
+                xn, yn = distort(xn, yn, distortion)
             gu = fx * xn + cx
             gv = fy * yn + cy
             seen = (pz > 0) & (gu >= 0) & (gu <= w - 1.0) & (gv >= 0) & (gv <= h - 1.0)
