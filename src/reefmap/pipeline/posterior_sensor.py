@@ -40,6 +40,7 @@ from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilitie
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion.carry import carry_evidence
 from reefmap.ranging.motion.plane_sweep import MotionStereoConfig, block_rays, grey_blocks, sweep_scores
+from reefmap.ranging.motion.pose_refine import FALLBACK_REASONS, PoseRefineConfig, refine_relative_pose
 from reefmap.ranging.motion.posterior import (
     PEAK_HALF_WIDTH,
     RangePosterior,
@@ -58,6 +59,8 @@ class PosteriorSensorConfig:
 
     likelihood: RangePosteriorConfig = field(default_factory=RangePosteriorConfig)
     """Prior weight and score likelihood (`reefmap.ranging.motion.posterior`)."""
+    refine: PoseRefineConfig = field(default_factory=PoseRefineConfig)
+    """Each source's relative pose refined from the images before the sweep (`reefmap.ranging.motion.pose_refine`)."""
     decay: float = 0.8
     """Factor on the evidence carried from the previous frame, in [0, 1) (0: none carried)."""
     stride_blocks: int = 2
@@ -84,6 +87,8 @@ class PosteriorSensorConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.likelihood, RangePosteriorConfig):
             raise ValueError(f"motion.posterior.likelihood: expected a RangePosteriorConfig, got {self.likelihood!r}")
+        if not isinstance(self.refine, PoseRefineConfig):
+            raise ValueError(f"motion.posterior.refine: expected a PoseRefineConfig, got {self.refine!r}")
         if not (math.isfinite(self.decay) and 0 <= self.decay < 1):
             raise ValueError(f"motion.posterior.decay: must lie in [0, 1), got {self.decay}")
         require_integer("motion.posterior.stride_blocks", self.stride_blocks)
@@ -146,7 +151,8 @@ class PosteriorSensor:
         self.sweep = sweep
         self.config = config
         self.max_range_m = max_range_m
-        self._history: deque[tuple[NDArray[np.float64], Transform]] = deque(maxlen=max(sweep.lags_frames))
+        # (grey blocks, map_from_sensor, the ranged cells) of the last kept frames: the sweeps' sources
+        self._history: deque[tuple] = deque(maxlen=max(sweep.lags_frames))
         self._grid = block_rays(camera, sweep.downsample)
         stride = config.stride_blocks
         # the posterior lives on every stride-th block: the cells that measure
@@ -162,6 +168,10 @@ class PosteriorSensor:
         self._pending: tuple | None = None
         self.last_posterior: RangePosterior | None = None
         """The posterior of the last measured frame (for figures and tests)."""
+        self.refinements: dict[str, int] = dict.fromkeys(("refined", *FALLBACK_REASONS), 0)
+        """Source relative poses of the kept frames by the refinement's outcome ("refined", or why the
+        navigation's pose was kept)."""
+        self._outcomes: list[str] = []
 
     def measure(
         self, image: NDArray[np.uint8], probabilities: NDArray, map_from_base: PoseWithCovariance
@@ -197,7 +207,8 @@ class PosteriorSensor:
             self.config.likelihood,
         )
         posterior = range_posterior(prior, evidence, self._hypotheses, far_m=self.max_range_m)
-        self._pending = (image, grey, evidence, frames, map_from_sensor)
+        ranged = self._ranged_cells(posterior)
+        self._pending = (image, grey, evidence, frames, map_from_sensor, ranged)
         self.last_posterior = posterior
         return self._measurements(posterior, frames, map_from_base)
 
@@ -215,8 +226,10 @@ class PosteriorSensor:
         """
         if self._pending is None or self._pending[0] is not image:
             raise ValueError("PosteriorSensor.push: the frame must be the one last given to measure")
-        _, grey, evidence, frames, map_from_sensor = self._pending
-        self._history.append((grey, map_from_sensor))
+        _, grey, evidence, frames, map_from_sensor, ranged = self._pending
+        self._history.append((grey, map_from_sensor, ranged))
+        for outcome in self._outcomes:
+            self.refinements[outcome] += 1
         self._evidence, self._frames, self._evidence_from = evidence, frames, map_from_sensor
         self._pending = None
 
@@ -231,12 +244,15 @@ class PosteriorSensor:
         # seen by them alone)
         held = len(self._history)
         lags = [lag for lag in self.sweep.lags_frames if lag <= held] or ([held] if held else [])
+        self._outcomes = []
         if lags:
             sources = [self._history[-lag] for lag in lags]
-            moves = [source_from_map @ map_from_sensor for source_from_map in (t.inverse() for _, t in sources)]
+            moves = [
+                self._source_move(grey, source, map_from_sensor, lag) for source, lag in zip(sources, lags, strict=True)
+            ]
             scores, texture = sweep_scores(
                 grey,
-                [g for g, _ in sources],
+                [g for g, _, _ in sources],
                 moves,
                 self._grid[1],
                 self._hypotheses,
@@ -264,15 +280,47 @@ class PosteriorSensor:
             frames = frames + carried_frames
         return evidence, frames
 
+    def _source_move(self, grey: NDArray, source: tuple, map_from_sensor: Transform, lag: int) -> Transform:
+        """source_from_reference of one source: the navigation's, refined from the images where enabled."""
+        source_grey, map_from_source, (cells_uv, range_m) = source
+        move = map_from_source.inverse() @ map_from_sensor
+        if not self.config.refine.enabled:
+            return move
+        result = refine_relative_pose(
+            grey,
+            source_grey,
+            cells_uv,
+            range_m,
+            move.inverse(),
+            lag,
+            self.camera,
+            self.sweep.downsample,
+            self.sweep.window_px,
+            self.config.refine,
+        )
+        self._outcomes.append(result.status)
+        return result.reference_from_source.inverse()
+
+    def _ranged_cells(self, posterior: RangePosterior) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(cells_uv (N, 2), range_m (N,)) of the cells whose peak measures (`_measurements`): where later frames
+        look for this one's cells to refine their relative pose."""
+        peak = self._peak_cells(posterior) & (posterior.far <= self.config.max_far)
+        return self._cell_uv[peak], posterior.peak_range_m[peak]
+
+    def _peak_cells(self, posterior: RangePosterior) -> NDArray[np.bool_]:
+        cfg = self.config
+        peak_range = posterior.peak_range_m
+        # a peak at the sweep's ends may be a surface beyond them, whose best match is the end itself
+        inner = (peak_range > self._hypotheses[PEAK_HALF_WIDTH]) & (peak_range < self._hypotheses[-1 - PEAK_HALF_WIDTH])
+        return inner & (posterior.peak_mass >= cfg.min_peak_mass) & (posterior.evidence_mass >= cfg.min_peak_mass)
+
     def _measurements(
         self, posterior: RangePosterior, frames: NDArray[np.float64], map_from_base: PoseWithCovariance
     ) -> SensorMeasurements:
         cfg = self.config
         pixels_uv = self._cell_uv
         peak_range = posterior.peak_range_m
-        # a peak at the sweep's ends may be a surface beyond them, whose best match is the end itself
-        inner = (peak_range > self._hypotheses[PEAK_HALF_WIDTH]) & (peak_range < self._hypotheses[-1 - PEAK_HALF_WIDTH])
-        peak = inner & (posterior.peak_mass >= cfg.min_peak_mass) & (posterior.evidence_mass >= cfg.min_peak_mass)
+        peak = self._peak_cells(posterior)
         inflation = frames**cfg.frame_correlation
         peak_var = cfg.peak_variance_gain * posterior.peak_var_m2
         rng = np.where(peak, peak_range, posterior.range_m)

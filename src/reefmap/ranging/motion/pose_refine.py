@@ -1,0 +1,377 @@
+"""Relative pose from the images: the navigation's relative pose of two frames corrected by the epipolar
+geometry of matched cells.
+
+The plane sweep needs the relative pose of the frames it compares to about a pixel; the navigation's estimate
+over 0.6-1.2 s is off by a centimetre and a few tenths of a degree (docs/ranging.md, "Relative pose from the
+images"), enough for a wrong range to match better than the true one. Here each source frame's cells whose
+range its own posterior decided (a peak) are looked for in the reference frame:
+1. the cell's point at its range is carried into the reference with the navigation's pose and projected; the
+   cell's `window_px` window of grey blocks is matched by NCC at every whole-block offset within
+   `search_blocks` of that (a 2-D search: the true match lies off the predicted one by the pose's error and
+   along the epipolar line by the range's), and the best offset refined by a parabola in each direction;
+2. a match counts where its score reaches `min_score`, the best offset is inside the search window and the
+   cell's window has texture;
+3. the pose T = Exp(delta) T_nav (delta = translation v and rotation vector w, applied on the left in the
+   reference's frame) minimises the Huber-weighted squared epipolar residuals (the angle between each match's
+   ray and the plane through the reference centre, the source centre and the cell's ray: the ranges do not
+   enter, so an error of the ranges cannot feed back into the pose) plus the navigation's prior
+   (`PoseRefineConfig.prior_covariance`). Two frames' images fix the rotation and the direction of the
+   translation, not its length: that stays the navigation's, within `scale_sd`.
+The navigation's pose is kept, with the reason, where too few cells match (`few_matches`) or the epipolar cost
+did not fall (`no_improvement`). The result's covariance is the inverse of the final Gauss-Newton Hessian.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.rotations import matrix_from_axis_angle
+from reefmap.geometry.transform import Transform
+
+__all__ = ["FALLBACK_REASONS", "PoseRefineConfig", "PoseRefinement", "match_cells", "refine_relative_pose"]
+
+FALLBACK_REASONS = ("few_matches", "no_improvement")
+"""Why a refinement kept the navigation's pose."""
+
+
+@dataclass(frozen=True)
+class PoseRefineConfig:
+    """Relative pose refinement (YAML section `motion.posterior.refine`)."""
+
+    enabled: bool = True
+    """Refine each source's relative pose from the images before the sweep (off: the navigation's)."""
+    search_blocks: int = 4
+    """Half the side of the 2-D search around each predicted match, in grey blocks."""
+    min_score: float = 0.8
+    """Least NCC of a match."""
+    max_cells: int = 400
+    """Most cells matched (the most textured of the ranged ones)."""
+    min_matches: int = 30
+    """Fewest matches for a refinement; fewer: the navigation's pose is kept."""
+    rotation_sd_deg: float = 0.1
+    """Prior standard deviation of the navigation's relative rotation, per axis and per square root of the
+    frames between the two, degrees (the simulator's navigation: 0.097° one frame apart, 0.22° six)."""
+    translation_sd_m: float = 0.006
+    """Prior standard deviation of the navigation's relative translation across its direction, per axis and per
+    square root of the frames between the two, metres."""
+    scale_sd: float = 0.03
+    """Prior standard deviation of the relative translation's length, as a share of it (the images do not
+    observe it)."""
+    residual_sd_px: float = 0.3
+    """Standard deviation of a match's epipolar residual, pixels; beyond 1.345 of it a match's weight falls as
+    1 / |residual| (Huber)."""
+    iterations: int = 5
+    """Gauss-Newton iterations."""
+
+    def __post_init__(self) -> None:
+        for name in ("search_blocks", "max_cells", "min_matches", "iterations"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"motion.posterior.refine.{name}: must be a whole number >= 1, got {value}")
+        if not (math.isfinite(self.min_score) and -1 <= self.min_score <= 1):
+            raise ValueError(f"motion.posterior.refine.min_score: must lie in [-1, 1], got {self.min_score}")
+        for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"motion.posterior.refine.{name}: must be > 0, got {value}")
+
+    def prior_covariance(self, translation_m: NDArray, frames_apart: int) -> NDArray[np.float64]:
+        """(6, 6) prior covariance of delta = (translation m, rotation rad) about a navigation relative pose of
+        `translation_m`, `frames_apart` frames apart."""
+        t = np.asarray(translation_m, dtype=np.float64)
+        length = float(np.linalg.norm(t))
+        spread = math.sqrt(max(frames_apart, 1))
+        across = (self.translation_sd_m * spread) ** 2
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = np.eye(3) * across
+        if length > 0:
+            u = t / length
+            cov[:3, :3] += ((self.scale_sd * length) ** 2 - across) * np.outer(u, u)
+        cov[3:, 3:] = np.eye(3) * math.radians(self.rotation_sd_deg * spread) ** 2
+        return cov
+
+
+@dataclass(frozen=True)
+class PoseRefinement:
+    """One refinement.
+
+    Attributes:
+        reference_from_source: the refined transform (the navigation's where `status` is a fallback reason).
+        covariance: (6, 6) covariance of delta = (translation m, rotation rad) about it.
+        status: "refined" or one of `FALLBACK_REASONS`.
+        matches: cells matched.
+    """
+
+    reference_from_source: Transform
+    covariance: NDArray[np.float64]
+    status: str
+    matches: int
+
+
+def refine_relative_pose(
+    reference_grey: NDArray,
+    source_grey: NDArray,
+    source_cells_uv: NDArray,
+    source_range_m: NDArray,
+    reference_from_source: Transform,
+    frames_apart: int,
+    camera: PinholeCamera,
+    downsample: int,
+    window_px: int,
+    config: PoseRefineConfig,
+) -> PoseRefinement:
+    """Refine the navigation's `reference_from_source` from the two frames' grey blocks (module docstring).
+
+    Args:
+        reference_grey, source_grey: (h, w) grey blocks of the two frames.
+        source_cells_uv: (N, 2) full-image (column, row) of the source's ranged cells.
+        source_range_m: (N,) their ranges along the pixel rays, metres (they place the search, nothing else).
+        reference_from_source: the navigation's relative pose (source sensor frame -> reference sensor frame).
+        frames_apart: frames between the two (scales the prior).
+        camera: the full-size camera.
+        downsample: pixels per grey block.
+        window_px: NCC window side, blocks (odd).
+        config: refinement settings.
+
+    Returns:
+        `PoseRefinement`.
+
+    Raises:
+        ValueError: grey images of different shapes, or cells and ranges that do not agree.
+    """
+    prior = config.prior_covariance(reference_from_source.translation_m, frames_apart)
+    source_uv, reference_uv = match_cells(
+        reference_grey,
+        source_grey,
+        source_cells_uv,
+        source_range_m,
+        reference_from_source,
+        camera,
+        downsample,
+        window_px,
+        config,
+    )
+    if len(source_uv) < config.min_matches:
+        return PoseRefinement(reference_from_source, prior, "few_matches", len(source_uv))
+    rays_source = camera.rays(source_uv)
+    rays_reference = camera.rays(reference_uv)
+    fit = _fit(rays_source, rays_reference, reference_from_source, prior, camera, config)
+    if fit is None:
+        return PoseRefinement(reference_from_source, prior, "no_improvement", len(source_uv))
+    refined, covariance = fit
+    return PoseRefinement(refined, covariance, "refined", len(source_uv))
+
+
+def match_cells(
+    reference_grey: NDArray,
+    source_grey: NDArray,
+    source_cells_uv: NDArray,
+    source_range_m: NDArray,
+    reference_from_source: Transform,
+    camera: PinholeCamera,
+    downsample: int,
+    window_px: int,
+    config: PoseRefineConfig,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """((M, 2) source pixels, (M, 2) their matches in the reference), full-image (column, row); steps 1-2 of the
+    module docstring.
+
+    Raises:
+        ValueError: grey images of different shapes, or cells and ranges that do not agree.
+    """
+    ref = np.ascontiguousarray(reference_grey, dtype=np.float64)
+    src = np.ascontiguousarray(source_grey, dtype=np.float64)
+    if ref.ndim != 2 or ref.shape != src.shape:
+        raise ValueError(f"match_cells: need two grey images of one shape, got {ref.shape} and {src.shape}")
+    uv = np.asarray(source_cells_uv, dtype=np.float64).reshape(-1, 2)
+    rng = np.asarray(source_range_m, dtype=np.float64).reshape(-1)
+    if len(uv) != len(rng):
+        raise ValueError(f"match_cells: {len(uv)} cells but {len(rng)} ranges")
+    s = float(downsample)
+    offset = (s - 1.0) / 2.0
+    keep = np.isfinite(rng) & (rng > 0) & np.all(np.isfinite(uv), axis=1)
+    uv, rng = uv[keep], rng[keep]
+    grid = (uv - offset) / s
+    cells = np.rint(grid).astype(np.int64)
+    uv, rng, cells = _most_textured(src, uv, rng, cells, window_px // 2, config.max_cells)
+    # each window block's point at the cell's range (the sweep's model of the surface), predicted in the reference
+    half = window_px // 2
+    steps = np.arange(-half, half + 1, dtype=np.float64)
+    offsets = np.stack(np.meshgrid(steps, steps, indexing="xy"), axis=-1).reshape(-1, 2)
+    window_uv = (uv[:, None, :] + s * offsets[None]).reshape(-1, 2)
+    points = camera.rays(window_uv) * np.repeat(rng, len(offsets))[:, None]
+    predicted = ((camera.project(reference_from_source.apply(points)) - offset) / s).reshape(len(uv), len(offsets), 2)
+    found = _search(
+        src,
+        ref,
+        cells,
+        np.where(np.isfinite(predicted), predicted, -1e9),
+        half,
+        config.search_blocks,
+        config.min_score,
+    )
+    ok = np.isfinite(found[:, 0])
+    return uv[ok], found[ok] * s + offset
+
+
+def _most_textured(image, uv, rng, cells, half, count):
+    """The cells inside the image by a window whose window has the largest grey variance, at most `count`."""
+    h, w = image.shape
+    inside = (cells[:, 0] >= half) & (cells[:, 0] < w - half) & (cells[:, 1] >= half) & (cells[:, 1] < h - half)
+    uv, rng, cells = uv[inside], rng[inside], cells[inside]
+    variance = _window_variance(image, cells, half)
+    order = np.argsort(variance)[::-1][:count]
+    order = order[variance[order] > 1e-5]
+    return uv[order], rng[order], cells[order]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _window_variance(image, cells, half):  # pragma: no cover - compiled
+    out = np.empty(cells.shape[0])
+    n = (2 * half + 1) ** 2
+    for i in range(cells.shape[0]):
+        c, r = cells[i, 0], cells[i, 1]
+        total = 0.0
+        square = 0.0
+        for dv in range(-half, half + 1):
+            for du in range(-half, half + 1):
+                v = image[r + dv, c + du]
+                total += v
+                square += v * v
+        mean = total / n
+        out[i] = square / n - mean * mean
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sample(image, u, v):  # pragma: no cover - compiled
+    h, w = image.shape
+    u0 = min(int(math.floor(u)), w - 2)
+    v0 = min(int(math.floor(v)), h - 2)
+    fu = u - u0
+    fv = v - v0
+    top = image[v0, u0] + fu * (image[v0, u0 + 1] - image[v0, u0])
+    bottom = image[v0 + 1, u0] + fu * (image[v0 + 1, u0 + 1] - image[v0 + 1, u0])
+    return top + fv * (bottom - top)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _search(src, ref, cells, predicted, half, radius, min_score):  # pragma: no cover - compiled
+    """(N, 2) grid position (column, row) in `ref` of each source cell's best match, NaN where none counts.
+
+    predicted: (N, (2 half + 1)^2, 2) where each block of the cell's window is predicted in `ref` (row-major
+    window order); the search shifts all of them together by whole blocks, then refines the best shift."""
+    h, w = ref.shape
+    n_cells = cells.shape[0]
+    n = (2 * half + 1) ** 2
+    centre = n // 2
+    side = 2 * radius + 1
+    out = np.full((n_cells, 2), np.nan)
+    for i in numba.prange(n_cells):
+        c, r = cells[i, 0], cells[i, 1]
+        patch = np.empty(n)
+        k = 0
+        for dv in range(-half, half + 1):
+            for du in range(-half, half + 1):
+                patch[k] = src[r + dv, c + du]
+                k += 1
+        patch -= patch.mean()
+        norm_p = math.sqrt(np.sum(patch * patch))
+        lo_u, hi_u = predicted[i, :, 0].min(), predicted[i, :, 0].max()
+        lo_v, hi_v = predicted[i, :, 1].min(), predicted[i, :, 1].max()
+        scores = np.full((side, side), -1.0)
+        values = np.empty(n)
+        for a in range(side):
+            for b in range(side):
+                su = float(b - radius)
+                sv = float(a - radius)
+                if lo_u + su < 0 or hi_u + su > w - 1 or lo_v + sv < 0 or hi_v + sv > h - 1:
+                    continue
+                for k in range(n):
+                    values[k] = _sample(ref, predicted[i, k, 0] + su, predicted[i, k, 1] + sv)
+                values -= values.mean()
+                denom = norm_p * math.sqrt(np.sum(values * values))
+                if denom > 1e-12:
+                    scores[a, b] = np.sum(patch * values) / denom
+        best = np.argmax(scores)
+        a, b = best // side, best % side
+        if scores[a, b] < min_score or a == 0 or b == 0 or a == side - 1 or b == side - 1:
+            continue
+        du = _parabola(scores[a, b - 1], scores[a, b], scores[a, b + 1])
+        dv = _parabola(scores[a - 1, b], scores[a, b], scores[a + 1, b])
+        out[i, 0] = predicted[i, centre, 0] + (b - radius) + du
+        out[i, 1] = predicted[i, centre, 1] + (a - radius) + dv
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _parabola(left, mid, right):  # pragma: no cover - compiled
+    curvature = left - 2.0 * mid + right
+    return min(max(0.5 * (left - right) / curvature, -0.5), 0.5) if curvature < 0 else 0.0
+
+
+def epipolar_residuals(
+    rays_source: NDArray, rays_reference: NDArray, rotation: NDArray, translation_m: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each match's epipolar residual and its Jacobian.
+
+    The residual is the angle, radians, between the reference ray and the epipolar plane of its source ray (the
+    plane through both camera centres and the source ray, normal n = t x R f_source; 0 for a pose that fits,
+    whatever the ranges). A step delta = (v, w) on the left (R <- Exp(w) R, t <- Exp(w) t + v) moves n by
+    w x n + v x (R f_source) to first order.
+
+    Args:
+        rays_source, rays_reference: (M, 3) unit rays of the matches in each frame.
+        rotation, translation_m: reference_from_source.
+
+    Returns:
+        ((M,) residuals, (M, 6) their derivatives by (v, w)).
+    """
+    turned = rays_source @ np.asarray(rotation).T
+    normal = np.cross(translation_m, turned)
+    length = np.maximum(np.linalg.norm(normal, axis=1), 1e-12)
+    residual = np.einsum("ij,ij->i", rays_reference, normal) / length
+    slope = (rays_reference - residual[:, None] * normal / length[:, None]) / length[:, None]
+    jacobian = np.concatenate([np.cross(turned, slope), np.cross(normal, slope)], axis=1)
+    return residual, jacobian
+
+
+def _fit(rays_source, rays_reference, nav: Transform, prior, camera, config):
+    """Gauss-Newton on delta with the prior; (refined transform, covariance), or None if the cost did not fall."""
+    information_prior = np.linalg.inv(prior)
+    sigma = config.residual_sd_px / camera.fx_px
+    k = 1.345
+
+    def robust(z):
+        a = np.abs(z)
+        rho = np.where(a <= k, 0.5 * z * z, k * a - 0.5 * k * k)
+        return float(rho.sum()), np.where(a <= k, 1.0, k / np.maximum(a, 1e-300))
+
+    rotation, translation = nav.rotation.copy(), nav.translation_m.copy()
+    delta = np.zeros(6)
+    residual, jacobian = epipolar_residuals(rays_source, rays_reference, rotation, translation)
+    start, _ = robust(residual / sigma)
+    hessian = information_prior
+    for _ in range(config.iterations):
+        z = residual / sigma
+        _, weight = robust(z)
+        jac = jacobian / sigma
+        hessian = (jac * weight[:, None]).T @ jac + information_prior
+        gradient = jac.T @ (weight * z) + information_prior @ delta
+        step = -np.linalg.solve(hessian, gradient)
+        turn = matrix_from_axis_angle(step[3:])
+        rotation, translation = turn @ rotation, turn @ translation + step[:3]
+        delta = delta + step
+        residual, jacobian = epipolar_residuals(rays_source, rays_reference, rotation, translation)
+        if np.max(np.abs(step)) < 1e-9:
+            break
+    final = robust(residual / sigma)[0] + 0.5 * float(delta @ information_prior @ delta)
+    if not final < start:
+        return None
+    return Transform(rotation, translation), np.linalg.inv(hessian)
