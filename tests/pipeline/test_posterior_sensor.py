@@ -167,3 +167,14 @@ def test_the_pipeline_maps_a_floor_densely_in_posterior_mode():
 def test_bad_settings_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         PosteriorSensorConfig(**kwargs)
+
+
+@pytest.mark.parametrize(("downsample", "stride"), [(1, 1), (2, 1), (2, 2), (2, 3), (4, 2)])
+def test_block_probabilities_are_the_block_means_at_every_stride_th_block(downsample, stride):
+    probs = np.random.default_rng(3).random((3, 24, 36)).astype(np.float32)
+    probs[1, 5, 7] = np.nan
+    s = downsample
+    means = probs.reshape(3, 24 // s, s, 36 // s, s).mean(axis=(2, 4), dtype=np.float64)[:, ::stride, ::stride]
+    np.testing.assert_allclose(block_probabilities(probs, s, stride), means, rtol=1e-12, equal_nan=True)
+    with pytest.raises(ValueError, match="stride: must be a whole number >= 1"):
+        block_probabilities(probs, s, 0)

@@ -176,7 +176,7 @@ def class_log_prior(
     total = weights.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         weights = np.where(total > 0, weights / total, 0.0)
-    prior = np.einsum("ck,chw->khw", table, weights)
+    prior = (table.T @ weights.reshape(len(table), -1)).reshape(-1, *weights.shape[1:])
     even = 1.0 / (k_count + 1)
     informed = total > 0
     prior = np.where(informed[None], (1.0 - config.prior_floor) * prior + config.prior_floor * even, even)
