@@ -38,11 +38,12 @@ def test_demo_writes_its_outputs(tmp_path, capsys):
         "wall_s",
     ):
         assert key in metrics, key
-    # twelve frames of the reef map about a thousand cells (966 with the model shipped on 2026-12-18); a few
-    # hundred is the floor that still says the frames reached the map
+    # twelve frames of the reef map about a thousand cells; a few hundred is the floor that still says the
+    # frames reached the map
     assert metrics["observed_cells"] > 500 and metrics["mean_bound_width_m"] > 0
-    # oracle labels on the same frames map the reef floor far better than any classifier can
-    assert metrics["comparison"]["oracle"]["rmse_m"] < metrics["rmse_m"]
+    # the default mode ranges the floor from the motion: within a decimetre RMS on twelve frames, where the class
+    # edges miss by two to three (the oracle comparison is the class edges with true labels)
+    assert metrics["rmse_m"] < 0.15 and np.isfinite(metrics["comparison"]["oracle"]["rmse_m"])
     grids, meta = load_map_npz(out / "map.npz")
     assert set(grids) == {"raw", "fused"}
     assert {"elevation", "variance", "lower_bound", "upper_bound"} <= set(grids["fused"].layers)

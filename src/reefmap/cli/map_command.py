@@ -167,6 +167,7 @@ def _summary(run: StreamResult, source: MapSource, estimator: RangeEstimator, ca
         "frames": run.frames,
         "frames_skipped": sum(run.skipped.values()),
         "frames_motion_measured": run.frames_motion_measured,
+        "pose_refinements": run.pose_refinements,
         "skipped_by_reason": dict(run.skipped),
         "observed_cells": int(np.count_nonzero(np.isfinite(run.fused["elevation"]))),
         "first_stamp_ns": run.first_stamp_ns,

@@ -45,6 +45,7 @@ __all__ = [
     "experiment_variants",
     "one_hot",
     "run_experiment",
+    "without_pose_refinement",
 ]
 
 logger = logging.getLogger(__name__)
@@ -103,7 +104,8 @@ def default_variants(stereo: bool = True) -> list[Variant]:
 
     "default" is `SensorModelConfig()` with `MotionSensorConfig()`, the mode reefmap maps with unless told
     otherwise: a range posterior per block, the classes as prior and the camera's motion as evidence;
-    "color_cast" is the same on frames with the blue-green cast of real water. "gated" is the gated motion
+    "color_cast" is the same on frames with the blue-green cast of real water, "default_no_refine" the same
+    with the navigation's relative poses as given (no refinement from the images). "gated" is the gated motion
     sensor (`gated_motion_config()`: the sweep's best ranges where they pass its tests, the class edges gate).
     "classes" is the class edges alone, and the variants named classes_* and far_edge / paper* / all_pixels /
     oracle* measure from the class edges too.
@@ -118,6 +120,7 @@ def default_variants(stereo: bool = True) -> list[Variant]:
         Variant("default", sensor=edges, motion=motion),
         Variant("default_no_cleanup", sensor=edges, motion=motion, visibility_cleanup=False),
         Variant("default_true_pose", pose="true", sensor=edges, motion=motion),
+        Variant("default_no_refine", sensor=edges, motion=without_pose_refinement(motion)),
         Variant("color_cast", sensor=edges, motion=motion, color_cast=True),
         Variant("gated", sensor=edges, motion=gated_motion_config()),
         Variant("classes", sensor=edges),
@@ -136,6 +139,12 @@ def default_variants(stereo: bool = True) -> list[Variant]:
     return variants
 
 
+def without_pose_refinement(motion: MotionSensorConfig) -> MotionSensorConfig:
+    """`motion` with the posterior sensor's relative pose refinement off (the navigation's poses as given)."""
+    posterior = motion.posterior
+    return replace(motion, posterior=replace(posterior, refine=replace(posterior.refine, enabled=False)))
+
+
 def experiment_variants(
     sensor: SensorModelConfig,
     motion: MotionSensorConfig,
@@ -148,10 +157,9 @@ def experiment_variants(
     Raises:
         ValueError: an unknown variant name.
     """
+    given = {"default": motion, "color_cast": motion, "default_no_refine": without_pose_refinement(motion)}
     chosen = [
-        replace(v, sensor=sensor, motion=motion, visibility_cleanup=visibility_cleanup)
-        if v.name in ("default", "color_cast")
-        else v
+        replace(v, sensor=sensor, motion=given[v.name], visibility_cleanup=visibility_cleanup) if v.name in given else v
         for v in default_variants()
     ]
     if names:
@@ -348,6 +356,7 @@ def _score_variants(results: list[VariantResult], scenario: Scenario, coverage, 
             "frames": count,
             "frames_skipped": result.pipeline.frames_skipped,
             "frames_motion_measured": result.pipeline.frames_motion_measured,
+            "pose_refinements": result.pipeline.pose_refinements,
             "wall_s": round(result.wall_s, 3),
             "labels": result.variant.labels,
             "pose": result.variant.pose,

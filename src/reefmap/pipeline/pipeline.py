@@ -123,6 +123,13 @@ class Pipeline:
         """The map's parameters."""
         return self.mapper.config
 
+    @property
+    def pose_refinements(self) -> dict[str, int]:
+        """The posterior sensor's source relative poses of the accepted frames by the refinement's outcome
+        ("refined", or the reason the navigation's pose was kept; `reefmap.ranging.motion.pose_refine`); empty
+        for the other sensors."""
+        return dict(getattr(self.motion, "refinements", {}))
+
     def process(self, image: NDArray, stamp_ns: int, pose: PoseWithCovariance) -> FrameResult:
         """Estimate ranges in one image and fuse them into the map (skipping a bad frame).
 
