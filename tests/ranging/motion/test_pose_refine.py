@@ -1,0 +1,192 @@
+"""Relative pose refinement: the epipolar residual and its Jacobian, the fit on exact and noisy matches, its
+covariance, and the matches on a rendered textured floor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.rotations import matrix_from_axis_angle
+from reefmap.geometry.transform import Transform
+from reefmap.ranging.motion.plane_sweep import block_rays, grey_blocks
+from reefmap.ranging.motion.pose_refine import (
+    PoseRefineConfig,
+    _fit,
+    epipolar_residuals,
+    match_cells,
+    refine_relative_pose,
+)
+from tests.textured_floor import CAMERA, map_from_sensor, render
+
+WIDE = PinholeCamera.from_fov(512, 384, 80.0)
+
+
+def _step(base: Transform, delta: np.ndarray) -> Transform:
+    turn = matrix_from_axis_angle(delta[3:])
+    return Transform(turn @ base.rotation, turn @ base.translation_m + delta[:3])
+
+
+def _scene(seed: int, count: int = 300):
+    """Points 1-4 m ahead of a source camera, a forward step of 0.3 m with a small turn, and their rays."""
+    rng = np.random.default_rng(seed)
+    points = np.column_stack([rng.uniform(-1.5, 1.5, count), rng.uniform(-0.5, 1.5, count), rng.uniform(1, 4, count)])
+    truth = Transform.from_ypr(0.01, -0.02, 0.005, [0.02, 0.01, -0.3])
+    rays_source = points / np.linalg.norm(points, axis=1, keepdims=True)
+    seen = truth.apply(points)
+    rays_reference = seen / np.linalg.norm(seen, axis=1, keepdims=True)
+    return truth, rays_source, rays_reference
+
+
+def test_the_epipolar_residual_is_zero_at_the_true_pose_whatever_the_ranges():
+    truth, rays_source, rays_reference = _scene(0)
+    residual, _ = epipolar_residuals(rays_source, rays_reference, truth.rotation, truth.translation_m)
+    assert np.max(np.abs(residual)) < 1e-12
+    # a longer step along the same line fits as well: the images do not see the scale
+    residual, _ = epipolar_residuals(rays_source, rays_reference, truth.rotation, 1.7 * truth.translation_m)
+    assert np.max(np.abs(residual)) < 1e-12
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_epipolar_jacobian_matches_finite_differences(seed):
+    truth, rays_source, rays_reference = _scene(seed, 40)
+    start = _step(truth, np.random.default_rng(seed).normal(0, [0.01, 0.01, 0.01, 0.003, 0.003, 0.003]))
+    _, jacobian = epipolar_residuals(rays_source, rays_reference, start.rotation, start.translation_m)
+    numeric = np.empty_like(jacobian)
+    for j in range(6):
+        e = np.zeros(6)
+        e[j] = 1e-7
+        plus, minus = _step(start, e), _step(start, -e)
+        numeric[:, j] = (
+            epipolar_residuals(rays_source, rays_reference, plus.rotation, plus.translation_m)[0]
+            - epipolar_residuals(rays_source, rays_reference, minus.rotation, minus.translation_m)[0]
+        ) / 2e-7
+    np.testing.assert_allclose(jacobian, numeric, rtol=1e-5, atol=1e-8)
+
+
+def test_exact_matches_give_the_rotation_and_the_direction_and_the_navigation_keeps_the_length():
+    truth, rays_source, rays_reference = _scene(4)
+    nav = _step(truth, np.array([0.006, -0.004, 0.003, 0.002, -0.0015, 0.001]))
+    config = PoseRefineConfig()
+    prior = config.prior_covariance(nav.translation_m, 3)
+    refined, _ = _fit(rays_source, rays_reference, nav, prior, WIDE, config)
+    turn = refined.rotation @ truth.rotation.T
+    assert math.degrees(np.linalg.norm(Transform(turn, np.zeros(3)).ypr_rad)) < 0.002
+    direction = refined.translation_m / np.linalg.norm(refined.translation_m)
+    assert (
+        np.degrees(np.arccos(np.clip(direction @ truth.translation_m / np.linalg.norm(truth.translation_m), -1, 1)))
+        < 0.01
+    )
+    # the length stays near the navigation's, within its prior
+    assert abs(np.linalg.norm(refined.translation_m) - np.linalg.norm(nav.translation_m)) < 0.3 * config.scale_sd
+
+
+def test_the_covariance_covers_the_error_of_noisy_matches():
+    config = PoseRefineConfig()
+    sigma = config.residual_sd_px / WIDE.fx_px
+    inside = 0
+    trials = 200
+    for trial in range(trials):
+        rng = np.random.default_rng(100 + trial)
+        truth, rays_source, rays_reference = _scene(100 + trial, 150)
+        prior = config.prior_covariance(truth.translation_m, 3)
+        nav = _step(truth, rng.multivariate_normal(np.zeros(6), prior))
+        # perturb each reference ray across itself by the match noise
+        noise = rng.normal(0, sigma, (len(rays_reference), 3))
+        noisy = rays_reference + noise - np.sum(noise * rays_reference, axis=1, keepdims=True) * rays_reference
+        noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+        refined, covariance = _fit(rays_source, noisy, nav, prior, WIDE, config)
+        turn = Transform(refined.rotation @ truth.rotation.T, np.zeros(3))
+        error = np.concatenate(
+            [refined.translation_m - turn.rotation @ truth.translation_m, _axis_angle(turn.rotation)]
+        )
+        inside += error @ np.linalg.solve(covariance, error) <= 12.59  # chi-square, 6 dof, 95 %
+    assert inside >= 0.9 * trials
+
+
+def _axis_angle(rotation):
+    angle = math.acos(np.clip((np.trace(rotation) - 1) / 2, -1, 1))
+    if angle < 1e-12:
+        return np.zeros(3)
+    axis = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]])
+    return axis / (2 * math.sin(angle)) * angle
+
+
+def _floor_pair(step_m: float):
+    source, reference = map_from_sensor(1.0), map_from_sensor(1.0 + step_m)
+    source_image, source_range = render(source)
+    reference_image = render(reference)[0]
+    uv = block_rays(CAMERA, 2)[0][::2, ::2].reshape(-1, 2)
+    range_m = source_range[uv[:, 1].astype(int), uv[:, 0].astype(int)]
+    near = np.isfinite(range_m) & (range_m < 2.5)
+    truth = reference.inverse() @ source
+    return grey_blocks(reference_image, 2), grey_blocks(source_image, 2), uv[near], range_m[near], truth
+
+
+def test_cells_of_a_textured_floor_are_found_where_they_moved():
+    reference, source, uv, range_m, truth = _floor_pair(0.1)
+    nav = _step(truth, np.array([0.004, 0.0, 0.0, 0.0, 0.002, 0.0]))
+    config = PoseRefineConfig(min_score=0.7)
+    # ranges 5 % long place the search off the true match: it still finds it
+    found_source, found_reference = match_cells(reference, source, uv, 1.05 * range_m, nav, CAMERA, 2, 5, config)
+    assert len(found_source) > 40
+    rays = CAMERA.rays(found_source)
+    lookup = {tuple(p): r for p, r in zip(uv, range_m, strict=True)}
+    ranges = np.array([lookup[tuple(p)] for p in found_source])
+    expected = CAMERA.project(truth.apply(rays * ranges[:, None]))
+    error = np.linalg.norm(found_reference - expected, axis=1)
+    assert np.median(error) < 0.5
+
+
+def test_a_blank_floor_keeps_the_navigation_pose():
+    blank = np.full((48, 64), 0.5)
+    uv = block_rays(CAMERA, 2)[0][::2, ::2].reshape(-1, 2)
+    nav = Transform.from_ypr(0.0, 0.0, 0.0, [0.0, 0.0, -0.1])
+    result = refine_relative_pose(blank, blank, uv, np.full(len(uv), 1.5), nav, 3, CAMERA, 2, 5, PoseRefineConfig())
+    assert result.status == "few_matches" and result.matches == 0
+    assert result.reference_from_source is nav
+    np.testing.assert_allclose(result.covariance, PoseRefineConfig().prior_covariance(nav.translation_m, 3))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"search_blocks": 0}, "search_blocks: must be a whole number >= 1"),
+        ({"min_score": 1.5}, r"min_score: must lie in \[-1, 1\]"),
+        ({"scale_sd": 0.0}, "scale_sd: must be > 0"),
+        ({"residual_sd_px": float("nan")}, "residual_sd_px: must be > 0"),
+    ],
+)
+def test_bad_settings_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PoseRefineConfig(**kwargs)
+
+
+def test_mismatched_inputs_are_one_clear_line():
+    grey = np.zeros((48, 64))
+    with pytest.raises(ValueError, match="need two grey images of one shape"):
+        match_cells(
+            grey,
+            grey[:10],
+            np.zeros((3, 2)),
+            np.ones(3),
+            Transform(np.eye(3), np.zeros(3)),
+            CAMERA,
+            2,
+            5,
+            PoseRefineConfig(),
+        )
+    with pytest.raises(ValueError, match="3 cells but 2 ranges"):
+        match_cells(
+            grey,
+            grey,
+            np.zeros((3, 2)),
+            np.ones(2),
+            Transform(np.eye(3), np.zeros(3)),
+            CAMERA,
+            2,
+            5,
+            PoseRefineConfig(),
+        )
