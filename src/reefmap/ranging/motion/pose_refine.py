@@ -34,7 +34,14 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
 
-__all__ = ["FALLBACK_REASONS", "PoseRefineConfig", "PoseRefinement", "match_cells", "refine_relative_pose"]
+__all__ = [
+    "FALLBACK_REASONS",
+    "PoseRefineConfig",
+    "PoseRefinement",
+    "epipolar_residuals",
+    "match_cells",
+    "refine_relative_pose",
+]
 
 FALLBACK_REASONS = ("few_matches", "no_improvement")
 """Why a refinement kept the navigation's pose."""
