@@ -25,6 +25,7 @@ from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mapper import ElevationMapper
+from reefmap.pipeline.blas_threads import one_blas_thread
 from reefmap.pipeline.motion_sensor import MotionSensor, MotionSensorConfig, map_config_with_motion
 from reefmap.pipeline.posterior_sensor import PosteriorSensor
 from reefmap.pipeline.sensor_model import (
@@ -146,6 +147,10 @@ class Pipeline:
         """
         if self.estimator is None:
             raise RuntimeError("Pipeline.process: no estimator; use process_probabilities")
+        with one_blas_thread():
+            return self._process(image, stamp_ns, pose)
+
+    def _process(self, image: NDArray, stamp_ns: int, pose: PoseWithCovariance) -> FrameResult:
         started = time.perf_counter()
         img = np.asarray(image)
         expected = (self.camera.height_px, self.camera.width_px, 3)
@@ -161,7 +166,7 @@ class Pipeline:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started
         self.last_probabilities = probabilities
-        result = self.process_probabilities(probabilities, stamp_ns, pose, image=img)
+        result = self._process_probabilities(probabilities, stamp_ns, pose, img)
         return replace(result, inference_s=inference_s)
 
     def process_probabilities(
@@ -178,6 +183,12 @@ class Pipeline:
         Returns:
             `FrameResult`; `accepted` is False for a skipped frame.
         """
+        with one_blas_thread():
+            return self._process_probabilities(probabilities, stamp_ns, pose, image)
+
+    def _process_probabilities(
+        self, probabilities: NDArray, stamp_ns: int, pose: PoseWithCovariance, image: NDArray | None
+    ) -> FrameResult:
         started = time.perf_counter()
         img = None
         if self.motion is not None:

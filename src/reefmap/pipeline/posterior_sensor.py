@@ -303,6 +303,7 @@ class PosteriorSensor:
             self.sweep.downsample,
             self.sweep.window_px,
             self.config.refine,
+            self._grid[1],
         )
         self._outcomes.append(result.status)
         return result.reference_from_source.inverse()

@@ -132,6 +132,7 @@ def refine_relative_pose(
     downsample: int,
     window_px: int,
     config: PoseRefineConfig,
+    block_rays_grid: NDArray | None = None,
 ) -> PoseRefinement:
     """Refine the navigation's `reference_from_source` from the two frames' grey blocks (module docstring).
 
@@ -145,6 +146,8 @@ def refine_relative_pose(
         downsample: pixels per grey block.
         window_px: NCC window side, blocks (odd).
         config: refinement settings.
+        block_rays_grid: (h, w, 3) unit rays of the block centres (`block_rays(camera, downsample)[1]`), when
+            the caller keeps them (computed from the camera otherwise).
 
     Returns:
         `PoseRefinement`.
@@ -163,10 +166,11 @@ def refine_relative_pose(
         downsample,
         window_px,
         config,
+        block_rays_grid,
     )
     if len(source_uv) < config.min_matches:
         return PoseRefinement(reference_from_source, prior, "few_matches", len(source_uv))
-    rays_source = camera.rays(source_uv)
+    rays_source = _block_rays(camera, downsample, source_uv, block_rays_grid)
     rays_reference = camera.rays(reference_uv)
     fit = _fit(rays_source, rays_reference, reference_from_source, prior, camera, config)
     if fit is None:
@@ -185,9 +189,10 @@ def match_cells(
     downsample: int,
     window_px: int,
     config: PoseRefineConfig,
+    block_rays_grid: NDArray | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """((M, 2) source pixels, (M, 2) their matches in the reference), full-image (column, row); steps 1-2 of the
-    module docstring.
+    module docstring. `block_rays_grid` as `refine_relative_pose`.
 
     Raises:
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
@@ -212,7 +217,7 @@ def match_cells(
     steps = np.arange(-half, half + 1, dtype=np.float64)
     offsets = np.stack(np.meshgrid(steps, steps, indexing="xy"), axis=-1).reshape(-1, 2)
     window_uv = (uv[:, None, :] + s * offsets[None]).reshape(-1, 2)
-    points = camera.rays(window_uv) * np.repeat(rng, len(offsets))[:, None]
+    points = _block_rays(camera, downsample, window_uv, block_rays_grid) * np.repeat(rng, len(offsets))[:, None]
     predicted = ((camera.project(reference_from_source.apply(points)) - offset) / s).reshape(len(uv), len(offsets), 2)
     found = _search(
         src,
@@ -225,6 +230,16 @@ def match_cells(
     )
     ok = np.isfinite(found[:, 0])
     return uv[ok], found[ok] * s + offset
+
+
+def _block_rays(camera, downsample, uv, grid):
+    """Unit rays of block centres `uv` (full-image pixels), looked up in `grid` when given."""
+    if grid is None:
+        return camera.rays(uv)
+    s = float(downsample)
+    col = np.rint((uv[:, 0] - (s - 1.0) / 2.0) / s).astype(np.int64)
+    row = np.rint((uv[:, 1] - (s - 1.0) / 2.0) / s).astype(np.int64)
+    return np.asarray(grid)[row, col]
 
 
 def _most_textured(image, uv, rng, cells, half, count):
