@@ -19,6 +19,7 @@ ROWS = [
     ("end_to_end_fps", "inference + posterior sensor + map update per frame, fusion at 5 Hz", "fps", "≥ 10", ""),
     ("frame_inference_ms", "of which range inference", "ms", "", ""),
     ("frame_sensor_map_ms", "of which sensor model + map update", "ms", "", ""),
+    ("pose_refine_ms", "of which the sources' relative poses refined from the images", "ms", "≤ 15", ""),
     ("fuse_ms", "fusion of the live 5 x 5 m map at 2 cm", "ms", "", ""),
     ("end_to_end_fps_gated", "the same with the gated motion sensor (`mode: gated`), same run", "fps", "", ""),
     ("end_to_end_fps_classes", "the same with the class edges measuring (no motion sensor)", "fps", "", ""),

@@ -88,8 +88,9 @@ def test_bench_pipeline_group_writes_end_to_end_fps(tmp_path):
     assert main(["bench", "--only", "pipeline", "--repeats", "1", "--json", str(path)]) == 0
     record = json.loads(path.read_text())
     keys = ("end_to_end_fps", "end_to_end_fps_classes", "frame_inference_ms", "frame_sensor_map_ms", "fuse_ms")
-    for key in (*keys, "stereo_sgbm_ratio"):
+    for key in (*keys, "pose_refine_ms", "stereo_sgbm_ratio"):
         assert record[key] > 0, key
+    assert record["pose_refine_ms"] < record["frame_sensor_map_ms"]
     assert record["commit"] is None or len(record["commit"]) == 40
     assert "torch" in record["versions"]
 

@@ -178,3 +178,17 @@ def test_block_probabilities_are_the_block_means_at_every_stride_th_block(downsa
     np.testing.assert_allclose(block_probabilities(probs, s, stride), means, rtol=1e-12, equal_nan=True)
     with pytest.raises(ValueError, match="stride: must be a whole number >= 1"):
         block_probabilities(probs, s, 0)
+
+
+def test_the_last_frame_records_the_relative_poses_it_swept_against():
+    from reefmap.ranging.motion.pose_refine import PoseRefineConfig
+
+    for enabled in (False, True):
+        sensor = _sensor(refine=PoseRefineConfig(enabled=enabled))
+        _fly(sensor, 9)
+        assert set(sensor.last_source_moves) == set(SWEEP.lags_frames)
+        for lag, move in sensor.last_source_moves.items():
+            navigation = _pose(8 - lag).transform.inverse() @ _pose(8).transform
+            # the refinement's accuracy is tests/ranging/motion/test_pose_refine.py's; here: it is what was used
+            assert np.allclose(move.matrix, navigation.matrix) != (enabled and sensor.refinements["refined"] > 0)
+        assert (sensor.last_refine_s > 0) == enabled

@@ -7,6 +7,8 @@
   the medians. The parts are reported too (`frame_inference_ms`, `frame_sensor_map_ms`, `fuse_ms`).
   The pipeline is the default one (`PipelineConfig().motion`: the posterior sensor, two plane sweeps a frame),
   timed over the frames after the stream holds the longest lag (before that, a frame sweeps fewer sources).
+- pose_refine_ms: of the default's frame, the refinement of its sources' relative poses from the images
+  (`reefmap.ranging.motion.pose_refine`, both sources), median over the same frames.
 - end_to_end_fps_gated: the same with the gated motion sensor (`gated_motion_config()`), timed A/B in the same
   run on the same frames.
 - end_to_end_fps_classes: the same with the class edges measuring (no motion sensor).
@@ -47,7 +49,7 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     motion = PipelineConfig().motion
     default = Pipeline(estimator, camera, mount, MapConfig(), motion_config=motion)
     warm_up = max(motion.sweep.lags_frames)
-    frame_s, inference_s, fuse_s = _time_stream(default, frames, warm_up)
+    frame_s, inference_s, fuse_s, refine_s = _time_stream(default, frames, warm_up)
     gated = Pipeline(estimator, camera, mount, MapConfig(), motion_config=gated_motion_config())
     gated_s = _time_stream(gated, frames, warm_up)[0]
     classes_s = _time_stream(Pipeline(estimator, camera, mount, MapConfig()), frames, 0)[0]
@@ -60,6 +62,7 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
         "end_to_end_fps_gated": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(gated_s),
         "end_to_end_fps_classes": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(classes_s),
         "frame_inference_ms": 1e3 * t_inference,
+        "pose_refine_ms": 1e3 * statistics.median(refine_s),
         "frame_sensor_map_ms": 1e3 * (t_frame - t_inference),
         "fuse_ms": 1e3 * t_fuse,
         "stereo_sgbm_hz": 1.0 / stereo_s,
@@ -67,10 +70,10 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     }
 
 
-def _time_stream(pipeline: Pipeline, frames: list, warm_up: int) -> tuple[list[float], list[float], list[float]]:
-    """(frame, inference, fusion) seconds of each frame after the first `warm_up` (the motion sensor's stream
-    holds the longest lag from then on)."""
-    frame_s, inference_s, fuse_s = [], [], []
+def _time_stream(pipeline: Pipeline, frames: list, warm_up: int) -> tuple[list[float], ...]:
+    """(frame, inference, fusion, pose refinement) seconds of each frame after the first `warm_up` (the motion
+    sensor's stream holds the longest lag from then on); the refinement's are 0 for sensors without it."""
+    frame_s, inference_s, fuse_s, refine_s = [], [], [], []
     for index, frame in enumerate(frames):
         steady = index >= warm_up
         start = time.perf_counter()
@@ -82,4 +85,5 @@ def _time_stream(pipeline: Pipeline, frames: list, warm_up: int) -> tuple[list[f
             frame_s.append(elapsed)
             inference_s.append(result.inference_s)
             fuse_s.append(time.perf_counter() - start)
-    return frame_s, inference_s, fuse_s
+            refine_s.append(getattr(pipeline.motion, "last_refine_s", 0.0))
+    return frame_s, inference_s, fuse_s, refine_s

@@ -109,22 +109,33 @@ def run_degradation(model: str | None, data: list[str] | None, out: str, *, spli
     return result
 
 
-def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], every: int) -> dict:
-    """`reefmap evaluate motion-stereo`: plane-sweep ranges of a frame sequence against its true ranges, once
-    with the true poses and once with the estimated ones (`reefmap.ranging.motion.plane_sweep`).
+def run_evaluate_motion_stereo(
+    data: str, out: str, *, lags: tuple[int, ...], every: int, model: str | None = None, refine: bool = True
+) -> dict:
+    """`reefmap evaluate motion-stereo`: plane-sweep ranges of a frame sequence against its true ranges, with
+    the true relative poses, the estimated ones and the estimated ones refined from the images as the default
+    pipeline refines them (`reefmap.eval.motion_stereo`).
 
     Args:
         data: a scenario folder (`reefmap simulate scenario`): consecutive frames with range images and poses.
         out: output folder for metrics.json.
         lags: source frames, in frames before each reference frame.
         every: use every n-th frame as a reference (from the first one with all its sources).
+        model: the range model whose posterior the refinement matches (default: the shipped one).
+        refine: also score the refined relative poses (`estimated_pose_refined`).
 
     Raises:
         ValueError: not a frame sequence with range images, too few frames for the lags, or a bad option.
     """
-    from reefmap.eval.motion_stereo import evaluate_motion_stereo
+    from reefmap.eval.motion_stereo import (
+        evaluate_motion_stereo,
+        moves_from_poses,
+        references_of,
+        refined_source_moves,
+    )
     from reefmap.io.dataset import DatasetReader
     from reefmap.ranging.motion.plane_sweep import MotionStereoConfig
+    from reefmap.ranging.network.infer import RangeEstimator
 
     if every < 1:
         raise ValueError(f"--every: must be >= 1, got {every}")
@@ -137,13 +148,25 @@ def run_evaluate_motion_stereo(data: str, out: str, *, lags: tuple[int, ...], ev
         )
     if not (Path(data) / "ranges").is_dir():
         raise ValueError(f"{data}: has no ranges/ folder (true ranges are needed to score)")
-    mount, poses = reader.base_from_sensor(), reader.poses()
+    mount, poses, camera = reader.base_from_sensor(), reader.poses(), reader.camera()
     sensors = {
-        "true_pose": [p.map_from_base @ mount for p in poses],
-        "estimated_pose": [p.estimate.transform @ mount for p in poses],
+        "true_pose": moves_from_poses([p.map_from_base @ mount for p in poses]),
+        "estimated_pose": moves_from_poses([p.estimate.transform @ mount for p in poses]),
     }
+    references = references_of(len(reader), config, every)
+    if refine and references:
+        sensors["estimated_pose_refined"] = refined_source_moves(
+            reader.image,
+            [p.stamp_ns for p in poses],
+            [p.estimate for p in poses],
+            RangeEstimator(model),
+            camera,
+            mount,
+            config.lags_frames,
+            references,
+        )
     scores, references = evaluate_motion_stereo(
-        len(reader), reader.image, reader.range_m, reader.camera(), sensors, config, every, name=data
+        len(reader), reader.image, reader.range_m, camera, sensors, config, every, name=data
     )
     metrics = {
         **scores,
@@ -188,6 +211,8 @@ def register(groups: CommandGroups) -> None:
     evms.add_argument("--out", required=True, help="output folder for metrics.json")
     evms.add_argument("--lags", default="3,6", help="source frames, frames before each reference (default 3,6)")
     evms.add_argument("--every", type=int, default=5, help="every n-th frame is a reference (default 5)")
+    evms.add_argument("--model", help="range model the refinement's pipeline runs (default: the shipped model)")
+    evms.add_argument("--no-refine", action="store_true", help="leave out the relative poses refined from the images")
     evms.set_defaults(handler=_handle_motion_stereo)
     deg = groups.experiment.add_parser("degradation", help="range variance under image noise and blur")
     deg.add_argument("--out", required=True, help="output folder")
@@ -202,4 +227,11 @@ def register(groups: CommandGroups) -> None:
 
 
 def _handle_motion_stereo(args: argparse.Namespace) -> None:
-    run_evaluate_motion_stereo(args.data, args.out, lags=int_list(args.lags, "--lags"), every=args.every)
+    run_evaluate_motion_stereo(
+        args.data,
+        args.out,
+        lags=int_list(args.lags, "--lags"),
+        every=args.every,
+        model=args.model,
+        refine=not args.no_refine,
+    )

@@ -27,6 +27,7 @@ posterior's, not a fraction of it.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -178,6 +179,11 @@ class PosteriorSensor:
         """Source relative poses of the kept frames by the refinement's outcome ("refined", or why the
         navigation's pose was kept)."""
         self._outcomes: list[str] = []
+        self.last_source_moves: dict[int, Transform] = {}
+        """source_from_reference of each source (by its lag in kept frames) that the last measured frame was
+        swept against: the refined relative pose, or the navigation's where the refinement fell back or is off."""
+        self.last_refine_s = 0.0
+        """Seconds the last measured frame spent refining its sources' relative poses."""
 
     def measure(
         self, image: NDArray[np.uint8], probabilities: NDArray, map_from_base: PoseWithCovariance
@@ -251,11 +257,14 @@ class PosteriorSensor:
         held = len(self._history)
         lags = [lag for lag in self.sweep.lags_frames if lag <= held] or ([held] if held else [])
         self._outcomes = []
+        self.last_refine_s = 0.0
+        self.last_source_moves = {}
         if lags:
             sources = [self._history[-lag] for lag in lags]
             moves = [
                 self._source_move(grey, source, map_from_sensor, lag) for source, lag in zip(sources, lags, strict=True)
             ]
+            self.last_source_moves = dict(zip(lags, moves, strict=True))
             scores, texture = sweep_scores(
                 grey,
                 [g for g, _, _ in sources],
@@ -292,6 +301,7 @@ class PosteriorSensor:
         move = map_from_source.inverse() @ map_from_sensor
         if not self.config.refine.enabled:
             return move
+        started = time.perf_counter()
         result = refine_relative_pose(
             grey,
             source_grey,
@@ -305,6 +315,7 @@ class PosteriorSensor:
             self.config.refine,
             self._grid[1],
         )
+        self.last_refine_s += time.perf_counter() - started
         self._outcomes.append(result.status)
         return result.reference_from_source.inverse()
 

@@ -191,7 +191,7 @@ def test_the_cli_scores_a_simulated_sequence(tmp_path, capsys):
     assert near["pixels"] > 1000 and near["kept_share"] > 0.05
     # the true poses range the near floor to a few centimetres
     assert near["median_abs_error_m"] < 0.05
-    assert set(metrics["estimated_pose"]) == set(metrics["true_pose"])
+    assert set(metrics["estimated_pose"]) == set(metrics["true_pose"]) == set(metrics["estimated_pose_refined"])
 
 
 def test_the_cli_refuses_what_it_cannot_score(tmp_path, capsys):
