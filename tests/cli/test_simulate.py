@@ -443,3 +443,20 @@ def _running(pid):
     except (OSError, IndexError):
         return False
     return state != "Z"
+
+
+def test_a_navigation_preset_dead_reckons_the_estimated_poses(tmp_path):
+    import yaml
+
+
+    runs = {}
+    for nav in (None, "poor"):
+        out = tmp_path / str(nav)
+        extra = [] if nav is None else ["--nav", nav]
+        assert main(["simulate", "scenario", "sim2", "--out", str(out), "--frames", "3", "--no-progress", *extra]) == 0
+        runs[nav] = DatasetReader(str(out)).poses()
+    assert yaml.safe_load((tmp_path / "poor" / "config.yaml").read_text())["nav"]["velocity_scale_sd"] == 0.01
+    assert yaml.safe_load((tmp_path / "None" / "config.yaml").read_text())["nav"] is None
+    for plain, poor in zip(runs[None], runs["poor"], strict=True):
+        np.testing.assert_allclose(plain.map_from_base.matrix, poor.map_from_base.matrix)
+        assert not np.allclose(plain.estimate.transform.matrix, poor.estimate.transform.matrix)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 
-__all__ = ["CommandGroups", "add_progress_option", "int_list"]
+from reefmap.sim.navigation import NAV_PRESETS
+
+__all__ = ["CommandGroups", "add_nav_option", "add_progress_option", "int_list"]
 
 
 @dataclass(frozen=True)
@@ -37,3 +39,13 @@ def int_list(text: str, option: str) -> list[int]:
         return [int(v) for v in text.split(",")]
     except ValueError:
         raise ValueError(f"{option}: comma-separated integers, got {text!r}") from None
+
+
+def add_nav_option(parser: argparse.ArgumentParser) -> None:
+    """`--nav PRESET`: the estimated pose dead-reckoned as a vehicle's DVL and AHRS give it."""
+    parser.add_argument(
+        "--nav",
+        choices=list(NAV_PRESETS),
+        help="estimated pose dead-reckoned from a DVL, an AHRS and a depth sensor of this quality "
+        "(docs/dataset.md; default: the drifting visual-inertial estimate)",
+    )

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from reefmap import __version__
-from reefmap.cli.commands import CommandGroups, add_progress_option, int_list
+from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, int_list
 from reefmap.eval.against_truth import TrueTerrain, score_against_truth
 from reefmap.eval.experiment import ExperimentResult, experiment_map_config, experiment_variants, run_experiment
 from reefmap.eval.seed_summary import summarise_seeds
@@ -26,6 +26,7 @@ from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
+from reefmap.sim.navigation import nav_preset
 from reefmap.sim.scenarios import scenario_with_frames
 from reefmap.viz.map_figures import write_map_figures
 
@@ -148,8 +149,10 @@ def run_experiment_command(
     frames: int | None = None,
     variants: list[str] | None = None,
     progress: bool = True,
+    nav: str | None = None,
 ) -> dict:
     """`reefmap experiment sim1|sim2|reef`: every variant of docs/results.md on the scenario; metrics and figures.
+    `nav`: the estimated poses dead-reckoned with this navigation preset (`reefmap.sim.navigation`).
 
     metrics.json holds the default variant's metrics at the top level (docs/architecture.md §8 keys) and every variant's
     under "variants". Figures (truth, fused, error, cross sections) are drawn for the default variant.
@@ -161,7 +164,7 @@ def run_experiment_command(
     check_separate(out_dir, config_path, model)
     config = _pipeline_config(config_path)
     out = Path(out_dir)
-    sim_config = SimConfig()
+    sim_config = SimConfig() if nav is None else SimConfig(nav=nav_preset(nav))
     scenario = scenario_with_frames(name, seed, sim_config, frames)
     chosen = experiment_variants(config.sensor, config.motion, config.map.visibility_cleanup, variants)
     estimator = RangeEstimator(model)
@@ -279,6 +282,7 @@ def register(groups: CommandGroups) -> None:
         )
         sim.add_argument("--frames", type=int, help="only the first N frames")
         sim.add_argument("--variants", help="comma-separated variants to run (default: all)")
+        add_nav_option(sim)
         add_progress_option(sim)
         sim.set_defaults(handler=_handle_experiment)
 
@@ -290,6 +294,7 @@ def _handle_experiment(args: argparse.Namespace) -> None:
         frames=args.frames,
         variants=args.variants.split(",") if args.variants else None,
         progress=not args.no_progress,
+        nav=args.nav,
     )
     if args.seeds:
         run_experiment_seeds(args.what, args.out, int_list(args.seeds, "--seeds"), **options)

@@ -16,7 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from reefmap import __version__
-from reefmap.cli.commands import CommandGroups, add_progress_option
+from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option
 from reefmap.config import config_from_dict, config_to_dict
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
@@ -35,21 +35,24 @@ from reefmap.sim.dataset_plan import (
 )
 from reefmap.sim.dataset_render import DatasetSettings, render_dataset_jobs
 from reefmap.sim.frames import CoverageAccumulator, simulate_scenario
+from reefmap.sim.navigation import nav_preset
 from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.scenarios import make_scenario
 
 logger = logging.getLogger(__name__)
 
 
-def resolve_config(config_path: str | None, water: str | None) -> SimConfig:
-    """The simulator config from a YAML file (or defaults), with `--water` applied.
+def resolve_config(config_path: str | None, water: str | None, nav: str | None = None) -> SimConfig:
+    """The simulator config from a YAML file (or defaults), with `--water` and `--nav` applied.
 
     Raises:
-        ConfigError / ValueError: bad file or values.
+        ConfigError / ValueError: bad file or values, an unknown navigation preset.
     """
     cfg = load_config(SimConfig, config_path) if config_path else SimConfig()
     if water is not None:
         cfg = replace(cfg, optics=replace(cfg.optics, water_type=water))
+    if nav is not None:
+        cfg = replace(cfg, nav=nav_preset(nav))
     return cfg
 
 
@@ -75,13 +78,15 @@ def run_simulate_scenario(
     frames: int | None,
     stereo: bool,
     progress: bool,
+    nav: str | None = None,
 ) -> dict:
-    """Simulate a scenario into a dataset folder; returns a summary.
+    """Simulate a scenario into a dataset folder; returns a summary. `nav`: a navigation preset
+    (`reefmap.sim.navigation.NAV_PRESETS`) for the estimated poses.
 
     Raises:
         ValueError / ConfigError: bad scenario, config, terrain or frame count. OSError: not writable.
     """
-    cfg = resolve_config(config_path, water)
+    cfg = resolve_config(config_path, water, nav)
     terrain = load_terrain(terrain_path) if terrain_path else None
     scenario = make_scenario(
         name, seed, altitude_m=cfg.altitude_m, speed_m_s=cfg.speed_m_s, frame_rate_hz=cfg.frame_rate_hz, terrain=terrain
@@ -337,6 +342,7 @@ def register(groups: CommandGroups) -> None:
         add_progress_option(p)
     scen.add_argument("--frames", type=int, help="only the first N frames")
     scen.add_argument("--stereo", action="store_true", help="also render the right image of the stereo pair")
+    add_nav_option(scen)
     scen.set_defaults(handler=_handle_scenario)
     ds.set_defaults(handler=_handle_dataset)
 
@@ -352,7 +358,9 @@ def _common(args: argparse.Namespace) -> dict:
 
 
 def _handle_scenario(args: argparse.Namespace) -> None:
-    run_simulate_scenario(args.name, args.out, frames=args.frames, stereo=args.stereo, **_common(args))
+    run_simulate_scenario(
+        args.name, args.out, frames=args.frames, stereo=args.stereo, nav=args.nav, **_common(args)
+    )
 
 
 def _handle_dataset(args: argparse.Namespace) -> None:

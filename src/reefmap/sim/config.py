@@ -9,6 +9,7 @@ import numpy as np
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
+from reefmap.sim.navigation import DeadReckoningConfig
 from reefmap.sim.optics import OpticsConfig
 from reefmap.sim.trajectory import DriftConfig
 
@@ -64,7 +65,10 @@ class SimConfig:
     optics: OpticsConfig = field(default_factory=OpticsConfig)
     """Water, light and camera effects."""
     drift: DriftConfig = field(default_factory=DriftConfig)
-    """Error growth of the estimated pose."""
+    """Error growth of the estimated pose, as visual-inertial odometry drifts (used unless `nav` is set)."""
+    nav: DeadReckoningConfig | None = None
+    """The estimated pose dead-reckoned from a DVL, an AHRS and a pressure sensor instead
+    (`reefmap.sim.navigation`; presets `--nav good|typical|poor`); None: the drifting estimate of `drift`."""
     altitude_m: float = 1.0
     """Vehicle height above the map origin's seabed level (h = 0), metres."""
     speed_m_s: float = 0.4

@@ -11,12 +11,13 @@ from numpy.typing import NDArray
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.config import SimConfig
+from reefmap.sim.navigation import dead_reckoning_estimates
 from reefmap.sim.optics import form_image, random_fish
 from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.scenarios import Scenario
-from reefmap.sim.trajectory import drift_estimates
+from reefmap.sim.trajectory import TimedPose, drift_estimates
 
-__all__ = ["CoverageAccumulator", "SimFrame", "frame_rng", "simulate_scenario"]
+__all__ = ["CoverageAccumulator", "SimFrame", "estimated_poses", "frame_rng", "simulate_scenario"]
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,13 @@ class CoverageAccumulator:
         self.mask[i[ok], j[ok]] = True
 
 
+def estimated_poses(path: list[TimedPose], cfg: SimConfig, rng: np.random.Generator) -> list[PoseWithCovariance]:
+    """The estimated poses along a path: dead-reckoned where `cfg.nav` is set, else drifting (`cfg.drift`)."""
+    if cfg.nav is not None:
+        return dead_reckoning_estimates(path, cfg.nav, rng)
+    return drift_estimates(path, cfg.drift, rng)
+
+
 def simulate_scenario(
     scenario: Scenario,
     cfg: SimConfig,
@@ -95,7 +103,7 @@ def simulate_scenario(
     renderer = renderer or TerrainRenderer(scenario.terrain, cfg.max_range_m)
     camera = cfg.camera.camera()
     mount = cfg.camera.base_from_sensor()
-    estimates = drift_estimates(scenario.path, cfg.drift, frame_rng(scenario.seed, 0, 7))
+    estimates = estimated_poses(scenario.path, cfg, frame_rng(scenario.seed, 0, 7))
     wanted = frames if frames is not None else range(len(scenario.path))
     for index in wanted:
         pose = scenario.path[index]
