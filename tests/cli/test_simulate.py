@@ -448,7 +448,6 @@ def _running(pid):
 def test_a_navigation_preset_dead_reckons_the_estimated_poses(tmp_path):
     import yaml
 
-
     runs = {}
     for nav in (None, "poor"):
         out = tmp_path / str(nav)

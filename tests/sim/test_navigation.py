@@ -89,9 +89,9 @@ def test_the_presets_are_ordered_by_relative_pose_error():
 
 
 def test_bad_settings_and_names_are_refused():
-    with pytest.raises(ValueError, match="nav.velocity_scale_sd: must be a finite number >= 0"):
+    with pytest.raises(ValueError, match=r"nav\.velocity_scale_sd: must be a finite number >= 0"):
         DeadReckoningConfig(velocity_scale_sd=-0.1)
-    with pytest.raises(ValueError, match="nav.depth_correlation_s: must be > 0"):
+    with pytest.raises(ValueError, match=r"nav\.depth_correlation_s: must be > 0"):
         DeadReckoningConfig(depth_correlation_s=0.0)
     with pytest.raises(ValueError, match="unknown preset 'perfect'; one of good, typical, poor"):
         nav_preset("perfect")

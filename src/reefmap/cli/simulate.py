@@ -358,9 +358,7 @@ def _common(args: argparse.Namespace) -> dict:
 
 
 def _handle_scenario(args: argparse.Namespace) -> None:
-    run_simulate_scenario(
-        args.name, args.out, frames=args.frames, stereo=args.stereo, nav=args.nav, **_common(args)
-    )
+    run_simulate_scenario(args.name, args.out, frames=args.frames, stereo=args.stereo, nav=args.nav, **_common(args))
 
 
 def _handle_dataset(args: argparse.Namespace) -> None:
