@@ -9,7 +9,7 @@ from pathlib import Path
 
 import reefmap
 
-CORE = ["geometry", "mapping", "pipeline", "sim", "eval", "ranging"]
+CORE = ["geometry", "mapping", "pipeline", "sim", "eval", "ranging", "planning"]
 CORE_FILES = ["config.py"]
 FORBIDDEN = {
     "yaml",

@@ -110,3 +110,58 @@ def test_experiment_on_several_seeds_summarises_them(tmp_path, capsys):
     assert "comma-separated integers" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # argparse: --seed and --seeds exclude each other
         main([*args, "--seed", "1", "--seeds", "1,2"])
+
+
+def test_the_clearance_of_a_path_over_a_mapped_dive(tmp_path, capsys):
+    data, mapped, out = tmp_path / "sim2", tmp_path / "map", tmp_path / "clearance"
+    assert main(["simulate", "scenario", "sim2", "--out", str(data), "--frames", "10", "--no-progress"]) == 0
+    assert main(["map", str(data), "--out", str(mapped), "--no-progress"]) == 0
+    path = tmp_path / "path.csv"
+    xs = np.linspace(0.5, 3.0, 26)
+    path.write_text("x,y,z\n" + "".join(f"{x:.3f},0.0,0.4\n" for x in xs))
+    capsys.readouterr()
+    argv = ["clearance", str(mapped), "--path", str(path), "--radius", "0.2", "--out", str(out), "--truth", str(data)]
+    assert main(argv) == 0
+    assert "reefmap clearance: 26 waypoints" in capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["waypoints"] == 26 and 0 <= metrics["unknown_fraction"] < 0.5
+    rows = (out / "clearance.csv").read_text().splitlines()
+    assert rows[0] == "x,y,z,clearance_m,known,known_fraction,true_clearance_m" and len(rows) == 27
+    known = [r.split(",") for r in rows[1:] if r.split(",")[4] == "1"]
+    # the map's upper bound lies above the truth where its bounds hold: its clearance is the smaller
+    below = [float(r[3]) <= float(r[6]) + 1e-9 for r in known if r[6]]
+    assert len(below) >= 10 and np.mean(below) >= 0.9
+    assert metrics["min_clearance_m"] <= metrics["min_true_clearance_m"] + 1e-9
+    grids, meta = load_map_npz(out / "keep_out.npz")
+    assert meta["radius_m"] == 0.2 and np.isfinite(grids["keep_out"]["keep_out"]).any()
+    assert (out / "clearance.png").stat().st_size > 0
+
+
+def test_clearance_refuses_bad_paths_in_one_line(tmp_path, capsys):
+    from reefmap.io.map_archive import save_map_npz
+    from reefmap.mapping.grid import GridMap
+
+    grid = GridMap((2.0, 2.0), 0.1, (0.0, 0.0), ["elevation", "lower_bound", "upper_bound", "variance"])
+    grid["upper_bound"][...] = 0.1
+    (tmp_path / "m").mkdir()
+    save_map_npz({"fused": grid}, tmp_path / "m" / "map.npz")
+    cases = {
+        "x,y\n0,0\n": "needs a header with columns x, y, z (missing: z)",
+        "x,y,z\n0,0,up\n": "line 2: z is not a number ('up')",
+        "x,y,z\n0,0,nan\n": "line 2: z is not finite",
+        "x,y,z\n": "holds no waypoints",
+    }
+    for text, message in cases.items():
+        (tmp_path / "p.csv").write_text(text)
+        argv = ["clearance", str(tmp_path / "m"), "--path", str(tmp_path / "p.csv"), "--radius", "0.1"]
+        assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+        assert message in capsys.readouterr().err
+    (tmp_path / "p.csv").write_text("x,y,z\n0,0,0.5\n5,5,0.5\n")
+    argv = ["clearance", str(tmp_path / "m"), "--path", str(tmp_path / "p.csv"), "--out", str(tmp_path / "o")]
+    assert main([*argv, "--radius", "-1"]) == 2
+    assert "radius: must be a finite number >= 0" in capsys.readouterr().err
+    assert main([*argv, "--radius", "0.1"]) == 0
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert metrics["min_clearance_m"] == pytest.approx(0.4) and metrics["unknown_fraction"] == 0.5
+    assert main(["clearance", str(tmp_path), "--path", str(tmp_path / "p.csv"), "--radius", "0.1", "--out", "x"]) == 2
+    assert "map.npz: not found" in capsys.readouterr().err

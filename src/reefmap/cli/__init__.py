@@ -18,6 +18,7 @@ from reefmap.cli import (
     label,
     map_command,
     mapping,
+    planning,
     ranging,
     real,
     simulate,
@@ -31,7 +32,20 @@ __all__ = ["build_parser", "main"]
 logger = logging.getLogger("reefmap")
 
 # In the order of `reefmap --help`.
-COMMAND_MODULES = (demo, simulate, train, label, export_bag, export_model, map_command, mapping, ranging, real, bench)
+COMMAND_MODULES = (
+    demo,
+    simulate,
+    train,
+    label,
+    export_bag,
+    export_model,
+    map_command,
+    mapping,
+    planning,
+    ranging,
+    real,
+    bench,
+)
 
 # What the `train` extra adds: training, model export and the torch inference backend import these.
 _TRAIN_EXTRA_MODULES = ("torch", "onnx")

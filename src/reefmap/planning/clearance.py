@@ -1,0 +1,205 @@
+"""Clearance of a path above the map: how far each waypoint is above the highest upper bound within the
+vehicle's radius, and the keep-out layer (the upper bound dilated by the radius).
+
+A cell counts for a waypoint when its square footprint comes within `radius_m` of the waypoint (so a radius
+of 0 is the cell under it): the vehicle is a disc of that radius in the horizontal plane, and a cell it would
+overlap is one it could hit. A waypoint over cells without an upper bound (unobserved, or outside the map) has
+no clearance: it is "unknown", and `known_fraction` says how much of its disc was observed — a pilot should
+treat a partly seen disc as partly unknown. The upper bound is the map's 99 % quantile of the terrain's height
+(docs/mapping.md), so the clearance is a lower bound on the true one as far as the map's bounds hold.
+
+Everything here works on unwrapped (rows, cols) arrays with the cell centres' x of each row and y of each
+column, so that the map's layers and a truth heightfield on the same cells are treated alike.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.ndimage import maximum_filter
+
+from reefmap.mapping.grid import GridMap
+
+__all__ = ["PathClearance", "keep_out", "map_keep_out", "map_path_clearance", "path_clearance"]
+
+
+@dataclass(frozen=True)
+class PathClearance:
+    """Clearance of each waypoint of a path.
+
+    Attributes:
+        clearance_m: (N,) waypoint height minus the highest upper bound within the radius, metres; NaN where
+            unknown (negative: the path goes into what the map says may be terrain).
+        known: (N,) True where some cell within the radius has an upper bound.
+        known_fraction: (N,) share of the cells within the radius that have one.
+        highest_m: (N,) that highest upper bound, metres (NaN where unknown).
+    """
+
+    clearance_m: NDArray[np.float64]
+    known: NDArray[np.bool_]
+    known_fraction: NDArray[np.float64]
+    highest_m: NDArray[np.float64]
+
+    @property
+    def min_clearance_m(self) -> float | None:
+        """The least clearance over the known waypoints (None when none is known)."""
+        return float(np.min(self.clearance_m[self.known])) if self.known.any() else None
+
+    @property
+    def unknown_fraction(self) -> float:
+        """Share of the waypoints with no cell within the radius."""
+        return float(1.0 - self.known.mean()) if len(self.known) else 0.0
+
+
+def _check_radius(radius_m: float) -> float:
+    r = float(radius_m)
+    if not (math.isfinite(r) and r >= 0):
+        raise ValueError(f"radius: must be a finite number >= 0 metres, got {radius_m}")
+    return r
+
+
+def _check_layer(upper_m: ArrayLike, x_m: ArrayLike, y_m: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+    upper = np.asarray(upper_m, dtype=np.float64)
+    x = np.asarray(x_m, dtype=np.float64).reshape(-1)
+    y = np.asarray(y_m, dtype=np.float64).reshape(-1)
+    if upper.ndim != 2 or upper.shape != (len(x), len(y)):
+        raise ValueError(f"upper bound: expected ({len(x)}, {len(y)}) cells to match the axes, got {upper.shape}")
+    if np.isinf(upper).any():
+        raise ValueError("upper bound: holds infinite heights")
+    return upper, x, y
+
+
+def path_clearance(
+    upper_m: ArrayLike,
+    x_m: ArrayLike,
+    y_m: ArrayLike,
+    resolution_m: float,
+    path_map: ArrayLike,
+    radius_m: float,
+) -> PathClearance:
+    """Clearance of each waypoint above the highest upper bound of the cells within the radius.
+
+    Args:
+        upper_m: (rows, cols) upper bound of each cell, metres; NaN where the map has none.
+        x_m: (rows,) x of the cell centres of each row; y_m: (cols,) y of each column; metres, map frame.
+        resolution_m: cell side, metres.
+        path_map: (N, 3) waypoints (x, y, z) in the map frame, metres.
+        radius_m: the vehicle's horizontal radius, metres (>= 0).
+
+    Returns:
+        `PathClearance`.
+
+    Raises:
+        ValueError: a path that is not (N, 3) finite numbers, a bad radius or resolution, or layers whose shape
+            does not match the axes.
+    """
+    upper, x, y = _check_layer(upper_m, x_m, y_m)
+    radius = _check_radius(radius_m)
+    if not (math.isfinite(resolution_m) and resolution_m > 0):
+        raise ValueError(f"resolution: must be > 0 metres, got {resolution_m}")
+    path = np.asarray(path_map, dtype=np.float64)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path: expected (N, 3) waypoints (x, y, z), got shape {path.shape}")
+    if not np.isfinite(path).all():
+        raise ValueError("path: holds NaN or infinite coordinates")
+    half = 0.5 * resolution_m
+    # a waypoint on a cell boundary touches the cells on both sides, whatever the rounding of the axes
+    reach = radius + 1e-9 * resolution_m
+    n = len(path)
+    clearance, highest = np.full(n, np.nan), np.full(n, np.nan)
+    fraction = np.zeros(n)
+    for i, (px, py, pz) in enumerate(path):
+        # the distance from the waypoint to each cell's square, along each axis
+        gap_x = np.maximum(np.abs(x - px) - half, 0.0)
+        gap_y = np.maximum(np.abs(y - py) - half, 0.0)
+        rows, cols = np.flatnonzero(gap_x <= reach), np.flatnonzero(gap_y <= reach)
+        if not len(rows) or not len(cols):
+            continue
+        inside = gap_x[rows, None] ** 2 + gap_y[None, cols] ** 2 <= reach * reach
+        values = upper[np.ix_(rows, cols)][inside]
+        seen = np.isfinite(values)
+        fraction[i] = seen.mean()
+        if seen.any():
+            highest[i] = values[seen].max()
+            clearance[i] = pz - highest[i]
+    return PathClearance(clearance, np.isfinite(highest), fraction, highest)
+
+
+def keep_out(upper_m: ArrayLike, resolution_m: float, radius_m: float) -> NDArray[np.float64]:
+    """The upper bound dilated by the radius: at each cell the highest upper bound of the cells whose square
+    comes within `radius_m` of its centre; NaN where none of them has one.
+
+    Args:
+        upper_m: (rows, cols) upper bound of each cell, metres; NaN where the map has none.
+        resolution_m: cell side, metres.
+        radius_m: the vehicle's horizontal radius, metres (>= 0).
+
+    Returns:
+        (rows, cols) metres: a vehicle's centre at height z above a cell clears the terrain by z minus this.
+
+    Raises:
+        ValueError: a bad radius or resolution, or a layer that is not 2-D or holds infinities.
+    """
+    upper, _, _ = _check_layer(upper_m, np.zeros(np.shape(upper_m)[0]), np.zeros(np.shape(upper_m)[-1]))
+    radius = _check_radius(radius_m)
+    if not (math.isfinite(resolution_m) and resolution_m > 0):
+        raise ValueError(f"resolution: must be > 0 metres, got {resolution_m}")
+    reach = int(math.floor(radius / resolution_m + 0.5))
+    offsets = np.arange(-reach, reach + 1) * resolution_m
+    gap = np.maximum(np.abs(offsets) - 0.5 * resolution_m, 0.0)
+    within = radius + 1e-9 * resolution_m  # as `path_clearance`: a cell just touching the disc counts
+    footprint = gap[:, None] ** 2 + gap[None, :] ** 2 <= within * within
+    filled = np.where(np.isfinite(upper), upper, -np.inf)
+    dilated = maximum_filter(filled, footprint=footprint, mode="constant", cval=-np.inf)
+    return np.where(np.isfinite(dilated), dilated, np.nan)
+
+
+def map_path_clearance(
+    fused: GridMap,
+    path_map: ArrayLike,
+    radius_m: float,
+    layer: str = "upper_bound",
+    values_m: ArrayLike | None = None,
+) -> PathClearance:
+    """`path_clearance` over a map's layer (default: the fused upper bound), or over `values_m`, heights on the
+    map's cells in its buffer order (a truth heightfield on the same cells, say).
+
+    Raises:
+        ValueError: the map has no such layer, `values_m` of another shape than the map, or as `path_clearance`.
+    """
+    if values_m is None:
+        values = _layer(fused, layer)
+    else:
+        buffer = np.asarray(values_m, dtype=np.float64)
+        if buffer.shape != fused.size:
+            raise ValueError(f"values: expected the map's {fused.size} cells, got {buffer.shape}")
+        values = fused.unwrap(buffer)
+    x, y = _unwrapped_axes(fused)
+    return path_clearance(values, x, y, fused.resolution_m, path_map, radius_m)
+
+
+def map_keep_out(fused: GridMap, radius_m: float, layer: str = "upper_bound") -> NDArray[np.float64]:
+    """`keep_out` of a fused map's upper bound, (rows, cols) in the map's buffer order.
+
+    Raises:
+        ValueError: the map has no such layer, or as `keep_out`.
+    """
+    return fused.wrap(keep_out(_layer(fused, layer), fused.resolution_m, radius_m))
+
+
+def _layer(fused: GridMap, layer: str) -> NDArray[np.float64]:
+    if layer not in fused:
+        raise ValueError(f"map: has no {layer!r} layer (layers: {', '.join(fused.layers)}); a fused map has one")
+    return fused.unwrapped(layer)
+
+
+def _unwrapped_axes(grid: GridMap) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """x of each unwrapped row and y of each unwrapped column (the rows run from +x to -x)."""
+    rows, cols = grid.size
+    (x0, y0), (lx, ly) = grid.position_m, grid.length_m
+    x = x0 + 0.5 * lx - (np.arange(rows) + 0.5) * grid.resolution_m
+    y = y0 + 0.5 * ly - (np.arange(cols) + 0.5) * grid.resolution_m
+    return x, y

@@ -1,0 +1,130 @@
+"""Clearance of a path above the map: analytic maps, the keep-out layer against a plain loop, and the path
+clearance agreeing with it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from reefmap.mapping.grid import GridMap
+from reefmap.planning.clearance import keep_out, map_keep_out, map_path_clearance, path_clearance
+
+RES = 0.1
+
+
+def _axes(rows: int, cols: int):
+    # rows run from +x to -x, columns from +y to -y, as a GridMap's unwrapped layers
+    return (rows / 2 - 0.5 - np.arange(rows)) * RES, (cols / 2 - 0.5 - np.arange(cols)) * RES
+
+
+def test_a_flat_map_gives_the_height_above_its_upper_bound():
+    upper = np.full((20, 10), 0.1)
+    x, y = _axes(20, 10)
+    path = np.column_stack([np.linspace(-0.8, 0.8, 9), np.zeros(9), np.full(9, 0.5)])
+    result = path_clearance(upper, x, y, RES, path, 0.2)
+    np.testing.assert_allclose(result.clearance_m, 0.4)
+    assert result.known.all() and result.min_clearance_m == pytest.approx(0.4)
+    np.testing.assert_allclose(result.known_fraction, 1.0)
+    assert result.unknown_fraction == 0.0
+
+
+def test_a_tall_cell_counts_only_within_the_radius():
+    upper = np.full((20, 10), 0.1)
+    x, y = _axes(20, 10)
+    upper[5, 5] = 0.3  # the cell centred at (x[5], y[5]) = (0.45, -0.05)
+    waypoint = np.array([[x[5] + 0.3, y[5], 0.5]])
+    # the cell's square reaches 0.05 m towards the waypoint: 0.25 m away
+    assert path_clearance(upper, x, y, RES, waypoint, 0.26).clearance_m[0] == pytest.approx(0.2)
+    assert path_clearance(upper, x, y, RES, waypoint, 0.24).clearance_m[0] == pytest.approx(0.4)
+    # radius 0: the cell under the waypoint alone
+    above = np.array([[x[5], y[5], 0.5]])
+    assert path_clearance(upper, x, y, RES, above, 0.0).clearance_m[0] == pytest.approx(0.2)
+
+
+def test_unobserved_cells_and_places_off_the_map_are_unknown():
+    upper = np.full((20, 10), np.nan)
+    upper[:10] = 0.0  # the +x half observed
+    x, y = _axes(20, 10)
+    path = np.array([[0.5, 0.0, 0.3], [-0.5, 0.0, 0.3], [5.0, 0.0, 0.3], [0.0, 0.0, 0.3]])
+    result = path_clearance(upper, x, y, RES, path, 0.15)
+    assert result.known.tolist() == [True, False, False, True]
+    assert np.isnan(result.clearance_m[1]) and np.isnan(result.clearance_m[2])
+    assert result.unknown_fraction == pytest.approx(0.5)
+    # on the edge of the observed half, half of the disc is seen
+    assert 0.3 < result.known_fraction[3] < 0.7
+    assert result.min_clearance_m == pytest.approx(0.3)
+    nothing = path_clearance(np.full((20, 10), np.nan), x, y, RES, path, 0.15)
+    assert nothing.min_clearance_m is None and nothing.unknown_fraction == 1.0
+
+
+def _keep_out_loop(upper, radius):
+    rows, cols = upper.shape
+    out = np.full(upper.shape, np.nan)
+    for i in range(rows):
+        for j in range(cols):
+            best = -np.inf
+            for a in range(rows):
+                for b in range(cols):
+                    gx = max(abs(a - i) * RES - RES / 2, 0.0)
+                    gy = max(abs(b - j) * RES - RES / 2, 0.0)
+                    if gx * gx + gy * gy <= radius * radius and np.isfinite(upper[a, b]):
+                        best = max(best, upper[a, b])
+            if np.isfinite(best):
+                out[i, j] = best
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), radius=st.floats(0.0, 0.35), holes=st.floats(0.0, 0.9))
+def test_the_keep_out_layer_is_the_plain_loop_and_the_path_clearance_agrees(seed, radius, holes):
+    rng = np.random.default_rng(seed)
+    upper = rng.normal(0.0, 0.2, (9, 7))
+    upper[rng.random(upper.shape) < holes] = np.nan
+    expected = _keep_out_loop(upper, radius)
+    got = keep_out(upper, RES, radius)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(expected))
+    np.testing.assert_allclose(got[np.isfinite(got)], expected[np.isfinite(expected)])
+    # a waypoint over a cell centre clears it by its height minus the keep-out there
+    x, y = _axes(9, 7)
+    i, j = rng.integers(0, 9), rng.integers(0, 7)
+    result = path_clearance(upper, x, y, RES, [[x[i], y[j], 1.0]], radius)
+    if np.isnan(expected[i, j]):
+        assert not result.known[0]
+    else:
+        assert result.clearance_m[0] == pytest.approx(1.0 - expected[i, j])
+
+
+def test_a_fused_map_in_buffer_order_gives_the_same_clearance():
+    grid = GridMap((2.0, 1.0), RES, (0.3, 0.0), ["elevation", "upper_bound"])
+    grid.move((0.75, 0.25))  # a scrolled map: its buffer wraps
+    x, y = grid.cell_positions()
+    grid["upper_bound"][...] = 0.1 * x + 0.05 * y
+    path = np.array([[0.5, 0.1, 1.0], [1.2, 0.5, 1.0], [9.0, 0.0, 1.0]])
+    result = map_path_clearance(grid, path, 0.0)
+    expected = 1.0 - (0.1 * path[:2, 0] + 0.05 * path[:2, 1])
+    # radius 0: the cell under the waypoint, within half a cell of it
+    np.testing.assert_allclose(result.clearance_m[:2], expected, atol=0.15 * RES / 2 + 1e-9)
+    assert result.known.tolist() == [True, True, False]
+    dilated = map_keep_out(grid, 0.0)
+    np.testing.assert_allclose(dilated, grid["upper_bound"])
+
+
+def test_bad_input_is_one_clear_line():
+    upper = np.zeros((4, 3))
+    x, y = _axes(4, 3)
+    with pytest.raises(ValueError, match=r"path: expected \(N, 3\) waypoints"):
+        path_clearance(upper, x, y, RES, np.zeros((3, 2)), 0.1)
+    with pytest.raises(ValueError, match="path: holds NaN"):
+        path_clearance(upper, x, y, RES, [[0.0, np.nan, 1.0]], 0.1)
+    with pytest.raises(ValueError, match="radius: must be a finite number >= 0"):
+        path_clearance(upper, x, y, RES, [[0.0, 0.0, 1.0]], -0.1)
+    with pytest.raises(ValueError, match="radius: must be a finite number >= 0"):
+        keep_out(upper, RES, float("nan"))
+    with pytest.raises(ValueError, match=r"upper bound: expected \(4, 2\) cells"):
+        path_clearance(upper, x, y[:2], RES, [[0.0, 0.0, 1.0]], 0.1)
+    with pytest.raises(ValueError, match="upper bound: holds infinite"):
+        keep_out(np.full((2, 2), np.inf), RES, 0.1)
+    with pytest.raises(ValueError, match="has no 'upper_bound' layer"):
+        map_path_clearance(GridMap((1.0, 1.0), RES, (0.0, 0.0), ["elevation"]), [[0.0, 0.0, 1.0]], 0.1)
