@@ -112,6 +112,21 @@ def score_dataset_truth(fused: GridMap, truth: DatasetTruth, first_frame: int | 
     )
 
 
+def load_fused_map(map_dir: str) -> tuple[Path, GridMap, dict]:
+    """(the path of map.npz, its fused map, its metadata) of a map folder.
+
+    Raises:
+        ValueError: no map.npz, a corrupt one, or one without a fused map, naming the file.
+    """
+    map_path = Path(map_dir) / "map.npz"
+    if not map_path.exists():
+        raise ValueError(f"{map_path}: not found (make it with `reefmap map`)")
+    grids, metadata = load_map_npz(map_path)
+    if "fused" not in grids:
+        raise ValueError(f"{map_path}: holds no fused map")
+    return map_path, grids["fused"], metadata
+
+
 def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     """Score a map folder's map.npz against a dataset's truth (docs/architecture.md §8 keys); writes
     metrics.json and figures.
@@ -122,13 +137,7 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
         ValueError: missing or corrupt map or truth files.
     """
     check_separate(out_dir, map_dir, truth_dir)
-    map_path = Path(map_dir) / "map.npz"
-    if not map_path.exists():
-        raise ValueError(f"{map_path}: not found (make it with `reefmap map`)")
-    grids, metadata = load_map_npz(map_path)
-    if "fused" not in grids:
-        raise ValueError(f"{map_path}: holds no fused map")
-    fused = grids["fused"]
+    map_path, fused, metadata = load_fused_map(map_dir)
     metrics, grid_truth = score_dataset_truth(fused, load_dataset_truth(truth_dir), metadata.get("first_frame"))
     metrics.update({"map": str(map_path), "truth": str(truth_dir), "frames": metadata.get("summary", {}).get("frames")})
     out = Path(out_dir)

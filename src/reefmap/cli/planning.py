@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from reefmap.cli.commands import CommandGroups
-from reefmap.cli.mapping import load_dataset_truth, score_dataset_truth
+from reefmap.cli.mapping import load_dataset_truth, load_fused_map, score_dataset_truth
 from reefmap.io.atomic import write_atomic, write_json
-from reefmap.io.map_archive import load_map_npz, save_map_npz
+from reefmap.io.map_archive import save_map_npz
 from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.io.path_file import read_path_csv
 from reefmap.mapping.grid import GridMap
@@ -41,13 +41,7 @@ def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, tr
         ValueError: missing or corrupt inputs, a map without a fused upper bound, a bad path or radius.
     """
     check_separate(out_dir, map_dir, path_csv, truth_dir)
-    map_path = Path(map_dir) / "map.npz"
-    if not map_path.exists():
-        raise ValueError(f"{map_path}: not found (make it with `reefmap map`)")
-    grids, metadata = load_map_npz(map_path)
-    if "fused" not in grids:
-        raise ValueError(f"{map_path}: holds no fused map")
-    fused = grids["fused"]
+    map_path, fused, metadata = load_fused_map(map_dir)
     path = read_path_csv(path_csv)
     result = map_path_clearance(fused, path, radius_m)
     section = {layer: map_path_clearance(fused, path, 0.0, layer).highest_m for layer in _SECTION_LAYERS}
