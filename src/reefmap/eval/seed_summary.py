@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SEED_SUMMARY_KEYS", "summarise_seeds"]
+__all__ = ["SEED_SUMMARY_KEYS", "spread", "summarise_seeds"]
 
 SEED_SUMMARY_KEYS = (
     "transect_max_abs_error_m",
@@ -34,7 +34,7 @@ def summarise_seeds(per_seed: list[dict]) -> dict[str, dict]:
     summary = {}
     for variant in per_seed[0]["variants"]:
         rows = [_seed_scores(m["variants"][variant]) for m in per_seed]
-        summary[variant] = {key: _spread([row[key] for row in rows]) for key in SEED_SUMMARY_KEYS}
+        summary[variant] = {key: spread([row[key] for row in rows]) for key in SEED_SUMMARY_KEYS}
     return summary
 
 
@@ -51,7 +51,7 @@ def _seed_scores(variant_metrics: dict) -> dict[str, float | None]:
     return scores
 
 
-def _spread(values: list[float | None]) -> dict:
+def spread(values: list[float | None]) -> dict:
     """Per-seed values with their median, min and max over the seeds that scored; None where none did."""
     finite = [v for v in values if v is not None]
     stats = (float(np.median(finite)), min(finite), max(finite)) if finite else (None, None, None)

@@ -13,11 +13,11 @@ from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.config import SimConfig
 from reefmap.sim.navigation import dead_reckoning_estimates
 from reefmap.sim.optics import form_image, random_fish
-from reefmap.sim.render import TerrainRenderer
+from reefmap.sim.render import GeometryImage, TerrainRenderer
 from reefmap.sim.scenarios import Scenario
 from reefmap.sim.trajectory import TimedPose, drift_estimates
 
-__all__ = ["CoverageAccumulator", "SimFrame", "estimated_poses", "frame_rng", "simulate_scenario"]
+__all__ = ["CoverageAccumulator", "SimFrame", "estimated_poses", "frame_rng", "render_frame", "simulate_scenario"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,23 @@ def estimated_poses(path: list[TimedPose], cfg: SimConfig, rng: np.random.Genera
     return drift_estimates(path, cfg.drift, rng)
 
 
+def render_frame(
+    renderer: TerrainRenderer, cfg: SimConfig, seed: int, index: int, stamp_ns: int, map_from_sensor: Transform
+) -> tuple[NDArray[np.uint8], GeometryImage, list]:
+    """One camera frame at a pose: ((H, W, 3) uint8 image, the ray-cast geometry, the fish in it), its random
+    numbers from (seed, index) as every frame of a scenario.
+
+    Raises:
+        ValueError: if the camera would be below the terrain.
+    """
+    camera = cfg.camera.camera()
+    geometry = renderer.render(camera, map_from_sensor)
+    rng = frame_rng(seed, index)
+    fish = random_fish(rng, camera, int(rng.integers(0, cfg.optics.max_fish + 1))) if cfg.optics.fish else []
+    image, _ = form_image(geometry, camera, cfg.optics, rng, time_s=stamp_ns * 1e-9, fish=fish)
+    return image, geometry, fish
+
+
 def simulate_scenario(
     scenario: Scenario,
     cfg: SimConfig,
@@ -108,11 +125,8 @@ def simulate_scenario(
     for index in wanted:
         pose = scenario.path[index]
         map_from_sensor = pose.map_from_base @ mount
-        geometry = renderer.render(camera, map_from_sensor)
-        rng = frame_rng(scenario.seed, index)
+        image, geometry, fish = render_frame(renderer, cfg, scenario.seed, index, pose.stamp_ns, map_from_sensor)
         time_s = pose.stamp_ns * 1e-9
-        fish = random_fish(rng, camera, int(rng.integers(0, cfg.optics.max_fish + 1))) if cfg.optics.fish else []
-        image, _ = form_image(geometry, camera, cfg.optics, rng, time_s=time_s, fish=fish)
         right = None
         if stereo:
             _, right_geometry = renderer.render_stereo(camera, map_from_sensor, cfg.camera.stereo_baseline_m)

@@ -1,0 +1,178 @@
+"""`reefmap experiment follow`: terrain following with the simulator in the loop (`reefmap.eval.follow`)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, int_list
+from reefmap.eval.follow import FOLLOW_LINE_Y_M, FOLLOW_VARIANTS, FollowRun, follow_scenario, run_follow
+from reefmap.eval.seed_summary import spread
+from reefmap.io.atomic import write_json
+from reefmap.io.config import save_config
+from reefmap.io.output_folder import check_separate, staged_output
+from reefmap.planning.follow import FollowConfig
+from reefmap.ranging.network.infer import RangeEstimator
+from reefmap.sim.config import SimConfig
+from reefmap.sim.navigation import nav_preset
+from reefmap.sim.render import TerrainRenderer
+from reefmap.viz.follow_figure import plot_follow
+
+__all__ = ["FOLLOW_SUMMARY_KEYS", "run_follow_command", "run_follow_seeds"]
+
+FOLLOW_SUMMARY_KEYS = ("collisions", "min_true_clearance_m", "rms_clearance_error_m", "unknown_ahead_fraction")
+"""The scores `--seeds` summarises."""
+
+
+def run_follow_command(
+    scenario_name: str,
+    out_dir: str,
+    *,
+    seed: int = 0,
+    variants: list[str] | None = None,
+    model: str | None = None,
+    nav: str | None = None,
+    frames: int | None = None,
+    progress: bool = True,
+) -> dict:
+    """Fly each variant along the scenario's line (its first `frames` frames when given); metrics.json (per
+    variant `reefmap.eval.follow` scores), follow.png, follow.yaml and sim_config.yaml in `out_dir`.
+
+    Raises:
+        ValueError: an unknown scenario or variant, a bad model.
+        OSError: if the output folder is not writable.
+    """
+    chosen = variants or list(FOLLOW_VARIANTS)
+    unknown = [v for v in chosen if v not in FOLLOW_VARIANTS]
+    if unknown:
+        raise ValueError(f"--variants: unknown {', '.join(unknown)}; variants: {', '.join(FOLLOW_VARIANTS)}")
+    if scenario_name not in FOLLOW_LINE_Y_M:
+        raise ValueError(f"--scenario: {scenario_name!r} unknown; scenarios: {', '.join(FOLLOW_LINE_Y_M)}")
+    check_separate(out_dir, model)
+    sim = SimConfig() if nav is None else SimConfig(nav=nav_preset(nav))
+    follow = FollowConfig()
+    scenario = follow_scenario(scenario_name, seed, sim)
+    if frames is not None:
+        if not 2 <= frames <= len(scenario.path):
+            raise ValueError(f"--frames: must be in [2, {len(scenario.path)}], got {frames}")
+        scenario = replace(scenario, path=scenario.path[:frames])
+    estimator = RangeEstimator(model) if any(v in ("default", "classes") for v in chosen) else None
+    renderer = TerrainRenderer(scenario.terrain, sim.max_range_m)
+    runs: dict[str, FollowRun] = {}
+    started = time.perf_counter()
+    for variant in chosen:
+        runs[variant] = run_follow(scenario, sim, variant, estimator, follow, renderer=renderer)
+        if progress:
+            print(f"  {variant}: {_line(runs[variant].metrics)}")
+    metrics = {
+        "scenario": scenario_name,
+        "seed": seed,
+        "line_y_m": FOLLOW_LINE_Y_M[scenario_name],
+        "wall_s": round(time.perf_counter() - started, 1),
+        "variants": {name: run.metrics for name, run in runs.items()},
+    }
+    out = Path(out_dir)
+    with staged_output(out) as work:
+        write_json(work / "metrics.json", metrics)
+        save_config(follow, work / "follow.yaml")
+        save_config(sim, work / "sim_config.yaml")
+        _figure(scenario, runs, follow, work / "follow.png", f"{scenario_name}, seed {seed}: terrain following")
+    print(f"reefmap experiment follow {scenario_name} (seed {seed}):")
+    for name, run in runs.items():
+        print(f"  {name:<12} {_line(run.metrics)}")
+    print(f"-> {out}/metrics.json")
+    return metrics
+
+
+def run_follow_seeds(scenario_name: str, out_dir: str, seeds: list[int], **options) -> dict:
+    """`run_follow_command` per seed into OUT/seed_N and OUT/summary.json: per variant and key of
+    `FOLLOW_SUMMARY_KEYS` every seed's value with their median, minimum and maximum.
+
+    Raises:
+        ValueError: no seeds or a repeated seed, or as `run_follow_command`.
+    """
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds: need distinct seeds, got {seeds}")
+    out = Path(out_dir)
+    per_seed = [run_follow_command(scenario_name, str(out / f"seed_{s}"), seed=s, **options) for s in seeds]
+    summary = {
+        "experiment": f"follow {scenario_name}",
+        "seeds": list(seeds),
+        "variants": {
+            variant: {key: spread([run["variants"][variant][key] for run in per_seed]) for key in FOLLOW_SUMMARY_KEYS}
+            for variant in per_seed[0]["variants"]
+        },
+    }
+    write_json(out / "summary.json", summary)
+    print(f"reefmap experiment follow {scenario_name}: seeds {', '.join(map(str, seeds))} (median [min, max])")
+    for variant, scores in summary["variants"].items():
+        cells = [
+            f"{key} -"
+            if scores[key]["median"] is None
+            else f"{key} {scores[key]['median']:.3f} [{scores[key]['min']:.3f}, {scores[key]['max']:.3f}]"
+            for key in FOLLOW_SUMMARY_KEYS
+        ]
+        print(f"  {variant:<12} " + ", ".join(cells))
+    print(f"-> {out}/summary.json")
+    return summary
+
+
+def _line(m: dict) -> str:
+    def value(key: str) -> str:
+        return "-" if m[key] is None else f"{m[key]:.3f}"
+
+    return (
+        f"collisions {m['collisions']}, min true clearance {value('min_true_clearance_m')} m, "
+        f"rms clearance error {value('rms_clearance_error_m')} m, unknown ahead {value('unknown_ahead_fraction')}"
+    )
+
+
+def _figure(scenario, runs: dict[str, FollowRun], follow: FollowConfig, path: Path, title: str) -> None:
+    from reefmap.eval.follow import true_clearance_m
+
+    line = np.array([p.map_from_base.translation_m for p in scenario.path])
+    xs = np.linspace(line[0, 0], line[-1, 0], 600)
+    top = np.array([-true_clearance_m(scenario.terrain, np.array([x, line[0, 1], 0.0]), follow.radius_m) for x in xs])
+    flown = {name: (run.x_m, run.height_m) for name, run in runs.items()}
+    default = runs.get("default")
+    ahead = (default.x_m, default.highest_ahead_m) if default is not None else None
+    plot_follow(xs, top, flown, ahead, follow.clearance_m, path, title=title)
+
+
+def register(groups: CommandGroups) -> None:
+    """`reefmap experiment follow`."""
+    parser = groups.experiment.add_parser(
+        "follow",
+        help="terrain following with the simulator in the loop: the live map sets the vehicle's height",
+        description="Fly each variant along a scenario's line at the simulator's speed, its height set every "
+        "frame from the live map's upper bound ahead (docs/results.md, 'Terrain following').",
+    )
+    parser.add_argument("--scenario", required=True, choices=list(FOLLOW_LINE_Y_M), help="the terrain and line")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--model", help="model folder (default: the shipped model)")
+    seeds = parser.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    seeds.add_argument("--seeds", help="comma-separated seeds, into OUT/seed_N, summarised in OUT/summary.json")
+    parser.add_argument("--variants", help=f"comma-separated, of {', '.join(FOLLOW_VARIANTS)} (default: all)")
+    parser.add_argument("--frames", type=int, help="only the first N frames of the line")
+    add_nav_option(parser)
+    add_progress_option(parser)
+    parser.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> None:
+    options = dict(
+        variants=args.variants.split(",") if args.variants else None,
+        model=args.model,
+        nav=args.nav,
+        frames=args.frames,
+        progress=not args.no_progress,
+    )
+    if args.seeds:
+        run_follow_seeds(args.scenario, args.out, int_list(args.seeds, "--seeds"), **options)
+    else:
+        run_follow_command(args.scenario, args.out, seed=args.seed, **options)

@@ -1,0 +1,65 @@
+"""Terrain following with the simulator in the loop: the true clearance, the fixed-depth baseline hitting a
+head taller than its height, a mapped run, and the command's outputs."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from reefmap.cli import main
+from reefmap.eval.follow import follow_scenario, run_follow, true_clearance_m
+from reefmap.sim.config import SimConfig
+from reefmap.sim.terrain import Terrain
+
+SIM = SimConfig()
+
+
+def test_the_true_clearance_is_the_height_above_the_highest_terrain_within_the_radius():
+    heights = np.zeros((101, 101))
+    heights[60, 50] = 0.4  # a spike at x = 1.2 (vertex 60 at 2 cm), y = 1.0
+    terrain = Terrain.from_array(heights, 0.02)
+    assert true_clearance_m(terrain, np.array([1.0, 1.0, 0.5]), 0.1) == pytest.approx(0.5)
+    assert true_clearance_m(terrain, np.array([1.0, 1.0, 0.5]), 0.25) == pytest.approx(0.1)
+    assert true_clearance_m(terrain, np.array([9.0, 9.0, 0.5]), 0.1) == np.inf
+
+
+def test_the_fixed_depth_baseline_hits_a_head_taller_than_its_height():
+    scenario = follow_scenario("sim1", 0, SIM)  # a 1.2 m head at x = 1.5 on the line
+    run = run_follow(replace(scenario, path=scenario.path[:60]), SIM, "fixed_depth", None)
+    assert np.nanmax(run.height_m) == pytest.approx(0.5) and np.nanmin(run.height_m) == pytest.approx(0.5)
+    assert run.metrics["collisions"] > 0 and run.metrics["min_true_clearance_m"] <= 0
+    assert run.metrics["unknown_ahead_fraction"] is None
+
+
+def test_a_mapped_run_climbs_towards_the_target_above_what_it_maps():
+    scenario = follow_scenario("reef", 0, SIM)
+    run = run_follow(replace(scenario, path=scenario.path[:25]), SIM, "oracle", None)
+    assert run.crashed_at is None and run.metrics["frames_flown"] == 25
+    known = np.isfinite(run.highest_ahead_m)
+    assert known.sum() > 15
+    # it moves from the 1 m start towards 0.5 m above the seabed it sees, at its descent limit at most
+    steps = np.diff(run.height_m)
+    assert np.all(steps >= -0.1 * 0.2 - 1e-9) and np.all(steps <= 0.25 * 0.2 + 1e-9)
+    assert run.height_m[-1] < run.height_m[0]
+    with pytest.raises(ValueError, match="variant 'hover' unknown"):
+        run_follow(scenario, SIM, "hover", None)
+    with pytest.raises(ValueError, match="needs the range network"):
+        run_follow(scenario, SIM, "default", None)
+
+
+def test_the_command_writes_each_variants_scores(tmp_path, capsys):
+    out = tmp_path / "follow"
+    argv = ["experiment", "follow", "--scenario", "reef", "--variants", "fixed_depth,oracle", "--frames", "12"]
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["variants"]) == {"fixed_depth", "oracle"} and metrics["line_y_m"] == 0.0
+    for key in ("collisions", "min_true_clearance_m", "rms_clearance_error_m", "unknown_ahead_fraction"):
+        assert key in metrics["variants"]["oracle"]
+    for name in ("follow.png", "follow.yaml", "sim_config.yaml"):
+        assert (out / name).stat().st_size > 0
+    assert "oracle" in capsys.readouterr().out
+    assert main([*argv[:4], "--variants", "hover", "--out", str(tmp_path / "x")]) == 2
+    assert "--variants: unknown hover" in capsys.readouterr().err
