@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
-from reefmap.io.atomic import atomic_path
+from reefmap.viz.png import save_png
 
 __all__ = ["plot_follow"]
 
@@ -54,8 +54,4 @@ def plot_follow(
     ax.legend(loc="upper left", fontsize=7, ncol=2)
     if title:
         ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    with atomic_path(out_path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return Path(out_path)
+    return save_png(fig, out_path)

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from reefmap.io.atomic import atomic_path
 from reefmap.mapping.grid import GridMap
+from reefmap.viz.png import save_png
 
 __all__ = ["plot_cross_sections", "plot_map_overview", "plot_truth_map", "write_map_figures"]
 
@@ -161,11 +162,7 @@ def plot_cross_sections(
     axes[-1, 0].set_xlabel("x [m]")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return save_png(fig, path)
 
 
 def plot_truth_map(fused: GridMap, truth_m: NDArray[np.float64], path: str | os.PathLike, *, title: str = "") -> Path:
