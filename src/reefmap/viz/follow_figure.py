@@ -16,6 +16,13 @@ from reefmap.viz.png import save_png
 
 __all__ = ["plot_follow"]
 
+_STYLES = {
+    "default": {"color": "tab:blue"},
+    "classes": {"color": "tab:orange"},
+    "oracle": {"color": "tab:green"},
+    "fixed_depth": {"color": "black", "ls": "-."},
+}
+
 
 def plot_follow(
     terrain_x_m: NDArray[np.float64],
@@ -46,9 +53,11 @@ def plot_follow(
     ax.fill_between(terrain_x_m, np.nanmin(terrain_top_m) - 0.2, terrain_top_m, color="0.8", label="true terrain")
     ax.plot(terrain_x_m, terrain_top_m + clearance_m, "k:", lw=0.8, label=f"terrain + {clearance_m:.2f} m")
     if highest_ahead is not None:
-        ax.plot(*highest_ahead, color="tab:red", lw=0.8, alpha=0.7, label="default: highest upper bound ahead")
+        ax.plot(
+            *highest_ahead, color="tab:blue", lw=0.8, ls="--", alpha=0.7, label="default: highest upper bound ahead"
+        )
     for name, (x, height) in runs.items():
-        ax.plot(x, height, lw=1.4, label=name)
+        ax.plot(x, height, lw=1.4, label=name, **_STYLES.get(name, {}))
     ax.set_xlabel("x along the line [m]")
     ax.set_ylabel("height [m]")
     ax.legend(loc="upper left", fontsize=7, ncol=2)
