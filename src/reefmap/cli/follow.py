@@ -10,7 +10,14 @@ from pathlib import Path
 import numpy as np
 
 from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, int_list
-from reefmap.eval.follow import FOLLOW_LINE_Y_M, FOLLOW_VARIANTS, FollowRun, follow_scenario, run_follow
+from reefmap.eval.follow import (
+    FOLLOW_LINE_Y_M,
+    FOLLOW_VARIANTS,
+    FollowRun,
+    follow_scenario,
+    run_follow,
+    true_clearance_m,
+)
 from reefmap.eval.seed_summary import spread
 from reefmap.io.atomic import write_json
 from reefmap.io.config import save_config
@@ -132,8 +139,7 @@ def _line(m: dict) -> str:
 
 
 def _figure(scenario, runs: dict[str, FollowRun], follow: FollowConfig, path: Path, title: str) -> None:
-    from reefmap.eval.follow import true_clearance_m
-
+    """follow.png: the terrain's top within the radius along the line, the flown heights, the default's view."""
     line = np.array([p.map_from_base.translation_m for p in scenario.path])
     xs = np.linspace(line[0, 0], line[-1, 0], 600)
     top = np.array([-true_clearance_m(scenario.terrain, np.array([x, line[0, 1], 0.0]), follow.radius_m) for x in xs])

@@ -202,6 +202,7 @@ def run_follow(
 
 
 def _pipeline(variant: str, estimator, camera, mount, bins) -> Pipeline | None:
+    """The variant's pipeline on the live robot-centric map (`MapConfig()`); None for the fixed depth."""
     if variant == "fixed_depth":
         return None
     if variant == "default":
@@ -212,6 +213,7 @@ def _pipeline(variant: str, estimator, camera, mount, bins) -> Pipeline | None:
 
 
 def _scores(run: FollowRun, nominal: list, cfg: FollowConfig, unknown_ahead: int, mapped: bool) -> dict:
+    """The run's metrics (module docstring); the frames after a crash count as collisions."""
     count = len(nominal)
     flown = count if run.crashed_at is None else run.crashed_at
     clearance = run.true_clearance_m[:flown]
