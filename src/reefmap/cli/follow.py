@@ -129,12 +129,12 @@ def run_follow_seeds(scenario_name: str, out_dir: str, seeds: list[int], **optio
 
 
 def _line(m: dict) -> str:
-    def value(key: str) -> str:
-        return "-" if m[key] is None else f"{m[key]:.3f}"
+    def value(key: str, unit: str = "") -> str:
+        return "-" if m[key] is None else f"{m[key]:.3f}{unit}"
 
     return (
-        f"collisions {m['collisions']}, min true clearance {value('min_true_clearance_m')} m, "
-        f"rms clearance error {value('rms_clearance_error_m')} m, unknown ahead {value('unknown_ahead_fraction')}"
+        f"collisions {m['collisions']}, min true clearance {value('min_true_clearance_m', ' m')}, "
+        f"rms clearance error {value('rms_clearance_error_m', ' m')}, unknown ahead {value('unknown_ahead_fraction')}"
     )
 
 
