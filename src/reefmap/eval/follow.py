@@ -172,7 +172,7 @@ def run_follow(
         xs[k], heights[k] = true.translation_m[0], height
         clearance[k] = true_clearance_m(scenario.terrain, true.translation_m, cfg.radius_m)
         try:
-            image, geometry, _ = render_frame(renderer, sim, scenario.seed, k, pose.stamp_ns, true @ mount)
+            image, geometry, _ = render_frame(renderer, camera, sim, scenario.seed, k, pose.stamp_ns, true @ mount)
         except ValueError:
             crashed_at = k
             break

@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.config import SimConfig
@@ -76,15 +77,21 @@ def estimated_poses(path: list[TimedPose], cfg: SimConfig, rng: np.random.Genera
 
 
 def render_frame(
-    renderer: TerrainRenderer, cfg: SimConfig, seed: int, index: int, stamp_ns: int, map_from_sensor: Transform
+    renderer: TerrainRenderer,
+    camera: PinholeCamera,
+    cfg: SimConfig,
+    seed: int,
+    index: int,
+    stamp_ns: int,
+    map_from_sensor: Transform,
 ) -> tuple[NDArray[np.uint8], GeometryImage, list]:
     """One camera frame at a pose: ((H, W, 3) uint8 image, the ray-cast geometry, the fish in it), its random
-    numbers from (seed, index) as every frame of a scenario.
+    numbers from (seed, index) as every frame of a scenario. `camera` is `cfg.camera.camera()`, made once by the
+    caller: it keeps its pixel rays.
 
     Raises:
         ValueError: if the camera would be below the terrain.
     """
-    camera = cfg.camera.camera()
     geometry = renderer.render(camera, map_from_sensor)
     rng = frame_rng(seed, index)
     fish = random_fish(rng, camera, int(rng.integers(0, cfg.optics.max_fish + 1))) if cfg.optics.fish else []
@@ -125,7 +132,9 @@ def simulate_scenario(
     for index in wanted:
         pose = scenario.path[index]
         map_from_sensor = pose.map_from_base @ mount
-        image, geometry, fish = render_frame(renderer, cfg, scenario.seed, index, pose.stamp_ns, map_from_sensor)
+        image, geometry, fish = render_frame(
+            renderer, camera, cfg, scenario.seed, index, pose.stamp_ns, map_from_sensor
+        )
         time_s = pose.stamp_ns * 1e-9
         right = None
         if stereo:
