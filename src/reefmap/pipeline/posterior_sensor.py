@@ -219,10 +219,11 @@ class PosteriorSensor:
             self.config.likelihood,
         )
         posterior = range_posterior(prior, evidence, self._hypotheses, far_m=self.max_range_m)
-        ranged = self._ranged_cells(posterior)
+        peak = self._peak_cells(posterior)
+        ranged = self._ranged_cells(posterior, peak)
         self._pending = (image, grey, evidence, frames, map_from_sensor, ranged)
         self.last_posterior = posterior
-        return self._measurements(posterior, frames, map_from_base)
+        return self._measurements(posterior, peak, frames, map_from_base)
 
     @property
     def ready(self) -> bool:
@@ -319,11 +320,13 @@ class PosteriorSensor:
         self._outcomes.append(result.status)
         return result.reference_from_source.inverse()
 
-    def _ranged_cells(self, posterior: RangePosterior) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _ranged_cells(
+        self, posterior: RangePosterior, peak: NDArray[np.bool_]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(cells_uv (N, 2), range_m (N,)) of the cells whose peak measures (`_measurements`): where later frames
         look for this one's cells to refine their relative pose."""
-        peak = self._peak_cells(posterior) & (posterior.far <= self.config.max_far)
-        return self._cell_uv[peak], posterior.peak_range_m[peak]
+        ranged = peak & (posterior.far <= self.config.max_far)
+        return self._cell_uv[ranged], posterior.peak_range_m[ranged]
 
     def _peak_cells(self, posterior: RangePosterior) -> NDArray[np.bool_]:
         cfg = self.config
@@ -333,12 +336,15 @@ class PosteriorSensor:
         return inner & (posterior.peak_mass >= cfg.min_peak_mass) & (posterior.evidence_mass >= cfg.min_peak_mass)
 
     def _measurements(
-        self, posterior: RangePosterior, frames: NDArray[np.float64], map_from_base: PoseWithCovariance
+        self,
+        posterior: RangePosterior,
+        peak: NDArray[np.bool_],
+        frames: NDArray[np.float64],
+        map_from_base: PoseWithCovariance,
     ) -> SensorMeasurements:
         cfg = self.config
         pixels_uv = self._cell_uv
         peak_range = posterior.peak_range_m
-        peak = self._peak_cells(posterior)
         inflation = frames**cfg.frame_correlation
         peak_var = cfg.peak_variance_gain * posterior.peak_var_m2
         rng = np.where(peak, peak_range, posterior.range_m)
