@@ -54,22 +54,27 @@ class PathClearance:
         return float(1.0 - self.known.mean()) if len(self.known) else 0.0
 
 
-def _check_radius(radius_m: float) -> float:
-    r = float(radius_m)
-    if not (math.isfinite(r) and r >= 0):
+def _reach(radius_m: float, resolution_m: float) -> float:
+    """The distance within which a cell's square counts: the radius, and a cell just touching the disc (a
+    waypoint on a cell boundary touches the cells on both sides, whatever the rounding of the axes).
+
+    Raises:
+        ValueError: a negative or non-finite radius, or a resolution that is not > 0.
+    """
+    if not (math.isfinite(radius_m) and radius_m >= 0):
         raise ValueError(f"radius: must be a finite number >= 0 metres, got {radius_m}")
-    return r
+    if not (math.isfinite(resolution_m) and resolution_m > 0):
+        raise ValueError(f"resolution: must be > 0 metres, got {resolution_m}")
+    return float(radius_m) + 1e-9 * resolution_m
 
 
-def _check_layer(upper_m: ArrayLike, x_m: ArrayLike, y_m: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+def _check_upper(upper_m: ArrayLike) -> NDArray[np.float64]:
     upper = np.asarray(upper_m, dtype=np.float64)
-    x = np.asarray(x_m, dtype=np.float64).reshape(-1)
-    y = np.asarray(y_m, dtype=np.float64).reshape(-1)
-    if upper.ndim != 2 or upper.shape != (len(x), len(y)):
-        raise ValueError(f"upper bound: expected ({len(x)}, {len(y)}) cells to match the axes, got {upper.shape}")
+    if upper.ndim != 2:
+        raise ValueError(f"upper bound: expected (rows, cols) cells, got shape {upper.shape}")
     if np.isinf(upper).any():
         raise ValueError("upper bound: holds infinite heights")
-    return upper, x, y
+    return upper
 
 
 def path_clearance(
@@ -96,18 +101,18 @@ def path_clearance(
         ValueError: a path that is not (N, 3) finite numbers, a bad radius or resolution, or layers whose shape
             does not match the axes.
     """
-    upper, x, y = _check_layer(upper_m, x_m, y_m)
-    radius = _check_radius(radius_m)
-    if not (math.isfinite(resolution_m) and resolution_m > 0):
-        raise ValueError(f"resolution: must be > 0 metres, got {resolution_m}")
+    upper = _check_upper(upper_m)
+    x = np.asarray(x_m, dtype=np.float64).reshape(-1)
+    y = np.asarray(y_m, dtype=np.float64).reshape(-1)
+    if upper.shape != (len(x), len(y)):
+        raise ValueError(f"upper bound: expected ({len(x)}, {len(y)}) cells to match the axes, got {upper.shape}")
+    reach = _reach(radius_m, resolution_m)
     path = np.asarray(path_map, dtype=np.float64)
     if path.ndim != 2 or path.shape[1] != 3:
         raise ValueError(f"path: expected (N, 3) waypoints (x, y, z), got shape {path.shape}")
     if not np.isfinite(path).all():
         raise ValueError("path: holds NaN or infinite coordinates")
     half = 0.5 * resolution_m
-    # a waypoint on a cell boundary touches the cells on both sides, whatever the rounding of the axes
-    reach = radius + 1e-9 * resolution_m
     n = len(path)
     clearance, highest = np.full(n, np.nan), np.full(n, np.nan)
     fraction = np.zeros(n)
@@ -143,15 +148,12 @@ def keep_out(upper_m: ArrayLike, resolution_m: float, radius_m: float) -> NDArra
     Raises:
         ValueError: a bad radius or resolution, or a layer that is not 2-D or holds infinities.
     """
-    upper, _, _ = _check_layer(upper_m, np.zeros(np.shape(upper_m)[0]), np.zeros(np.shape(upper_m)[-1]))
-    radius = _check_radius(radius_m)
-    if not (math.isfinite(resolution_m) and resolution_m > 0):
-        raise ValueError(f"resolution: must be > 0 metres, got {resolution_m}")
-    reach = int(math.floor(radius / resolution_m + 0.5))
-    offsets = np.arange(-reach, reach + 1) * resolution_m
+    upper = _check_upper(upper_m)
+    reach = _reach(radius_m, resolution_m)
+    cells = int(math.floor(radius_m / resolution_m + 0.5))
+    offsets = np.arange(-cells, cells + 1) * resolution_m
     gap = np.maximum(np.abs(offsets) - 0.5 * resolution_m, 0.0)
-    within = radius + 1e-9 * resolution_m  # as `path_clearance`: a cell just touching the disc counts
-    footprint = gap[:, None] ** 2 + gap[None, :] ** 2 <= within * within
+    footprint = gap[:, None] ** 2 + gap[None, :] ** 2 <= reach * reach
     filled = np.where(np.isfinite(upper), upper, -np.inf)
     dilated = maximum_filter(filled, footprint=footprint, mode="constant", cval=-np.inf)
     return np.where(np.isfinite(dilated), dilated, np.nan)
@@ -198,8 +200,5 @@ def _layer(fused: GridMap, layer: str) -> NDArray[np.float64]:
 
 def _unwrapped_axes(grid: GridMap) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """x of each unwrapped row and y of each unwrapped column (the rows run from +x to -x)."""
-    rows, cols = grid.size
-    (x0, y0), (lx, ly) = grid.position_m, grid.length_m
-    x = x0 + 0.5 * lx - (np.arange(rows) + 0.5) * grid.resolution_m
-    y = y0 + 0.5 * ly - (np.arange(cols) + 0.5) * grid.resolution_m
-    return x, y
+    x, y = grid.cell_positions()
+    return grid.unwrap(x)[:, 0], grid.unwrap(y)[0]
