@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from reefmap.sim.navigation import NAV_PRESETS
 
-__all__ = ["CommandGroups", "add_nav_option", "add_progress_option", "int_list"]
+__all__ = ["CommandGroups", "add_nav_option", "add_progress_option", "check_seeds", "int_list"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,16 @@ def int_list(text: str, option: str) -> list[int]:
         return [int(v) for v in text.split(",")]
     except ValueError:
         raise ValueError(f"{option}: comma-separated integers, got {text!r}") from None
+
+
+def check_seeds(seeds: list[int]) -> None:
+    """Refuse an empty or repeated `--seeds` list (each seed is an output folder of its own).
+
+    Raises:
+        ValueError: naming the option and the list.
+    """
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds: need distinct seeds, got {seeds}")
 
 
 def add_nav_option(parser: argparse.ArgumentParser) -> None:

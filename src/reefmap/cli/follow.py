@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, int_list
+from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, check_seeds, int_list
+from reefmap.cli.simulate import resolve_config
 from reefmap.eval.follow import (
     FOLLOW_LINE_Y_M,
     FOLLOW_VARIANTS,
@@ -24,8 +25,6 @@ from reefmap.io.config import save_config
 from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.planning.follow import FollowConfig
 from reefmap.ranging.network.infer import RangeEstimator
-from reefmap.sim.config import SimConfig
-from reefmap.sim.navigation import nav_preset
 from reefmap.sim.render import TerrainRenderer
 from reefmap.viz.follow_figure import plot_follow
 
@@ -60,7 +59,7 @@ def run_follow_command(
     if scenario_name not in FOLLOW_LINE_Y_M:
         raise ValueError(f"--scenario: {scenario_name!r} unknown; scenarios: {', '.join(FOLLOW_LINE_Y_M)}")
     check_separate(out_dir, model)
-    sim = SimConfig() if nav is None else SimConfig(nav=nav_preset(nav))
+    sim = resolve_config(None, None, nav)
     follow = FollowConfig()
     scenario = follow_scenario(scenario_name, seed, sim)
     if frames is not None:
@@ -102,8 +101,7 @@ def run_follow_seeds(scenario_name: str, out_dir: str, seeds: list[int], **optio
     Raises:
         ValueError: no seeds or a repeated seed, or as `run_follow_command`.
     """
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds: need distinct seeds, got {seeds}")
+    check_seeds(seeds)
     out = Path(out_dir)
     per_seed = [run_follow_command(scenario_name, str(out / f"seed_{s}"), seed=s, **options) for s in seeds]
     summary = {

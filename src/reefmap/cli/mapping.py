@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from reefmap import __version__
-from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, int_list
+from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, check_seeds, int_list
+from reefmap.cli.simulate import resolve_config
 from reefmap.eval.against_truth import TrueTerrain, score_against_truth
 from reefmap.eval.experiment import ExperimentResult, experiment_map_config, experiment_variants, run_experiment
 from reefmap.eval.seed_summary import summarise_seeds
@@ -25,8 +26,6 @@ from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.ranging.network.infer import RangeEstimator
-from reefmap.sim.config import SimConfig
-from reefmap.sim.navigation import nav_preset
 from reefmap.sim.scenarios import scenario_with_frames
 from reefmap.viz.map_figures import write_map_figures
 
@@ -173,7 +172,7 @@ def run_experiment_command(
     check_separate(out_dir, config_path, model)
     config = _pipeline_config(config_path)
     out = Path(out_dir)
-    sim_config = SimConfig() if nav is None else SimConfig(nav=nav_preset(nav))
+    sim_config = resolve_config(None, None, nav)
     scenario = scenario_with_frames(name, seed, sim_config, frames)
     chosen = experiment_variants(config.sensor, config.motion, config.map.visibility_cleanup, variants)
     estimator = RangeEstimator(model)
@@ -210,8 +209,7 @@ def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -
         ValueError: no seeds or a repeated seed, or as `run_experiment_command`.
         OSError: if the output folder is not writable.
     """
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds: need distinct seeds, got {seeds}")
+    check_seeds(seeds)
     out = Path(out_dir)
     per_seed = [run_experiment_command(name, str(out / f"seed_{seed}"), seed=seed, **options) for seed in seeds]
     summary = {"experiment": name, "seeds": list(seeds), "variants": summarise_seeds(per_seed)}
