@@ -58,8 +58,7 @@ def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, tr
         truth_clearance, truth_under = _true_clearance(fused, truth_dir, metadata, path, radius_m)
         metrics["truth"] = str(truth_dir)
         metrics["min_true_clearance_m"] = truth_clearance.min_clearance_m
-    keep = GridMap(fused.length_m, fused.resolution_m, tuple(fused.position_m), ["keep_out"])
-    keep.set_start_index(fused.start_index)
+    keep = fused.empty_like(["keep_out"])
     keep["keep_out"][...] = map_keep_out(fused, radius_m)
     out = Path(out_dir)
     with staged_output(out) as work:
