@@ -1,8 +1,9 @@
 """`reefmap map INPUT --out DIR`: a dataset folder, an image folder with a pose log, or a ROS bag to a map.
 
-Writes map.npz (raw and fused layers, geometry, frame, stamps, config, model), map.tif (GeoTIFF), map.ply
-(mesh), map_bag/ (grid_map_msgs/GridMap in a ROS 2 MCAP bag), figures, summary.json and config.yaml (the
-configuration that ran); a simulated dataset with truth also gets metrics.json and truth_map.png.
+Writes the whole dive (the dive map, `reefmap.mapping.dive_map`) as map.npz (raw and fused layers, geometry, frame,
+stamps, config, model), map.tif (GeoTIFF), map.ply (mesh) and map_bag/ (grid_map_msgs/GridMap in a ROS 2 MCAP bag),
+the robot-centric window at the end as window.npz, figures, summary.json and config.yaml (the configuration that
+ran); a simulated dataset with truth also gets metrics.json (the whole dive scored) and truth_map.png.
 """
 
 from __future__ import annotations
@@ -157,7 +158,7 @@ def _map_source(source: MapSource, estimator, config, every, start_s, end_s, nam
         fit_frames(frames, source.camera, size, name), pipeline, name=name, progress=progress, on_accepted=on_accepted
     )
     if recording is not None:
-        recording.log_map(run.fused)
+        recording.log_map(run.dive_fused)
         recording.close()
     return run, camera
 
@@ -169,7 +170,9 @@ def _summary(run: StreamResult, source: MapSource, estimator: RangeEstimator, ca
         "frames_motion_measured": run.frames_motion_measured,
         "pose_refinements": run.pose_refinements,
         "skipped_by_reason": dict(run.skipped),
-        "observed_cells": int(np.count_nonzero(np.isfinite(run.fused["elevation"]))),
+        "observed_cells": int(np.count_nonzero(np.isfinite(run.dive_fused["elevation"]))),
+        "window_observed_cells": int(np.count_nonzero(np.isfinite(run.fused["elevation"]))),
+        "dive_map": run.dive_stats,
         "first_stamp_ns": run.first_stamp_ns,
         "last_stamp_ns": run.last_stamp_ns,
         "wall_s": run.wall_s,
@@ -202,17 +205,18 @@ def _write_maps(run, source, config, estimator, summary, out: Path, exports, geo
     }
     written = []
     if "npz" in exports:
-        save_map_npz({"raw": run.raw, "fused": run.fused}, out / "map.npz", metadata=metadata)
-        written.append("map.npz")
+        save_map_npz({"raw": run.dive_raw, "fused": run.dive_fused}, out / "map.npz", metadata=metadata)
+        save_map_npz({"raw": run.raw, "fused": run.fused}, out / "window.npz", metadata=metadata)
+        written += ["map.npz", "window.npz"]
     if summary["observed_cells"]:
         if "tif" in exports:
-            write_geotiff(run.fused, out / "map.tif", geo)
+            write_geotiff(run.dive_fused, out / "map.tif", geo)
             written.append("map.tif")
         if "ply" in exports:
-            write_ply(run.fused, out / "map.ply")
+            write_ply(run.dive_fused, out / "map.ply")
             written.append("map.ply")
     if "gridmap" in exports:
-        write_grid_map_bag(run.fused, out / "map_bag", summary["last_stamp_ns"] or 0, frame_id=_ros_frame(source))
+        write_grid_map_bag(run.dive_fused, out / "map_bag", summary["last_stamp_ns"] or 0, frame_id=_ros_frame(source))
         written.append("map_bag/")
     return written
 
@@ -225,14 +229,16 @@ def _write_figures_and_scores(run, estimator, truth, summary, work: Path, out: P
 
     truth_m, written = None, []
     if truth is not None:
-        metrics, truth_grid = score_dataset_truth(run.fused, truth, summary["input_report"].get("first_frame"))
+        metrics, truth_grid = score_dataset_truth(run.dive_fused, truth, summary["input_report"].get("first_frame"))
         metrics.update({"map": str(out / "map.npz"), "truth": str(input_path), "frames": run.frames})
         write_json(work / "metrics.json", metrics)
         summary["metrics"] = metrics
         truth_m = truth_grid.height_m
         written.append("metrics.json")
         print(f"reefmap map: scored against the truth of {input_path}\n{summary_table(metrics)}")
-    written += write_map_figures(run.fused, truth_m, work, f"reefmap map {Path(input_path).name}", run.trajectory_xy_m)
+    written += write_map_figures(
+        run.dive_fused, truth_m, work, f"reefmap map {Path(input_path).name}", run.trajectory_xy_m
+    )
     if run.samples:
         from reefmap.viz.frames import plot_frames
 

@@ -93,7 +93,21 @@ class MapConfig:
     visibility_margin_m: float = 0.02
     """A cell is cleared only when its lower limit (h - 2 sigma) is this far above the ray, metres."""
 
+    dive_map: bool = True
+    """Keep the cells that leave the robot-centric window in the dive map (`reefmap.mapping.dive_map`), so that
+    the whole dive can be written; off: they are dropped, as elevation_mapping does."""
+
+    dive_tile_cells: int = 128
+    """Edge of the dive map's square tiles, cells (128 at 2 cm: 2.56 m, 1 MiB a tile)."""
+
+    dive_tiles_in_memory: int = 128
+    """Tiles the dive map holds in memory; the least recently used beyond these go to a spill folder on disk."""
+
     def __post_init__(self) -> None:
+        for name in ("dive_tile_cells", "dive_tiles_in_memory"):
+            require_integer(name, getattr(self, name))
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: must be >= 1, got {getattr(self, name)}")
         for name in ("max_speed_m_s", "max_jump_slack_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

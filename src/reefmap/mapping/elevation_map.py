@@ -16,7 +16,7 @@ from reefmap.mapping.support import confirmed_cells
 from reefmap.mapping.update import UPDATE_COUNTERS, add_points
 from reefmap.mapping.visibility import cells_seen_through
 
-__all__ = ["BASIC_LAYERS", "FUSED_LAYERS", "RAW_LAYERS", "ElevationMap", "UpdateStats"]
+__all__ = ["BASIC_LAYERS", "FUSED_LAYERS", "RAW_LAYERS", "ElevationMap", "UpdateStats", "fuse_map"]
 
 logger = logging.getLogger(__name__)
 
@@ -264,51 +264,75 @@ class ElevationMap:
         return regions
 
     # --- fusion -----------------------------------------------------------------------------------------
-    def fused(self) -> GridMap:
-        """Fused elevation with lower and upper bounds (docs/architecture.md §6, `reefmap.mapping.fusion`).
+    @property
+    def cell_scan(self) -> NDArray[np.int64]:
+        """(rows, cols) buffer: the number of the scan (`add` call) that last wrote each cell, -1 for none (a view)."""
+        return self._cell_scan
 
-        With `MapConfig.min_support_scans` > 1 the cells that are not confirmed (`reefmap.mapping.support`)
-        are left out (unknown, and no neighbour's fusion sees them).
+    def fused(self) -> GridMap:
+        """Fused elevation with lower and upper bounds (`fuse_map` of this map's layers).
 
         Returns:
             A new `GridMap` of the same geometry and start index with layers `elevation` (fused),
             `lower_bound`, `upper_bound` and `variance` (the raw cell variance), metres / m^2; NaN = unknown.
         """
-        g = self.grid
-        cfg = self.config
-        raw_elevation, raw_variance = g["elevation"], g["variance"]
-        if cfg.min_support_scans > 1:
-            # the neighbourhood test runs on the grid in its spatial order, the layers stay in buffer order
-            confirmed = confirmed_cells(
-                g.unwrapped("elevation"),
-                g.unwrapped("variance"),
-                g.unwrapped("support"),
-                g.unwrap(self._cell_scan),
-                cfg.min_support_scans,
-                cfg.support_radius_cells,
-                cfg.mahalanobis_threshold,
-            )
-            unconfirmed = ~g.wrap(confirmed)
-            raw_elevation = np.where(unconfirmed, np.nan, raw_elevation)
-            raw_variance = np.where(unconfirmed, np.nan, raw_variance)
-        elevation, lower, upper = fuse_layers(
-            raw_elevation,
-            raw_variance,
-            g["horizontal_variance_x"],
-            g["horizontal_variance_y"],
-            g["horizontal_variance_xy"],
-            g.resolution_m,
-            start_index=g.start_index,
-            ellipse_factor=cfg.fusion_ellipse_factor,
-            min_weight=cfg.fusion_min_weight,
-            bound_sigmas=cfg.fusion_bound_sigmas,
-            lower_quantile=cfg.fusion_lower_quantile,
-            upper_quantile=cfg.fusion_upper_quantile,
-            min_horizontal_variance_m2=cfg.resolved_min_horizontal_variance_m2,
+        return fuse_map(self.grid, self._cell_scan, self.config)
+
+
+def fuse_map(grid: GridMap, cell_scan: NDArray[np.int64], config: MapConfig) -> GridMap:
+    """Fused elevation with lower and upper bounds of a grid of raw layers (docs/architecture.md §6,
+    `reefmap.mapping.fusion`): the live window's and the dive map's (`reefmap.mapping.dive_map`) alike.
+
+    With `MapConfig.min_support_scans` > 1 the cells that are not confirmed (`reefmap.mapping.support`) are left
+    out (unknown, and no neighbour's fusion sees them).
+
+    Args:
+        grid: a map with the `RAW_LAYERS`, buffers in its own start index.
+        cell_scan: (rows, cols) int64 buffer, the scan that last wrote each cell (-1: none).
+        config: the fusion's parameters.
+
+    Returns:
+        A new `GridMap` of the grid's geometry and start index with layers `elevation` (fused), `lower_bound`,
+        `upper_bound` and `variance` (the raw cell variance), metres / m^2; NaN = unknown.
+
+    Raises:
+        KeyError: a grid without the raw layers.
+    """
+    g = grid
+    cfg = config
+    raw_elevation, raw_variance = g["elevation"], g["variance"]
+    if cfg.min_support_scans > 1:
+        # the neighbourhood test runs on the grid in its spatial order, the layers stay in buffer order
+        confirmed = confirmed_cells(
+            g.unwrapped("elevation"),
+            g.unwrapped("variance"),
+            g.unwrapped("support"),
+            g.unwrap(cell_scan),
+            cfg.min_support_scans,
+            cfg.support_radius_cells,
+            cfg.mahalanobis_threshold,
         )
-        out = g.empty_like(FUSED_LAYERS, basic_layers=("elevation",))
-        out["elevation"][...] = elevation
-        out["lower_bound"][...] = lower
-        out["upper_bound"][...] = upper
-        out["variance"][...] = raw_variance
-        return out
+        unconfirmed = ~g.wrap(confirmed)
+        raw_elevation = np.where(unconfirmed, np.nan, raw_elevation)
+        raw_variance = np.where(unconfirmed, np.nan, raw_variance)
+    elevation, lower, upper = fuse_layers(
+        raw_elevation,
+        raw_variance,
+        g["horizontal_variance_x"],
+        g["horizontal_variance_y"],
+        g["horizontal_variance_xy"],
+        g.resolution_m,
+        start_index=g.start_index,
+        ellipse_factor=cfg.fusion_ellipse_factor,
+        min_weight=cfg.fusion_min_weight,
+        bound_sigmas=cfg.fusion_bound_sigmas,
+        lower_quantile=cfg.fusion_lower_quantile,
+        upper_quantile=cfg.fusion_upper_quantile,
+        min_horizontal_variance_m2=cfg.resolved_min_horizontal_variance_m2,
+    )
+    out = g.empty_like(FUSED_LAYERS, basic_layers=("elevation",))
+    out["elevation"][...] = elevation
+    out["lower_bound"][...] = lower
+    out["upper_bound"][...] = upper
+    out["variance"][...] = raw_variance
+    return out

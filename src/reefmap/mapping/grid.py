@@ -91,6 +91,8 @@ class GridMap:
         self._size = (int(rows), int(cols))
         self._start_index = (0, 0)
         self._position_m = self._checked_position(position_m, "position_m")
+        self._origin_m = self._position_m.copy()
+        self._offset_cells = (0, 0)
         self._layers: dict[str, NDArray[np.float64]] = {name: np.full(self._size, np.nan) for name in layer_names}
         self._basic_layers = basic
 
@@ -134,6 +136,26 @@ class GridMap:
     def start_index(self) -> tuple[int, int]:
         """Buffer index of the unwrapped cell (0, 0)."""
         return self._start_index
+
+    @property
+    def offset_cells(self) -> tuple[int, int]:
+        """Whole cells (x, y) the window has moved since it was made: its position is the first one plus this
+        times the resolution, computed from the integers so that no drift accumulates over a long run."""
+        return self._offset_cells
+
+    def global_indices(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The lattice index of each buffer row, (rows,), and of each buffer column, (cols,): the unwrapped index
+        the cell had when the window was made (0 at its +x/+y corner then), fixed in the map frame however the
+        window moves. Cell (i, j) of the lattice is centred at (x0 - (i + 0.5) res, y0 - (j + 0.5) res), (x0, y0)
+        the first corner."""
+        rows = (np.arange(self._size[0]) - self._start_index[0]) % self._size[0] - self._offset_cells[0]
+        cols = (np.arange(self._size[1]) - self._start_index[1]) % self._size[1] - self._offset_cells[1]
+        return rows.astype(np.int64), cols.astype(np.int64)
+
+    @property
+    def first_corner_m(self) -> NDArray[np.float64]:
+        """(x, y) of the +x/+y corner of the window as it was made, metres: the origin of `global_indices`."""
+        return self._origin_m + 0.5 * np.asarray(self.length_m)
 
     @property
     def layers(self) -> tuple[str, ...]:
@@ -346,43 +368,58 @@ class GridMap:
             position_m: (x, y) new centre, metres.
 
         Returns:
-            The buffer regions that were cleared (none if the window did not move).
+            The buffer regions that were cleared (none if the window did not move); they may overlap.
 
         Raises:
             ValueError: if the position is not two finite numbers.
         """
+        shift_cells, new_start, cleared = self._planned_move(position_m)
+        for region in cleared:
+            for data in self._layers.values():
+                data[region.slices] = np.nan
+        self._start_index = new_start
+        self._offset_cells = (self._offset_cells[0] + int(shift_cells[0]), self._offset_cells[1] + int(shift_cells[1]))
+        self._position_m = self._origin_m + np.asarray(self._offset_cells, dtype=np.float64) * self._resolution_m
+        return cleared
+
+    def leaving_mask(self, position_m: ArrayLike) -> NDArray[np.bool_]:
+        """(rows, cols) bool buffer: the cells whose data `move(position_m)` would clear (they leave the window);
+        nothing changes.
+
+        Raises:
+            ValueError: if the position is not two finite numbers.
+        """
+        mask = np.zeros(self._size, dtype=bool)
+        for region in self._planned_move(position_m)[2]:
+            mask[region.slices] = True
+        return mask
+
+    def _planned_move(self, position_m: ArrayLike) -> tuple[NDArray[np.int64], tuple[int, int], list[BufferRegion]]:
+        """(the shift in whole cells, the start index after it, the buffer regions it clears) of a move."""
         target = self._checked_position(position_m, "position_m")
         shift_cells = np.rint((target - self._position_m) / self._resolution_m).astype(np.int64)
         if not np.any(shift_cells):
-            return []
-        cleared: list[BufferRegion] = []
+            return shift_cells, self._start_index, []
         rows, cols = self._size
         if abs(shift_cells[0]) >= rows or abs(shift_cells[1]) >= cols:
-            self.clear()
-            self._start_index = (0, 0)
-            cleared.append(BufferRegion((0, 0), self._size))
-        else:
-            # A +x move by s cells raises every cell's unwrapped row by s, so start_index falls by s; the s
-            # rows now at unwrapped 0..s-1 are new (s > 0), or the last |s| rows (s < 0). Same for columns.
-            new_start = (
-                (self._start_index[0] - int(shift_cells[0])) % rows,
-                (self._start_index[1] - int(shift_cells[1])) % cols,
-            )
-            s_row, s_col = int(shift_cells[0]), int(shift_cells[1])
-            if s_row:
-                first = 0 if s_row > 0 else rows + s_row
-                for start, count in _wrapped_ranges(new_start[0] + first, abs(s_row), rows):
-                    cleared.append(BufferRegion((start, 0), (count, cols)))
-            if s_col:
-                first = 0 if s_col > 0 else cols + s_col
-                for start, count in _wrapped_ranges(new_start[1] + first, abs(s_col), cols):
-                    cleared.append(BufferRegion((0, start), (rows, count)))
-            for region in cleared:
-                for data in self._layers.values():
-                    data[region.slices] = np.nan
-            self._start_index = new_start
-        self._position_m = self._position_m + shift_cells * self._resolution_m
-        return cleared
+            return shift_cells, (0, 0), [BufferRegion((0, 0), self._size)]
+        # A +x move by s cells raises every cell's unwrapped row by s, so start_index falls by s; the s rows now
+        # at unwrapped 0..s-1 are new (s > 0), or the last |s| rows (s < 0). Same for columns.
+        new_start = (
+            (self._start_index[0] - int(shift_cells[0])) % rows,
+            (self._start_index[1] - int(shift_cells[1])) % cols,
+        )
+        cleared: list[BufferRegion] = []
+        s_row, s_col = int(shift_cells[0]), int(shift_cells[1])
+        if s_row:
+            first = 0 if s_row > 0 else rows + s_row
+            for start, count in _wrapped_ranges(new_start[0] + first, abs(s_row), rows):
+                cleared.append(BufferRegion((start, 0), (count, cols)))
+        if s_col:
+            first = 0 if s_col > 0 else cols + s_col
+            for start, count in _wrapped_ranges(new_start[1] + first, abs(s_col), cols):
+                cleared.append(BufferRegion((0, start), (rows, count)))
+        return shift_cells, new_start, cleared
 
     def describe(self) -> str:
         """One line: size, resolution and extent."""
@@ -421,6 +458,8 @@ class GridMap:
         out._size = self._size
         out._start_index = self._start_index
         out._position_m = self._position_m.copy()
+        out._origin_m = self._origin_m.copy()
+        out._offset_cells = self._offset_cells
         out._layers = {name: data.copy() for name, data in self._layers.items()}
         out._basic_layers = self._basic_layers
         return out

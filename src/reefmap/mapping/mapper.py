@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike
 
 from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.config import MapConfig
+from reefmap.mapping.dive_map import DiveMap
 from reefmap.mapping.elevation_map import ElevationMap, UpdateStats, validate_measurements
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.motion import covariance_increase
@@ -44,13 +45,18 @@ class ElevationMapper:
     measurements are fused. Every input is checked before anything changes, so a bad frame raises and leaves
     the map exactly as it was.
 
+    With `MapConfig.dive_map` on, the cells the window leaves are folded into `dive` before they are cleared.
+
     Args:
         config: map parameters (default `MapConfig()`).
+        spill_dir: the dive map's spill folder (`DiveMap`); default a temporary one.
     """
 
-    def __init__(self, config: MapConfig | None = None) -> None:
+    def __init__(self, config: MapConfig | None = None, spill_dir: str | None = None) -> None:
         self.config = config or MapConfig()
         self.map = ElevationMap(config=self.config)
+        self.dive: DiveMap | None = DiveMap(self.map, self.config, spill_dir) if self.config.dive_map else None
+        """The cells that left the window (`MapConfig.dive_map`), else None."""
         self._last_stamp_ns: int | None = None
         self._last_covariance: np.ndarray | None = None
         self._last_position_m: np.ndarray | None = None
@@ -131,6 +137,8 @@ class ElevationMapper:
 
         # Everything is validated: from here on nothing raises on user input.
         invalidated = self.map.apply_motion(robot_xy, increase)
+        if self.dive is not None:
+            self.dive.fold(self.map, self.map.grid.leaving_mask(robot_xy))
         cleared = self.map.move(robot_xy)
         seen_through = self.map.clear_seen_through(origin, points, std) if cleanup and len(points) else 0
         update = self.map.add(points, var, stamp_s=stamp_ns * 1e-9)
@@ -143,5 +151,24 @@ class ElevationMapper:
         return stats
 
     def fused(self) -> GridMap:
-        """The fused map now (see `ElevationMap.fused`)."""
+        """The fused window now (see `ElevationMap.fused`)."""
         return self.map.fused()
+
+    def dive_raw(self) -> tuple[GridMap, np.ndarray]:
+        """The whole dive's raw layers and scan numbers, the window included (`DiveMap.raw`); without the dive
+        map, the window's own.
+
+        Raises:
+            ValueError: nothing mapped yet.
+        """
+        if self.dive is None:
+            return self.map.grid.copy(), self.map.cell_scan.copy()
+        return self.dive.raw(self.map)
+
+    def fused_dive(self) -> GridMap:
+        """The whole dive fused, the window included (`DiveMap.fused`); without the dive map, the window.
+
+        Raises:
+            ValueError: nothing mapped yet.
+        """
+        return self.map.fused() if self.dive is None else self.dive.fused(self.map)

@@ -245,8 +245,21 @@ class Pipeline:
         )
 
     def fused(self) -> GridMap:
-        """The fused map now: elevation, lower_bound, upper_bound (see `ElevationMap.fused`)."""
+        """The robot-centric window fused now: elevation, lower_bound, upper_bound (see `ElevationMap.fused`)."""
         return self.mapper.fused()
+
+    def window(self) -> GridMap:
+        """The robot-centric window fused now (the same as `fused`)."""
+        return self.mapper.fused()
+
+    def fused_dive(self) -> GridMap:
+        """The whole dive fused now, the window included (`ElevationMapper.fused_dive`; the window alone when
+        `MapConfig.dive_map` is off).
+
+        Raises:
+            ValueError: nothing mapped yet.
+        """
+        return self.mapper.fused_dive()
 
     def _skip(self, stamp_ns: object, reason: str) -> FrameResult:
         self.frames_skipped += 1

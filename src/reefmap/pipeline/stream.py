@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from reefmap.geometry.transform import PoseWithCovariance
+from reefmap.mapping.elevation_map import fuse_map
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.pipeline import Pipeline
 
@@ -91,8 +92,11 @@ class StreamResult:
     """What `map_stream` made of a recording.
 
     Attributes:
-        fused: the fused map at the end.
-        raw: the map's raw layers.
+        fused: the fused robot-centric window at the end.
+        raw: the window's raw layers.
+        dive_fused: the whole dive fused (the window when the dive map is off).
+        dive_raw: the whole dive's raw layers.
+        dive_stats: the dive map's counts (`DiveMap.stats`; empty when it is off).
         frames: accepted frames.
         skipped: skipped frames by `skip_kind`.
         frames_motion_measured: accepted frames measured from the camera's motion.
@@ -105,6 +109,9 @@ class StreamResult:
 
     fused: GridMap
     raw: GridMap
+    dive_fused: GridMap
+    dive_raw: GridMap
+    dive_stats: dict[str, int]
     frames: int
     skipped: Counter
     frames_motion_measured: int
@@ -161,9 +168,14 @@ def map_stream(
     if pipeline.frames_accepted == 0:
         detail = ", ".join(f"{n} {why}" for why, n in skipped.items()) or "the input holds no frame in range"
         raise ValueError(f"{name}: no frame could be mapped ({detail})")
+    dive = pipeline.mapper.dive
+    dive_raw, dive_scan = pipeline.mapper.dive_raw()
     return StreamResult(
         fused=pipeline.fused(),
         raw=pipeline.mapper.map.grid,
+        dive_fused=fuse_map(dive_raw, dive_scan, pipeline.map_config),
+        dive_raw=dive_raw,
+        dive_stats={} if dive is None else dive.stats,
         frames=pipeline.frames_accepted,
         skipped=skipped,
         frames_motion_measured=pipeline.frames_motion_measured,

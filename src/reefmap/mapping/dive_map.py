@@ -1,0 +1,287 @@
+"""The dive map: every cell that leaves the robot-centric window, kept in fixed tiles of the map frame.
+
+The live window (`ElevationMap`) scrolls with the vehicle and clears the cells it leaves behind. Before they
+are cleared, `DiveMap.fold` copies their raw layers (and the scan that last wrote each) into square tiles of
+`tile_cells` x `tile_cells` cells on the window's own lattice (`GridMap.global_indices`), created on demand.
+Memory is bounded: at most `tiles_in_memory` tiles are held, the least recently used ones are written to a
+spill folder (plain .npy, read back without pickle) and read back when touched again.
+
+A cell that leaves the window onto a tile cell that already holds a height (the vehicle came back) is merged
+with it: within `mahalanobis_threshold` standard deviations of their difference the two are fused as two
+Gaussians (the Kalman update of the window's own cells); farther apart, the one with the lower variance stays
+(the newer on a tie), and the conflict is counted. A cell is taken with all its layers; unknown cells never
+overwrite what a tile holds.
+
+`DiveMap.raw(window)` gives the whole dive as one grid of raw layers (the tiles, and the window's cells folded
+onto a copy of them), and `DiveMap.fused(window)` fuses it with the window's fusion (`fuse_map`): where a dive
+holds no revisited cell it is the map a single window large enough to hold the whole dive would have made.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import weakref
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.mapping.config import MapConfig
+from reefmap.mapping.elevation_map import RAW_LAYERS, ElevationMap, fuse_map
+from reefmap.mapping.grid import GridMap
+
+__all__ = ["TILE_LAYERS", "DiveMap"]
+
+TILE_LAYERS = (*RAW_LAYERS, "scan")
+"""The layers of a tile: the window's raw layers and the scan that last wrote the cell (-1 / NaN: none)."""
+_ELEVATION, _VARIANCE = RAW_LAYERS.index("elevation"), RAW_LAYERS.index("variance")
+_TIME, _SUPPORT, _SCAN = RAW_LAYERS.index("time"), RAW_LAYERS.index("support"), len(RAW_LAYERS)
+
+
+class DiveMap:
+    """The cells a scrolling window left behind, in tiles of the map frame (see the module).
+
+    Args:
+        window: the live map whose lattice (first corner, resolution) the tiles follow.
+        config: the fusion parameters of `fused` and the merge gate; its `dive_tile_cells` and
+            `dive_tiles_in_memory` size the tiles and bound the memory.
+        spill_dir: where tiles beyond the memory bound go; default: a temporary folder made on the first spill
+            and deleted with the dive map (`close`).
+
+    Raises:
+        ValueError: a spill folder that exists and is not an empty folder.
+    """
+
+    def __init__(self, window: ElevationMap, config: MapConfig | None = None, spill_dir: str | Path | None = None):
+        self.config = config or window.config
+        self.tile_cells = int(self.config.dive_tile_cells)
+        self.tiles_in_memory = int(self.config.dive_tiles_in_memory)
+        self.resolution_m = window.grid.resolution_m
+        self.first_corner_m = window.grid.first_corner_m
+        if spill_dir is not None:
+            spill = Path(spill_dir)
+            if spill.exists() and (not spill.is_dir() or any(spill.iterdir())):
+                raise ValueError(f"spill_dir: {spill} exists and is not an empty folder")
+        self._spill_dir = None if spill_dir is None else Path(spill_dir)
+        self._own_spill = spill_dir is None
+        self._held: OrderedDict[tuple[int, int], NDArray[np.float64]] = OrderedDict()
+        self._spilled: set[tuple[int, int]] = set()
+        self._counts = {"cells_folded": 0, "cells_merged": 0, "conflicts": 0}
+        self._finalizer: weakref.finalize | None = None
+
+    # --- folding --------------------------------------------------------------------------------------------
+    def fold(self, window: ElevationMap, mask: NDArray[np.bool_] | None = None) -> int:
+        """Copy the window's valid cells (those of `mask`, default all) into the tiles.
+
+        Args:
+            window: the live map (the one the dive map was made for: same lattice).
+            mask: (rows, cols) bool buffer of the cells to fold, e.g. `GridMap.leaving_mask`.
+
+        Returns:
+            The number of cells folded.
+
+        Raises:
+            ValueError: a window of another lattice or a mask of the wrong shape.
+        """
+        grid = window.grid
+        self._check_lattice(grid)
+        if mask is not None and mask.shape != grid.size:
+            raise ValueError(f"mask: expected the window's {grid.size} cells, got shape {mask.shape}")
+        if mask is not None and not mask.any():
+            return 0
+        valid = grid.valid_mask() if mask is None else grid.valid_mask() & mask
+        rows, cols = np.nonzero(valid)
+        if not len(rows):
+            return 0
+        global_rows, global_cols = grid.global_indices()
+        values = np.empty((len(TILE_LAYERS), len(rows)))
+        for k, name in enumerate(RAW_LAYERS):
+            values[k] = grid[name][rows, cols]
+        values[_SCAN] = window.cell_scan[rows, cols]
+        self._merge(global_rows[rows], global_cols[cols], values)
+        self._counts["cells_folded"] += len(rows)
+        return len(rows)
+
+    def _check_lattice(self, grid: GridMap) -> None:
+        if grid.resolution_m != self.resolution_m or not np.array_equal(grid.first_corner_m, self.first_corner_m):
+            raise ValueError(
+                f"window: its lattice (corner {grid.first_corner_m.tolist()}, {grid.resolution_m} m) is not the dive "
+                f"map's (corner {self.first_corner_m.tolist()}, {self.resolution_m} m)"
+            )
+
+    def _merge(self, gi: NDArray[np.int64], gj: NDArray[np.int64], values: NDArray[np.float64]) -> None:
+        """Fold cells at lattice (gi, gj) with their `TILE_LAYERS` values (L, n) into the tiles, tile by tile."""
+        t = self.tile_cells
+        keys = np.stack([gi // t, gj // t], axis=1)
+        unique, inverse = np.unique(keys, axis=0, return_inverse=True)
+        order = np.argsort(inverse, kind="stable")
+        bounds = np.searchsorted(inverse[order], np.arange(len(unique) + 1))
+        for k, (tile_row, tile_col) in enumerate(unique):
+            pick = order[bounds[k] : bounds[k + 1]]
+            tile = self._tile((int(tile_row), int(tile_col)), create=True)
+            self._merge_into(tile, gi[pick] - tile_row * t, gj[pick] - tile_col * t, values[:, pick])
+
+    def _merge_into(self, tile: NDArray, li: NDArray, lj: NDArray, new: NDArray) -> None:
+        old = tile[:, li, lj]
+        held = np.isfinite(old[_ELEVATION]) & np.isfinite(old[_VARIANCE])
+        out = new.copy()
+        if np.any(held):
+            h_old, v_old = old[_ELEVATION, held], old[_VARIANCE, held]
+            h_new, v_new = new[_ELEVATION, held], new[_VARIANCE, held]
+            total = v_old + v_new
+            gate = (h_new - h_old) ** 2 <= self.config.mahalanobis_threshold**2 * total
+            fused = out[:, held]
+            fused[_ELEVATION] = np.where(gate, (v_new * h_old + v_old * h_new) / total, h_new)
+            fused[_VARIANCE] = np.where(gate, np.maximum(v_old * v_new / total, self.config.min_variance_m2), v_new)
+            fused[_SUPPORT] = np.where(gate, old[_SUPPORT, held] + new[_SUPPORT, held], new[_SUPPORT, held])
+            fused[_TIME] = np.fmax(old[_TIME, held], new[_TIME, held])
+            keep_old = ~gate & (v_old < v_new)
+            fused[:, keep_old] = old[:, held][:, keep_old]
+            out[:, held] = fused
+            self._counts["cells_merged"] += int(np.count_nonzero(held))
+            self._counts["conflicts"] += int(np.count_nonzero(~gate))
+        tile[:, li, lj] = out
+
+    # --- tiles ----------------------------------------------------------------------------------------------
+    @property
+    def tile_keys(self) -> list[tuple[int, int]]:
+        """(tile row, tile column) of every tile, held or spilled, sorted."""
+        return sorted(set(self._held) | self._spilled)
+
+    def tile(self, key: tuple[int, int]) -> NDArray[np.float64]:
+        """A copy of one tile's layers, (len(TILE_LAYERS), tile_cells, tile_cells): row i, column j is lattice
+        cell (key[0] * tile_cells + i, key[1] * tile_cells + j) (`GridMap.global_indices`).
+
+        Raises:
+            KeyError: for a tile the dive never reached.
+        """
+        if key not in self._held and key not in self._spilled:
+            raise KeyError(f"no tile {key}")
+        return self._tile(key, create=False).copy()
+
+    def cell_centres_m(self, key: tuple[int, int]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """x of each row and y of each column of a tile's cells, (tile_cells,) each, metres, map frame."""
+        steps = np.arange(self.tile_cells) + 0.5
+        x = self.first_corner_m[0] - (key[0] * self.tile_cells + steps) * self.resolution_m
+        y = self.first_corner_m[1] - (key[1] * self.tile_cells + steps) * self.resolution_m
+        return x, y
+
+    def _tile(self, key: tuple[int, int], create: bool) -> NDArray[np.float64]:
+        tile = self._held.get(key)
+        if tile is not None:
+            self._held.move_to_end(key)
+            return tile
+        if key in self._spilled:
+            tile = np.load(self._spill_path(key), allow_pickle=False)
+            self._spilled.discard(key)
+            self._spill_path(key).unlink()
+        elif create:
+            tile = np.full((len(TILE_LAYERS), self.tile_cells, self.tile_cells), np.nan)
+        else:
+            raise KeyError(f"no tile {key}")
+        self._held[key] = tile
+        while len(self._held) > self.tiles_in_memory:
+            self._spill(*self._held.popitem(last=False))
+        return tile
+
+    def _spill(self, key: tuple[int, int], tile: NDArray[np.float64]) -> None:
+        if self._spill_dir is None:
+            self._spill_dir = Path(tempfile.mkdtemp(prefix="reefmap_dive_"))
+            self._finalizer = weakref.finalize(self, shutil.rmtree, self._spill_dir, True)
+        self._spill_dir.mkdir(parents=True, exist_ok=True)
+        np.save(self._spill_path(key), tile, allow_pickle=False)
+        self._spilled.add(key)
+
+    def _spill_path(self, key: tuple[int, int]) -> Path:
+        assert self._spill_dir is not None
+        return self._spill_dir / f"tile_{key[0]}_{key[1]}.npy"
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """The dive map's counts: `tiles`, `tiles_in_memory`, `tiles_spilled`, `cells_folded`, `cells_merged`
+        (folded onto a cell that held a height) and `conflicts` (of those, the ones outside the gate)."""
+        return dict(
+            tiles=len(self._held) + len(self._spilled),
+            tiles_in_memory=len(self._held),
+            tiles_spilled=len(self._spilled),
+            **self._counts,
+        )
+
+    def close(self) -> None:
+        """Drop the tiles and delete a spill folder the dive map made (one given to it is emptied, not deleted)."""
+        if self._spill_dir is not None:
+            for key in list(self._spilled):
+                self._spill_path(key).unlink(missing_ok=True)
+        if self._finalizer is not None:
+            self._finalizer()
+        self._held.clear()
+        self._spilled.clear()
+
+    # --- the whole dive -------------------------------------------------------------------------------------
+    def extent_cells(self, window: ElevationMap | None = None) -> tuple[int, int, int, int] | None:
+        """(first row, first column, rows, columns) of the lattice box holding every tile, and the window's
+        cells; None for an empty dive."""
+        t = self.tile_cells
+        boxes = [(r * t, c * t, (r + 1) * t, (c + 1) * t) for r, c in self.tile_keys]
+        if window is not None:
+            self._check_lattice(window.grid)
+            gi, gj = window.grid.global_indices()
+            boxes.append((int(gi.min()), int(gj.min()), int(gi.max()) + 1, int(gj.max()) + 1))
+        if not boxes:
+            return None
+        r0, c0 = min(b[0] for b in boxes), min(b[1] for b in boxes)
+        r1, c1 = max(b[2] for b in boxes), max(b[3] for b in boxes)
+        return r0, c0, r1 - r0, c1 - c0
+
+    def raw(self, window: ElevationMap | None = None) -> tuple[GridMap, NDArray[np.int64]]:
+        """The whole dive as one grid of raw layers and its scan numbers (the window's cells, when given, merged
+        onto the tiles as if they left it now; the tiles are not changed).
+
+        Returns:
+            (a `GridMap` with `RAW_LAYERS`, start index (0, 0), covering every tile; its (rows, cols) int64 scan
+            numbers, -1 where none).
+
+        Raises:
+            ValueError: an empty dive (no tile and no window), or a window of another lattice.
+        """
+        extent = self.extent_cells(window)
+        if extent is None:
+            raise ValueError("dive map: empty (no cell has left the window and no window was given)")
+        r0, c0, rows, cols = extent
+        t = self.tile_cells
+        data = np.full((len(TILE_LAYERS), rows, cols), np.nan)
+        for key in self.tile_keys:
+            i, j = key[0] * t - r0, key[1] * t - c0
+            data[:, i : i + t, j : j + t] = self._tile(key, create=False)
+        if window is not None:
+            self._merge_window_into(data, r0, c0, window)
+        res = self.resolution_m
+        centre = self.first_corner_m - (np.array([r0, c0]) + 0.5 * np.array([rows, cols])) * res
+        grid = GridMap((rows * res, cols * res), res, tuple(centre), RAW_LAYERS, ("elevation", "variance"))
+        for k, name in enumerate(RAW_LAYERS):
+            grid[name][...] = data[k]
+        scan = np.where(np.isfinite(data[_SCAN]), data[_SCAN], -1).astype(np.int64)
+        return grid, scan
+
+    def _merge_window_into(self, data: NDArray, r0: int, c0: int, window: ElevationMap) -> None:
+        grid = window.grid
+        rows, cols = np.nonzero(grid.valid_mask())
+        gi, gj = grid.global_indices()
+        values = np.empty((len(TILE_LAYERS), len(rows)))
+        for k, name in enumerate(RAW_LAYERS):
+            values[k] = grid[name][rows, cols]
+        values[_SCAN] = window.cell_scan[rows, cols]
+        counts = dict(self._counts)
+        self._merge_into(data, gi[rows] - r0, gj[cols] - c0, values)
+        self._counts = counts  # a look at the dive, not a fold: the counts stay the tiles'
+
+    def fused(self, window: ElevationMap | None = None) -> GridMap:
+        """The whole dive fused (`fuse_map` of `raw(window)`, the window's fusion parameters).
+
+        Raises:
+            ValueError: an empty dive.
+        """
+        grid, scan = self.raw(window)
+        return fuse_map(grid, scan, self.config)
