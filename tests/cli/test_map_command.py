@@ -366,3 +366,27 @@ def test_a_wider_camera_is_cropped_to_the_models_aspect(sim2, tmp_path):
         maps[folder] = load_map_npz(out / "map.npz")[0]
     assert np.isfinite(maps["plain"]["fused"]["elevation"]).any()
     np.testing.assert_array_equal(maps["wide"]["fused"]["elevation"], maps["plain"]["fused"]["elevation"])
+
+
+def test_map_writes_the_whole_dive_and_the_last_window(tmp_path):
+    """With a 1.6 m window 30 frames (2.4 m) scroll cells out of it: map.npz keeps them, window.npz is the window."""
+    data = tmp_path / "sim2"
+    assert main(["simulate", "scenario", "sim2", "--out", str(data), "--frames", "30", "--no-progress"]) == 0
+    config = tmp_path / "small_window.yaml"
+    config.write_text("map:\n  length_m: [1.6, 4.0]\n")
+    out = tmp_path / "dive"
+    assert main(["map", str(data), "--out", str(out), "--config", str(config), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert "window.npz" in summary["outputs"] and summary["dive_map"]["cells_folded"] > 0
+    dive, _ = _fused(out)
+    window = load_map_npz(out / "window.npz")[0]["fused"]
+    assert window["elevation"].shape == (80, 200) and dive.length_m[0] > 2.5
+    assert summary["observed_cells"] == np.count_nonzero(np.isfinite(dive["elevation"]))
+    assert summary["observed_cells"] > summary["window_observed_cells"] > 0
+    # every raw cell of the window is in the dive, unchanged (nothing was revisited)
+    raw_window, raw_dive = load_map_npz(out / "window.npz")[0]["raw"], load_map_npz(out / "map.npz")[0]["raw"]
+    valid = raw_window.valid_mask()
+    x, y = raw_window.cell_positions()
+    idx, inside = raw_dive.buffer_indices(np.stack([x[valid], y[valid]], axis=1))
+    assert inside.all()
+    np.testing.assert_array_equal(raw_dive["elevation"][idx[:, 0], idx[:, 1]], raw_window["elevation"][valid])

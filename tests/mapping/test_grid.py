@@ -175,3 +175,29 @@ def test_constructor_errors():
         GridMap((1, -1), 0.1)
     with pytest.raises(ValueError, match="layers"):
         GridMap((1, 1), 0.1, layers=("a", "a"))
+
+
+@given(st.lists(st.tuples(st.integers(-14, 14), st.integers(-9, 9)), min_size=1, max_size=8))
+def test_the_lattice_indices_stay_fixed_in_the_map_frame_and_leaving_mask_is_what_move_clears(steps):
+    g = _grid(position_m=(0.3, -0.2))
+    corner = g.first_corner_m
+    for dx, dy in steps:
+        target = g.position_m + 0.1 * np.array([dx, dy])
+        g["elevation"][...] = 1.0
+        leaving = g.leaving_mask(target)
+        g.move(target)
+        np.testing.assert_array_equal(leaving, np.isnan(g["elevation"]))
+        # the position follows from the whole cells moved, so it carries no rounding from the steps before
+        np.testing.assert_array_equal(g.position_m, np.array([0.3, -0.2]) + np.array(g.offset_cells) * 0.1)
+        rows, cols = g.global_indices()
+        x, y = g.cell_axes()
+        np.testing.assert_allclose(x, corner[0] - (rows + 0.5) * 0.1, atol=1e-12)
+        np.testing.assert_allclose(y, corner[1] - (cols + 0.5) * 0.1, atol=1e-12)
+
+
+def test_a_grid_moved_fifty_thousand_cells_keeps_its_position_exact():
+    g = GridMap((5.0, 5.0), 0.02)
+    for _ in range(50_000):
+        g.move(g.position_m + (0.02, 0.0))
+    assert g.offset_cells == (50_000, 0)
+    assert g.position_m[0] == 50_000 * 0.02
