@@ -6,6 +6,8 @@
   covariance grows each frame), window move, then the measurement update.
 - fuse_hz_std_*: `ElevationMap.fused()` of a fully observed 250 x 250 map whose horizontal std is 1 or 2 cm
   in every cell.
+- dive_fold_ms: folding the 4 rows (1,000 cells) a frame leaves behind at 0.4 m/s and 5 Hz from a fully observed
+  250 x 250 window into the dive map (`DiveMap.fold` of `GridMap.leaving_mask`), the tiles already made.
 - octomap_insert_ratio: our update time / OctoMap's `insertPointCloud` of the same 2,000 points with the
   sensor origin, at 2 cm (PyPI octomap-python), timed in the same run. Below 1 means we are faster.
 """
@@ -20,6 +22,7 @@ import numpy as np
 from reefmap.bench.timing import median_seconds
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
+from reefmap.mapping.dive_map import DiveMap
 from reefmap.mapping.elevation_map import ElevationMap
 from reefmap.mapping.mapper import ElevationMapper
 from reefmap.sim.analytic import SineTerrain, perfect_measurements
@@ -53,6 +56,17 @@ def _filled_map(std_m: float, rng: np.random.Generator) -> ElevationMap:
     return emap
 
 
+def _dive_fold_seconds(rng: np.random.Generator, repeats: int) -> float:
+    window = _filled_map(0.01, rng)
+    window.grid["support"][...] = 1.0
+    dive = DiveMap(window, window.config)
+    leaving = window.grid.leaving_mask(window.grid.position_m + (0.08, 0.0))
+    dive.fold(window)  # the tiles exist, as they do after the first metres of a dive
+    seconds = median_seconds(lambda: dive.fold(window, leaving), repeats=max(repeats, 50))
+    dive.close()
+    return seconds
+
+
 def run_mapping_bench(repeats: int = 30) -> dict[str, float]:
     """Run the mapping benchmarks; returns the named figures."""
     rng = np.random.default_rng(0)
@@ -76,6 +90,7 @@ def run_mapping_bench(repeats: int = 30) -> dict[str, float]:
         fmap = _filled_map(std_cm / 100.0, rng)
         fuse_s = median_seconds(fmap.fused, repeats=repeats)
         results[f"fuse_hz_std_{std_cm}cm"] = 1.0 / fuse_s
+    results["dive_fold_ms"] = 1e3 * _dive_fold_seconds(rng, repeats)
     try:
         import octomap
     except ImportError:

@@ -9,6 +9,8 @@
   timed over the frames after the stream holds the longest lag (before that, a frame sweeps fewer sources).
 - pose_refine_ms: of the default's frame, the refinement of its sources' relative poses from the images
   (`reefmap.ranging.motion.pose_refine`, both sources), median over the same frames.
+  The map has its dive map on (`MapConfig.dive_map`, the default): the cells the window leaves are folded in.
+- end_to_end_fps_no_dive: the default with the dive map off, timed A/B in the same run on the same frames.
 - end_to_end_fps_gated: the same with the gated motion sensor (`gated_motion_config()`), timed A/B in the same
   run on the same frames.
 - end_to_end_fps_classes: the same with the class edges measuring (no motion sensor).
@@ -50,6 +52,8 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     default = Pipeline(estimator, camera, mount, MapConfig(), motion_config=motion)
     warm_up = max(motion.sweep.lags_frames)
     frame_s, inference_s, fuse_s, refine_s = _time_stream(default, frames, warm_up)
+    no_dive = Pipeline(estimator, camera, mount, MapConfig(dive_map=False), motion_config=motion)
+    no_dive_s = _time_stream(no_dive, frames, warm_up)[0]
     gated = Pipeline(estimator, camera, mount, MapConfig(), motion_config=gated_motion_config())
     gated_s = _time_stream(gated, frames, warm_up)[0]
     classes_s = _time_stream(Pipeline(estimator, camera, mount, MapConfig()), frames, 0)[0]
@@ -59,6 +63,7 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     stereo_s = median_seconds(lambda: stereo(pair.image, pair.right_image), repeats=max(5, repeats // 3))
     return {
         "end_to_end_fps": (1.0 - FUSION_RATE_HZ * t_fuse) / t_frame,
+        "end_to_end_fps_no_dive": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(no_dive_s),
         "end_to_end_fps_gated": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(gated_s),
         "end_to_end_fps_classes": (1.0 - FUSION_RATE_HZ * t_fuse) / statistics.median(classes_s),
         "frame_inference_ms": 1e3 * t_inference,
