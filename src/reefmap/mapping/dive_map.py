@@ -114,13 +114,15 @@ class DiveMap:
     def _merge(self, gi: NDArray[np.int64], gj: NDArray[np.int64], values: NDArray[np.float64]) -> None:
         """Fold cells at lattice (gi, gj) with their `TILE_LAYERS` values (L, n) into the tiles, tile by tile."""
         t = self.tile_cells
-        keys = np.stack([gi // t, gj // t], axis=1)
-        unique, inverse = np.unique(keys, axis=0, return_inverse=True)
-        order = np.argsort(inverse, kind="stable")
-        bounds = np.searchsorted(inverse[order], np.arange(len(unique) + 1))
-        for k, (tile_row, tile_col) in enumerate(unique):
-            pick = order[bounds[k] : bounds[k + 1]]
-            tile = self._tile((int(tile_row), int(tile_col)), create=True)
+        tile_rows, tile_cols = gi // t, gj // t
+        first_col = int(tile_cols.min())
+        span = int(tile_cols.max()) - first_col + 1
+        keys = (tile_rows - int(tile_rows.min())) * span + (tile_cols - first_col)
+        # a frame's cells fall on a few tiles: one pass over the keys per tile beats sorting them
+        for key in np.unique(keys):
+            pick = np.flatnonzero(keys == key)
+            tile_row, tile_col = int(tile_rows[pick[0]]), int(tile_cols[pick[0]])
+            tile = self._tile((tile_row, tile_col), create=True)
             self._merge_into(tile, gi[pick] - tile_row * t, gj[pick] - tile_col * t, values[:, pick])
 
     def _merge_into(self, tile: NDArray, li: NDArray, lj: NDArray, new: NDArray) -> None:
