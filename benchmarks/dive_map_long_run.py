@@ -91,7 +91,9 @@ def same_as_one_window(check_m: float) -> dict[str, object]:
 
 def _cells(grid) -> dict[tuple[int, int], tuple[float, ...]]:
     x, y = grid.cell_positions()
-    keys = zip(np.floor(x.ravel() / RESOLUTION_M).astype(int), np.floor(y.ravel() / RESOLUTION_M).astype(int))
+    keys = zip(
+        np.floor(x.ravel() / RESOLUTION_M).astype(int), np.floor(y.ravel() / RESOLUTION_M).astype(int), strict=True
+    )
     values = np.stack([grid[name].ravel() for name in grid.layers], axis=1)
     return {k: tuple(v) for k, v in zip(keys, values, strict=True) if np.isfinite(v[0])}
 

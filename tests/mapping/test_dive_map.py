@@ -31,16 +31,23 @@ def _straight_run(length_m, frames, step_m=0.08, **config):
 def _by_cell(grid, layers):
     """{(lattice row, lattice col): tuple of the layers' values} of a grid's cells with a finite first layer."""
     x, y = grid.cell_positions()
-    keys = zip(np.rint(x.ravel() / grid.resolution_m - 0.5).astype(int), np.rint(y.ravel() / grid.resolution_m - 0.5).astype(int))
+    keys = zip(
+        np.rint(x.ravel() / grid.resolution_m - 0.5).astype(int),
+        np.rint(y.ravel() / grid.resolution_m - 0.5).astype(int),
+        strict=True,
+    )
     values = np.stack([grid[name].ravel() for name in layers], axis=1)
-    return {k: tuple(v) for k, v in zip(keys, values) if np.isfinite(v[0])}
+    return {k: tuple(v) for k, v in zip(keys, values, strict=True) if np.isfinite(v[0])}
 
 
 def test_a_scrolling_window_with_its_dive_map_is_a_window_that_holds_the_whole_dive():
     small = _straight_run((2.0, 2.0), 60, dive_tile_cells=16)
     big = _straight_run((16.0, 2.0), 60, dive_map=False)
     assert small.dive.stats["tiles"] > 4 and small.dive.stats["cells_folded"] > 0
-    for dive, whole, layers in ((small.dive_raw()[0], big.map.grid, RAW_LAYERS), (small.fused_dive(), big.fused(), _FUSED)):
+    for dive, whole, layers in (
+        (small.dive_raw()[0], big.map.grid, RAW_LAYERS),
+        (small.fused_dive(), big.fused(), _FUSED),
+    ):
         a, b = _by_cell(dive, layers), _by_cell(whole, layers)
         assert a.keys() == b.keys() and len(a) > 5_000
         assert all(a[k] == b[k] for k in a)  # bit for bit
@@ -63,7 +70,7 @@ def test_tiles_spilled_to_disk_come_back_unchanged(tmp_path):
 
 def test_a_given_spill_folder_must_be_empty(tmp_path):
     (tmp_path / "other.txt").write_text("x")
-    with pytest.raises(ValueError, match="spill_dir: .* not an empty folder"):
+    with pytest.raises(ValueError, match=r"spill_dir: .* not an empty folder"):
         DiveMap(ElevationMap(), MapConfig(), tmp_path)
     spill = tmp_path / "spill"
     window = ElevationMap(length_m=(0.2, 0.2), resolution_m=0.1)
@@ -135,7 +142,11 @@ def test_cells_land_on_their_lattice_cell_after_a_long_run():
         rows = np.arange(-round(x / resolution) - 20, -round(x / resolution) - 10) + round(corner[0] / resolution) - 1
         gi, gj = np.meshgrid(rows, cols, indexing="ij")
         points = np.stack(
-            [corner[0] - (gi.ravel() + 0.5) * resolution, corner[1] - (gj.ravel() + 0.5) * resolution, gi.ravel() * 1e-3 + gj.ravel() * 1e-6],
+            [
+                corner[0] - (gi.ravel() + 0.5) * resolution,
+                corner[1] - (gj.ravel() + 0.5) * resolution,
+                gi.ravel() * 1e-3 + gj.ravel() * 1e-6,
+            ],
             axis=1,
         )
         mapper.process(k * 50_000_000, _pose(x, 0.0), points, np.full(len(points), 1e-4))
@@ -146,8 +157,10 @@ def test_cells_land_on_their_lattice_cell_after_a_long_run():
         tile = dive.tile(key)
         li, lj = np.nonzero(np.isfinite(tile[TILE_LAYERS.index("elevation")]))
         gi, gj = key[0] * 64 + li, key[1] * 64 + lj
-        np.testing.assert_allclose(tile[TILE_LAYERS.index("elevation"), li, lj], gi * 1e-3 + gj * 1e-6, rtol=0, atol=1e-9)
-        x, y = dive.cell_centres_m(key)
+        np.testing.assert_allclose(
+            tile[TILE_LAYERS.index("elevation"), li, lj], gi * 1e-3 + gj * 1e-6, rtol=0, atol=1e-9
+        )
+        x, _ = dive.cell_centres_m(key)
         np.testing.assert_allclose(x[li], corner[0] - (gi + 0.5) * resolution, atol=1e-9)
         checked += len(li)
     assert checked > 2_400 * 10

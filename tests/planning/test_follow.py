@@ -58,7 +58,7 @@ def test_the_target_is_reachable_in_time_at_the_climb_rate():
     """Flying at the target's height and climbing at the limit, the vehicle is at every waypoint's need by the
     time it gets there."""
     grid = _map(0.0)
-    x, y = grid.cell_positions()
+    x, _ = grid.cell_positions()
     grid["elevation"][...] = np.where(x > 0.5, 0.6 * (x - 0.5), 0.0)  # a 31 deg ramp from 0.5 m ahead
     grid["upper_bound"][...] = grid["elevation"] + 0.2
     target = depth_command(grid, [0.0, 0.0, 1.0], [1.0, 0.0], CFG, SPEED).target_m

@@ -88,7 +88,7 @@ class FollowRun:
         variant: its name.
         x_m, height_m: (frames,) the true position along the line and the true height flown, metres.
         true_clearance_m: (frames,) the true clearance of each frame, metres (NaN after a crash).
-        highest_ahead_m: (frames,) the highest upper bound ahead that set each frame's command (NaN: none known).
+        highest_ahead_m: (frames,) the highest upper bound in the corridor ahead at each frame (NaN: none known).
         crashed_at: the frame whose camera was below the terrain, or None.
         metrics: `collisions`, `min_true_clearance_m`, `rms_clearance_error_m`, `unknown_ahead_fraction`, ...
     """

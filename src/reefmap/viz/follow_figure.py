@@ -35,8 +35,8 @@ def plot_follow(
     title: str = "",
 ) -> Path:
     """Write a PNG: the true terrain under the line (its highest point within the vehicle's radius), the
-    target height above it, each variant's flown height, and the map's highest upper bound ahead that set the
-    default's commands.
+    target height above it, each variant's flown height, and the map's highest upper bound in the corridor ahead
+    at each of the default's frames.
 
     Args:
         terrain_x_m, terrain_top_m: (M,) positions along the line and the terrain's top there, metres.
