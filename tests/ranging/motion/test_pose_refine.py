@@ -87,7 +87,7 @@ def test_the_covariance_covers_the_error_of_noisy_matches():
     config = PoseRefineConfig()
     sigma = config.residual_sd_px / WIDE.fx_px
     inside = 0
-    trials = 200
+    trials = 500
     for trial in range(trials):
         rng = np.random.default_rng(100 + trial)
         truth, rays_source, rays_reference = _scene(100 + trial, 150)
@@ -103,7 +103,7 @@ def test_the_covariance_covers_the_error_of_noisy_matches():
             [refined.translation_m - turn.rotation @ truth.translation_m, _axis_angle(turn.rotation)]
         )
         inside += error @ np.linalg.solve(covariance, error) <= 12.59  # chi-square, 6 dof, 95 %
-    assert inside >= 0.9 * trials
+    assert inside >= 0.95 * trials
 
 
 def _axis_angle(rotation):
