@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from reefmap.sim.navigation import NAV_PRESETS
 
-__all__ = ["CommandGroups", "add_nav_option", "add_progress_option", "check_seeds", "int_list"]
+__all__ = ["CommandGroups", "add_nav_option", "add_progress_option", "add_ray_option", "check_seeds", "int_list"]
 
 
 @dataclass(frozen=True)
@@ -58,4 +58,14 @@ def add_nav_option(parser: argparse.ArgumentParser) -> None:
         choices=list(NAV_PRESETS),
         help="estimated pose dead-reckoned from a DVL, an AHRS and a depth sensor of this quality "
         "(docs/dataset.md; default: the drifting visual-inertial estimate)",
+    )
+
+
+def add_ray_option(parser: argparse.ArgumentParser, what: str) -> None:
+    """`--ray ADDRESS`: run the command's independent tasks on a Ray cluster (`reefmap.cluster`)."""
+    parser.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        help=f"run on Ray: local (a Ray on this machine), auto or HOST:PORT of a cluster's head; {what} "
+        '(needs pip install "reefmap[ray]")',
     )

@@ -16,7 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from reefmap import __version__
-from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option
+from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, add_ray_option
 from reefmap.config import config_from_dict, config_to_dict
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
@@ -33,7 +33,7 @@ from reefmap.sim.dataset_plan import (
     check_terrain_extent,
     terrain_extent,
 )
-from reefmap.sim.dataset_render import DatasetSettings, render_dataset_jobs
+from reefmap.sim.dataset_render import DatasetSettings, render_dataset_jobs, render_job_task
 from reefmap.sim.frames import CoverageAccumulator, simulate_scenario
 from reefmap.sim.navigation import nav_preset
 from reefmap.sim.render import TerrainRenderer
@@ -207,8 +207,13 @@ def run_simulate_dataset(
     sunless_fraction: float = 0.0,
     backscatter_gain_range: tuple[float, float] = (1.0, 1.0),
     terrain_extent_m: tuple[float, float, float, float] | None = None,
+    ray_address: str | None = None,
 ) -> dict:
     """Generate a diverse training set (resumable, deterministic per seed); returns a summary.
+
+    With `ray_address` ("local", "auto" or a head's address) each terrain's frames are a Ray task
+    (`reefmap.cluster.run_tasks`) and this process writes what they return, in the same files: the same bytes as
+    the local processes make, and as resumable.
 
     `sunless_fraction` of the frames (drawn per frame) have no sunlight, only the vehicle's lamps; each
     frame's haze scale (`OpticsConfig.backscatter_gain`) is drawn log-uniformly from `backscatter_gain_range`.
@@ -253,8 +258,12 @@ def run_simulate_dataset(
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
     started = time.perf_counter()
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
-    for done in render_dataset_jobs(sorted(todo.items()), settings, partial(write_frame_files, str(root)), workers):
-        bar.update(done)
+    write = partial(write_frame_files, str(root))
+    if ray_address:
+        _render_on_ray(ray_address, sorted(todo.items()), settings, write, bar)
+    else:
+        for done in render_dataset_jobs(sorted(todo.items()), settings, write, workers):
+            bar.update(done)
     bar.close()
     _write_frames_csv(root, [asdict(settings.plan(i)) for i in range(images)])
     writer.finish(images)
@@ -265,6 +274,17 @@ def run_simulate_dataset(
     summary = {"images": images, "rendered": images - skipped, "wall_s": round(time.perf_counter() - started, 2)}
     print(f"reefmap simulate dataset: {summary['rendered']} rendered, {skipped} kept, {summary['wall_s']} s -> {root}")
     return summary
+
+
+def _render_on_ray(address: str, jobs: list, settings: DatasetSettings, write, bar) -> None:
+    """The jobs as Ray tasks, each frame written here as its task's results come back."""
+    from reefmap.cluster import ray_session, run_tasks
+
+    with ray_session(address):
+        for _, frames in run_tasks(render_job_task, [(settings, job) for job in jobs]):
+            for row, image, labels, range_m in frames:
+                write(row["index"], image, labels, range_m)
+            bar.update(len(frames))
 
 
 def _check_dataset_options(images, sunless_fraction, workers, terrain_path, terrain_extent_m) -> None:
@@ -309,6 +329,7 @@ def register(groups: CommandGroups) -> None:
     ds = groups.simulate.add_parser("dataset", help="diverse training images over many terrains (resumable)")
     ds.add_argument("--images", type=int, required=True, help="number of images")
     ds.add_argument("--workers", type=int, default=2, help="processes (default 2: both cores)")
+    add_ray_option(ds, "each terrain's frames a task, written here (docs/scale.md)")
     ds.add_argument("--preview", action="store_true", help="write preview.png, a contact sheet with label overlays")
     ds.add_argument(
         "--sunless-fraction",
@@ -370,5 +391,6 @@ def _handle_dataset(args: argparse.Namespace) -> None:
         sunless_fraction=args.sunless_fraction,
         backscatter_gain_range=tuple(args.backscatter_gain),
         terrain_extent_m=None if args.terrain_extent is None else tuple(args.terrain_extent),
+        ray_address=args.ray,
         **_common(args),
     )

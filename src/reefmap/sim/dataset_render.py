@@ -27,7 +27,14 @@ from reefmap.sim.optics import form_image
 from reefmap.sim.render import TerrainRenderer
 from reefmap.sim.terrain import Terrain, make_terrain
 
-__all__ = ["DatasetSettings", "FrameWriter", "render_dataset_jobs", "render_planned_frame"]
+__all__ = [
+    "DatasetSettings",
+    "FrameWriter",
+    "render_dataset_jobs",
+    "render_job",
+    "render_job_task",
+    "render_planned_frame",
+]
 
 FrameWriter = Callable[[int, NDArray[np.uint8], NDArray[np.uint8], NDArray[np.float32]], None]
 """write(index, image (H, W, 3) uint8, labels (H, W) uint8, range_m (H, W) float32)."""
@@ -106,17 +113,43 @@ def _init_worker(settings: DatasetSettings, write: FrameWriter, threads: int, pa
     _WORKER.update(settings=settings, cfg=config_from_dict(SimConfig, settings.config), write=write)
 
 
-def _render_job(job: tuple[int, list[int]]) -> list[dict]:
-    """Render and write one terrain's frames; their plans as dicts (the rows of frames.csv)."""
-    settings, cfg, write = _WORKER["settings"], _WORKER["cfg"], _WORKER["write"]
+def render_job(
+    settings: DatasetSettings, job: tuple[int, list[int]], cfg: SimConfig | None = None
+) -> list[tuple[dict, NDArray[np.uint8], NDArray[np.uint8], NDArray[np.float32]]]:
+    """Render one job (terrain index, frame indices) without writing it: per frame (its plan as the dict of a
+    frames.csv row, image (H, W, 3) uint8, labels (H, W) uint8, range_m (H, W) float32), in the job's order.
+    What the processes of `render_dataset_jobs` write, for an engine that writes elsewhere (`reefmap.cluster`).
+
+    Raises:
+        ValueError: a plan the renderer cannot draw.
+    """
+    cfg = cfg or config_from_dict(SimConfig, settings.config)
     plans = [settings.plan(i) for i in job[1]]
     terrain = settings.terrain or make_terrain(plans[0].family, plans[0].terrain_seed, settings.terrain_extent_m)
     renderer = TerrainRenderer(terrain, cfg.max_range_m)
-    rows = []
+    frames = []
     for plan in plans:
         plan, image, range_m = render_planned_frame(plan, terrain, renderer, cfg, settings.seed)
-        write(plan.index, image, labels_from_range(range_m), range_m)
-        rows.append(asdict(plan))
+        frames.append((asdict(plan), image, labels_from_range(range_m), range_m))
+    return frames
+
+
+def render_job_task(task: tuple[DatasetSettings, tuple[int, list[int]]]) -> list[tuple]:
+    """`render_job` of (settings, job) in a worker with one numba thread, as the local processes render
+    (a task of `reefmap.cluster.run_tasks`)."""
+    import numba
+
+    numba.set_num_threads(1)
+    return render_job(*task)
+
+
+def _render_job(job: tuple[int, list[int]]) -> list[dict]:
+    """Render and write one terrain's frames; their plans as dicts (the rows of frames.csv)."""
+    settings, cfg, write = _WORKER["settings"], _WORKER["cfg"], _WORKER["write"]
+    rows = []
+    for row, image, labels, range_m in render_job(settings, job, cfg):
+        write(row["index"], image, labels, range_m)
+        rows.append(row)
     return rows
 
 

@@ -1,0 +1,86 @@
+"""The commands on a local Ray: the same bytes as the local processes, and a killed run resumed."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray")
+
+from reefmap.cli import main  # noqa: E402
+
+SMALL = "camera:\n  width_px: 64\n  height_px: 48\n"
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _dataset(out: Path, config: Path, images: int, *extra: str) -> list[str]:
+    return ["simulate", "dataset", "--out", str(out), "--images", str(images), "--seed", "4", "--config",
+            str(config), "--no-progress", *extra]  # fmt: skip
+
+
+def test_a_dataset_rendered_on_ray_is_the_local_processes_bytes(tmp_path):
+    config = tmp_path / "sim.yaml"
+    config.write_text(SMALL)
+    assert main(_dataset(tmp_path / "plain", config, 24, "--workers", "2")) == 0
+    assert main(_dataset(tmp_path / "ray", config, 24, "--ray", "local")) == 0
+    plain, on_ray = _files(tmp_path / "plain"), _files(tmp_path / "ray")
+    assert len(plain) > 70 and plain == on_ray
+
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.slow
+def test_a_killed_ray_run_leaves_no_process_and_resumes_to_the_same_bytes(tmp_path):
+    config = tmp_path / "sim.yaml"
+    config.write_text(SMALL)
+    assert main(_dataset(tmp_path / "plain", config, 60, "--workers", "2")) == 0
+    out = tmp_path / "ray"
+    argv = [sys.executable, "-m", "reefmap.cli", *_dataset(out, config, 60, "--ray", "local")]
+    driver = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while (
+        time.monotonic() < deadline
+        and len(list((out / "images").glob("*.png")) if (out / "images").exists() else []) < 5
+    ):
+        time.sleep(0.1)
+    assert driver.poll() is None, "the run ended before it could be killed"
+    ray_processes = _descendants(driver.pid)
+    driver.send_signal(signal.SIGKILL)
+    driver.wait()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and [p for p in ray_processes if _alive(p)]:
+        time.sleep(0.2)
+    assert not [p for p in ray_processes if _alive(p)], "Ray's processes outlived the killed run"
+    rendered = len(list((out / "images").glob("*.png")))
+    assert 0 < rendered < 60
+    assert main(_dataset(out, config, 60, "--ray", "local")) == 0
+    assert _files(out) == _files(tmp_path / "plain")
