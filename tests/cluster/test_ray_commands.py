@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("ray")
 
-from reefmap.cli import main  # noqa: E402
+from reefmap.cli import main
 
 SMALL = "camera:\n  width_px: 64\n  height_px: 48\n"
 
