@@ -84,3 +84,24 @@ def test_a_killed_ray_run_leaves_no_process_and_resumes_to_the_same_bytes(tmp_pa
     assert 0 < rendered < 60
     assert main(_dataset(out, config, 60, "--ray", "local")) == 0
     assert _files(out) == _files(tmp_path / "plain")
+
+
+def test_a_batch_on_ray_maps_what_the_local_batch_maps(tmp_path):
+    import json
+
+    import numpy as np
+
+    from reefmap.io.map_archive import load_map_npz
+
+    dive = tmp_path / "sim2"
+    assert main(["simulate", "scenario", "sim2", "--out", str(dive), "--frames", "8", "--no-progress"]) == 0
+    (tmp_path / "broken").mkdir()
+    inputs = [str(tmp_path / "broken"), str(dive)]
+    assert main(["batch", *inputs, "--out", str(tmp_path / "local"), "--formats", "npz"]) == 2
+    assert main(["batch", *inputs, "--out", str(tmp_path / "ray"), "--formats", "npz", "--ray", "local"]) == 2
+    local, on_ray = (json.loads((tmp_path / f / "batch.json").read_text()) for f in ("local", "ray"))
+    assert [r["status"] for r in on_ray["dives"]] == [r["status"] for r in local["dives"]] == ["failed", "ok"]
+    assert on_ray["dives"][0]["error"] == local["dives"][0]["error"]
+    a, b = (load_map_npz(tmp_path / f / "sim2" / "map.npz")[0]["fused"] for f in ("local", "ray"))
+    for layer in ("elevation", "lower_bound", "upper_bound", "variance"):
+        np.testing.assert_array_equal(a[layer], b[layer])

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 from reefmap import __version__
 from reefmap.cli import (
+    batch,
     bench,
     demo,
     export_bag,
@@ -41,6 +42,7 @@ COMMAND_MODULES = (
     export_bag,
     export_model,
     map_command,
+    batch,
     mapping,
     follow,
     planning,
