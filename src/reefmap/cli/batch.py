@@ -43,7 +43,7 @@ def map_dive(job: DiveJob) -> dict:
         summary = run_map(
             job.input, job.out, model=job.model, config_path=job.config, exports=job.exports, progress=False
         )
-    except Exception as exc:  # noqa: BLE001 - one dive's failure of any kind must not stop the others
+    except Exception as exc:
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}".splitlines()[0])
     else:
         row.update(
@@ -109,7 +109,8 @@ def run_batch(
         for index, job in enumerate(jobs):
             rows[index] = _report(map_dive(job))
     failed = sum(r["status"] != "ok" for r in rows)
-    batch = {"dives": rows, "ok": len(rows) - failed, "failed": failed, "wall_s": round(time.perf_counter() - started, 2)}
+    wall_s = round(time.perf_counter() - started, 2)
+    batch = {"dives": rows, "ok": len(rows) - failed, "failed": failed, "wall_s": wall_s}
     write_json(out / "batch.json", batch)
     print(f"reefmap batch: {batch['ok']} of {len(rows)} dives mapped in {batch['wall_s']:.1f} s -> {out}/batch.json")
     if failed:
