@@ -105,3 +105,23 @@ def test_a_batch_on_ray_maps_what_the_local_batch_maps(tmp_path):
     a, b = (load_map_npz(tmp_path / f / "sim2" / "map.npz")[0]["fused"] for f in ("local", "ray"))
     for layer in ("elevation", "lower_bound", "upper_bound", "variance"):
         np.testing.assert_array_equal(a[layer], b[layer])
+
+
+def test_experiment_seeds_on_ray_give_the_local_summary(tmp_path):
+    import json
+
+    args = ["experiment", "sim2", "--frames", "10", "--variants", "oracle", "--seeds", "0,3", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "local")]) == 0
+    assert main([*args, "--out", str(tmp_path / "ray"), "--ray", "local"]) == 0
+    local, on_ray = (json.loads((tmp_path / f / "summary.json").read_text()) for f in ("local", "ray"))
+    assert on_ray == local
+    for seed in (0, 3):
+        a, b = (json.loads((tmp_path / f / f"seed_{seed}" / "metrics.json").read_text()) for f in ("local", "ray"))
+        for timing in ("wall_s", "timings_s"):
+            a.pop(timing), b.pop(timing)
+        for variant in a["variants"].values():
+            variant.pop("wall_s")
+        for variant in b["variants"].values():
+            variant.pop("wall_s")
+        assert a == b
+        assert (tmp_path / "ray" / f"seed_{seed}" / "map_overview.png").stat().st_size > 0

@@ -12,10 +12,17 @@ from pathlib import Path
 import numpy as np
 
 from reefmap import __version__
-from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, check_seeds, int_list
+from reefmap.cli.commands import (
+    CommandGroups,
+    add_nav_option,
+    add_progress_option,
+    add_ray_option,
+    check_seeds,
+    int_list,
+)
 from reefmap.cli.simulate import resolve_config
 from reefmap.eval.against_truth import TrueTerrain, score_against_truth
-from reefmap.eval.experiment import ExperimentResult, experiment_map_config, experiment_variants, run_experiment
+from reefmap.eval.experiment import experiment_map_config, experiment_variants, run_experiment
 from reefmap.eval.seed_summary import summarise_seeds
 from reefmap.eval.truth import TruthGrid
 from reefmap.io.atomic import write_json
@@ -26,6 +33,7 @@ from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.ranging.network.infer import RangeEstimator
+from reefmap.sim.config import SimConfig
 from reefmap.sim.scenarios import scenario_with_frames
 from reefmap.viz.map_figures import write_map_figures
 
@@ -147,20 +155,133 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
     return metrics
 
 
-def run_experiment_command(
+@dataclass
+class SeedRun:
+    """What mapping one scenario seed with some variants gives: each variant's metrics, the timings, and the
+    default variant's map and truth for the figures (None when it was not among them)."""
+
+    metrics: dict[str, dict]
+    timings_s: dict[str, float]
+    wall_s: float
+    model_dir: str
+    fused: GridMap | None = None
+    truth_m: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ExperimentSetup:
+    """An experiment command's settings, resolved: the pipeline and simulator configs, the variants chosen."""
+
+    name: str
+    config: PipelineConfig
+    sim_config: SimConfig
+    variants: list[str]
+    model: str | None
+    frames: int | None
+    progress: bool
+
+
+def experiment_setup(
     name: str,
-    out_dir: str,
     *,
     model: str | None = None,
     config_path: str | None = None,
-    seed: int = 0,
     frames: int | None = None,
     variants: list[str] | None = None,
     progress: bool = True,
     nav: str | None = None,
-) -> dict:
+) -> ExperimentSetup:
+    """Resolve an experiment's options (the variants always include the default).
+
+    Raises:
+        ValueError: unknown variant names, a bad config.
+    """
+    config = _pipeline_config(config_path)
+    chosen = experiment_variants(config.sensor, config.motion, config.map.visibility_cleanup, variants)
+    sim_config = resolve_config(None, None, nav)
+    return ExperimentSetup(name, config, sim_config, [v.name for v in chosen], model, frames, progress)
+
+
+def run_seed(setup: ExperimentSetup, seed: int, variant_names: list[str] | None = None) -> SeedRun:
+    """Simulate the scenario of `seed` and map it with the setup's variants (or `variant_names` of them)."""
+    names = variant_names or setup.variants
+    config = setup.config
+    chosen = [
+        v for v in experiment_variants(config.sensor, config.motion, config.map.visibility_cleanup) if v.name in names
+    ]
+    scenario = scenario_with_frames(setup.name, seed, setup.sim_config, setup.frames)
+    estimator = RangeEstimator(setup.model)
+    stereo = None
+    if any(v.labels == "stereo" for v in chosen):
+        from reefmap.peers.stereo import SgbmStereo
+
+        camera = setup.sim_config.camera
+        stereo = SgbmStereo(camera.camera(), camera.stereo_baseline_m)
+    started = time.perf_counter()
+    result = run_experiment(
+        scenario,
+        setup.sim_config,
+        estimator,
+        chosen,
+        experiment_map_config(config.map),
+        stereo_ranges=stereo,
+        progress=setup.progress,
+    )
+    run = SeedRun(result.metrics(), result.timings_s, time.perf_counter() - started, str(estimator.model_dir))
+    default = next((r for r in result.variants if r.variant.name == "default"), None)
+    if default is not None:
+        run.fused, run.truth_m = default.fused, default.truth.height_m
+    return run
+
+
+def experiment_variant_task(task: tuple[ExperimentSetup, int, str]) -> SeedRun:
+    """`run_seed` of one (setup, seed, variant): a task of `reefmap experiment ... --ray`."""
+    setup, seed, variant = task
+    return run_seed(setup, seed, [variant])
+
+
+def merge_seed_runs(runs: list[SeedRun], order: list[str]) -> SeedRun:
+    """One seed's runs of single variants as one run of them all (metrics in `order`, timings and wall summed)."""
+    metrics = {name: m for run in runs for name, m in run.metrics.items()}
+    timings: dict[str, float] = {}
+    for run in runs:
+        for key, value in run.timings_s.items():
+            timings[key] = round(timings.get(key, 0.0) + value, 3)
+    merged = SeedRun({n: metrics[n] for n in order}, timings, sum(r.wall_s for r in runs), runs[0].model_dir)
+    default = next(r for r in runs if r.fused is not None)
+    merged.fused, merged.truth_m = default.fused, default.truth_m
+    return merged
+
+
+def write_seed_outputs(setup: ExperimentSetup, seed: int, run: SeedRun, out_dir: str) -> dict:
+    """A seed's folder as `reefmap experiment` writes it: metrics.json (the default variant's metrics at the
+    top level, every variant's under "variants"), config.yaml, sim_config.yaml and the default's figures."""
+    out = Path(out_dir)
+    metrics = {
+        **run.metrics["default"],
+        "experiment": setup.name,
+        "seed": seed,
+        "wall_s": round(run.wall_s, 2),
+        "timings_s": run.timings_s,
+        "model": run.model_dir,
+        "reefmap_version": __version__,
+        "variants": run.metrics,
+    }
+    scenario = scenario_with_frames(setup.name, seed, setup.sim_config, setup.frames)
+    trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
+    with staged_output(out) as work:
+        save_config(replace(setup.config, map=experiment_map_config(setup.config.map)), work / "config.yaml")
+        save_config(setup.sim_config, work / "sim_config.yaml")
+        write_json(work / "metrics.json", metrics)
+        write_map_figures(run.fused, run.truth_m, work, f"{setup.name}: default mode", trajectory)
+    _print_experiment(setup.name, metrics, out)
+    return metrics
+
+
+def run_experiment_command(name: str, out_dir: str, *, seed: int = 0, **options) -> dict:
     """`reefmap experiment sim1|sim2|reef`: every variant of docs/results.md on the scenario; metrics and figures.
-    `nav`: the estimated poses dead-reckoned with this navigation preset (`reefmap.sim.navigation`).
+    Options as `experiment_setup` (`nav`: the estimated poses dead-reckoned with this navigation preset,
+    `reefmap.sim.navigation`).
 
     metrics.json holds the default variant's metrics at the top level (docs/architecture.md §8 keys) and every variant's
     under "variants". Figures (truth, fused, error, cross sections) are drawn for the default variant.
@@ -169,41 +290,17 @@ def run_experiment_command(
         ValueError: unknown scenario or variant names, a bad model or config.
         OSError: if the output folder is not writable.
     """
-    check_separate(out_dir, config_path, model)
-    config = _pipeline_config(config_path)
-    out = Path(out_dir)
-    sim_config = resolve_config(None, None, nav)
-    scenario = scenario_with_frames(name, seed, sim_config, frames)
-    chosen = experiment_variants(config.sensor, config.motion, config.map.visibility_cleanup, variants)
-    estimator = RangeEstimator(model)
-    stereo = None
-    if any(v.labels == "stereo" for v in chosen):
-        from reefmap.peers.stereo import SgbmStereo
-
-        stereo = SgbmStereo(sim_config.camera.camera(), sim_config.camera.stereo_baseline_m)
-    map_config = experiment_map_config(config.map)
-    with staged_output(out) as work:
-        save_config(replace(config, map=map_config), work / "config.yaml")
-        save_config(sim_config, work / "sim_config.yaml")
-        started = time.perf_counter()
-        result = run_experiment(
-            scenario, sim_config, estimator, chosen, map_config, stereo_ranges=stereo, progress=progress
-        )
-        wall_s = time.perf_counter() - started
-        metrics = _experiment_metrics(result, name, seed, wall_s, estimator)
-        write_json(work / "metrics.json", metrics)
-        default = next(r for r in result.variants if r.variant.name == "default")
-        trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
-        write_map_figures(default.fused, default.truth.height_m, work, f"{name}: default mode", trajectory)
-    _print_experiment(name, metrics, out)
-    return metrics
+    check_separate(out_dir, options.get("config_path"), options.get("model"))
+    setup = experiment_setup(name, **options)
+    return write_seed_outputs(setup, seed, run_seed(setup, seed), out_dir)
 
 
-def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -> dict:
+def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], ray_address: str | None = None, **options) -> dict:
     """`reefmap experiment sim1|sim2 --seeds ...`: the experiment on several terrains of the scenario (one per
     seed, each into OUT/seed_N as `run_experiment_command` writes it) and OUT/summary.json: per variant and
     key (`reefmap.eval.seed_summary.SEED_SUMMARY_KEYS`) the value of every seed, their median, minimum and
-    maximum.
+    maximum. With `ray_address`, each (seed, variant) is a Ray task (`reefmap.cluster`) and this process writes
+    the folders: the same metrics (the timings aside).
 
     Raises:
         ValueError: no seeds or a repeated seed, or as `run_experiment_command`.
@@ -211,7 +308,10 @@ def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -
     """
     check_seeds(seeds)
     out = Path(out_dir)
-    per_seed = [run_experiment_command(name, str(out / f"seed_{seed}"), seed=seed, **options) for seed in seeds]
+    if ray_address is None:
+        per_seed = [run_experiment_command(name, str(out / f"seed_{seed}"), seed=seed, **options) for seed in seeds]
+    else:
+        per_seed = _experiment_seeds_on_ray(name, out, seeds, ray_address, options)
     summary = {"experiment": name, "seeds": list(seeds), "variants": summarise_seeds(per_seed)}
     write_json(out / "summary.json", summary)
     print(f"reefmap experiment {name}: seeds {', '.join(map(str, seeds))} (median [min, max])")
@@ -228,18 +328,20 @@ def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], **options) -
     return summary
 
 
-def _experiment_metrics(result: ExperimentResult, name: str, seed: int, wall_s: float, estimator) -> dict:
-    per_variant = result.metrics()
-    return {
-        **per_variant["default"],
-        "experiment": name,
-        "seed": seed,
-        "wall_s": round(wall_s, 2),
-        "timings_s": result.timings_s,
-        "model": str(estimator.model_dir),
-        "reefmap_version": __version__,
-        "variants": per_variant,
-    }
+def _experiment_seeds_on_ray(name: str, out: Path, seeds: list[int], address: str, options: dict) -> list[dict]:
+    from reefmap.cluster import ray_session, run_tasks
+
+    check_separate(str(out), options.get("config_path"), options.get("model"))
+    setup = experiment_setup(name, **{**options, "progress": False})
+    tasks = [(setup, seed, variant) for seed in seeds for variant in setup.variants]
+    runs: dict[int, list[SeedRun]] = {seed: [] for seed in seeds}
+    with ray_session(address):
+        for index, run in run_tasks(experiment_variant_task, tasks):
+            runs[tasks[index][1]].append(run)
+    return [
+        write_seed_outputs(setup, seed, merge_seed_runs(runs[seed], setup.variants), str(out / f"seed_{seed}"))
+        for seed in seeds
+    ]
 
 
 def _print_experiment(name: str, metrics: dict, out: Path) -> None:
@@ -290,6 +392,7 @@ def register(groups: CommandGroups) -> None:
         sim.add_argument("--frames", type=int, help="only the first N frames")
         sim.add_argument("--variants", help="comma-separated variants to run (default: all)")
         add_nav_option(sim)
+        add_ray_option(sim, "with --seeds, one task a seed and variant")
         add_progress_option(sim)
         sim.set_defaults(handler=_handle_experiment)
 
@@ -304,6 +407,8 @@ def _handle_experiment(args: argparse.Namespace) -> None:
         nav=args.nav,
     )
     if args.seeds:
-        run_experiment_seeds(args.what, args.out, int_list(args.seeds, "--seeds"), **options)
+        run_experiment_seeds(args.what, args.out, int_list(args.seeds, "--seeds"), ray_address=args.ray, **options)
+    elif args.ray:
+        raise ValueError("--ray: needs --seeds (one task a seed and variant)")
     else:
         run_experiment_command(args.what, args.out, seed=args.seed, **options)
