@@ -23,8 +23,9 @@ FORBIDDEN = {
     "rerun",
     "octomap",
     "open3d",
+    "ray",
 }
-ADAPTERS = {"reefmap.io", "reefmap.viz", "reefmap.cli", "reefmap.bench", "reefmap.peers"}
+ADAPTERS = {"reefmap.io", "reefmap.viz", "reefmap.cli", "reefmap.bench", "reefmap.peers", "reefmap.cluster"}
 
 
 def _imports(path: Path):
