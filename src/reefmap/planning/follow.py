@@ -2,15 +2,12 @@
 step towards it.
 
 Each frame the corridor from the vehicle to `look_ahead_m` ahead along its heading (waypoints every map cell)
-is looked up in the fused map (`reefmap.planning.clearance`, the vehicle's radius around each waypoint). A
-waypoint d metres ahead needs the vehicle at `clearance_m` above the map's highest estimate there (the fused
-elevation) and never closer than `min_clearance_m` to its highest upper bound: where the map is sure the two
-agree, where it is unsure the upper bound keeps the vehicle off. The vehicle can climb `max_climb_m_s /
-speed` metres per metre flown, so it needs to be at waypoint d's height less that climb now: the target is the
-largest of those over the corridor (`climb_share` of the climb rate, to keep a margin), rather than the
-corridor's highest point at once, which would fly over every hollow before a rise. The vehicle climbs towards a
-higher target at up to `max_climb_m_s` and descends at up to `max_descent_m_s`. Where no cell of the corridor
-is known it holds its height.
+is looked up in the fused map (`reefmap.planning.clearance`, the vehicle's radius around each waypoint). The
+target is `clearance_m` above the corridor's highest estimate (the fused elevation), and never closer than
+`min_clearance_m` to its highest upper bound: where the map is sure the two agree, where it is unsure the upper
+bound keeps the vehicle off. The vehicle climbs towards a higher target at up to `max_climb_m_s` and descends at
+up to `max_descent_m_s` (descending slowly: a wrong low bound is the dangerous error). Where no cell of the
+corridor is known it holds its height.
 """
 
 from __future__ import annotations
@@ -43,13 +40,8 @@ class FollowConfig:
     """Fastest climb, m/s (a small ROV's heave)."""
     max_descent_m_s: float = 0.1
     """Fastest descent, m/s."""
-    climb_share: float = 0.5
-    """Share of `max_climb_m_s` the target counts on for the corridor ahead (1: just in time, 0: the corridor's
-    highest need at once)."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.climb_share) and 0.0 <= self.climb_share <= 1.0):
-            raise ValueError(f"follow.climb_share: must be in [0, 1], got {self.climb_share}")
         for name in ("clearance_m", "min_clearance_m", "look_ahead_m", "max_climb_m_s", "max_descent_m_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -73,9 +65,7 @@ class DepthCommand:
     known_fraction: float
 
 
-def depth_command(
-    fused: GridMap, position_m: ArrayLike, heading_xy: ArrayLike, cfg: FollowConfig, speed_m_s: float
-) -> DepthCommand:
+def depth_command(fused: GridMap, position_m: ArrayLike, heading_xy: ArrayLike, cfg: FollowConfig) -> DepthCommand:
     """The height to hold, from the fused map's estimate and upper bound in the corridor ahead (module docstring).
 
     Args:
@@ -83,11 +73,9 @@ def depth_command(
         position_m: (3,) the vehicle's estimated position, map frame, metres.
         heading_xy: (2,) its direction of travel in the map frame (normalised here).
         cfg: the follower's settings.
-        speed_m_s: the vehicle's forward speed, m/s (how fast the corridor comes).
 
     Raises:
-        ValueError: a position that is not 3 finite numbers, a zero heading, a speed that is not > 0, or a map
-            without the layers.
+        ValueError: a position that is not 3 finite numbers, a zero heading, or a map without the layers.
     """
     position = np.asarray(position_m, dtype=np.float64).reshape(-1)
     heading = np.asarray(heading_xy, dtype=np.float64).reshape(-1)
@@ -96,8 +84,6 @@ def depth_command(
     length = float(np.linalg.norm(heading)) if heading.shape == (2,) else 0.0
     if not (math.isfinite(length) and length > 0):
         raise ValueError(f"heading: expected a non-zero (2,) direction, got {heading_xy!r}")
-    if not (math.isfinite(speed_m_s) and speed_m_s > 0):
-        raise ValueError(f"speed: must be > 0 m/s, got {speed_m_s}")
     steps = np.arange(0.0, cfg.look_ahead_m + 1e-9, fused.resolution_m)
     corridor = np.column_stack(
         [position[0] + steps * heading[0] / length, position[1] + steps * heading[1] / length, np.zeros(len(steps))]
@@ -106,11 +92,10 @@ def depth_command(
     if not upper.known.any():
         return DepthCommand(float(position[2]), math.nan, 0.0)
     estimate = map_path_clearance(fused, corridor, cfg.radius_m, layer="elevation")
-    need = np.fmax(estimate.highest_m + cfg.clearance_m, upper.highest_m + cfg.min_clearance_m)
-    climb_by_then = cfg.climb_share * cfg.max_climb_m_s / speed_m_s * steps
     known = upper.known
-    target = float(np.max(need[known] - climb_by_then[known]))
-    return DepthCommand(target, float(np.max(upper.highest_m[known])), float(known.mean()))
+    highest_upper = float(np.max(upper.highest_m[known]))
+    target = max(float(np.max(estimate.highest_m[known])) + cfg.clearance_m, highest_upper + cfg.min_clearance_m)
+    return DepthCommand(target, highest_upper, float(known.mean()))
 
 
 def step_height(height_m: float, target_m: float, dt_s: float, cfg: FollowConfig) -> float:
