@@ -62,9 +62,11 @@ def _alive(pid: int) -> bool:
 def test_a_killed_ray_run_leaves_no_process_and_resumes_to_the_same_bytes(tmp_path):
     config = tmp_path / "sim.yaml"
     config.write_text(SMALL)
-    assert main(_dataset(tmp_path / "plain", config, 60, "--workers", "2")) == 0
+    # enough frames that the run is still going when its first ones are on disk
+    frames = 300
+    assert main(_dataset(tmp_path / "plain", config, frames, "--workers", "2")) == 0
     out = tmp_path / "ray"
-    argv = [sys.executable, "-m", "reefmap.cli", *_dataset(out, config, 60, "--ray", "local")]
+    argv = [sys.executable, "-m", "reefmap.cli", *_dataset(out, config, frames, "--ray", "local")]
     driver = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while (
@@ -81,8 +83,8 @@ def test_a_killed_ray_run_leaves_no_process_and_resumes_to_the_same_bytes(tmp_pa
         time.sleep(0.2)
     assert not [p for p in ray_processes if _alive(p)], "Ray's processes outlived the killed run"
     rendered = len(list((out / "images").glob("*.png")))
-    assert 0 < rendered < 60
-    assert main(_dataset(out, config, 60, "--ray", "local")) == 0
+    assert 0 < rendered < frames
+    assert main(_dataset(out, config, frames, "--ray", "local")) == 0
     assert _files(out) == _files(tmp_path / "plain")
 
 

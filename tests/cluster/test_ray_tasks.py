@@ -13,10 +13,9 @@ ray = pytest.importorskip("ray")
 from reefmap.cluster import ray_session, run_tasks  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def session():
-    with ray_session("local", num_cpus=2) as resources:
-        yield resources
+@pytest.fixture
+def session(local_ray):
+    return local_ray
 
 
 def _square(x):

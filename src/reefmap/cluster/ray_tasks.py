@@ -39,7 +39,8 @@ def ray_session(address: str, num_cpus: int | None = None) -> Iterator[dict[str,
     """Connect to a Ray cluster for the block, or start a local one.
 
     Args:
-        address: "local" (a Ray started here with `num_cpus`, default all cores, and shut down at the end),
+        address: "local" (a new Ray started here with `num_cpus`, default all cores, and shut down at the end,
+            even where another runs on this machine),
             "auto" (the cluster this machine joined with `ray start`) or a head's "HOST:PORT" / "ray://HOST:PORT".
         num_cpus: CPUs of a local session.
 
@@ -60,7 +61,7 @@ def ray_session(address: str, num_cpus: int | None = None) -> Iterator[dict[str,
     try:
         if address == "local":
             reaper = start_reaper()
-            ray.init(num_cpus=num_cpus or os.cpu_count() or 1, **options)
+            ray.init(address="local", num_cpus=num_cpus or os.cpu_count() or 1, **options)
         else:
             ray.init(address=address, **options)
     except (ConnectionError, RuntimeError, ValueError) as exc:
