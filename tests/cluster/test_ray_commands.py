@@ -18,7 +18,13 @@ SMALL = "camera:\n  width_px: 64\n  height_px: 48\n"
 
 
 def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+    """Every file's bytes but a killed writer's temporary (`.NAME.*.tmp`: a resumed run leaves those younger than
+    5 minutes, which may be another writer's, `reefmap.io.atomic.remove_stale_temporaries`)."""
+    return {
+        str(p.relative_to(root)): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not (p.name.startswith(".") and p.name.endswith(".tmp"))
+    }
 
 
 def _dataset(out: Path, config: Path, images: int, *extra: str) -> list[str]:
