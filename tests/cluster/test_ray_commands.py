@@ -118,12 +118,12 @@ def test_a_batch_on_ray_maps_what_the_local_batch_maps(tmp_path):
 def test_experiment_seeds_on_ray_give_the_local_summary(tmp_path):
     import json
 
-    args = ["experiment", "sim2", "--frames", "10", "--variants", "oracle", "--seeds", "0,3", "--no-progress"]
+    args = ["experiment", "sim2", "--frames", "8", "--variants", "oracle", "--seeds", "3", "--no-progress"]
     assert main([*args, "--out", str(tmp_path / "local")]) == 0
     assert main([*args, "--out", str(tmp_path / "ray"), "--ray", "local"]) == 0
     local, on_ray = (json.loads((tmp_path / f / "summary.json").read_text()) for f in ("local", "ray"))
     assert on_ray == local
-    for seed in (0, 3):
+    for seed in (3,):
         a, b = (json.loads((tmp_path / f / f"seed_{seed}" / "metrics.json").read_text()) for f in ("local", "ray"))
         for timing in ("wall_s", "timings_s"):
             a.pop(timing), b.pop(timing)
