@@ -20,7 +20,7 @@ from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_opt
 from reefmap.config import config_from_dict, config_to_dict
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
-from reefmap.io.dataset import DatasetWriter, write_frame_files
+from reefmap.io.dataset import DatasetWriter, encode_frame_files, write_encoded_files, write_frame_files
 from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.io.terrain_file import load_terrain
 from reefmap.ranging.bins import RangeBins
@@ -260,7 +260,7 @@ def run_simulate_dataset(
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
     write = partial(write_frame_files, str(root))
     if ray_address:
-        _render_on_ray(ray_address, sorted(todo.items()), settings, write, bar)
+        _render_on_ray(ray_address, sorted(todo.items()), settings, root, bar)
     else:
         for done in render_dataset_jobs(sorted(todo.items()), settings, write, workers):
             bar.update(done)
@@ -276,14 +276,23 @@ def run_simulate_dataset(
     return summary
 
 
-def _render_on_ray(address: str, jobs: list, settings: DatasetSettings, write, bar) -> None:
-    """The jobs as Ray tasks, each frame written here as its task's results come back."""
+def render_and_encode_task(task: tuple[DatasetSettings, tuple[int, list[int]]]) -> list[list[tuple[str, bytes]]]:
+    """A Ray task: one job rendered (`render_job_task`) and its frames encoded into their files' bytes, so that
+    the compression runs on the cluster and the command only writes."""
+    return [
+        encode_frame_files(row["index"], image, labels, range_m)
+        for row, image, labels, range_m in render_job_task(task)
+    ]
+
+
+def _render_on_ray(address: str, jobs: list, settings: DatasetSettings, root: Path, bar) -> None:
+    """The jobs as Ray tasks, each frame's files written here as its task's results come back."""
     from reefmap.cluster import ray_session, run_tasks
 
     with ray_session(address):
-        for _, frames in run_tasks(render_job_task, [(settings, job) for job in jobs]):
-            for row, image, labels, range_m in frames:
-                write(row["index"], image, labels, range_m)
+        for _, frames in run_tasks(render_and_encode_task, [(settings, job) for job in jobs]):
+            for files in frames:
+                write_encoded_files(root, files)
             bar.update(len(frames))
 
 

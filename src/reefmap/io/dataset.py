@@ -53,18 +53,28 @@ _POSE_COLUMNS = (
 )
 
 
-def write_png(path: str | os.PathLike, array: NDArray[np.uint8]) -> Path:
-    """Write an (H, W) or (H, W, 3) uint8 array as PNG, atomically.
+def png_bytes(array: NDArray[np.uint8]) -> bytes:
+    """An (H, W) or (H, W, 3) uint8 array encoded as PNG (the dataset's compression level).
 
     Raises:
-        ValueError: wrong dtype or shape. OSError: not writable.
+        ValueError: wrong dtype or shape.
     """
     a = np.asarray(array)
     if a.dtype != np.uint8 or a.ndim not in (2, 3):
         raise ValueError(f"write_png: expected uint8 (H, W[, 3]), got {a.dtype} {a.shape}")
     buffer = io.BytesIO()
     Image.fromarray(a).save(buffer, format="PNG", compress_level=1)
-    return write_atomic(path, lambda h: h.write(buffer.getvalue()))
+    return buffer.getvalue()
+
+
+def write_png(path: str | os.PathLike, array: NDArray[np.uint8]) -> Path:
+    """Write an (H, W) or (H, W, 3) uint8 array as PNG, atomically.
+
+    Raises:
+        ValueError: wrong dtype or shape. OSError: not writable.
+    """
+    data = png_bytes(array)
+    return write_atomic(path, lambda h: h.write(data))
 
 
 def read_png(path: str | os.PathLike) -> NDArray[np.uint8]:
@@ -110,23 +120,41 @@ def _pose_row(frame: int, stamp_ns: int, true: Transform, est: PoseWithCovarianc
     )
 
 
+def encode_frame_files(index: int, image, labels, range_m, right_image=None) -> list[tuple[str, bytes]]:
+    """One frame's files of a dataset folder, encoded: (path relative to the folder, bytes) in the order they are
+    written, the image last (its presence marks the frame as done, what `DatasetWriter.has_frame` checks).
+
+    Raises:
+        ValueError: wrong image dtypes or shapes.
+    """
+    name = f"{index:06d}"
+    files = [] if right_image is None else [(f"right/{name}.png", png_bytes(right_image))]
+    files.append((f"labels/{name}.png", png_bytes(labels)))
+    ranges = io.BytesIO()
+    np.savez_compressed(ranges, range_m=np.asarray(range_m, dtype=np.float32))
+    files.append((f"ranges/{name}.npz", ranges.getvalue()))
+    files.append((f"images/{name}.png", png_bytes(image)))
+    return files
+
+
+def write_encoded_files(root: str | os.PathLike, files: list[tuple[str, bytes]]) -> None:
+    """Write `encode_frame_files`' files under `root`, each atomically, in their order.
+
+    Raises:
+        OSError: not writable.
+    """
+    root = Path(root)
+    for relative, data in files:
+        write_atomic(root / relative, lambda h, data=data: h.write(data))
+
+
 def write_frame_files(root: str | os.PathLike, index: int, image, labels, range_m, right_image=None) -> None:
-    """Write one frame of a dataset folder: right image (if any), labels, range, then the image, whose
-    presence marks the frame as done (what `DatasetWriter.has_frame` checks when resuming).
+    """Write one frame of a dataset folder (`encode_frame_files`, then `write_encoded_files`).
 
     Raises:
         ValueError: wrong image dtypes or shapes. OSError: not writable.
     """
-    root = Path(root)
-    name = f"{index:06d}"
-    if right_image is not None:
-        write_png(root / "right" / f"{name}.png", right_image)
-    write_png(root / "labels" / f"{name}.png", labels)
-    write_atomic(
-        root / "ranges" / f"{name}.npz",
-        lambda h: np.savez_compressed(h, range_m=np.asarray(range_m, dtype=np.float32)),
-    )
-    write_png(root / "images" / f"{name}.png", image)
+    write_encoded_files(root, encode_frame_files(index, image, labels, range_m, right_image))
 
 
 class DatasetWriter:
