@@ -65,7 +65,6 @@ class DiveMap:
             if spill.exists() and (not spill.is_dir() or any(spill.iterdir())):
                 raise ValueError(f"spill_dir: {spill} exists and is not an empty folder")
         self._spill_dir = None if spill_dir is None else Path(spill_dir)
-        self._own_spill = spill_dir is None
         self._held: OrderedDict[tuple[int, int], NDArray[np.float64]] = OrderedDict()
         self._spilled: set[tuple[int, int]] = set()
         self._counts = {"cells_folded": 0, "cells_merged": 0, "conflicts": 0}
@@ -92,17 +91,12 @@ class DiveMap:
         if mask is not None and not mask.any():
             return 0
         valid = grid.valid_mask() if mask is None else grid.valid_mask() & mask
-        rows, cols = np.nonzero(valid)
-        if not len(rows):
+        gi, gj, values = _cell_values(window, valid)
+        if not len(gi):
             return 0
-        global_rows, global_cols = grid.global_indices()
-        values = np.empty((len(TILE_LAYERS), len(rows)))
-        for k, name in enumerate(RAW_LAYERS):
-            values[k] = grid[name][rows, cols]
-        values[_SCAN] = window.cell_scan[rows, cols]
-        self._merge(global_rows[rows], global_cols[cols], values)
-        self._counts["cells_folded"] += len(rows)
-        return len(rows)
+        self._merge(gi, gj, values)
+        self._counts["cells_folded"] += len(gi)
+        return len(gi)
 
     def _check_lattice(self, grid: GridMap) -> None:
         if grid.resolution_m != self.resolution_m or not np.array_equal(grid.first_corner_m, self.first_corner_m):
@@ -123,12 +117,18 @@ class DiveMap:
             pick = np.flatnonzero(keys == key)
             tile_row, tile_col = int(tile_rows[pick[0]]), int(tile_cols[pick[0]])
             tile = self._tile((tile_row, tile_col), create=True)
-            self._merge_into(tile, gi[pick] - tile_row * t, gj[pick] - tile_col * t, values[:, pick])
+            merged, conflicts = self._merge_into(
+                tile, gi[pick] - tile_row * t, gj[pick] - tile_col * t, values[:, pick]
+            )
+            self._counts["cells_merged"] += merged
+            self._counts["conflicts"] += conflicts
 
-    def _merge_into(self, tile: NDArray, li: NDArray, lj: NDArray, new: NDArray) -> None:
+    def _merge_into(self, tile: NDArray, li: NDArray, lj: NDArray, new: NDArray) -> tuple[int, int]:
+        """Merge cells (L, n) into `tile` (L, rows, cols) at (li, lj); (cells that held a height, conflicts)."""
         old = tile[:, li, lj]
         held = np.isfinite(old[_ELEVATION]) & np.isfinite(old[_VARIANCE])
         out = new.copy()
+        merged = conflicts = 0
         if np.any(held):
             h_old, v_old = old[_ELEVATION, held], old[_VARIANCE, held]
             h_new, v_new = new[_ELEVATION, held], new[_VARIANCE, held]
@@ -142,9 +142,9 @@ class DiveMap:
             keep_old = ~gate & (v_old < v_new)
             fused[:, keep_old] = old[:, held][:, keep_old]
             out[:, held] = fused
-            self._counts["cells_merged"] += int(np.count_nonzero(held))
-            self._counts["conflicts"] += int(np.count_nonzero(~gate))
+            merged, conflicts = int(np.count_nonzero(held)), int(np.count_nonzero(~gate))
         tile[:, li, lj] = out
+        return merged, conflicts
 
     # --- tiles ----------------------------------------------------------------------------------------------
     @property
@@ -159,8 +159,6 @@ class DiveMap:
         Raises:
             KeyError: for a tile the dive never reached.
         """
-        if key not in self._held and key not in self._spilled:
-            raise KeyError(f"no tile {key}")
         return self._tile(key, create=False).copy()
 
     def cell_centres_m(self, key: tuple[int, int]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -268,16 +266,9 @@ class DiveMap:
         return grid, scan
 
     def _merge_window_into(self, data: NDArray, r0: int, c0: int, window: ElevationMap) -> None:
-        grid = window.grid
-        rows, cols = np.nonzero(grid.valid_mask())
-        gi, gj = grid.global_indices()
-        values = np.empty((len(TILE_LAYERS), len(rows)))
-        for k, name in enumerate(RAW_LAYERS):
-            values[k] = grid[name][rows, cols]
-        values[_SCAN] = window.cell_scan[rows, cols]
-        counts = dict(self._counts)
-        self._merge_into(data, gi[rows] - r0, gj[cols] - c0, values)
-        self._counts = counts  # a look at the dive, not a fold: the counts stay the tiles'
+        """The window's valid cells merged into `data` (a look at the dive, not a fold: no count changes)."""
+        gi, gj, values = _cell_values(window, window.grid.valid_mask())
+        self._merge_into(data, gi - r0, gj - c0, values)
 
     def fused(self, window: ElevationMap | None = None) -> GridMap:
         """The whole dive fused (`fuse_map` of `raw(window)`, the window's fusion parameters).
@@ -287,3 +278,16 @@ class DiveMap:
         """
         grid, scan = self.raw(window)
         return fuse_map(grid, scan, self.config)
+
+
+def _cell_values(window: ElevationMap, cells: NDArray[np.bool_]) -> tuple[NDArray, NDArray, NDArray[np.float64]]:
+    """(lattice rows (n,), lattice columns (n,), `TILE_LAYERS` values (L, n)) of the window's `cells` (a buffer
+    mask)."""
+    grid = window.grid
+    rows, cols = np.nonzero(cells)
+    global_rows, global_cols = grid.global_indices()
+    values = np.empty((len(TILE_LAYERS), len(rows)))
+    for k, name in enumerate(RAW_LAYERS):
+        values[k] = grid[name][rows, cols]
+    values[_SCAN] = window.cell_scan[rows, cols]
+    return global_rows[rows], global_cols[cols], values
