@@ -157,13 +157,14 @@ def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:
 
 @dataclass
 class SeedRun:
-    """What mapping one scenario seed with some variants gives: each variant's metrics, the timings, and the
-    default variant's map and truth for the figures (None when it was not among them)."""
+    """What mapping one scenario seed with some variants gives: each variant's metrics, the timings, the vehicle's
+    (x, y) track, and the default variant's map and truth for the figures (None when it was not among them)."""
 
     metrics: dict[str, dict]
     timings_s: dict[str, float]
     wall_s: float
     model_dir: str
+    trajectory_xy_m: np.ndarray
     fused: GridMap | None = None
     truth_m: np.ndarray | None = None
 
@@ -227,7 +228,10 @@ def run_seed(setup: ExperimentSetup, seed: int, variant_names: list[str] | None 
         stereo_ranges=stereo,
         progress=setup.progress,
     )
-    run = SeedRun(result.metrics(), result.timings_s, time.perf_counter() - started, str(estimator.model_dir))
+    trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
+    run = SeedRun(
+        result.metrics(), result.timings_s, time.perf_counter() - started, str(estimator.model_dir), trajectory
+    )
     default = next((r for r in result.variants if r.variant.name == "default"), None)
     if default is not None:
         run.fused, run.truth_m = default.fused, default.truth.height_m
@@ -247,7 +251,8 @@ def merge_seed_runs(runs: list[SeedRun], order: list[str]) -> SeedRun:
     for run in runs:
         for key, value in run.timings_s.items():
             timings[key] = round(timings.get(key, 0.0) + value, 3)
-    merged = SeedRun({n: metrics[n] for n in order}, timings, sum(r.wall_s for r in runs), runs[0].model_dir)
+    wall_s = sum(r.wall_s for r in runs)
+    merged = SeedRun({n: metrics[n] for n in order}, timings, wall_s, runs[0].model_dir, runs[0].trajectory_xy_m)
     default = next(r for r in runs if r.fused is not None)
     merged.fused, merged.truth_m = default.fused, default.truth_m
     return merged
@@ -267,13 +272,11 @@ def write_seed_outputs(setup: ExperimentSetup, seed: int, run: SeedRun, out_dir:
         "reefmap_version": __version__,
         "variants": run.metrics,
     }
-    scenario = scenario_with_frames(setup.name, seed, setup.sim_config, setup.frames)
-    trajectory = np.array([p.map_from_base.translation_m[:2] for p in scenario.path])
     with staged_output(out) as work:
         save_config(replace(setup.config, map=experiment_map_config(setup.config.map)), work / "config.yaml")
         save_config(setup.sim_config, work / "sim_config.yaml")
         write_json(work / "metrics.json", metrics)
-        write_map_figures(run.fused, run.truth_m, work, f"{setup.name}: default mode", trajectory)
+        write_map_figures(run.fused, run.truth_m, work, f"{setup.name}: default mode", run.trajectory_xy_m)
     _print_experiment(setup.name, metrics, out)
     return metrics
 

@@ -258,10 +258,10 @@ def run_simulate_dataset(
         logger.warning("resuming: %d of %d frames already on disk", skipped, images)
     started = time.perf_counter()
     bar = tqdm(total=images, initial=skipped, desc="simulate dataset", unit="image", disable=not progress)
-    write = partial(write_frame_files, str(root))
     if ray_address:
         _render_on_ray(ray_address, sorted(todo.items()), settings, root, bar)
     else:
+        write = partial(write_frame_files, str(root))
         for done in render_dataset_jobs(sorted(todo.items()), settings, write, workers):
             bar.update(done)
     bar.close()

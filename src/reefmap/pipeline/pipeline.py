@@ -248,10 +248,6 @@ class Pipeline:
         """The robot-centric window fused now: elevation, lower_bound, upper_bound (see `ElevationMap.fused`)."""
         return self.mapper.fused()
 
-    def window(self) -> GridMap:
-        """The robot-centric window fused now (the same as `fused`)."""
-        return self.mapper.fused()
-
     def fused_dive(self) -> GridMap:
         """The whole dive fused now, the window included (`ElevationMapper.fused_dive`; the window alone when
         `MapConfig.dive_map` is off).
