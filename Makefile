@@ -33,8 +33,11 @@ lint: $(VENV)/.installed-dev
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
+# Two pytest workers (pytest-xdist), a file's tests on one of them (tests/conftest.py): most of the suite is
+# single-threaded. TEST_WORKERS=1 runs it in one process.
+TEST_WORKERS ?= 2
 test: lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 bench: $(VENV)/.installed-dev
 	$(VENV)/bin/reefmap bench --json out/bench.json

@@ -18,3 +18,11 @@ def random_rotation(rng: np.random.Generator, max_angle_rad: float = np.pi):
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     return matrix_from_axis_angle(axis * rng.uniform(0, max_angle_rad))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Groups for pytest-xdist's `--dist loadgroup` (`make test`): a file's tests run on one worker, so that its
+    module fixtures are made once, and the Ray tests share one worker and its one local Ray."""
+    for item in items:
+        path = item.nodeid.split("::", 1)[0]
+        item.add_marker(pytest.mark.xdist_group("cluster" if path.startswith("tests/cluster/") else path))

@@ -1,5 +1,5 @@
 """Terrain following with the simulator in the loop: the true clearance, the fixed-depth baseline hitting a
-head taller than its height, a mapped run, and the command's outputs."""
+head taller than its height, a mapped run, the command's outputs and the best a follower could fly."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from reefmap.cli import main
-from reefmap.eval.follow import follow_scenario, run_follow, true_clearance_m
+from reefmap.eval.follow import follow_scenario, line_floor, run_follow, true_clearance_m
+from reefmap.planning.follow import FollowConfig
 from reefmap.sim.config import SimConfig
 from reefmap.sim.terrain import Terrain
 
@@ -61,5 +62,21 @@ def test_the_command_writes_each_variants_scores(tmp_path, capsys):
     for name in ("follow.png", "follow.yaml", "sim_config.yaml"):
         assert (out / name).stat().st_size > 0
     assert "oracle" in capsys.readouterr().out
+    # 12 frames end before the scored part of the line: no floor to give
+    assert metrics["rate_limited_floor"] == {"rms_clearance_error_m": None}
     assert main([*argv[:4], "--variants", "hover", "--out", str(tmp_path / "x")]) == 2
     assert "--variants: unknown hover" in capsys.readouterr().err
+
+
+def test_the_seeds_summary_holds_the_best_any_follower_could_fly(tmp_path):
+    out = tmp_path / "follow"
+    argv = ["experiment", "follow", "--scenario", "reef", "--variants", "fixed_depth", "--frames", "30"]
+    assert main([*argv, "--seeds", "0,1", "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    per_seed = summary["rate_limited_floor"]["rms_clearance_error_m"]["per_seed"]
+    for seed, value in zip((0, 1), per_seed, strict=True):
+        scenario = follow_scenario("reef", seed, SIM)
+        expected = line_floor(replace(scenario, path=scenario.path[:30]), FollowConfig())
+        assert value == pytest.approx(expected.rms_clearance_error_m) and 0 < value < 0.5
+        seed_metrics = json.loads((out / f"seed_{seed}" / "metrics.json").read_text())
+        assert seed_metrics["rate_limited_floor"]["rms_clearance_error_m"] == value

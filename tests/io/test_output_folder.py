@@ -67,23 +67,23 @@ def test_a_kill_at_any_moment_leaves_one_complete_run(tmp_path):
     from reefmap.cli import main
 
     data = tmp_path / "sim2"
-    assert main(["simulate", "scenario", "sim2", "--out", str(data), "--frames", "10", "--no-progress"]) == 0
+    assert main(["simulate", "scenario", "sim2", "--out", str(data), "--frames", "6", "--no-progress"]) == 0
     out = tmp_path / "map"
     assert main(["map", str(data), "--out", str(out), "--no-progress"]) == 0
-    assert _consistent(out) == 10
+    assert _consistent(out) == 6
     argv = [sys.executable, "-m", "reefmap.cli", "map", str(data), "--out", str(out), "--every", "2", "--no-progress"]
     started = time.perf_counter()
     assert subprocess.run(argv, capture_output=True, timeout=300).returncode == 0
     whole_s = time.perf_counter() - started
-    assert _consistent(out) == 5
-    # killed by a signal at several moments of a run that maps 10 frames instead of 5
+    assert _consistent(out) == 3
+    # killed by a signal at several moments of a run that maps 6 frames instead of 3
     argv[-2] = "1"
     for share, sig in ((0.4, signal.SIGINT), (0.7, signal.SIGKILL), (0.9, signal.SIGKILL), (0.98, signal.SIGINT)):
         run = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(share * whole_s)
         run.send_signal(sig)
         run.wait(timeout=300)
-        assert _consistent(out) in (5, 10)
+        assert _consistent(out) in (3, 6)
     # the next run tidies what the killed ones left beside the folder
     assert main(["map", str(data), "--out", str(out), "--no-progress"]) == 0
-    assert _consistent(out) == 10 and not [p for p in tmp_path.iterdir() if p.name.startswith(".map.")]
+    assert _consistent(out) == 6 and not [p for p in tmp_path.iterdir() if p.name.startswith(".map.")]

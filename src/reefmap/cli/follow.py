@@ -16,6 +16,7 @@ from reefmap.eval.follow import (
     FOLLOW_VARIANTS,
     FollowRun,
     follow_scenario,
+    line_floor,
     run_follow,
     true_clearance_m,
 )
@@ -26,7 +27,7 @@ from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.planning.follow import FollowConfig
 from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.render import TerrainRenderer
-from reefmap.viz.follow_figure import plot_follow
+from reefmap.viz.follow_figure import BEST_PROFILE, plot_follow
 
 __all__ = ["FOLLOW_SUMMARY_KEYS", "run_follow_command", "run_follow_seeds"]
 
@@ -68,6 +69,7 @@ def run_follow_command(
         scenario = replace(scenario, path=scenario.path[:frames])
     estimator = RangeEstimator(model) if any(v in ("default", "classes") for v in chosen) else None
     renderer = TerrainRenderer(scenario.terrain, sim.max_range_m)
+    floor = line_floor(scenario, follow)
     runs: dict[str, FollowRun] = {}
     started = time.perf_counter()
     for variant in chosen:
@@ -80,23 +82,29 @@ def run_follow_command(
         "line_y_m": FOLLOW_LINE_Y_M[scenario_name],
         "wall_s": round(time.perf_counter() - started, 1),
         "variants": {name: run.metrics for name, run in runs.items()},
+        "rate_limited_floor": {"rms_clearance_error_m": None if floor is None else floor.rms_clearance_error_m},
     }
     out = Path(out_dir)
     with staged_output(out) as work:
         write_json(work / "metrics.json", metrics)
         save_config(follow, work / "follow.yaml")
         save_config(sim, work / "sim_config.yaml")
-        _figure(scenario, runs, follow, work / "follow.png", f"{scenario_name}, seed {seed}: terrain following")
+        title = f"{scenario_name}, seed {seed}: terrain following"
+        _figure(scenario, runs, None if floor is None else floor.height_m, follow, work / "follow.png", title)
     print(f"reefmap experiment follow {scenario_name} (seed {seed}):")
     for name, run in runs.items():
         print(f"  {name:<12} {_line(run.metrics)}")
+    if floor is not None:
+        best_m = floor.rms_clearance_error_m
+        print(f"  the best at these rate limits, knowing the terrain: rms clearance error {best_m:.3f} m")
     print(f"-> {out}/metrics.json")
     return metrics
 
 
 def run_follow_seeds(scenario_name: str, out_dir: str, seeds: list[int], **options) -> dict:
     """`run_follow_command` per seed into OUT/seed_N and OUT/summary.json: per variant and key of
-    `FOLLOW_SUMMARY_KEYS` every seed's value with their median, minimum and maximum.
+    `FOLLOW_SUMMARY_KEYS` every seed's value with their median, minimum and maximum, and the same of the
+    rate-limited floor's RMS clearance error.
 
     Raises:
         ValueError: no seeds or a repeated seed, or as `run_follow_command`.
@@ -111,6 +119,9 @@ def run_follow_seeds(scenario_name: str, out_dir: str, seeds: list[int], **optio
             variant: {key: spread([run["variants"][variant][key] for run in per_seed]) for key in FOLLOW_SUMMARY_KEYS}
             for variant in per_seed[0]["variants"]
         },
+        "rate_limited_floor": {
+            "rms_clearance_error_m": spread([run["rate_limited_floor"]["rms_clearance_error_m"] for run in per_seed])
+        },
     }
     write_json(out / "summary.json", summary)
     print(f"reefmap experiment follow {scenario_name}: seeds {', '.join(map(str, seeds))} (median [min, max])")
@@ -122,6 +133,10 @@ def run_follow_seeds(scenario_name: str, out_dir: str, seeds: list[int], **optio
             for key in FOLLOW_SUMMARY_KEYS
         ]
         print(f"  {variant:<12} " + ", ".join(cells))
+    best = summary["rate_limited_floor"]["rms_clearance_error_m"]
+    if best["median"] is not None:
+        spread_m = f"{best['median']:.3f} [{best['min']:.3f}, {best['max']:.3f}]"
+        print(f"  the best at these rate limits, knowing the terrain: rms_clearance_error_m {spread_m}")
     print(f"-> {out}/summary.json")
     return summary
 
@@ -136,12 +151,15 @@ def _line(m: dict) -> str:
     )
 
 
-def _figure(scenario, runs: dict[str, FollowRun], follow: FollowConfig, path: Path, title: str) -> None:
-    """follow.png: the terrain's top within the radius along the line, the flown heights, the default's view."""
+def _figure(scenario, runs: dict[str, FollowRun], best_m, follow: FollowConfig, path: Path, title: str) -> None:
+    """follow.png: the terrain's top within the radius along the line, the flown heights, the best profile at the
+    rate limits, the default's view."""
     line = np.array([p.map_from_base.translation_m for p in scenario.path])
     xs = np.linspace(line[0, 0], line[-1, 0], 600)
     top = np.array([-true_clearance_m(scenario.terrain, np.array([x, line[0, 1], 0.0]), follow.radius_m) for x in xs])
     flown = {name: (run.x_m, run.height_m) for name, run in runs.items()}
+    if best_m is not None:
+        flown[BEST_PROFILE] = (line[:, 0], best_m)
     default = runs.get("default")
     ahead = (default.x_m, default.highest_ahead_m) if default is not None else None
     plot_follow(xs, top, flown, ahead, follow.clearance_m, path, title=title)

@@ -14,7 +14,9 @@ line (the drift depends on time and heading, not on the height flown). Scores pe
 terrain: the true clearance (height minus the highest true terrain within the vehicle's radius); a frame at
 or below 0 is a collision, and a camera below the terrain ends the run (the remaining frames count as
 collisions). `rms_clearance_error_m` is the RMS of true clearance minus the target over the frames after the
-first `look_ahead_m` of the line (before it the map has not seen the way ahead).
+first `look_ahead_m` of the line (before it the map has not seen the way ahead). `line_floor` is the least
+that RMS could be at the follower's rate limits, for any follower knowing the terrain exactly
+(`reefmap.eval.follow_floor`).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.eval.experiment import one_hot
+from reefmap.eval.follow_floor import FollowFloor, rate_limited_floor
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.pipeline.config import PipelineConfig
@@ -46,6 +49,7 @@ __all__ = [
     "FOLLOW_VARIANTS",
     "FollowRun",
     "follow_scenario",
+    "line_floor",
     "run_follow",
     "true_clearance_m",
 ]
@@ -120,6 +124,24 @@ def true_clearance_m(terrain: Terrain, position_m: NDArray, radius_m: float) -> 
     if not np.any(on):
         return math.inf
     return float(position_m[2] - np.max(terrain.height_m(xs[on], ys[on])))
+
+
+def line_floor(scenario: Scenario, cfg: FollowConfig) -> FollowFloor | None:
+    """The best profile over the scenario's line at `cfg`'s rate limits (`rate_limited_floor`), from the line's
+    start height, scored over the frames `run_follow`'s RMS is taken over (None: a line too short to score).
+
+    Raises:
+        ValueError: a line that leaves the terrain, or terrain no profile at the rate limits clears.
+    """
+    line = np.array([pose.map_from_base.translation_m for pose in scenario.path])
+    top = np.array([-true_clearance_m(scenario.terrain, np.array([x, y, 0.0]), cfg.radius_m) for x, y, _ in line])
+    if not np.isfinite(top).all():
+        raise ValueError(f"{scenario.name}: the follow line leaves the terrain")
+    dt_s = np.diff(np.array([pose.stamp_ns for pose in scenario.path], dtype=np.int64)) * 1e-9
+    scored = line[:, 0] >= line[0, 0] + cfg.look_ahead_m
+    if not scored.any():
+        return None
+    return rate_limited_floor(top, dt_s, float(line[0, 2]), scored, cfg)
 
 
 def run_follow(

@@ -14,13 +14,17 @@ from numpy.typing import NDArray
 
 from reefmap.viz.png import save_png
 
-__all__ = ["plot_follow"]
+__all__ = ["BEST_PROFILE", "plot_follow"]
+
+BEST_PROFILE = "best at the rate limits"
+"""The name of the rate-limited floor's profile among the runs."""
 
 _STYLES = {
     "default": {"color": "tab:blue"},
     "classes": {"color": "tab:orange"},
     "oracle": {"color": "tab:green"},
     "fixed_depth": {"color": "black", "ls": "-."},
+    BEST_PROFILE: {"color": "0.45", "ls": "--", "lw": 1.0},
 }
 
 
@@ -57,7 +61,7 @@ def plot_follow(
             *highest_ahead, color="tab:blue", lw=0.8, ls="--", alpha=0.7, label="default: highest upper bound ahead"
         )
     for name, (x, height) in runs.items():
-        ax.plot(x, height, lw=1.4, label=name, **_STYLES.get(name, {}))
+        ax.plot(x, height, label=name, **{"lw": 1.4, **_STYLES.get(name, {})})
     ax.set_xlabel("x along the line [m]")
     ax.set_ylabel("height [m]")
     ax.legend(loc="upper left", fontsize=7, ncol=2)

@@ -38,7 +38,12 @@ def plot_frames(
     if not frames:
         raise ValueError("plot_frames: no frames")
     bins = bins or RangeBins()
-    fig, axes = plt.subplots(len(frames), 4, figsize=(16, 3.1 * len(frames)), squeeze=False, constrained_layout=True)
+    # a fixed layout: the constrained one measured every label of every row, most of the figure's time
+    height_in = 3.1 * len(frames)
+    fig, axes = plt.subplots(len(frames), 4, figsize=(16, height_in), squeeze=False)
+    fig.subplots_adjust(
+        left=0.01, right=0.96, bottom=0.1 / height_in, top=1 - 0.3 / height_in, wspace=0.04, hspace=0.12
+    )
     max_var = float(np.max(np.asarray(bins.class_ranges_m)) - np.min(np.asarray(bins.class_ranges_m))) ** 2 / 4
     for row, (image, probs, labels, caption) in zip(axes, frames, strict=True):
         predicted = np.argmax(probs, axis=0).astype(np.uint8)
@@ -52,7 +57,7 @@ def plot_frames(
             row[2].set_title("true classes", fontsize=9)
         im = row[3].imshow(var, cmap="magma", vmin=0.0, vmax=max_var)
         row[3].set_title("range variance [m^2]", fontsize=9)
-        fig.colorbar(im, ax=row[3], shrink=0.8)
+        fig.colorbar(im, ax=row[3], shrink=0.8, fraction=0.05, pad=0.02)
         for ax in row:
             ax.axis("off")
     with atomic_path(path, suffix=".png") as tmp:

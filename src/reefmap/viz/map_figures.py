@@ -53,7 +53,9 @@ def plot_map_overview(
     upper = fused.unwrapped("upper_bound")
     truth = None if truth_m is None else fused.unwrap(truth_m)
     extent = _extent(fused)
-    fig, axes = plt.subplots(2, 2, figsize=(11, 9), constrained_layout=True)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 9))
+    # a fixed layout: the constrained one measured every tick label again and again, most of the figure's time
+    fig.subplots_adjust(left=0.07, right=0.97, bottom=0.06, top=0.93, wspace=0.25, hspace=0.22)
     panels = [
         (axes[0, 0], elevation, "fused elevation [m]", "viridis"),
         (axes[0, 1], upper - lower, "bound width upper - lower [m]", "magma"),
@@ -172,7 +174,8 @@ def plot_truth_map(fused: GridMap, truth_m: NDArray[np.float64], path: str | os.
         OSError: if the file cannot be written.
     """
     truth = fused.unwrap(truth_m)
-    fig, ax = plt.subplots(figsize=(6, 8), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(6, 8))
+    fig.subplots_adjust(left=0.12, right=0.95, bottom=0.07, top=0.95)
     im = ax.imshow(truth, extent=_extent(fused), origin="upper", cmap="viridis", interpolation="nearest")
     ax.set_xlabel("y [m] (left is +y)")
     ax.set_ylabel("x [m]")
