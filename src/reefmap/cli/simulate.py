@@ -20,7 +20,8 @@ from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_opt
 from reefmap.config import config_from_dict, config_to_dict
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.config import load_config, save_config
-from reefmap.io.dataset import DatasetWriter, encode_frame_files, write_encoded_files, write_frame_files
+from reefmap.io.dataset import DatasetWriter, write_encoded_files, write_frame_files
+from reefmap.io.dataset_task import render_and_encode_task
 from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.io.terrain_file import load_terrain
 from reefmap.ranging.bins import RangeBins
@@ -33,7 +34,7 @@ from reefmap.sim.dataset_plan import (
     check_terrain_extent,
     terrain_extent,
 )
-from reefmap.sim.dataset_render import DatasetSettings, render_dataset_jobs, render_job_task
+from reefmap.sim.dataset_render import DatasetSettings, render_dataset_jobs
 from reefmap.sim.frames import CoverageAccumulator, simulate_scenario
 from reefmap.sim.navigation import nav_preset
 from reefmap.sim.render import TerrainRenderer
@@ -274,15 +275,6 @@ def run_simulate_dataset(
     summary = {"images": images, "rendered": images - skipped, "wall_s": round(time.perf_counter() - started, 2)}
     print(f"reefmap simulate dataset: {summary['rendered']} rendered, {skipped} kept, {summary['wall_s']} s -> {root}")
     return summary
-
-
-def render_and_encode_task(task: tuple[DatasetSettings, tuple[int, list[int]]]) -> list[list[tuple[str, bytes]]]:
-    """A Ray task: one job rendered (`render_job_task`) and its frames encoded into their files' bytes, so that
-    the compression runs on the cluster and the command only writes."""
-    return [
-        encode_frame_files(row["index"], image, labels, range_m)
-        for row, image, labels, range_m in render_job_task(task)
-    ]
 
 
 def _render_on_ray(address: str, jobs: list, settings: DatasetSettings, root: Path, bar) -> None:
