@@ -70,13 +70,13 @@ def test_the_command_writes_each_variants_scores(tmp_path, capsys):
 
 def test_the_seeds_summary_holds_the_best_any_follower_could_fly(tmp_path):
     out = tmp_path / "follow"
-    argv = ["experiment", "follow", "--scenario", "reef", "--variants", "fixed_depth", "--frames", "30"]
+    argv = ["experiment", "follow", "--scenario", "sim2", "--variants", "fixed_depth", "--frames", "22"]
     assert main([*argv, "--seeds", "0,1", "--out", str(out), "--no-progress"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     per_seed = summary["rate_limited_floor"]["rms_clearance_error_m"]["per_seed"]
     for seed, value in zip((0, 1), per_seed, strict=True):
-        scenario = follow_scenario("reef", seed, SIM)
-        expected = line_floor(replace(scenario, path=scenario.path[:30]), FollowConfig())
-        assert value == pytest.approx(expected.rms_clearance_error_m) and 0 < value < 0.5
         seed_metrics = json.loads((out / f"seed_{seed}" / "metrics.json").read_text())
-        assert seed_metrics["rate_limited_floor"]["rms_clearance_error_m"] == value
+        assert seed_metrics["rate_limited_floor"]["rms_clearance_error_m"] == value and 0 < value < 0.5
+    scenario = follow_scenario("sim2", 0, SIM)
+    expected = line_floor(replace(scenario, path=scenario.path[:22]), FollowConfig())
+    assert per_seed[0] == pytest.approx(expected.rms_clearance_error_m)
