@@ -138,7 +138,7 @@ def line_floor(scenario: Scenario, cfg: FollowConfig) -> FollowFloor | None:
     if not np.isfinite(top).all():
         raise ValueError(f"{scenario.name}: the follow line leaves the terrain")
     dt_s = np.diff(np.array([pose.stamp_ns for pose in scenario.path], dtype=np.int64)) * 1e-9
-    scored = line[:, 0] >= line[0, 0] + cfg.look_ahead_m
+    scored = _scored(line[:, 0], float(line[0, 0]), cfg)
     if not scored.any():
         return None
     return rate_limited_floor(top, dt_s, float(line[0, 2]), scored, cfg)
@@ -240,8 +240,7 @@ def _scores(run: FollowRun, nominal: list, cfg: FollowConfig, unknown_ahead: int
     flown = count if run.crashed_at is None else run.crashed_at
     clearance = run.true_clearance_m[:flown]
     collisions = int(np.sum(clearance <= 0)) + (count - flown)
-    start_x = nominal[0].map_from_base.translation_m[0] + cfg.look_ahead_m
-    settled = np.isfinite(clearance) & (run.x_m[:flown] >= start_x)
+    settled = np.isfinite(clearance) & _scored(run.x_m[:flown], float(nominal[0].map_from_base.translation_m[0]), cfg)
     error = clearance[settled] - cfg.clearance_m
     return {
         "collisions": collisions,
@@ -255,3 +254,8 @@ def _scores(run: FollowRun, nominal: list, cfg: FollowConfig, unknown_ahead: int
         "radius_m": cfg.radius_m,
         "look_ahead_m": cfg.look_ahead_m,
     }
+
+
+def _scored(x_m: NDArray[np.float64], start_x_m: float, cfg: FollowConfig) -> NDArray[np.bool_]:
+    """The frames the RMS clearance error is taken over: past the first `look_ahead_m` of the line."""
+    return x_m >= start_x_m + cfg.look_ahead_m

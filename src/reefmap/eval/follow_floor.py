@@ -125,7 +125,8 @@ def _reach(cost: NDArray, climb: int, descent: int) -> tuple[NDArray, NDArray]:
     steps), and where it came from."""
     count = len(cost)
     best = np.full(count, np.inf)
-    origin = np.arange(count, dtype=np.int32)
+    index = np.arange(count, dtype=np.int32)
+    origin = index.copy()
     for shift in range(-descent, climb + 1):
         if abs(shift) >= count:
             continue
@@ -133,5 +134,5 @@ def _reach(cost: NDArray, climb: int, descent: int) -> tuple[NDArray, NDArray]:
         source = slice(max(-shift, 0), count - max(shift, 0))
         better = cost[source] < best[target]
         best[target] = np.where(better, cost[source], best[target])
-        origin[target] = np.where(better, np.arange(count, dtype=np.int32)[source], origin[target])
+        origin[target] = np.where(better, index[source], origin[target])
     return best, origin
