@@ -7,7 +7,15 @@ from dataclasses import dataclass
 
 from reefmap.sim.navigation import NAV_PRESETS
 
-__all__ = ["CommandGroups", "add_nav_option", "add_progress_option", "add_ray_option", "check_seeds", "int_list"]
+__all__ = [
+    "CommandGroups",
+    "add_nav_option",
+    "add_progress_option",
+    "add_ray_option",
+    "check_seeds",
+    "int_list",
+    "spread_text",
+]
 
 
 @dataclass(frozen=True)
@@ -49,6 +57,14 @@ def check_seeds(seeds: list[int]) -> None:
     """
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds: need distinct seeds, got {seeds}")
+
+
+def spread_text(scores: dict) -> str:
+    """A seed summary's `spread` (`reefmap.eval.seed_summary.spread`) as "median [min, max]", "-" where no seed
+    scored."""
+    if scores["median"] is None:
+        return "-"
+    return f"{scores['median']:.3f} [{scores['min']:.3f}, {scores['max']:.3f}]"
 
 
 def add_nav_option(parser: argparse.ArgumentParser) -> None:

@@ -9,7 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from reefmap.cli.commands import CommandGroups, add_nav_option, add_progress_option, check_seeds, int_list
+from reefmap.cli.commands import (
+    CommandGroups,
+    add_nav_option,
+    add_progress_option,
+    check_seeds,
+    int_list,
+    spread_text,
+)
 from reefmap.cli.simulate import resolve_config
 from reefmap.eval.follow import (
     FOLLOW_LINE_Y_M,
@@ -20,6 +27,7 @@ from reefmap.eval.follow import (
     run_follow,
     true_clearance_m,
 )
+from reefmap.eval.follow_floor import FollowFloor
 from reefmap.eval.seed_summary import spread
 from reefmap.io.atomic import write_json
 from reefmap.io.config import save_config
@@ -90,7 +98,7 @@ def run_follow_command(
         save_config(follow, work / "follow.yaml")
         save_config(sim, work / "sim_config.yaml")
         title = f"{scenario_name}, seed {seed}: terrain following"
-        _figure(scenario, runs, None if floor is None else floor.height_m, follow, work / "follow.png", title)
+        _figure(scenario, runs, floor, follow, work / "follow.png", title)
     print(f"reefmap experiment follow {scenario_name} (seed {seed}):")
     for name, run in runs.items():
         print(f"  {name:<12} {_line(run.metrics)}")
@@ -126,17 +134,10 @@ def run_follow_seeds(scenario_name: str, out_dir: str, seeds: list[int], **optio
     write_json(out / "summary.json", summary)
     print(f"reefmap experiment follow {scenario_name}: seeds {', '.join(map(str, seeds))} (median [min, max])")
     for variant, scores in summary["variants"].items():
-        cells = [
-            f"{key} -"
-            if scores[key]["median"] is None
-            else f"{key} {scores[key]['median']:.3f} [{scores[key]['min']:.3f}, {scores[key]['max']:.3f}]"
-            for key in FOLLOW_SUMMARY_KEYS
-        ]
-        print(f"  {variant:<12} " + ", ".join(cells))
+        print(f"  {variant:<12} " + ", ".join(f"{key} {spread_text(scores[key])}" for key in FOLLOW_SUMMARY_KEYS))
     best = summary["rate_limited_floor"]["rms_clearance_error_m"]
     if best["median"] is not None:
-        spread_m = f"{best['median']:.3f} [{best['min']:.3f}, {best['max']:.3f}]"
-        print(f"  the best at these rate limits, knowing the terrain: rms_clearance_error_m {spread_m}")
+        print(f"  the best at these rate limits, knowing the terrain: rms_clearance_error_m {spread_text(best)}")
     print(f"-> {out}/summary.json")
     return summary
 
@@ -151,15 +152,17 @@ def _line(m: dict) -> str:
     )
 
 
-def _figure(scenario, runs: dict[str, FollowRun], best_m, follow: FollowConfig, path: Path, title: str) -> None:
+def _figure(
+    scenario, runs: dict[str, FollowRun], floor: FollowFloor | None, follow: FollowConfig, path: Path, title: str
+) -> None:
     """follow.png: the terrain's top within the radius along the line, the flown heights, the best profile at the
     rate limits, the default's view."""
     line = np.array([p.map_from_base.translation_m for p in scenario.path])
     xs = np.linspace(line[0, 0], line[-1, 0], 600)
     top = np.array([-true_clearance_m(scenario.terrain, np.array([x, line[0, 1], 0.0]), follow.radius_m) for x in xs])
     flown = {name: (run.x_m, run.height_m) for name, run in runs.items()}
-    if best_m is not None:
-        flown[BEST_PROFILE] = (line[:, 0], best_m)
+    if floor is not None:
+        flown[BEST_PROFILE] = (line[:, 0], floor.height_m)
     default = runs.get("default")
     ahead = (default.x_m, default.highest_ahead_m) if default is not None else None
     plot_follow(xs, top, flown, ahead, follow.clearance_m, path, title=title)

@@ -19,6 +19,7 @@ from reefmap.cli.commands import (
     add_ray_option,
     check_seeds,
     int_list,
+    spread_text,
 )
 from reefmap.cli.simulate import resolve_config
 from reefmap.eval.against_truth import TrueTerrain, score_against_truth
@@ -321,10 +322,7 @@ def run_experiment_seeds(name: str, out_dir: str, seeds: list[int], ray_address:
     print(f"  {'variant':<22} {'transect max':>22} {'worst cross section':>22} {'RMSE':>22}")
     for variant, scores in summary["variants"].items():
         cells = [
-            "-"
-            if scores[k]["median"] is None
-            else f"{scores[k]['median']:.3f} [{scores[k]['min']:.3f}, {scores[k]['max']:.3f}]"
-            for k in ("transect_max_abs_error_m", "cross_section_max_abs_error_m", "rmse_m")
+            spread_text(scores[k]) for k in ("transect_max_abs_error_m", "cross_section_max_abs_error_m", "rmse_m")
         ]
         print(f"  {variant:<22} " + " ".join(f"{c:>22}" for c in cells))
     print(f"-> {out}/summary.json")
