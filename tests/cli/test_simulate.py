@@ -1,3 +1,4 @@
+import csv
 import json
 from pathlib import Path
 
@@ -232,6 +233,26 @@ def test_hazy_dataset_records_each_frames_haze(tmp_path, small_config):
     assert main([*plain_args, "--no-progress"]) == 0
     assert "backscatter_gain_range" not in json.loads((plain / "generation.json").read_text())
     assert main([*plain_args, "--backscatter-gain", "1", "1", "--no-progress"]) == 0
+
+
+def test_camera_envelope_is_drawn_per_frame_and_recorded(tmp_path, small_config, capsys):
+    out = tmp_path / "wide"
+    args = ["simulate", "dataset", "--out", str(out), "--images", "3", "--config", small_config, "--workers", "1"]
+    envelope = ["--fov", "40", "100", "--pitch-down", "0", "45", "--altitude", "0.5", "2.5"]
+    assert main([*args, *envelope, "--no-progress"]) == 0
+    with open(out / "frames.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert all(40 <= float(r["horizontal_fov_deg"]) <= 100 for r in rows)
+    assert all(0 <= float(r["pitch_down_deg"]) <= 45 and 0.5 <= float(r["altitude_m"]) <= 2.5 for r in rows)
+    recorded = json.loads((out / "metadata.json").read_text())["camera_envelope"]
+    assert recorded == {"altitude_m": [0.5, 2.5], "pitch_down_deg": [0.0, 45.0], "horizontal_fov_deg": [40.0, 100.0]}
+    # Resuming with another envelope, or without it, is refused; the same one resumes.
+    assert main([*args, "--fov", "40", "90", "--pitch-down", "0", "45", "--altitude", "0.5", "2.5"]) != 0
+    assert main([*args, "--no-progress"]) != 0
+    assert main([*args, *envelope, "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main([*args, "--fov", "100", "40"]) != 0
+    assert "--fov: needs 10 <= low <= high <= 170" in capsys.readouterr().err
 
 
 def _made_dataset(out, small_config):

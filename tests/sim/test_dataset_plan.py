@@ -10,6 +10,7 @@ from reefmap.sim.dataset_plan import (
     ALTITUDE_RANGE_M,
     PITCH_DOWN_RANGE_DEG,
     VEHICLE_AREA_M,
+    CameraEnvelope,
     check_terrain_extent,
     frame_config,
     frame_pose,
@@ -34,6 +35,53 @@ def test_sunless_share_changes_nothing_but_the_sun():
         assert sunny.pop("sun") is True
         mixed.pop("sun")
         assert sunny == mixed
+
+
+def test_field_of_view_range_changes_nothing_but_the_lens():
+    envelope = CameraEnvelope(horizontal_fov_deg=(35.0, 100.0))
+    fovs = []
+    for index in range(300):
+        plain, wide = asdict(plan_frame(1, index)), asdict(plan_frame(1, index, envelope=envelope))
+        assert plain.pop("horizontal_fov_deg") is None
+        fovs.append(wide.pop("horizontal_fov_deg"))
+        assert plain == wide
+    fovs = np.array(fovs)
+    assert np.all((fovs >= 35.0) & (fovs <= 100.0))
+    # Uniform on [35, 100]: mean 67.5, sd 18.8 (300 draws: sd of the mean 1.1).
+    assert abs(fovs.mean() - 67.5) < 4.0
+    plan = plan_frame(1, 3, envelope=envelope)
+    cfg = frame_config(SimConfig(), plan, frame_rng(1, 3, 13))
+    assert cfg.camera.horizontal_fov_deg == plan.horizontal_fov_deg
+    assert frame_config(SimConfig(), plan_frame(1, 3), frame_rng(1, 3, 13)).camera.horizontal_fov_deg == 80.0
+
+
+def test_altitude_and_pitch_ranges_take_the_same_draws():
+    envelope = CameraEnvelope(altitude_m=(0.3, 3.0), pitch_down_deg=(-5.0, 90.0 - 1.0))
+    for index in range(100):
+        plain, wide = plan_frame(2, index), plan_frame(2, index, envelope=envelope)
+        # The same uniform draw mapped onto the wider range: the same share of the way along it.
+        share = (plain.altitude_m - ALTITUDE_RANGE_M[0]) / (ALTITUDE_RANGE_M[1] - ALTITUDE_RANGE_M[0])
+        assert wide.altitude_m == pytest.approx(0.3 + share * 2.7)
+        share = (plain.pitch_down_deg - PITCH_DOWN_RANGE_DEG[0]) / (PITCH_DOWN_RANGE_DEG[1] - PITCH_DOWN_RANGE_DEG[0])
+        assert wide.pitch_down_deg == pytest.approx(-5.0 + share * 94.0)
+        assert replace(wide, altitude_m=plain.altitude_m, pitch_down_deg=plain.pitch_down_deg) == plain
+    assert CameraEnvelope().is_default and not envelope.is_default
+
+
+@pytest.mark.parametrize(
+    ("field", "pair"),
+    [
+        ("altitude_m", (0.0, 1.0)),
+        ("altitude_m", (2.0, 1.0)),
+        ("pitch_down_deg", (-80.0, 10.0)),
+        ("pitch_down_deg", (10.0, 90.0)),
+        ("horizontal_fov_deg", (5.0, 90.0)),
+        ("horizontal_fov_deg", (40.0, float("nan"))),
+    ],
+)
+def test_bad_envelope_is_refused(field, pair):
+    with pytest.raises(ValueError, match=field):
+        CameraEnvelope(**{field: pair})
 
 
 def test_sunless_share_is_drawn_per_frame():

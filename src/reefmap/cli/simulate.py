@@ -30,6 +30,7 @@ from reefmap.sim.dataset_plan import (
     FRAMES_PER_TERRAIN,
     TRAINING_WATER,
     UNRECORDED_TERRAIN_EXTENT_M,
+    CameraEnvelope,
     check_backscatter_gain_range,
     check_terrain_extent,
     terrain_extent,
@@ -209,6 +210,7 @@ def run_simulate_dataset(
     backscatter_gain_range: tuple[float, float] = (1.0, 1.0),
     terrain_extent_m: tuple[float, float, float, float] | None = None,
     ray_address: str | None = None,
+    envelope: CameraEnvelope | None = None,
 ) -> dict:
     """Generate a diverse training set (resumable, deterministic per seed); returns a summary.
 
@@ -219,12 +221,13 @@ def run_simulate_dataset(
     `sunless_fraction` of the frames (drawn per frame) have no sunlight, only the vehicle's lamps; each
     frame's haze scale (`OpticsConfig.backscatter_gain`) is drawn log-uniformly from `backscatter_gain_range`.
     Each generated terrain spans `terrain_extent_m` (x0, x1, y0, y1), metres (default
-    `dataset_plan.TERRAIN_EXTENT_M`); a `terrain_path` terrain is its file's.
+    `dataset_plan.TERRAIN_EXTENT_M`); a `terrain_path` terrain is its file's. The frames' altitudes, camera
+    pitches and fields of view are drawn from `envelope` (default: the shipped model's, the config's lens).
 
     Raises:
         ValueError / ConfigError: bad arguments or config (a terrain extent with a terrain file among them), or
             `out` holds a dataset begun with other settings (seed, water, sunless share, haze range, terrain,
-            terrain extent, simulator config). OSError: not writable.
+            terrain extent, camera envelope, simulator config). OSError: not writable.
     """
     _check_dataset_options(images, sunless_fraction, workers, terrain_path, terrain_extent_m)
     backscatter_gain_range = check_backscatter_gain_range(backscatter_gain_range, "--backscatter-gain")
@@ -240,13 +243,15 @@ def run_simulate_dataset(
         backscatter_gain_range=backscatter_gain_range,
         terrain=load_terrain(terrain_path) if terrain_path else None,
         terrain_extent_m=extent_m,
+        envelope=envelope or CameraEnvelope(),
     )
     request = _generation_request(settings, terrain_path)
     _refuse_other_folder(root, "dataset")
     _check_resume(root / _REQUEST_NAME, request)
     extra = {k: request[k] for k in ("terrain_file", "terrain_extent_m", "sunless_fraction")}
-    if "backscatter_gain_range" in request:
-        extra["backscatter_gain_range"] = request["backscatter_gain_range"]
+    for key in ("backscatter_gain_range", "camera_envelope"):
+        if key in request:
+            extra[key] = request[key]
     writer = DatasetWriter(root, cfg.camera.camera(), _metadata(cfg, generator="dataset", seed=seed, **extra))
     save_config(cfg, root / "config.yaml")
     write_json(root / _REQUEST_NAME, request)
@@ -312,6 +317,8 @@ def _generation_request(settings: DatasetSettings, terrain_path: str | None) -> 
     if settings.backscatter_gain_range != (1.0, 1.0):
         # recorded only when used, so that folders made without the option still resume
         request["backscatter_gain_range"] = list(settings.backscatter_gain_range)
+    if not settings.envelope.is_default:
+        request["camera_envelope"] = json.loads(json.dumps(asdict(settings.envelope)))
     return request
 
 
@@ -355,6 +362,7 @@ def register(groups: CommandGroups) -> None:
         help="size of each generated terrain, metres, the vehicle near the origin looking along +x (default "
         "-1 17 -8 8: the floor goes on beyond what the camera sees; the shipped model's recipe uses -1 9 -4 4)",
     )
+    _add_envelope_options(ds)
     for p in (scen, ds):
         p.add_argument("--out", required=True, help="output dataset folder")
         p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -367,6 +375,48 @@ def register(groups: CommandGroups) -> None:
     add_nav_option(scen)
     scen.set_defaults(handler=_handle_scenario)
     ds.set_defaults(handler=_handle_dataset)
+
+
+def _add_envelope_options(ds: argparse.ArgumentParser) -> None:
+    default = CameraEnvelope()
+    ds.add_argument(
+        "--altitude",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="each frame's height above the terrain below the vehicle, metres, drawn uniformly (default "
+        f"{default.altitude_m[0]:g} {default.altitude_m[1]:g}: the shipped model's envelope)",
+    )
+    ds.add_argument(
+        "--pitch-down",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="each frame's downward camera tilt from the horizontal, degrees, drawn uniformly (default "
+        f"{default.pitch_down_deg[0]:g} {default.pitch_down_deg[1]:g}; 0 looks straight ahead)",
+    )
+    ds.add_argument(
+        "--fov",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="each frame's horizontal field of view, degrees, drawn uniformly (default: the config's camera, "
+        "80 deg; other frame parameters unchanged)",
+    )
+
+
+def _envelope(args: argparse.Namespace) -> CameraEnvelope:
+    default = CameraEnvelope()
+    try:
+        return CameraEnvelope(
+            altitude_m=tuple(args.altitude) if args.altitude else default.altitude_m,
+            pitch_down_deg=tuple(args.pitch_down) if args.pitch_down else default.pitch_down_deg,
+            horizontal_fov_deg=tuple(args.fov) if args.fov else None,
+        )
+    except ValueError as exc:
+        option = {"altitude_m": "--altitude", "pitch_down_deg": "--pitch-down", "horizontal_fov_deg": "--fov"}
+        name = str(exc).split(":", 1)[0]
+        raise ValueError(f"{option.get(name, name)}:{str(exc).split(':', 1)[1]}") from None
 
 
 def _common(args: argparse.Namespace) -> dict:
@@ -393,5 +443,6 @@ def _handle_dataset(args: argparse.Namespace) -> None:
         backscatter_gain_range=tuple(args.backscatter_gain),
         terrain_extent_m=None if args.terrain_extent is None else tuple(args.terrain_extent),
         ray_address=args.ray,
+        envelope=_envelope(args),
         **_common(args),
     )

@@ -25,6 +25,7 @@ __all__ = [
     "UNRECORDED_TERRAIN_EXTENT_M",
     "VEHICLE_AREA_M",
     "VEHICLE_EDGE_MARGIN_M",
+    "CameraEnvelope",
     "FramePlan",
     "check_backscatter_gain_range",
     "check_terrain_extent",
@@ -59,6 +60,37 @@ TRAINING_WATER = ("IB", "II", "IB", "II", "IA", "III", "1C", "3C")
 
 
 @dataclass(frozen=True)
+class CameraEnvelope:
+    """The camera poses and lenses a dataset's frames are drawn from (each uniformly, per frame)."""
+
+    altitude_m: tuple[float, float] = ALTITUDE_RANGE_M
+    """Height of the vehicle above the terrain below it, metres (low, high)."""
+    pitch_down_deg: tuple[float, float] = PITCH_DOWN_RANGE_DEG
+    """Downward tilt of the optical axis from the horizontal, degrees (low, high; negative looks up)."""
+    horizontal_fov_deg: tuple[float, float] | None = None
+    """Horizontal field of view, degrees (low, high); None: the simulator config's camera for every frame."""
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("altitude_m", self.altitude_m, 0.1, 50.0),
+            ("pitch_down_deg", self.pitch_down_deg, -60.0, 89.0),
+            ("horizontal_fov_deg", self.horizontal_fov_deg, 10.0, 170.0),
+        )
+        for name, pair, lowest, highest in checks:
+            if pair is None:
+                continue
+            low, high = (float(v) for v in pair)
+            if not (math.isfinite(low) and math.isfinite(high) and lowest <= low <= high <= highest):
+                raise ValueError(f"{name}: needs {lowest:g} <= low <= high <= {highest:g}, got {low:g} {high:g}")
+            object.__setattr__(self, name, (low, high))
+
+    @property
+    def is_default(self) -> bool:
+        """Whether this is the shipped model's envelope (folders record an envelope only where it is not)."""
+        return self == CameraEnvelope()
+
+
+@dataclass(frozen=True)
 class FramePlan:
     """What one training frame shows."""
 
@@ -77,6 +109,8 @@ class FramePlan:
     """Whether sunlight reaches the frame (off: lit by the vehicle's lamps alone, as at night or deep)."""
     backscatter_gain: float = 1.0
     """Scale on the water type's veiling haze (`OpticsConfig.backscatter_gain`)."""
+    horizontal_fov_deg: float | None = None
+    """The camera's horizontal field of view, degrees; None: the simulator config's."""
 
 
 def terrain_extent() -> tuple[float, float, float, float]:
@@ -115,6 +149,7 @@ def plan_frame(
     water_types: tuple[str, ...] = TRAINING_WATER,
     sunless_fraction: float = 0.0,
     backscatter_gain_range: tuple[float, float] = (1.0, 1.0),
+    envelope: CameraEnvelope | None = None,
 ) -> FramePlan:
     """The parameters of frame `index` of a dataset with `seed` (terrain chosen by index // 10).
 
@@ -129,12 +164,16 @@ def plan_frame(
     Raises:
         ValueError: `sunless_fraction` outside [0, 1], `water_types` empty, or `backscatter_gain_range` not
             0 < low <= high (finite).
+        envelope: the altitude, pitch and field-of-view ranges (default `CameraEnvelope()`). The altitude and
+            pitch take the same draws whatever their ranges; the field of view is drawn from a stream of its
+            own, so that every other parameter of a frame is the same with it or without.
     """
     if not 0.0 <= sunless_fraction <= 1.0:
         raise ValueError(f"sunless_fraction: must be in [0, 1], got {sunless_fraction}")
     check_backscatter_gain_range(backscatter_gain_range)
     if not water_types:
         raise ValueError("water_types: at least one Jerlov type is needed")
+    envelope = envelope or CameraEnvelope()
     terrain_index = index // FRAMES_PER_TERRAIN
     terrain_rng = np.random.default_rng(np.random.SeedSequence([seed, terrain_index, 11]))
     family = FAMILIES[terrain_index % len(FAMILIES)]
@@ -147,13 +186,14 @@ def plan_frame(
         family=family,
         water_type=str(water_types[int(rng.integers(len(water_types)))]),
         depth_m=float(rng.uniform(1.0, 10.0)),
-        altitude_m=float(rng.uniform(*ALTITUDE_RANGE_M)),
-        pitch_down_deg=float(rng.uniform(*PITCH_DOWN_RANGE_DEG)),
+        altitude_m=float(rng.uniform(*envelope.altitude_m)),
+        pitch_down_deg=float(rng.uniform(*envelope.pitch_down_deg)),
         yaw_deg=float(rng.uniform(-40.0, 40.0)),
         x_m=float(rng.uniform(VEHICLE_AREA_M[0], VEHICLE_AREA_M[1])),
         y_m=float(rng.uniform(VEHICLE_AREA_M[2], VEHICLE_AREA_M[3])),
         sun=not (sunless_fraction > 0.0 and frame_rng(seed, index, 14).random() < sunless_fraction),
         backscatter_gain=_draw_haze_gain(seed, index, backscatter_gain_range),
+        horizontal_fov_deg=_draw_fov(seed, index, envelope.horizontal_fov_deg),
     )
 
 
@@ -176,6 +216,12 @@ def _draw_haze_gain(seed: int, index: int, gain_range: tuple[float, float]) -> f
     if low == high:  # nothing to draw: no generator made (plan_frame runs twice per frame of a dataset)
         return low
     return float(math.exp(frame_rng(seed, index, 15).uniform(math.log(low), math.log(high))))
+
+
+def _draw_fov(seed: int, index: int, fov_range_deg: tuple[float, float] | None) -> float | None:
+    if fov_range_deg is None:
+        return None
+    return float(frame_rng(seed, index, 16).uniform(*fov_range_deg))
 
 
 def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> SimConfig:
@@ -201,6 +247,8 @@ def frame_config(base: SimConfig, plan: FramePlan, rng: np.random.Generator) -> 
     if not plan.sun:
         optics = replace(optics, sun=False, caustics=False, lamps=True)
     camera = replace(base.camera, pitch_down_deg=plan.pitch_down_deg)
+    if plan.horizontal_fov_deg is not None:
+        camera = replace(camera, horizontal_fov_deg=plan.horizontal_fov_deg)
     return replace(base, optics=optics, camera=camera)
 
 

@@ -13,7 +13,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,7 +21,14 @@ from numpy.typing import NDArray
 from reefmap.config import config_from_dict
 from reefmap.ranging.bins import labels_from_range
 from reefmap.sim.config import SimConfig
-from reefmap.sim.dataset_plan import VEHICLE_EDGE_MARGIN_M, FramePlan, frame_config, frame_pose, plan_frame
+from reefmap.sim.dataset_plan import (
+    VEHICLE_EDGE_MARGIN_M,
+    CameraEnvelope,
+    FramePlan,
+    frame_config,
+    frame_pose,
+    plan_frame,
+)
 from reefmap.sim.frames import frame_rng
 from reefmap.sim.optics import form_image
 from reefmap.sim.render import TerrainRenderer
@@ -58,10 +65,14 @@ class DatasetSettings:
     """A user terrain for every frame, or None: a generated terrain per job."""
     terrain_extent_m: tuple[float, float, float, float] | None
     """Extent of each generated terrain, metres (None with a user terrain)."""
+    envelope: CameraEnvelope = field(default_factory=CameraEnvelope)
+    """The altitudes, camera pitches and fields of view the frames draw from."""
 
     def plan(self, index: int) -> FramePlan:
         """The plan of frame `index`."""
-        return plan_frame(self.seed, index, self.water, self.sunless_fraction, self.backscatter_gain_range)
+        return plan_frame(
+            self.seed, index, self.water, self.sunless_fraction, self.backscatter_gain_range, self.envelope
+        )
 
 
 def render_planned_frame(
