@@ -207,9 +207,7 @@ def run_follow(
             else:
                 pipeline.process(image, pose.stamp_ns, estimate)
             heading = estimate.transform.rotation[:2, 0]
-            command = depth_command(
-                pipeline.fused(), estimate.transform.translation_m, heading, cfg, speed_m_s=sim.speed_m_s
-            )
+            command = depth_command(pipeline.fused(), estimate.transform.translation_m, heading, cfg)
             highest[k] = command.highest_ahead_m
             unknown_ahead += int(command.known_fraction == 0)
             # the command is in the estimated frame: the vehicle moves by what it commands relative to its

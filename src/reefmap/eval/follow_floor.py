@@ -4,7 +4,7 @@ terrain that keeps the rate limits and never touches the terrain (`reefmap exper
 
 It separates the follower's error from the vehicle's: no follower with the same climb and descent rates, not even
 one that knew the terrain exactly, flies a lower RMS error over the same frames. Found by dynamic programming over
-heights (`reefmap.planning.height_plan.plan_heights`, the plan the follower itself makes over its corridor).
+heights (`reefmap.planning.height_plan.plan_heights`).
 """
 
 from __future__ import annotations

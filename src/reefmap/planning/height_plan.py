@@ -1,8 +1,7 @@
 """The best height profile along a line at a vehicle's climb and descent rates: least squares to a wanted height,
 never at or below a floor.
 
-Used twice: the terrain follower plans its corridor with it each frame (`reefmap.planning.follow`), and the
-follow experiment's floor (`reefmap.eval.follow_floor`) is the same plan over the whole line with the terrain
+The follow experiment's floor (`reefmap.eval.follow_floor`) is this plan over the whole line with the terrain
 known exactly. Dynamic programming over heights on a lattice of `resolution_m`: the cost so far of the best
 profile ending at each height, carried from point to point through the heights one step of the rate limits can
 reach (a sliding minimum), then the cheapest end traced back.
