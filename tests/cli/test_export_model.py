@@ -62,6 +62,21 @@ def test_export_model_with_calibration(tmp_path, capsys):
     assert "frames.csv" in capsys.readouterr().err and not (tmp_path / "m2").exists()
 
 
+def test_the_card_states_the_training_frames_envelope(tmp_path):
+    ckpt, out = _checkpoint_and_dataset(tmp_path, seed=2)
+    envelope = {"altitude_m": [0.4, 2.9], "camera_pitch_down_deg": [-5.0, 45.0], "horizontal_fov_deg": [35.0, 99.9]}
+    (ckpt.parent / "training.json").write_text(json.dumps({"summary": {"camera_envelope": envelope}, "history": []}))
+    assert main(["export-model", str(ckpt), "--out", str(out)]) == 0
+    card = json.loads((out / "model_card.json").read_text())
+    assert {k: card["training_envelope"][k] for k in envelope} == envelope
+    assert "horizontal field of view [35.0, 99.9] deg" in (out / "MODEL_CARD.md").read_text()
+    # a run without the record: the dataset planner's defaults, no lens stated
+    (ckpt.parent / "training.json").unlink()
+    assert main(["export-model", str(ckpt), "--out", str(tmp_path / "plain")]) == 0
+    plain = json.loads((tmp_path / "plain" / "model_card.json").read_text())["training_envelope"]
+    assert plain["altitude_m"] == [0.4, 1.6] and "horizontal_fov_deg" not in plain
+
+
 def test_export_model_with_flip_average(tmp_path):
     """--flip-average: both files average each image with its mirror image, calibrated so, and say so."""
     ckpt, out = _checkpoint_and_dataset(tmp_path, seed=1)

@@ -6,8 +6,10 @@ import json
 import numpy as np
 import pytest
 
+from reefmap.geometry.camera import PinholeCamera
+from reefmap.io.camera_info import write_camera_info_yaml
 from reefmap.io.dataset import DATASET_FORMAT, write_png
-from reefmap.io.training_data import load_split
+from reefmap.io.training_data import camera_envelope_of, load_split
 from reefmap.ranging.network.train import log_range_target, split_of_terrain
 
 
@@ -119,3 +121,44 @@ def test_real_folders_load_with_holes_ignored_and_a_selection(tmp_path):
     assert (split.labels == IGNORE_LABEL).any() and (split.labels == 1).any()  # 2 m and more along the rays: mid
     with pytest.raises(ValueError, match="no frame in the selection"):
         load_real_split([root], (64, 48), frames="0005-0009")
+
+
+def test_the_camera_envelope_is_that_of_the_frames(tmp_path):
+    """Least and greatest altitude, pitch and field of view over the frames of the training sets; a frame without
+    its own field of view has its folder's camera's; folders that are not training sets add nothing."""
+    rows = {"a": [(0.5, 12.0, ""), (1.3, 25.0, "")], "b": [(2.5, -3.0, "40.0"), (0.9, 40.0, "95.5")]}
+    for name, frames in rows.items():
+        root = tmp_path / name
+        root.mkdir()
+        write_camera_info_yaml(PinholeCamera.from_fov(64, 48, 80.0), root / "camera_info.yaml")
+        with open(root / "frames.csv", "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["index", "terrain_seed", "altitude_m", "pitch_down_deg", "horizontal_fov_deg"])
+            writer.writerows([k, 1, *frame] for k, frame in enumerate(frames))
+    (tmp_path / "scenario").mkdir()
+    assert camera_envelope_of([tmp_path / "a"]) == {
+        "altitude_m": [0.5, 1.3],
+        "camera_pitch_down_deg": [12.0, 25.0],
+        "horizontal_fov_deg": [80.0, 80.0],
+    }
+    assert camera_envelope_of([tmp_path / "a", tmp_path / "b", tmp_path / "scenario"]) == {
+        "altitude_m": [0.5, 2.5],
+        "camera_pitch_down_deg": [-3.0, 40.0],
+        "horizontal_fov_deg": [40.0, 95.5],
+    }
+    assert camera_envelope_of([tmp_path / "scenario"]) is None
+    # `reefmap train` adds it to its run's training.json, where the model card takes it from
+    from reefmap.cli.train import record_camera_envelope
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "training.json").write_text(json.dumps({"summary": {"epochs_run": 1}, "history": []}))
+    summary = {"epochs_run": 1}
+    record_camera_envelope(run, [str(tmp_path / "b")], summary)
+    recorded = json.loads((run / "training.json").read_text())["summary"]
+    assert recorded["camera_envelope"] == summary["camera_envelope"] == camera_envelope_of([tmp_path / "b"])
+    assert recorded["epochs_run"] == 1
+    with open(tmp_path / "a" / "frames.csv", "a") as handle:
+        handle.write("2,1,high,10,\n")
+    with pytest.raises(ValueError, match=r"frames\.csv: bad frame row"):
+        camera_envelope_of([tmp_path / "a"])

@@ -84,6 +84,23 @@ def run_export_model(
     return card
 
 
+def _envelope(summary: dict) -> dict:
+    """The camera poses (and lenses) of the training frames, as the run recorded them (`reefmap train`); the
+    dataset planner's defaults for a run without the record."""
+    recorded = summary.get("camera_envelope")
+    envelope = (
+        {k: list(recorded[k]) for k in ("altitude_m", "camera_pitch_down_deg", "horizontal_fov_deg")}
+        if isinstance(recorded, dict)
+        else {"altitude_m": list(ALTITUDE_RANGE_M), "camera_pitch_down_deg": list(PITCH_DOWN_RANGE_DEG)}
+    )
+    return {**envelope, "note": "poses of the training frames; outside them the position cue misleads"}
+
+
+def _lens(envelope: dict) -> str:
+    fov = envelope.get("horizontal_fov_deg")
+    return f", horizontal field of view {fov} deg" if fov else ""
+
+
 def _card(
     model, ckpt: Path, state: dict, width_px: int, height_px: int, calibration_record, recipe, parameters
 ) -> dict:
@@ -98,11 +115,7 @@ def _card(
         "input_size": [width_px, height_px],
         "input": "RGB uint8 -> float [0, 1] -> (x - 0.5) / 0.25, NCHW"
         + (" (the network adds the pixel-position channels itself)" if model.config.position_input else ""),
-        "training_envelope": {
-            "altitude_m": list(ALTITUDE_RANGE_M),
-            "camera_pitch_down_deg": list(PITCH_DOWN_RANGE_DEG),
-            "note": "poses of the training frames; outside them the position cue misleads",
-        },
+        "training_envelope": _envelope(training.get("summary", {})),
         "output": "softmax probabilities of near [0.45, 2), mid [2, 3), far [3, 4), free (>= 4 m) per pixel",
         "calibration": calibration_record,
         "architecture": asdict(model.config),
@@ -125,7 +138,7 @@ def _markdown(card: dict) -> str:
         f"- output: {card['output']}",
         f"- parameters: {card['parameters']:,}",
         f"- trained for: altitude {card['training_envelope']['altitude_m']} m above the terrain, camera pitched "
-        f"down {card['training_envelope']['camera_pitch_down_deg']} deg",
+        f"down {card['training_envelope']['camera_pitch_down_deg']} deg{_lens(card['training_envelope'])}",
         f"- checkpoint epoch: {card['checkpoint_epoch']}",
         "",
     ]

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import replace
 from pathlib import Path
 
 from reefmap.cli.commands import CommandGroups, add_progress_option
-from reefmap.io.atomic import remove_stale_temporaries
+from reefmap.io.atomic import remove_stale_temporaries, write_json
 from reefmap.io.config import load_config, save_config
-from reefmap.io.training_data import is_real_folder, load_real_split, load_split
+from reefmap.io.training_data import camera_envelope_of, is_real_folder, load_real_split, load_split
 
 
 def run_train(
@@ -80,11 +81,28 @@ def run_train(
         on_epoch=lambda history: plot_training_curve(history, out_dir / "training_curve.png"),
         init=initial,
     )
+    if not all(real):
+        record_camera_envelope(out_dir, data, summary)
     print(
         f"reefmap train: {summary['epochs_run']} epochs, kept weights' validation mIoU "
         f"{summary['best_val_mean_iou']:.3f}, {summary['wall_min']:.1f} min -> {out_dir}"
     )
     return summary
+
+
+def record_camera_envelope(out_dir: Path, data: list[str], summary: dict) -> None:
+    """Add the training frames' camera envelope (`camera_envelope_of`) to the run's training.json and `summary`,
+    where the data records one: the model card's training envelope (`reefmap export-model`) comes from it.
+
+    Raises:
+        ValueError: a bad frames.csv. OSError: training.json unreadable or not writable.
+    """
+    envelope = camera_envelope_of(data)
+    if envelope is None:
+        return
+    record = json.loads((out_dir / "training.json").read_text())
+    record["summary"]["camera_envelope"] = summary["camera_envelope"] = envelope
+    write_json(out_dir / "training.json", record)
 
 
 def register(groups: CommandGroups) -> None:

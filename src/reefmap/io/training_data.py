@@ -10,13 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
+from reefmap.io.camera_info import read_camera_info_yaml
 from reefmap.io.dataset import DatasetReader, read_png, read_range_npz
 from reefmap.io.real_frames import open_real_frames
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.measured import labels_with_holes
 from reefmap.ranging.network.training_split import SplitArrays, log_range_target, split_of_terrain
 
-__all__ = ["is_real_folder", "load_real_split", "load_split"]
+__all__ = ["camera_envelope_of", "is_real_folder", "load_real_split", "load_split"]
 
 logger = logging.getLogger(__name__)
 
@@ -91,6 +92,37 @@ def _log_range(path: Path, shape: tuple[int, ...]) -> np.ndarray:
         return log_range_target(range_m)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
+
+
+def camera_envelope_of(dataset_dirs: list[str | os.PathLike]) -> dict | None:
+    """The camera poses and lenses the frames of simulator training sets were rendered with: the least and
+    greatest altitude (m), downward pitch (deg) and horizontal field of view (deg) over every frame in their
+    frames.csv (a frame without its own field of view has its folder's camera's), rounded to 0.01; None where no
+    folder is a training set (scenario and real-frame folders have no such record).
+
+    Raises:
+        ValueError: a frames.csv row without the altitude or pitch, or with values that are not numbers.
+    """
+    columns: dict[str, list[float]] = {"altitude_m": [], "camera_pitch_down_deg": [], "horizontal_fov_deg": []}
+    for root in map(Path, dataset_dirs):
+        frames, info = root / "frames.csv", root / "camera_info.yaml"
+        if not (frames.is_file() and info.is_file()) or is_real_folder(root):
+            continue
+        camera = read_camera_info_yaml(info)
+        folder_fov = float(np.degrees(2.0 * np.arctan(camera.width_px / (2.0 * camera.fx_px))))
+        with open(frames, newline="") as handle:
+            rows = list(csv.DictReader(handle))
+        try:
+            for row in rows:
+                columns["altitude_m"].append(float(row["altitude_m"]))
+                columns["camera_pitch_down_deg"].append(float(row["pitch_down_deg"]))
+                fov = row.get("horizontal_fov_deg")
+                columns["horizontal_fov_deg"].append(float(fov) if fov else folder_fov)
+        except (KeyError, ValueError) as exc:
+            raise ValueError(f"{frames}: bad frame row ({exc})") from exc
+    if not columns["altitude_m"]:
+        return None
+    return {name: [round(min(v), 2), round(max(v), 2)] for name, v in columns.items()}
 
 
 def is_real_folder(folder: str | os.PathLike) -> bool:
