@@ -32,6 +32,7 @@ from reefmap.sim.dataset_plan import (
     UNRECORDED_TERRAIN_EXTENT_M,
     CameraEnvelope,
     check_backscatter_gain_range,
+    check_envelope_range,
     check_terrain_extent,
     terrain_extent,
 )
@@ -318,7 +319,8 @@ def _generation_request(settings: DatasetSettings, terrain_path: str | None) -> 
         # recorded only when used, so that folders made without the option still resume
         request["backscatter_gain_range"] = list(settings.backscatter_gain_range)
     if not settings.envelope.is_default:
-        request["camera_envelope"] = json.loads(json.dumps(asdict(settings.envelope)))
+        # lists, as generation.json reads back
+        request["camera_envelope"] = {k: None if v is None else list(v) for k, v in asdict(settings.envelope).items()}
     return request
 
 
@@ -377,46 +379,43 @@ def register(groups: CommandGroups) -> None:
     ds.set_defaults(handler=_handle_dataset)
 
 
-def _add_envelope_options(ds: argparse.ArgumentParser) -> None:
-    default = CameraEnvelope()
-    ds.add_argument(
+# (option, CameraEnvelope field, help with the default's low and high as {0} and {1})
+_ENVELOPE_OPTIONS = (
+    (
         "--altitude",
-        type=float,
-        nargs=2,
-        metavar=("LO", "HI"),
-        help="each frame's height above the terrain below the vehicle, metres, drawn uniformly (default "
-        f"{default.altitude_m[0]:g} {default.altitude_m[1]:g}: the shipped model's envelope)",
-    )
-    ds.add_argument(
+        "altitude_m",
+        "each frame's height above the terrain below the vehicle, metres, drawn uniformly (default {0:g} {1:g}: "
+        "the shipped model's envelope)",
+    ),
+    (
         "--pitch-down",
-        type=float,
-        nargs=2,
-        metavar=("LO", "HI"),
-        help="each frame's downward camera tilt from the horizontal, degrees, drawn uniformly (default "
-        f"{default.pitch_down_deg[0]:g} {default.pitch_down_deg[1]:g}; 0 looks straight ahead)",
-    )
-    ds.add_argument(
+        "pitch_down_deg",
+        "each frame's downward camera tilt from the horizontal, degrees, drawn uniformly (default {0:g} {1:g}; 0 "
+        "looks straight ahead)",
+    ),
+    (
         "--fov",
-        type=float,
-        nargs=2,
-        metavar=("LO", "HI"),
-        help="each frame's horizontal field of view, degrees, drawn uniformly (default: the config's camera, "
-        "80 deg; other frame parameters unchanged)",
-    )
+        "horizontal_fov_deg",
+        "each frame's horizontal field of view, degrees, drawn uniformly (default: the config's camera, 80 deg; "
+        "other frame parameters unchanged)",
+    ),
+)
+
+
+def _add_envelope_options(ds: argparse.ArgumentParser) -> None:
+    default = asdict(CameraEnvelope())
+    for option, field, text in _ENVELOPE_OPTIONS:
+        help_text = text.format(*(default[field] or ()))
+        ds.add_argument(option, type=float, nargs=2, metavar=("LO", "HI"), help=help_text)
 
 
 def _envelope(args: argparse.Namespace) -> CameraEnvelope:
-    default = CameraEnvelope()
-    try:
-        return CameraEnvelope(
-            altitude_m=tuple(args.altitude) if args.altitude else default.altitude_m,
-            pitch_down_deg=tuple(args.pitch_down) if args.pitch_down else default.pitch_down_deg,
-            horizontal_fov_deg=tuple(args.fov) if args.fov else None,
-        )
-    except ValueError as exc:
-        option = {"altitude_m": "--altitude", "pitch_down_deg": "--pitch-down", "horizontal_fov_deg": "--fov"}
-        name = str(exc).split(":", 1)[0]
-        raise ValueError(f"{option.get(name, name)}:{str(exc).split(':', 1)[1]}") from None
+    given = {}
+    for option, field, _ in _ENVELOPE_OPTIONS:
+        value = getattr(args, option.lstrip("-").replace("-", "_"))
+        if value is not None:
+            given[field] = check_envelope_range(field, value, option)
+    return CameraEnvelope(**given)
 
 
 def _common(args: argparse.Namespace) -> dict:

@@ -19,6 +19,7 @@ from reefmap.sim.terrain import FAMILIES
 
 __all__ = [
     "ALTITUDE_RANGE_M",
+    "ENVELOPE_LIMITS",
     "FRAMES_PER_TERRAIN",
     "PITCH_DOWN_RANGE_DEG",
     "TRAINING_WATER",
@@ -28,6 +29,7 @@ __all__ = [
     "CameraEnvelope",
     "FramePlan",
     "check_backscatter_gain_range",
+    "check_envelope_range",
     "check_terrain_extent",
     "frame_config",
     "frame_pose",
@@ -59,6 +61,24 @@ UNRECORDED_TERRAIN_EXTENT_M = (-1.0, 9.0, -4.0, 4.0)
 TRAINING_WATER = ("IB", "II", "IB", "II", "IA", "III", "1C", "3C")
 
 
+ENVELOPE_LIMITS = {"altitude_m": (0.1, 50.0), "pitch_down_deg": (-60.0, 89.0), "horizontal_fov_deg": (10.0, 170.0)}
+"""The widest range each field of `CameraEnvelope` may take (the renderer's and the camera's limits)."""
+
+
+def check_envelope_range(field: str, pair: tuple[float, float] | list[float], name: str | None = None) -> tuple:
+    """`pair` as two floats (low, high) for the `CameraEnvelope` field `field`.
+
+    Raises:
+        ValueError: naming `name` (default: the field), unless both are finite and inside `ENVELOPE_LIMITS`
+            with low <= high.
+    """
+    lowest, highest = ENVELOPE_LIMITS[field]
+    low, high = (float(v) for v in pair)
+    if not (math.isfinite(low) and math.isfinite(high) and lowest <= low <= high <= highest):
+        raise ValueError(f"{name or field}: needs {lowest:g} <= low <= high <= {highest:g}, got {low:g} {high:g}")
+    return low, high
+
+
 @dataclass(frozen=True)
 class CameraEnvelope:
     """The camera poses and lenses a dataset's frames are drawn from (each uniformly, per frame)."""
@@ -71,18 +91,9 @@ class CameraEnvelope:
     """Horizontal field of view, degrees (low, high); None: the simulator config's camera for every frame."""
 
     def __post_init__(self) -> None:
-        checks = (
-            ("altitude_m", self.altitude_m, 0.1, 50.0),
-            ("pitch_down_deg", self.pitch_down_deg, -60.0, 89.0),
-            ("horizontal_fov_deg", self.horizontal_fov_deg, 10.0, 170.0),
-        )
-        for name, pair, lowest, highest in checks:
-            if pair is None:
-                continue
-            low, high = (float(v) for v in pair)
-            if not (math.isfinite(low) and math.isfinite(high) and lowest <= low <= high <= highest):
-                raise ValueError(f"{name}: needs {lowest:g} <= low <= high <= {highest:g}, got {low:g} {high:g}")
-            object.__setattr__(self, name, (low, high))
+        for field in ENVELOPE_LIMITS:
+            if getattr(self, field) is not None:
+                object.__setattr__(self, field, check_envelope_range(field, getattr(self, field)))
 
     @property
     def is_default(self) -> bool:
