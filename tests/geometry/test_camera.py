@@ -53,6 +53,8 @@ def test_pixel_rays_are_unit_and_centre_is_optical_axis():
     # the horizontal field of view is what was asked for (edges of the outer pixels)
     edge = cam.rays(np.array([[-0.5, cam.cy_px], [63.5, cam.cy_px]]))
     np.testing.assert_allclose(np.degrees(np.arccos(edge[0] @ edge[1])), 80.0, atol=1e-9)
+    for fov in (38.0, 80.0, 120.0):  # and the camera says it back
+        assert PinholeCamera.from_fov(968, 608, fov).horizontal_fov_deg == pytest.approx(fov, abs=1e-9)
 
 
 def test_points_behind_give_nan():

@@ -75,6 +75,12 @@ class PinholeCamera:
         focal = 0.5 * width_px / math.tan(math.radians(horizontal_fov_deg) / 2.0)
         return cls(width_px, height_px, focal, focal, (width_px - 1) / 2.0, (height_px - 1) / 2.0)
 
+    @property
+    def horizontal_fov_deg(self) -> float:
+        """The angle across the image's width, degrees, 2 atan(W / (2 fx)): the inverse of `from_fov` (for an
+        undistorted camera with its principal point at the centre)."""
+        return math.degrees(2.0 * math.atan(self.width_px / (2.0 * self.fx_px)))
+
     def scaled(self, width_px: int, height_px: int) -> PinholeCamera:
         """The same camera for the image resized to width_px x height_px (pixel centres map onto pixel
         centres: u' = (u + 0.5) s - 0.5); distortion is in normalised coordinates and stays.

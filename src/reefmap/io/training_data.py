@@ -108,8 +108,7 @@ def camera_envelope_of(dataset_dirs: list[str | os.PathLike]) -> dict | None:
         frames, info = root / "frames.csv", root / "camera_info.yaml"
         if not (frames.is_file() and info.is_file()) or is_real_folder(root):
             continue
-        camera = read_camera_info_yaml(info)
-        folder_fov = float(np.degrees(2.0 * np.arctan(camera.width_px / (2.0 * camera.fx_px))))
+        folder_fov = read_camera_info_yaml(info).horizontal_fov_deg
         with open(frames, newline="") as handle:
             rows = list(csv.DictReader(handle))
         try:
