@@ -17,6 +17,7 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from reefmap.cluster.reach import auth_hint, unreachable_reason
 from reefmap.cluster.reaper import start_reaper
 
 __all__ = ["RAY_EXTRA_HINT", "ray_session", "run_tasks"]
@@ -48,7 +49,8 @@ def ray_session(address: str, num_cpus: int | None = None) -> Iterator[dict[str,
         The cluster's resources (`ray.cluster_resources()`, e.g. {"CPU": 2.0, ...}).
 
     Raises:
-        ValueError: Ray not installed, an empty address, or a cluster that cannot be reached (one line).
+        ValueError: Ray not installed, an empty address, or a cluster that cannot be reached (one line; an
+            address where nothing answers within `reach.PROBE_TIMEOUT_S` at once, not after Ray's retries).
     """
     ray = _ray()
     if not address:
@@ -56,6 +58,8 @@ def ray_session(address: str, num_cpus: int | None = None) -> Iterator[dict[str,
     if ray.is_initialized():
         yield ray.cluster_resources()
         return
+    if address != "local" and (reason := unreachable_reason(_bootstrap_address(address))) is not None:
+        raise ValueError(f"--ray {address}: cannot reach the cluster: {reason}")
     options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING}
     reaper = None
     try:
@@ -66,12 +70,27 @@ def ray_session(address: str, num_cpus: int | None = None) -> Iterator[dict[str,
             ray.init(address=address, **options)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         _stop(reaper)
-        raise ValueError(f"--ray {address}: cannot reach the cluster: {str(exc).splitlines()[0]}") from None
+        reason = str(exc).splitlines()[0] + auth_hint(address)
+        raise ValueError(f"--ray {address}: cannot reach the cluster: {reason}") from None
     try:
         yield ray.cluster_resources()
     finally:
         ray.shutdown()
         _stop(reaper)
+
+
+def _bootstrap_address(address: str) -> str:
+    """The HOST:PORT Ray connects to for `address`, as Ray itself reads it (its private lookup; the address
+    unchanged where that fails): for "auto" RAY_ADDRESS or the last cluster started on this machine, and this
+    machine's own address in place of localhost (where a head listens). A Ray client's ray:// address is its own."""
+    if address.startswith("ray://"):
+        return address
+    try:
+        from ray._private.services import canonicalize_bootstrap_address
+
+        return canonicalize_bootstrap_address(address) or address
+    except Exception:  # no cluster recorded, or another Ray: ray.init says why
+        return address
 
 
 def _stop(reaper) -> None:
