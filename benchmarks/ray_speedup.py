@@ -100,6 +100,11 @@ def main(argv: list[str] | None = None) -> int:
         "ray_running_s": round(running_m, 2),
         "ray_running_over_local": round(running_m / local_m, 3),
         "ray_start_s": round(ray_m - running_m, 2),
+        "runs_s": {
+            "local_processes": [round(t, 2) for t in local_s],
+            "ray_local": [round(t, 2) for t in ray_s],
+            "ray_running": [round(t, 2) for t in running_s],
+        },
         "same_bytes": same,
         "per_frame_core_s": round(per_frame_s, 3),
         "task_core_s": round(per_frame_s * FRAMES_PER_TASK, 2),
