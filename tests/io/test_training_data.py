@@ -147,17 +147,6 @@ def test_the_camera_envelope_is_that_of_the_frames(tmp_path):
         "horizontal_fov_deg": [40.0, 95.5],
     }
     assert camera_envelope_of([tmp_path / "scenario"]) is None
-    # `reefmap train` adds it to its run's training.json, where the model card takes it from
-    from reefmap.cli.train import record_camera_envelope
-
-    run = tmp_path / "run"
-    run.mkdir()
-    (run / "training.json").write_text(json.dumps({"summary": {"epochs_run": 1}, "history": []}))
-    summary = {"epochs_run": 1}
-    record_camera_envelope(run, [str(tmp_path / "b")], summary)
-    recorded = json.loads((run / "training.json").read_text())["summary"]
-    assert recorded["camera_envelope"] == summary["camera_envelope"] == camera_envelope_of([tmp_path / "b"])
-    assert recorded["epochs_run"] == 1
     with open(tmp_path / "a" / "frames.csv", "a") as handle:
         handle.write("2,1,high,10,\n")
     with pytest.raises(ValueError, match=r"frames\.csv: bad frame row"):

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import replace
 from pathlib import Path
 
 from reefmap.cli.commands import CommandGroups, add_progress_option
-from reefmap.io.atomic import remove_stale_temporaries, write_json
+from reefmap.io.atomic import remove_stale_temporaries
 from reefmap.io.config import load_config, save_config
 from reefmap.io.training_data import camera_envelope_of, is_real_folder, load_real_split, load_split
 
@@ -62,6 +61,8 @@ def run_train(
         initial = load_torch_model(path / "range_net.pt" if path.is_dir() else path)
         # Exported models average each image with its mirror image at inference; training runs one pass.
         initial.config = replace(initial.config, flip_average=False)
+    # read before training, so that a bad frames.csv stops the command now rather than after the run
+    envelope = None if all(real) else camera_envelope_of(data)
     out_dir = Path(out)
     remove_stale_temporaries(out_dir)  # a killed run's half-written checkpoint
     save_config(cfg, out_dir / "train_config.yaml")
@@ -80,29 +81,13 @@ def run_train(
         progress=progress,
         on_epoch=lambda history: plot_training_curve(history, out_dir / "training_curve.png"),
         init=initial,
+        data_record={"camera_envelope": envelope} if envelope is not None else None,
     )
-    if not all(real):
-        record_camera_envelope(out_dir, data, summary)
     print(
         f"reefmap train: {summary['epochs_run']} epochs, kept weights' validation mIoU "
         f"{summary['best_val_mean_iou']:.3f}, {summary['wall_min']:.1f} min -> {out_dir}"
     )
     return summary
-
-
-def record_camera_envelope(out_dir: Path, data: list[str], summary: dict) -> None:
-    """Add the training frames' camera envelope (`camera_envelope_of`) to the run's training.json and `summary`,
-    where the data records one: the model card's training envelope (`reefmap export-model`) comes from it.
-
-    Raises:
-        ValueError: a bad frames.csv. OSError: training.json unreadable or not writable.
-    """
-    envelope = camera_envelope_of(data)
-    if envelope is None:
-        return
-    record = json.loads((out_dir / "training.json").read_text())
-    record["summary"]["camera_envelope"] = summary["camera_envelope"] = envelope
-    write_json(out_dir / "training.json", record)
 
 
 def register(groups: CommandGroups) -> None:

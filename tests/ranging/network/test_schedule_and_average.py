@@ -67,10 +67,22 @@ def test_weight_average_follows_the_warmed_up_exponential_average():
 def test_a_budget_too_small_for_the_schedule_shortens_the_run(tmp_path):
     images, labels = _tiny_frames(count=4)
     model = ERFNetConfig(widths=(4, 8, 8, 8), blocks_per_stage=(0, 1, 1, 1))
-    _train_tiny(images, labels, tmp_path, model, epochs=5, max_minutes=1e-6, fit_schedule_to_budget=True)
+    envelope = {"altitude_m": [0.5, 2.5], "camera_pitch_down_deg": [-3.0, 40.0], "horizontal_fov_deg": [40.0, 95.5]}
+    _train_tiny(
+        images,
+        labels,
+        tmp_path,
+        model,
+        data_record={"camera_envelope": envelope},
+        epochs=5,
+        max_minutes=1e-6,
+        fit_schedule_to_budget=True,
+    )
     summary = json.loads((tmp_path / "training.json").read_text())["summary"]
     # one epoch passes any budget this small: the plan shrinks to it and the run stops there
     assert summary["epochs_run"] == 1 and summary["planned_epochs"] == 1
+    # what the command knows of the data is kept with the summary (the model card's training envelope)
+    assert summary["camera_envelope"] == envelope
     # the same command again resumes with the clock on record, which has spent the budget: no epoch more, with
     # or without the budget plan
     for fit in (True, False):

@@ -46,13 +46,13 @@ def _tiny_frames(count=8, width=64, height=48, with_ranges=False):
     return np.stack(images), np.stack(labels)
 
 
-def _train_tiny(images, labels, run_dir, model, **overrides):
+def _train_tiny(images, labels, run_dir, model, data_record=None, **overrides):
     """Train on tiny frames (all in the training split, the first two again as validation) with the small
     run's defaults (20 epochs of 2 crops of 64x48, lr 3e-3, no decay); returns the TrainConfig used."""
     settings = dict(epochs=20, batch_size=2, crop_width_px=64, crop_height_px=48, learning_rate=3e-3)
     cfg = TrainConfig(model=model, lr_step_epochs=100, **{**settings, **overrides})
     split = SplitArrays(images, labels, [0] * len(images))
-    train(split, SplitArrays(images[:2], labels[:2], [1, 1]), run_dir, cfg, progress=False)
+    train(split, SplitArrays(images[:2], labels[:2], [1, 1]), run_dir, cfg, progress=False, data_record=data_record)
     return cfg
 
 

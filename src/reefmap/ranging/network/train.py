@@ -20,6 +20,7 @@ import logging
 import os
 import tempfile
 import time
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -490,6 +491,7 @@ def train(
     progress: bool = True,
     on_epoch=None,
     init: RangeNet | None = None,
+    data_record: Mapping[str, object] | None = None,
 ) -> dict[str, object]:
     """Train, keeping the best-validation-mIoU (or, with `cfg.keep` "last", the last) weights in OUT/best.pt;
     resumes from OUT/last.pt.
@@ -502,6 +504,8 @@ def train(
         progress: show a progress bar.
         on_epoch: called with the history after each epoch (e.g. to draw the training curve).
         init: start from this network's weights and architecture (fine-tuning; `cfg.model` is not used).
+        data_record: what is known of the training data beyond the splits (JSON-serialisable; e.g. the
+            frames' `camera_envelope`, which the model card states), added to the summary.
 
     Returns:
         The summary written to OUT/training.json.
@@ -530,7 +534,7 @@ def train(
     # is turned off again after training (with it on, hypothesis, for one, refuses to draw floats).
     torch.set_flush_denormal(True)
     try:
-        return _train_run(train_split, val_split, out_dir, cfg, progress, on_epoch, init)
+        return _train_run(train_split, val_split, out_dir, cfg, progress, on_epoch, init, data_record)
     finally:
         torch.set_flush_denormal(False)
 
@@ -670,6 +674,7 @@ def _train_run(
     progress: bool,
     on_epoch,
     init: RangeNet | None,
+    data_record: Mapping[str, object] | None,
 ) -> dict[str, object]:
     """The training run of `train` (its arguments, checked)."""
     torch.manual_seed(cfg.seed)
@@ -746,6 +751,7 @@ def _train_run(
         "val_terrains": len(set(val_split.terrain_seeds)),
         "class_weights": weights.tolist(),
         "wall_min": (time.perf_counter() - started) / 60,
+        **(data_record or {}),
     }
     text = json.dumps({"summary": summary, "history": record.history}, indent=2)
     _save_atomic(lambda handle: handle.write(text.encode("utf-8")), out / "training.json")
