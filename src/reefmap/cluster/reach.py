@@ -1,7 +1,7 @@
 """Whether a Ray cluster's address answers, asked before Ray is: Ray's own connect to an address where nothing
-listens retries for about 14 minutes (20 tries of some 40 s each on this machine), so a mistyped head address
-or a cluster that is gone would hang the command. A head's GCS port answers a TCP connect within milliseconds
-when it is up; nothing at all answers when it is not.
+listens retries for about 14 minutes (20 tries, each waiting some 40 s for the connection), so a mistyped head
+address or a cluster that is gone would hang the command. A head's GCS port answers a TCP connect within
+milliseconds when it is up; nothing at all answers when it is not.
 """
 
 from __future__ import annotations
