@@ -192,3 +192,23 @@ def test_the_last_frame_records_the_relative_poses_it_swept_against():
             # the refinement's accuracy is tests/ranging/motion/test_pose_refine.py's; here: it is what was used
             assert np.allclose(move.matrix, navigation.matrix) != (enabled and sensor.refinements["refined"] > 0)
         assert (sensor.last_refine_s > 0) == enabled
+
+
+def test_the_relative_poses_uncertainty_widens_every_measurement():
+    from reefmap.ranging.motion.pose_refine import PoseRefineConfig
+
+    # the navigation's step length known to 10 % (the images do not observe it): every range inherits that share
+    loose, _ = _fly(_sensor(refine=PoseRefineConfig(enabled=False, scale_sd=0.1)), 8)
+    tight, _ = _fly(_sensor(refine=PoseRefineConfig(enabled=False, scale_sd=0.01)), 8)
+    assert len(loose) > 300
+    assert np.all(np.sqrt(loose.range_var_m2) >= 0.1 * loose.range_m * (1 - 1e-9))
+    # the same evidence: where both measure, the looser pose only adds variance
+    common = {tuple(uv): var for uv, var in zip(tight.pixels_uv.tolist(), tight.range_var_m2, strict=True)}
+    pairs = np.array(
+        [
+            (var, common[tuple(uv)])
+            for uv, var in zip(loose.pixels_uv.tolist(), loose.range_var_m2, strict=True)
+            if tuple(uv) in common
+        ]
+    )
+    assert len(pairs) > 300 and np.all(pairs[:, 0] > pairs[:, 1])

@@ -15,8 +15,10 @@ each row and column:
    of it (a stretch of the ray, not a point): the peak's range where the peak holds at least `min_peak_mass`
    of the posterior and of the evidence alone (the motion decided), with variance `peak_variance_gain` x the
    peak's own; elsewhere the posterior's mean and variance (the network's coarse range where the motion says
-   nothing, the spread of several peaks where it cannot decide). (`range_scale_sd` x r)^2 is added to both:
-   a relative pose's scale error moves the whole curve.
+   nothing, the spread of several peaks where it cannot decide). Both get the variance the sources' relative
+   poses give the range (`reefmap.ranging.motion.pose_range`, from the refined pose's covariance or, where
+   the refinement is off or fell back, the navigation's prior): an error of a source's pose moves the whole
+   curve.
 
 A frame's carried evidence holds the evidence of up to 1 / (1 - decay) frames, and every frame sends its
 measurements to the map, which fuses them as independent: the variance is multiplied by the number of frames
@@ -41,7 +43,13 @@ from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilitie
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion.carry import carry_evidence
 from reefmap.ranging.motion.plane_sweep import MotionStereoConfig, block_rays, grey_blocks, sweep_scores
-from reefmap.ranging.motion.pose_refine import FALLBACK_REASONS, PoseRefineConfig, refine_relative_pose
+from reefmap.ranging.motion.pose_range import pose_range_variance
+from reefmap.ranging.motion.pose_refine import (
+    FALLBACK_REASONS,
+    PoseRefineConfig,
+    detail_blocks,
+    refine_relative_pose,
+)
 from reefmap.ranging.motion.posterior import (
     PEAK_HALF_WIDTH,
     RangePosterior,
@@ -75,8 +83,6 @@ class PosteriorSensorConfig:
     peak_variance_gain: float = 2.0
     """Factor on the peak's own variance (the curvature of a product of NCC curves is narrower than the
     spread of the peak's errors)."""
-    range_scale_sd: float = 0.02
-    """Standard deviation of a relative scale error of the range, added to the peak's, as a share of the range."""
     frame_correlation: float = 1.0
     """How alike the evidence of consecutive frames is, in [0, 1]: the peak variance is multiplied by
     frames ** this (1: the carried evidence counts once in the map; 0: every frame's as independent)."""
@@ -103,8 +109,6 @@ class PosteriorSensorConfig:
             raise ValueError(f"motion.posterior.peak_variance_gain: must be > 0, got {self.peak_variance_gain}")
         if not (math.isfinite(self.max_relative_sd) and self.max_relative_sd > 0):
             raise ValueError(f"motion.posterior.max_relative_sd: must be > 0, got {self.max_relative_sd}")
-        if not (math.isfinite(self.range_scale_sd) and self.range_scale_sd >= 0):
-            raise ValueError(f"motion.posterior.range_scale_sd: must be >= 0, got {self.range_scale_sd}")
 
 
 def block_probabilities(probabilities: NDArray, downsample: int, stride: int = 1) -> NDArray[np.float64]:
@@ -158,7 +162,8 @@ class PosteriorSensor:
         self.sweep = sweep
         self.config = config
         self.max_range_m = max_range_m
-        # (grey blocks, map_from_sensor, the ranged cells) of the last kept frames: the sweeps' sources
+        # (grey blocks, their detail for the refinement, map_from_sensor, the ranged cells) of the last kept frames:
+        # the sweeps' sources
         self._history: deque[tuple] = deque(maxlen=max(sweep.lags_frames))
         self._grid = block_rays(camera, sweep.downsample)
         stride = config.stride_blocks
@@ -179,6 +184,8 @@ class PosteriorSensor:
         """Source relative poses of the kept frames by the refinement's outcome ("refined", or why the
         navigation's pose was kept)."""
         self._outcomes: list[str] = []
+        # (reference_from_source, covariance of its error) of each source of the frame being measured
+        self._pose_errors: list[tuple[Transform, NDArray[np.float64]]] = []
         self.last_source_moves: dict[int, Transform] = {}
         """source_from_reference of each source (by its lag in kept frames) that the last measured frame was
         swept against: the refined relative pose, or the navigation's where the refinement fell back or is off."""
@@ -209,7 +216,12 @@ class PosteriorSensor:
         s = self.sweep.downsample
         map_from_sensor = map_from_base.transform @ self.base_from_sensor
         grey = grey_blocks(img, s)
-        evidence, frames = self._evidence_now(grey, map_from_sensor)
+        started = time.perf_counter()
+        detail = detail_blocks(grey, self.config.refine.detail_sd_blocks) if self.config.refine.enabled else None
+        detail_s = time.perf_counter() - started
+        evidence, frames = self._evidence_now(grey, detail, map_from_sensor)
+        if self._outcomes:
+            self.last_refine_s += detail_s
         stride = self.config.stride_blocks
         prior = class_log_prior(
             block_probabilities(probs, s, stride),
@@ -221,7 +233,7 @@ class PosteriorSensor:
         posterior = range_posterior(prior, evidence, self._hypotheses, far_m=self.max_range_m)
         peak = self._peak_cells(posterior)
         ranged = self._ranged_cells(posterior, peak)
-        self._pending = (image, grey, evidence, frames, map_from_sensor, ranged)
+        self._pending = (image, grey, detail, evidence, frames, map_from_sensor, ranged)
         self.last_posterior = posterior
         return self._measurements(posterior, peak, frames, map_from_base)
 
@@ -239,15 +251,15 @@ class PosteriorSensor:
         """
         if self._pending is None or self._pending[0] is not image:
             raise ValueError("PosteriorSensor.push: the frame must be the one last given to measure")
-        _, grey, evidence, frames, map_from_sensor, ranged = self._pending
-        self._history.append((grey, map_from_sensor, ranged))
+        _, grey, detail, evidence, frames, map_from_sensor, ranged = self._pending
+        self._history.append((grey, detail, map_from_sensor, ranged))
         for outcome in self._outcomes:
             self.refinements[outcome] += 1
         self._evidence, self._frames, self._evidence_from = evidence, frames, map_from_sensor
         self._pending = None
 
     def _evidence_now(
-        self, grey: NDArray[np.float64], map_from_sensor: Transform
+        self, grey: NDArray[np.float64], detail: NDArray[np.float64] | None, map_from_sensor: Transform
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(K + 1, h, w) log evidence of this frame and (h, w) the frames it holds."""
         h, w = self._cell_rays.shape[:2]
@@ -258,17 +270,21 @@ class PosteriorSensor:
         held = len(self._history)
         lags = [lag for lag in self.sweep.lags_frames if lag <= held] or ([held] if held else [])
         self._outcomes = []
+        self._pose_errors = []
         self.last_refine_s = 0.0
         self.last_source_moves = {}
         if lags:
             sources = [self._history[-lag] for lag in lags]
-            moves = [
-                self._source_move(grey, source, map_from_sensor, lag) for source, lag in zip(sources, lags, strict=True)
+            refined = [
+                self._source_move(detail, source, map_from_sensor, lag)
+                for source, lag in zip(sources, lags, strict=True)
             ]
+            moves = [reference_from_source.inverse() for reference_from_source, _ in refined]
             self.last_source_moves = dict(zip(lags, moves, strict=True))
+            self._pose_errors = refined
             scores, texture = sweep_scores(
                 grey,
-                [g for g, _, _ in sources],
+                [g for g, _, _, _ in sources],
                 moves,
                 self._grid[1],
                 self._hypotheses,
@@ -296,19 +312,22 @@ class PosteriorSensor:
             frames = frames + carried_frames
         return evidence, frames
 
-    def _source_move(self, grey: NDArray, source: tuple, map_from_sensor: Transform, lag: int) -> Transform:
-        """source_from_reference of one source: the navigation's, refined from the images where enabled."""
-        source_grey, map_from_source, (cells_uv, range_m) = source
-        move = map_from_source.inverse() @ map_from_sensor
+    def _source_move(
+        self, detail: NDArray | None, source: tuple, map_from_sensor: Transform, lag: int
+    ) -> tuple[Transform, NDArray[np.float64]]:
+        """(reference_from_source, the (6, 6) covariance of its error) of one source: the navigation's with the
+        refinement's prior, refined from the frames' `detail_blocks` where enabled."""
+        _, source_detail, map_from_source, (cells_uv, range_m) = source
+        nav = map_from_sensor.inverse() @ map_from_source
         if not self.config.refine.enabled:
-            return move
+            return nav, self.config.refine.prior_covariance(nav.translation_m, lag)
         started = time.perf_counter()
         result = refine_relative_pose(
-            grey,
-            source_grey,
+            detail,
+            source_detail,
             cells_uv,
             range_m,
-            move.inverse(),
+            nav,
             lag,
             self.camera,
             self.sweep.downsample,
@@ -318,7 +337,23 @@ class PosteriorSensor:
         )
         self.last_refine_s += time.perf_counter() - started
         self._outcomes.append(result.status)
-        return result.reference_from_source.inverse()
+        return result.reference_from_source, result.covariance
+
+    def _pose_variance(self, range_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(h, w) range variance, m^2, that the errors of the sources' relative poses give the cells' ranges: each
+        source's (`pose_range_variance`), combined as the variance of their inverse-variance mean with the errors
+        fully correlated (the sources share the reference frame's pose error); 0 without sources."""
+        if not self._pose_errors:
+            return np.zeros(range_m.shape)
+        rays = self._cell_rays.reshape(-1, 3)
+        flat = np.where(np.isfinite(range_m), range_m, 1.0).reshape(-1)
+        sds = np.stack([np.sqrt(pose_range_variance(rays, flat, pose, cov)) for pose, cov in self._pose_errors])
+        finite = np.isfinite(sds)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            weights = np.where(finite, 1.0 / sds**2, 0.0)
+            total = weights.sum(axis=0)
+            sd = np.where(total > 0, np.where(finite, weights * sds, 0.0).sum(axis=0) / total, np.inf)
+        return (sd**2).reshape(range_m.shape)
 
     def _ranged_cells(
         self, posterior: RangePosterior, peak: NDArray[np.bool_]
@@ -348,8 +383,7 @@ class PosteriorSensor:
         inflation = frames**cfg.frame_correlation
         peak_var = cfg.peak_variance_gain * posterior.peak_var_m2
         rng = np.where(peak, peak_range, posterior.range_m)
-        var = np.where(peak, peak_var, posterior.range_var_m2) * inflation
-        var = var + (cfg.range_scale_sd * rng) ** 2
+        var = np.where(peak, peak_var, posterior.range_var_m2) * inflation + self._pose_variance(rng)
         with np.errstate(invalid="ignore"):
             keep = (
                 (posterior.far <= cfg.max_far)

@@ -1,5 +1,5 @@
 """Relative pose refinement: the epipolar residual and its Jacobian, the fit on exact and noisy matches, its
-covariance, and the matches on a rendered textured floor."""
+covariance, the matches on a rendered textured floor, and the detail images under a drifting light pattern."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from reefmap.ranging.motion.plane_sweep import block_rays, grey_blocks
 from reefmap.ranging.motion.pose_refine import (
     PoseRefineConfig,
     _fit,
+    detail_blocks,
     epipolar_residuals,
     match_cells,
     refine_relative_pose,
@@ -157,6 +158,7 @@ def test_a_blank_floor_keeps_the_navigation_pose():
         ({"min_score": 1.5}, r"min_score: must lie in \[-1, 1\]"),
         ({"scale_sd": 0.0}, "scale_sd: must be > 0"),
         ({"residual_sd_px": float("nan")}, "residual_sd_px: must be > 0"),
+        ({"detail_sd_blocks": -0.5}, "detail_sd_blocks: must be >= 0"),
     ],
 )
 def test_bad_settings_are_refused(kwargs, message):
@@ -190,3 +192,49 @@ def test_mismatched_inputs_are_one_clear_line():
             5,
             PoseRefineConfig(),
         )
+
+
+def test_the_detail_of_a_ramp_is_flat_and_of_a_constant_nothing():
+    rows, cols = np.mgrid[0:40, 0:50].astype(np.float64)
+    ramp = 0.2 + 0.01 * rows - 0.004 * cols
+    # a Gaussian blur keeps a linear ramp (inside the border): its detail is zero there
+    np.testing.assert_allclose(detail_blocks(ramp, 1.0)[5:-5, 5:-5], 0.0, atol=1e-12)
+    np.testing.assert_allclose(detail_blocks(np.full((8, 9), 0.3), 2.0), 0.0, atol=1e-15)
+    assert np.array_equal(detail_blocks(ramp, 0.0), ramp)
+    with pytest.raises(ValueError, match="expected \\(h, w\\) grey blocks"):
+        detail_blocks(np.zeros((4, 4, 3)), 1.0)
+    with pytest.raises(ValueError, match="sd_blocks must be >= 0"):
+        detail_blocks(ramp, -1.0)
+
+
+def _lit(pose: Transform, drift_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The textured floor under a broad light pattern (0.5 m wavelength, +-50 %) moved drift_m over the floor, as
+    the caustics of sunlit water move between two frames."""
+    image, range_m = render(pose)
+    rays = CAMERA.pixel_rays @ pose.rotation.T
+    points = pose.translation_m + rays * np.where(np.isfinite(range_m), range_m, 0.0)[..., None]
+    light = 1.0 + 0.5 * np.cos(2 * np.pi * (points[..., 0] + points[..., 1] - drift_m) / 0.5)
+    return np.clip(image * light[..., None] / 1.5, 0, 255).astype(np.uint8), range_m
+
+
+def test_the_detail_keeps_a_drifting_light_from_pulling_the_matches():
+    source_pose, reference_pose = map_from_sensor(0.0), map_from_sensor(0.2)
+    source, source_range = _lit(source_pose, 0.0)
+    reference, _ = _lit(reference_pose, 0.04)
+    truth = reference_pose.inverse() @ source_pose
+    uv = block_rays(CAMERA, 2)[0][::2, ::2].reshape(-1, 2)
+    range_m = source_range[uv[:, 1].astype(int), uv[:, 0].astype(int)]
+    near = np.isfinite(range_m) & (range_m < 2.5)
+    lean = {}
+    for sd in (0.0, 1.0):
+        grey_reference, grey_source = (detail_blocks(grey_blocks(image, 2), sd) for image in (reference, source))
+        found_source, found_reference = match_cells(
+            grey_reference, grey_source, uv[near], range_m[near], truth, CAMERA, 2, 5, PoseRefineConfig()
+        )
+        assert len(found_source) > 100
+        residual, _ = epipolar_residuals(
+            CAMERA.rays(found_source), CAMERA.rays(found_reference), truth.rotation, truth.translation_m
+        )
+        lean[sd] = abs(np.mean(residual)) * CAMERA.fx_px
+    # the plain blocks follow the light across the epipolar lines (0.31 px here); the detail much less (0.19 px)
+    assert lean[0.0] > 0.2 and lean[1.0] < 0.7 * lean[0.0], lean

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import gaussian_filter
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.rotations import matrix_from_axis_angle
@@ -39,6 +40,7 @@ __all__ = [
     "FALLBACK_REASONS",
     "PoseRefineConfig",
     "PoseRefinement",
+    "detail_blocks",
     "epipolar_residuals",
     "match_cells",
     "refine_relative_pose",
@@ -76,6 +78,10 @@ class PoseRefineConfig:
     1 / |residual| (Huber)."""
     iterations: int = 5
     """Gauss-Newton iterations."""
+    detail_sd_blocks: float = 1.0
+    """The matches are made on the grey blocks less their Gaussian blur of this standard deviation, blocks (0: on
+    the grey blocks): a light pattern that moves over the floor (the caustics of sunlit water) pulls matches of the
+    plain blocks across the epipolar lines (docs/ranging.md, "Relative pose from the images")."""
 
     def __post_init__(self) -> None:
         for name in ("search_blocks", "max_cells", "min_matches", "iterations"):
@@ -84,6 +90,8 @@ class PoseRefineConfig:
                 raise ValueError(f"motion.posterior.refine.{name}: must be a whole number >= 1, got {value}")
         if not (math.isfinite(self.min_score) and -1 <= self.min_score <= 1):
             raise ValueError(f"motion.posterior.refine.min_score: must lie in [-1, 1], got {self.min_score}")
+        if not (math.isfinite(self.detail_sd_blocks) and self.detail_sd_blocks >= 0):
+            raise ValueError(f"motion.posterior.refine.detail_sd_blocks: must be >= 0, got {self.detail_sd_blocks}")
         for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -122,6 +130,23 @@ class PoseRefinement:
     matches: int
 
 
+def detail_blocks(grey: NDArray, sd_blocks: float) -> NDArray[np.float64]:
+    """(h, w) the grey blocks less their Gaussian blur of `sd_blocks` (the image the matches are made on,
+    `PoseRefineConfig.detail_sd_blocks`); the blocks themselves for 0.
+
+    Raises:
+        ValueError: not a 2-D image, or a negative or non-finite `sd_blocks`.
+    """
+    g = np.asarray(grey, dtype=np.float64)
+    if g.ndim != 2:
+        raise ValueError(f"detail_blocks: expected (h, w) grey blocks, got {g.shape}")
+    if not (math.isfinite(sd_blocks) and sd_blocks >= 0):
+        raise ValueError(f"detail_blocks: sd_blocks must be >= 0, got {sd_blocks}")
+    if sd_blocks == 0:
+        return g
+    return g - gaussian_filter(g, sd_blocks, mode="nearest", truncate=3.0)
+
+
 def refine_relative_pose(
     reference_grey: NDArray,
     source_grey: NDArray,
@@ -138,7 +163,8 @@ def refine_relative_pose(
     """Refine the navigation's `reference_from_source` from the two frames' grey blocks (module docstring).
 
     Args:
-        reference_grey, source_grey: (h, w) grey blocks of the two frames.
+        reference_grey, source_grey: (h, w) grey blocks of the two frames, or their `detail_blocks` (what the
+            pipeline passes).
         source_cells_uv: (N, 2) full-image (column, row) of the source's ranged cells.
         source_range_m: (N,) their ranges along the pixel rays, metres (they place the search, nothing else).
         reference_from_source: the navigation's relative pose (source sensor frame -> reference sensor frame).
