@@ -1,5 +1,6 @@
 """The range error a relative pose's error gives: the Jacobian against finite differences, a pure scale error
-scaling the range, the variance against Monte Carlo, no parallax, bad covariances."""
+scaling the range, the variance against Monte Carlo, the compiled kernel against its reference, no parallax,
+bad covariances."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import pytest
 
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
-from reefmap.ranging.motion.pose_range import pose_range_jacobian, pose_range_variance
+from reefmap.ranging.motion.pose_range import pose_range_jacobian, pose_range_variance, pose_range_variance_reference
 
 POSE = Transform(matrix_from_axis_angle([0.01, -0.02, 0.03]), np.array([0.05, -0.02, -0.3]))
 
@@ -70,6 +71,17 @@ def test_the_variance_holds_the_spread_of_perturbed_poses():
     np.testing.assert_allclose(samples.var(axis=0), pose_range_variance(rays, range_m, POSE, cov), rtol=0.1)
 
 
+def test_the_compiled_variance_is_the_plain_one():
+    rays, range_m = _cells(500, seed=3)
+    rays[0] = POSE.translation_m / np.linalg.norm(POSE.translation_m)  # along the baseline: no parallax
+    root = np.random.default_rng(4).normal(size=(6, 6)) * [0.01, 0.01, 0.01, 0.002, 0.002, 0.002]
+    cov = root @ root.T
+    compiled = pose_range_variance(rays, range_m, POSE, cov)
+    plain = pose_range_variance_reference(rays, range_m, POSE, cov)
+    assert compiled[0] == plain[0] == np.inf
+    np.testing.assert_allclose(compiled[1:], plain[1:], rtol=1e-12)
+
+
 def test_a_ray_along_the_baseline_has_no_finite_variance():
     pose = Transform(np.eye(3), np.array([0.0, 0.0, -0.4]))
     rays = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
@@ -92,3 +104,5 @@ def test_rays_and_ranges_must_agree():
     rays, range_m = _cells(3)
     with pytest.raises(ValueError, match="3 rays but 2 ranges"):
         pose_range_jacobian(rays, range_m[:2], POSE)
+    with pytest.raises(ValueError, match="3 rays but 2 ranges"):
+        pose_range_variance(rays, range_m[:2], POSE, np.eye(6))

@@ -10,12 +10,19 @@ moves by J delta, and a pose covariance S gives the range variance J S J^T.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.geometry.transform import Transform
 
-__all__ = ["pose_range_jacobian", "pose_range_variance"]
+__all__ = ["MIN_PARALLAX_RAD", "pose_range_jacobian", "pose_range_variance", "pose_range_variance_reference"]
+
+MIN_PARALLAX_RAD = 1e-6
+"""Angle between the two rays below which a range has no finite derivative (a ray along the baseline)."""
+_MIN_BB = math.sin(MIN_PARALLAX_RAD) ** 2
 
 
 def pose_range_jacobian(
@@ -29,52 +36,134 @@ def pose_range_jacobian(
         reference_from_source: the relative pose the ranges were triangulated with.
 
     Returns:
-        ((N,) ranges, metres: range_m back where the point is not at the source centre; (N, 6) dr / d(v, w),
-        metres per metre and per radian). A ray along the baseline (no parallax) has an infinite derivative.
+        ((N,) ranges, metres: range_m back; (N, 6) dr / d(v, w), metres per metre and per radian). Where the two
+        rays are within `MIN_PARALLAX_RAD` of parallel (a ray along the baseline) the range is NaN and the
+        derivative infinite.
 
     Raises:
         ValueError: rays and ranges that do not agree.
     """
+    ranges, columns = _jacobian_columns(rays_reference, range_m, reference_from_source)
+    jacobian = columns.T.copy()
+    jacobian[~np.isfinite(jacobian)] = np.inf
+    return ranges, jacobian
+
+
+def _jacobian_columns(rays_reference, range_m, reference_from_source: Transform):
+    """(ranges (N,), dr / d(v, w) as (6, N) columns, NaN or inf without parallax)."""
     f = np.asarray(rays_reference, dtype=np.float64).reshape(-1, 3)
     r = np.asarray(range_m, dtype=np.float64).reshape(-1)
     if len(f) != len(r):
         raise ValueError(f"pose_range_jacobian: {len(f)} rays but {len(r)} ranges")
-    c = np.broadcast_to(np.asarray(reference_from_source.translation_m, dtype=np.float64), f.shape)
-    to_point = r[:, None] * f - c
-    g = to_point / np.maximum(np.linalg.norm(to_point, axis=1), 1e-300)[:, None]
-    a = np.cross(c, g)
-    b = np.cross(f, g)
-    bb = np.einsum("ij,ij->i", b, b)
+    # components as (N,) columns: np.cross on (N, 3) rows costs several times more at the sensor's 12,000 cells
+    f = f.T
+    c = np.asarray(reference_from_source.translation_m, dtype=np.float64).reshape(3, 1)
+    g = r * f - c
+    g = g / np.maximum(np.sqrt(_dot(g, g)), 1e-300)
+    a = _cross(c, g)
+    b = _cross(f, g)
+    bb = _dot(b, b)
+    bb = np.where(bb > _MIN_BB, bb, np.nan)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ranges = np.einsum("ij,ij->i", a, b) / bb
-        g_b = np.cross(g, b)
-        d_v = g_b / bb[:, None]
+        ranges = _dot(a, b) / bb
+        g_b = _cross(g, b)
         d_w = (
-            np.cross(c, g_b)
-            + np.cross(g, np.cross(b, c))
-            + np.cross(g, np.cross(a, f))
-            - 2.0 * ranges[:, None] * np.cross(g, np.cross(b, f))
-        ) / bb[:, None]
-    jacobian = np.concatenate([d_v, d_w], axis=1)
-    jacobian[~np.isfinite(jacobian)] = np.inf
-    return ranges, jacobian
+            _cross(c, g_b) + _cross(g, _cross(b, c)) + _cross(g, _cross(a, f)) - 2.0 * ranges * _cross(g, _cross(b, f))
+        )
+        return ranges, np.concatenate([g_b, d_w]) / bb
+
+
+def _cross(a: NDArray, b: NDArray) -> NDArray:
+    """Cross products of (3, N) columns (either may be (3, 1))."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _dot(a: NDArray, b: NDArray) -> NDArray:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def pose_range_variance(
     rays_reference: NDArray, range_m: NDArray, reference_from_source: Transform, covariance: NDArray
 ) -> NDArray[np.float64]:
     """(N,) variance of each range, m^2, that the (6, 6) covariance of the pose error delta = (v m, w rad)
-    gives (module docstring); inf where the ray has no parallax.
+    gives (module docstring); inf where the ray has no parallax. Compiled; `pose_range_variance_reference` is the
+    same in plain NumPy.
 
     Raises:
         ValueError: a covariance that is not a finite symmetric (6, 6) matrix, or rays and ranges that do not agree.
     """
-    cov = np.asarray(covariance, dtype=np.float64)
+    cov = _checked_covariance(covariance)
+    f = np.ascontiguousarray(np.asarray(rays_reference, dtype=np.float64).reshape(-1, 3))
+    r = np.ascontiguousarray(np.asarray(range_m, dtype=np.float64).reshape(-1))
+    if len(f) != len(r):
+        raise ValueError(f"pose_range_variance: {len(f)} rays but {len(r)} ranges")
+    c = np.asarray(reference_from_source.translation_m, dtype=np.float64)
+    return _variance_kernel(f, r, c[0], c[1], c[2], cov)
+
+
+def pose_range_variance_reference(
+    rays_reference: NDArray, range_m: NDArray, reference_from_source: Transform, covariance: NDArray
+) -> NDArray[np.float64]:
+    """`pose_range_variance` from `pose_range_jacobian`'s columns, in NumPy (the compiled kernel's reference).
+
+    Raises:
+        ValueError: as `pose_range_variance`.
+    """
+    cov = _checked_covariance(covariance)
+    _, columns = _jacobian_columns(rays_reference, range_m, reference_from_source)
+    with np.errstate(invalid="ignore"):
+        variance = np.sum((cov @ columns) * columns, axis=0)
+    variance[~np.isfinite(variance)] = np.inf
+    return variance
+
+
+def _checked_covariance(covariance: NDArray) -> NDArray[np.float64]:
+    cov = np.ascontiguousarray(np.asarray(covariance, dtype=np.float64))
     if cov.shape != (6, 6) or not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, atol=1e-12):
         raise ValueError(f"pose_range_variance: need a finite symmetric (6, 6) covariance, got shape {cov.shape}")
-    _, jacobian = pose_range_jacobian(rays_reference, range_m, reference_from_source)
-    finite = np.all(np.isfinite(jacobian), axis=1)
-    out = np.full(len(jacobian), np.inf)
-    j = jacobian[finite]
-    out[finite] = np.einsum("ij,jk,ik->i", j, cov, j)
+    return cov
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _variance_kernel(f, r, cx, cy, cz, cov):  # pragma: no cover - compiled
+    """Per cell: g, a = c x g, b = f x g and the Jacobian of `_jacobian_columns`, then J cov J^T."""
+    n = f.shape[0]
+    out = np.empty(n)
+    jac = np.empty(6)
+    for i in range(n):
+        fx, fy, fz = f[i, 0], f[i, 1], f[i, 2]
+        gx, gy, gz = r[i] * fx - cx, r[i] * fy - cy, r[i] * fz - cz
+        norm = max(math.sqrt(gx * gx + gy * gy + gz * gz), 1e-300)
+        gx, gy, gz = gx / norm, gy / norm, gz / norm
+        ax, ay, az = cy * gz - cz * gy, cz * gx - cx * gz, cx * gy - cy * gx
+        bx, by, bz = fy * gz - fz * gy, fz * gx - fx * gz, fx * gy - fy * gx
+        bb = bx * bx + by * by + bz * bz
+        if not bb > _MIN_BB:
+            out[i] = np.inf
+            continue
+        rng = (ax * bx + ay * by + az * bz) / bb
+        # g x b, the derivative by v (times bb)
+        px, py, pz = gy * bz - gz * by, gz * bx - gx * bz, gx * by - gy * bx
+        # c x (g x b)
+        q1x, q1y, q1z = cy * pz - cz * py, cz * px - cx * pz, cx * py - cy * px
+        # g x (b x c)
+        ux, uy, uz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
+        q2x, q2y, q2z = gy * uz - gz * uy, gz * ux - gx * uz, gx * uy - gy * ux
+        # g x (a x f)
+        ux, uy, uz = ay * fz - az * fy, az * fx - ax * fz, ax * fy - ay * fx
+        q3x, q3y, q3z = gy * uz - gz * uy, gz * ux - gx * uz, gx * uy - gy * ux
+        # g x (b x f)
+        ux, uy, uz = by * fz - bz * fy, bz * fx - bx * fz, bx * fy - by * fx
+        q4x, q4y, q4z = gy * uz - gz * uy, gz * ux - gx * uz, gx * uy - gy * ux
+        jac[0], jac[1], jac[2] = px / bb, py / bb, pz / bb
+        jac[3] = (q1x + q2x + q3x - 2.0 * rng * q4x) / bb
+        jac[4] = (q1y + q2y + q3y - 2.0 * rng * q4y) / bb
+        jac[5] = (q1z + q2z + q3z - 2.0 * rng * q4z) / bb
+        total = 0.0
+        for j in range(6):
+            row = 0.0
+            for k in range(6):
+                row += cov[j, k] * jac[k]
+            total += jac[j] * row
+        out[i] = total if math.isfinite(total) else np.inf
     return out
