@@ -90,14 +90,20 @@ def test_a_ray_along_the_baseline_has_no_finite_variance():
 
 
 @pytest.mark.parametrize(
-    "covariance",
-    [np.eye(5), np.full((6, 6), np.nan), np.triu(np.ones((6, 6)))],
-    ids=["shape", "nan", "asymmetric"],
+    ("covariance", "message"),
+    [
+        (np.eye(5), r"expected shape \(6, 6\)"),
+        (np.full((6, 6), np.nan), "contains NaN or inf"),
+        (np.triu(np.ones((6, 6))), "not symmetric"),
+        (-np.eye(6), "not positive semi-definite"),
+    ],
+    ids=["shape", "nan", "asymmetric", "negative"],
 )
-def test_a_bad_covariance_is_refused(covariance):
+def test_a_bad_covariance_is_refused(covariance, message):
     rays, range_m = _cells(3)
-    with pytest.raises(ValueError, match="pose_range_variance: need a finite symmetric"):
-        pose_range_variance(rays, range_m, POSE, covariance)
+    for variance in (pose_range_variance, pose_range_variance_reference):
+        with pytest.raises(ValueError, match=f"pose_range_variance: covariance: {message}"):
+            variance(rays, range_m, POSE, covariance)
 
 
 def test_rays_and_ranges_must_agree():

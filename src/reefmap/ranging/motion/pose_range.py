@@ -16,7 +16,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from reefmap.geometry.transform import Transform
+from reefmap.geometry.transform import Transform, validate_covariance
 
 __all__ = ["MIN_PARALLAX_RAD", "pose_range_jacobian", "pose_range_variance", "pose_range_variance_reference"]
 
@@ -90,9 +90,10 @@ def pose_range_variance(
     same in plain NumPy.
 
     Raises:
-        ValueError: a covariance that is not a finite symmetric (6, 6) matrix, or rays and ranges that do not agree.
+        ValueError: a covariance that is not a finite, symmetric, positive semi-definite (6, 6) matrix
+            (`validate_covariance`), or rays and ranges that do not agree.
     """
-    cov = _checked_covariance(covariance)
+    cov = validate_covariance(covariance, "pose_range_variance: covariance")
     f = np.ascontiguousarray(np.asarray(rays_reference, dtype=np.float64).reshape(-1, 3))
     r = np.ascontiguousarray(np.asarray(range_m, dtype=np.float64).reshape(-1))
     if len(f) != len(r):
@@ -109,19 +110,12 @@ def pose_range_variance_reference(
     Raises:
         ValueError: as `pose_range_variance`.
     """
-    cov = _checked_covariance(covariance)
+    cov = validate_covariance(covariance, "pose_range_variance: covariance")
     _, columns = _jacobian_columns(rays_reference, range_m, reference_from_source)
     with np.errstate(invalid="ignore"):
         variance = np.sum((cov @ columns) * columns, axis=0)
     variance[~np.isfinite(variance)] = np.inf
     return variance
-
-
-def _checked_covariance(covariance: NDArray) -> NDArray[np.float64]:
-    cov = np.ascontiguousarray(np.asarray(covariance, dtype=np.float64))
-    if cov.shape != (6, 6) or not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, atol=1e-12):
-        raise ValueError(f"pose_range_variance: need a finite symmetric (6, 6) covariance, got shape {cov.shape}")
-    return cov
 
 
 @numba.njit(cache=True, error_model="numpy")
