@@ -317,7 +317,7 @@ class PosteriorSensor:
     ) -> tuple[Transform, NDArray[np.float64]]:
         """(reference_from_source, the (6, 6) covariance of its error) of one source: the navigation's with the
         refinement's prior, refined from the frames' `detail_blocks` where enabled."""
-        _, source_detail, map_from_source, (cells_uv, range_m) = source
+        _, source_detail, map_from_source, (cells_uv, range_m, range_var_m2, scale_var) = source
         nav = map_from_sensor.inverse() @ map_from_source
         if not self.config.refine.enabled:
             return nav, self.config.refine.prior_covariance(nav.translation_m, lag)
@@ -334,6 +334,8 @@ class PosteriorSensor:
             self.sweep.window_px,
             self.config.refine,
             self._grid[1],
+            range_var_m2,
+            scale_var,
         )
         self.last_refine_s += time.perf_counter() - started
         self._outcomes.append(result.status)
@@ -357,11 +359,28 @@ class PosteriorSensor:
 
     def _ranged_cells(
         self, posterior: RangePosterior, peak: NDArray[np.bool_]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(cells_uv (N, 2), range_m (N,)) of the cells whose peak measures (`_measurements`): where later frames
-        look for this one's cells to refine their relative pose."""
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
+        """(cells_uv (N, 2), range_m (N,), range_var_m2 (N,), scale_var) of the cells whose peak measures
+        (`_measurements`): where later frames look for this one's cells to refine their relative pose, with the
+        peaks' variances and the relative variance of the scale its sources' step lengths give all its ranges."""
         ranged = peak & (posterior.far <= self.config.max_far)
-        return self._cell_uv[ranged], posterior.peak_range_m[ranged]
+        var = self.config.peak_variance_gain * posterior.peak_var_m2[ranged]
+        return self._cell_uv[ranged], posterior.peak_range_m[ranged], var, self._scale_var()
+
+    def _scale_var(self) -> float:
+        """Relative variance of the step lengths of this frame's sources (their inverse-variance mean, the errors
+        fully correlated, as `_pose_variance`); the prior's `scale_sd` without sources."""
+        sds = []
+        for pose, cov in self._pose_errors:
+            t = np.asarray(pose.translation_m, dtype=np.float64)
+            length_sq = float(t @ t)
+            if length_sq > 0:
+                sds.append(math.sqrt(max(float(t @ cov[:3, :3] @ t), 0.0)) / length_sq)
+        sds = [sd for sd in sds if sd > 0]
+        if not sds:
+            return self.config.refine.scale_sd**2
+        weights = [1.0 / sd**2 for sd in sds]
+        return (sum(w * sd for w, sd in zip(weights, sds, strict=True)) / sum(weights)) ** 2
 
     def _peak_cells(self, posterior: RangePosterior) -> NDArray[np.bool_]:
         cfg = self.config

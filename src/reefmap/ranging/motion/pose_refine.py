@@ -35,6 +35,7 @@ from scipy.ndimage import gaussian_filter
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
+from reefmap.ranging.motion.step_length import fuse_step_length, step_length_from_ranges
 
 __all__ = [
     "FALLBACK_REASONS",
@@ -78,6 +79,9 @@ class PoseRefineConfig:
     1 / |residual| (Huber)."""
     iterations: int = 5
     """Gauss-Newton iterations."""
+    length_from_ranges: bool = True
+    """Also fit the step's length to the source's ranged cells (`reefmap.ranging.motion.step_length`), fused with
+    the navigation's; off: the length stays the navigation's, within `scale_sd`."""
     detail_sd_blocks: float = 1.0
     """The matches are made on the grey blocks less their Gaussian blur of this standard deviation, blocks (0: on
     the grey blocks): a light pattern that moves over the floor (the caustics of sunlit water) pulls matches of the
@@ -159,6 +163,8 @@ def refine_relative_pose(
     window_px: int,
     config: PoseRefineConfig,
     block_rays_grid: NDArray | None = None,
+    source_range_var_m2: NDArray | None = None,
+    source_scale_var: float | None = None,
 ) -> PoseRefinement:
     """Refine the navigation's `reference_from_source` from the two frames' grey blocks (module docstring).
 
@@ -175,6 +181,9 @@ def refine_relative_pose(
         config: refinement settings.
         block_rays_grid: (h, w, 3) unit rays of the block centres (`block_rays(camera, downsample)[1]`), when
             the caller keeps them (computed from the camera otherwise).
+        source_range_var_m2: (N,) the variances of `source_range_m`, m^2, and
+        source_scale_var: the relative variance of the source's range scale: with both, and
+            `config.length_from_ranges`, the step's length is fitted to the ranges too.
 
     Returns:
         `PoseRefinement`.
@@ -183,7 +192,7 @@ def refine_relative_pose(
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
     """
     prior = config.prior_covariance(reference_from_source.translation_m, frames_apart)
-    source_uv, reference_uv = match_cells(
+    source_uv, reference_uv, matched = _match_cells(
         reference_grey,
         source_grey,
         source_cells_uv,
@@ -203,6 +212,19 @@ def refine_relative_pose(
     if fit is None:
         return PoseRefinement(reference_from_source, prior, "no_improvement", len(source_uv))
     refined, covariance = fit
+    if config.length_from_ranges and source_range_var_m2 is not None and source_scale_var is not None:
+        step = step_length_from_ranges(
+            rays_source,
+            rays_reference,
+            np.asarray(source_range_m, dtype=np.float64).reshape(-1)[matched],
+            np.asarray(source_range_var_m2, dtype=np.float64).reshape(-1)[matched],
+            source_scale_var,
+            refined,
+            config.residual_sd_px / camera.fx_px,
+            config.min_matches,
+        )
+        if step is not None:
+            refined, covariance = fuse_step_length(refined, covariance, step)
     return PoseRefinement(refined, covariance, "refined", len(source_uv))
 
 
@@ -224,6 +246,34 @@ def match_cells(
     Raises:
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
     """
+    source_uv, reference_uv, _ = _match_cells(
+        reference_grey,
+        source_grey,
+        source_cells_uv,
+        source_range_m,
+        reference_from_source,
+        camera,
+        downsample,
+        window_px,
+        config,
+        block_rays_grid,
+    )
+    return source_uv, reference_uv
+
+
+def _match_cells(
+    reference_grey,
+    source_grey,
+    source_cells_uv,
+    source_range_m,
+    reference_from_source,
+    camera,
+    downsample,
+    window_px,
+    config,
+    block_rays_grid,
+):
+    """`match_cells` and (M,) each match's index in the given cells."""
     ref = np.ascontiguousarray(reference_grey, dtype=np.float64)
     src = np.ascontiguousarray(source_grey, dtype=np.float64)
     if ref.ndim != 2 or ref.shape != src.shape:
@@ -235,10 +285,12 @@ def match_cells(
     s = float(downsample)
     offset = (s - 1.0) / 2.0
     keep = np.isfinite(rng) & (rng > 0) & np.all(np.isfinite(uv), axis=1)
+    index = np.flatnonzero(keep)
     uv, rng = uv[keep], rng[keep]
     grid = (uv - offset) / s
     cells = np.rint(grid).astype(np.int64)
-    uv, rng, cells = _most_textured(src, uv, rng, cells, window_px // 2, config.max_cells)
+    chosen = _most_textured(src, cells, window_px // 2, config.max_cells)
+    uv, rng, cells, index = uv[chosen], rng[chosen], cells[chosen], index[chosen]
     # each window block's point at the cell's range (the sweep's model of the surface), predicted in the reference
     half = window_px // 2
     steps = np.arange(-half, half + 1, dtype=np.float64)
@@ -256,7 +308,7 @@ def match_cells(
         config.min_score,
     )
     ok = np.isfinite(found[:, 0])
-    return uv[ok], found[ok] * s + offset
+    return uv[ok], found[ok] * s + offset, index[ok]
 
 
 def _block_rays(camera, downsample, uv, grid):
@@ -269,15 +321,17 @@ def _block_rays(camera, downsample, uv, grid):
     return np.asarray(grid)[row, col]
 
 
-def _most_textured(image, uv, rng, cells, half, count):
-    """The cells inside the image by a window whose window has the largest grey variance, at most `count`."""
+def _most_textured(image, cells, half, count):
+    """Indices of the cells inside the image by a window whose window has the largest grey variance, at most
+    `count`."""
     h, w = image.shape
-    inside = (cells[:, 0] >= half) & (cells[:, 0] < w - half) & (cells[:, 1] >= half) & (cells[:, 1] < h - half)
-    uv, rng, cells = uv[inside], rng[inside], cells[inside]
-    variance = _window_variance(image, cells, half)
+    inside = np.flatnonzero(
+        (cells[:, 0] >= half) & (cells[:, 0] < w - half) & (cells[:, 1] >= half) & (cells[:, 1] < h - half)
+    )
+    variance = _window_variance(image, cells[inside], half)
     order = np.argsort(variance)[::-1][:count]
     order = order[variance[order] > 1e-5]
-    return uv[order], rng[order], cells[order]
+    return inside[order]
 
 
 @numba.njit(cache=True, error_model="numpy")

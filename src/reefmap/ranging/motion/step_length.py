@@ -1,0 +1,197 @@
+"""The length of a relative pose's translation from the source's own ranges.
+
+The epipolar fit (`reefmap.ranging.motion.pose_refine`) fixes the rotation and the direction of the step
+between two frames, not its length. The source frame's ranged cells do: a match of a source cell in the
+reference is the same surface point seen along two rays, and with the rotation and the direction fixed the
+source's range of that point is the step's length times `unit_step_ranges`, the range a step of length 1 would
+give. Each match whose source range r_i is known says ln L = ln r_i - ln rho_i, with the variance of the
+match's angle along its epipolar line (`residual_sd_px`) and of the source's range.
+
+The matches share one error: the source's ranges were themselves made with the source's relative poses, whose
+length error scales them all alike (`scale_var`, a relative variance). That error is independent of the
+navigation's error on this step (a dead-reckoning error accumulates in increments that do not overlap), so
+fusing the two (`fuse_step_length`, a Kalman update of the pose error along the step) averages the
+navigation's step lengths over the frames behind the source instead of taking this step's alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reefmap.geometry.rotations import matrix_from_axis_angle
+from reefmap.geometry.transform import Transform
+
+__all__ = ["StepLength", "fuse_step_length", "step_length_from_ranges", "unit_step_ranges"]
+
+_MIN_PARALLAX_RAD = 1e-3
+"""Rays closer to parallel than this give no usable range (a point near the epipole)."""
+_ANGLE_STEP_RAD = 1e-5
+"""Finite-difference step of the reference ray along its epipolar line."""
+_HUBER_K = 1.345
+
+
+@dataclass(frozen=True)
+class StepLength:
+    """The source's ranges' verdict on the step's length.
+
+    Attributes:
+        log_ratio: ln(length the ranges give / the pose's length).
+        var: its variance (the matches' scatter and the source's scale error `scale_var`).
+        matches: matches that entered.
+    """
+
+    log_ratio: float
+    var: float
+    matches: int
+
+
+def unit_step_ranges(
+    rays_source: NDArray, rays_reference: NDArray, reference_from_source: Transform
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each match's source range for a step of unit length in the pose's direction, and the derivative of its
+    logarithm by the reference ray's angle along the epipolar line.
+
+    In the reference frame the source centre is c = u (the unit direction of the translation) and the source ray
+    d = R f; the point is c + rho d = mu g, so rho = ((g x c) . (d x g)) / |d x g|^2.
+
+    Args:
+        rays_source, rays_reference: (M, 3) unit rays of the matches in each frame.
+        reference_from_source: the relative pose (its translation's length is ignored).
+
+    Returns:
+        ((M,) rho, (M,) d ln(rho) / d angle, per radian); NaN where the rays are within 1 mrad of parallel or
+        the point lies behind either camera.
+
+    Raises:
+        ValueError: rays that do not agree in shape, or a pose without translation.
+    """
+    f = np.asarray(rays_source, dtype=np.float64).reshape(-1, 3)
+    g = np.asarray(rays_reference, dtype=np.float64).reshape(-1, 3)
+    if f.shape != g.shape:
+        raise ValueError(f"unit_step_ranges: {len(f)} source rays but {len(g)} reference rays")
+    t = np.asarray(reference_from_source.translation_m, dtype=np.float64)
+    length = float(np.linalg.norm(t))
+    if not length > 0:
+        raise ValueError("unit_step_ranges: the relative pose has no translation")
+    u = t / length
+    d = f @ np.asarray(reference_from_source.rotation).T
+    rho = _rho(u, d, g)
+    # the reference ray turned within the epipolar plane (normal u x d), across itself
+    along = np.cross(np.cross(u, d), g)
+    along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-300)
+    turned = g + _ANGLE_STEP_RAD * along
+    turned /= np.linalg.norm(turned, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = (np.log(_rho(u, d, turned)) - np.log(rho)) / _ANGLE_STEP_RAD
+    return rho, np.where(np.isfinite(rho), slope, np.nan)
+
+
+def _rho(u: NDArray, d: NDArray, g: NDArray) -> NDArray[np.float64]:
+    dxg = np.cross(d, g)
+    dd = np.einsum("ij,ij->i", dxg, dxg)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.einsum("ij,ij->i", np.cross(g, u), dxg) / dd
+        mu = np.einsum("ij,ij->i", np.cross(d, u), dxg) / dd
+    ok = (dd > math.sin(_MIN_PARALLAX_RAD) ** 2) & (rho > 0) & (mu > 0)
+    return np.where(ok, rho, np.nan)
+
+
+def step_length_from_ranges(
+    rays_source: NDArray,
+    rays_reference: NDArray,
+    source_range_m: NDArray,
+    source_range_var_m2: NDArray,
+    scale_var: float,
+    reference_from_source: Transform,
+    angle_sd_rad: float,
+    min_matches: int,
+) -> StepLength | None:
+    """The step's length the source's ranges give (module docstring), or None where fewer than `min_matches`
+    matches have a finite range, variance and parallax.
+
+    Args:
+        rays_source, rays_reference: (M, 3) unit rays of the matches.
+        source_range_m, source_range_var_m2: (M,) the source's ranges of the matched cells and their variances.
+        scale_var: relative variance of the source's range scale (its own relative poses' length error).
+        reference_from_source: the refined relative pose.
+        angle_sd_rad: standard deviation of a match's angle along its epipolar line, radians.
+        min_matches: fewest usable matches.
+
+    Returns:
+        `StepLength`: a robust (Huber) weighted mean of ln(r_i / rho_i) - ln L, its variance the larger of
+        the weights' and the scatter's plus `scale_var`.
+
+    Raises:
+        ValueError: arrays that do not agree, or a negative or non-finite `scale_var` or `angle_sd_rad`.
+    """
+    r = np.asarray(source_range_m, dtype=np.float64).reshape(-1)
+    var_r = np.asarray(source_range_var_m2, dtype=np.float64).reshape(-1)
+    if not (len(r) == len(var_r) == len(np.reshape(rays_source, (-1, 3)))):
+        raise ValueError("step_length_from_ranges: rays, ranges and variances must agree in length")
+    for name, value in (("scale_var", scale_var), ("angle_sd_rad", angle_sd_rad)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"step_length_from_ranges: {name} must be a finite number >= 0, got {value}")
+    rho, slope = unit_step_ranges(rays_source, rays_reference, reference_from_source)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y = np.log(r) - np.log(rho) - math.log(float(np.linalg.norm(reference_from_source.translation_m)))
+        var = (slope * angle_sd_rad) ** 2 + var_r / r**2
+    ok = np.isfinite(y) & np.isfinite(var) & (var > 0) & (r > 0)
+    if int(ok.sum()) < min_matches:
+        return None
+    y, weight = y[ok], 1.0 / var[ok]
+    centre = _weighted_median(y, weight)
+    for _ in range(5):
+        z = (y - centre) * np.sqrt(weight)
+        huber = np.where(np.abs(z) <= _HUBER_K, 1.0, _HUBER_K / np.maximum(np.abs(z), 1e-300))
+        centre = float(np.sum(huber * weight * y) / np.sum(huber * weight))
+    z = (y - centre) * np.sqrt(weight)
+    inlier = np.abs(z) <= 3.0 * _HUBER_K
+    # matches on one surface are not independent to the last digit: the scatter, where it exceeds the weights'
+    # promise, sets the variance of the mean
+    scatter = float(np.mean(z[inlier] ** 2)) if inlier.any() else 1.0
+    mean_var = max(scatter, 1.0) / float(np.sum(weight[inlier])) if inlier.any() else math.inf
+    return StepLength(centre, mean_var + scale_var, int(ok.sum()))
+
+
+def _weighted_median(values: NDArray, weights: NDArray) -> float:
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order])
+    return float(values[order][np.searchsorted(cumulative, 0.5 * cumulative[-1])])
+
+
+def fuse_step_length(
+    reference_from_source: Transform, covariance: NDArray, step: StepLength
+) -> tuple[Transform, NDArray[np.float64]]:
+    """The relative pose and its (6, 6) covariance of delta = (v, w) after the measurement of its length.
+
+    A Kalman update with the measured length L exp(log_ratio), of variance var times its square (its derivative
+    by delta: u on v, 0 on w, u the step's direction): the pose moves by delta = K z (applied on the left, as the
+    refinement's steps), the covariance becomes P - K S K^T.
+
+    Raises:
+        ValueError: a covariance that is not (6, 6), a pose without translation, or a non-positive variance.
+    """
+    cov = np.asarray(covariance, dtype=np.float64)
+    if cov.shape != (6, 6):
+        raise ValueError(f"fuse_step_length: expected a (6, 6) covariance, got {cov.shape}")
+    t = np.asarray(reference_from_source.translation_m, dtype=np.float64)
+    length = float(np.linalg.norm(t))
+    if not length > 0:
+        raise ValueError("fuse_step_length: the relative pose has no translation")
+    if not (math.isfinite(step.var) and step.var > 0):
+        raise ValueError(f"fuse_step_length: the length's variance must be > 0, got {step.var}")
+    # the measurement in metres, so that a certain one moves the length exactly onto it
+    measured = length * math.exp(step.log_ratio)
+    h = np.concatenate([t / length, np.zeros(3)])
+    ph = cov @ h
+    innovation_var = float(h @ ph) + step.var * measured**2
+    gain = ph / innovation_var
+    delta = gain * (measured - length)
+    turn = matrix_from_axis_angle(delta[3:])
+    moved = Transform(turn @ reference_from_source.rotation, turn @ t + delta[:3])
+    updated = cov - np.outer(gain, gain) * innovation_var
+    return moved, 0.5 * (updated + updated.T)
