@@ -16,7 +16,10 @@ range its own posterior decided (a peak) are looked for in the reference frame:
    ray and the plane through the reference centre, the source centre and the cell's ray: the ranges do not
    enter, so an error of the ranges cannot feed back into the pose) plus the navigation's prior
    (`PoseRefineConfig.prior_covariance`). Two frames' images fix the rotation and the direction of the
-   translation, not its length: that stays the navigation's, within `scale_sd`.
+   translation, not its length;
+4. the length is fitted to the source's own ranges of the matched cells, fused with the navigation's
+   (`reefmap.ranging.motion.step_length`, `length_from_ranges`): where the source gives no ranges with
+   variances, or too few usable ones, it stays the navigation's, within `scale_sd`.
 The navigation's pose is kept, with the reason, where too few cells match (`few_matches`) or the epipolar cost
 did not fall (`no_improvement`). The result's covariance is the inverse of the Huber cost's Hessian (with the
 prior's) at the final pose.
