@@ -17,6 +17,7 @@ from reefmap.ranging.motion.step_length import (
     fuse_step_length,
     step_length_from_ranges,
     unit_step_ranges,
+    unit_step_ranges_reference,
 )
 from tests.textured_floor import CAMERA, map_from_sensor, render
 
@@ -60,6 +61,23 @@ def test_the_slope_is_how_the_range_follows_the_reference_ray_along_its_epipolar
             ray = u + rho[i] * factor * d
             angle = math.atan2(ray @ across, ray @ rays_reference[i])
             assert math.log(factor) == pytest.approx(slope[i] * angle, rel=2e-3)
+
+
+@pytest.mark.parametrize("seed", [7, 8])
+def test_the_compiled_ranges_are_the_plain_ones(seed):
+    truth, rays_source, rays_reference, _ = _scene(seed, 400)
+    rng = np.random.default_rng(seed)
+    # noisy rays, some along the baseline and some that meet behind a camera
+    noisy = rays_reference + rng.normal(0, 1e-3, rays_reference.shape)
+    noisy[:20] = -noisy[:20]
+    noisy[20:30] = truth.rotation @ np.array([0.0, 0.0, 1.0])
+    rays_source = rays_source.copy()
+    rays_source[20:30] = np.array([0.0, 0.0, 1.0])
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    compiled, plain = unit_step_ranges(rays_source, noisy, truth), unit_step_ranges_reference(rays_source, noisy, truth)
+    for a, b in zip(compiled, plain, strict=True):
+        assert np.array_equal(np.isnan(a), np.isnan(b)) and np.isnan(a).sum() >= 20
+        np.testing.assert_allclose(a[~np.isnan(a)], b[~np.isnan(b)], rtol=1e-7)
 
 
 def test_a_point_behind_the_camera_or_along_the_baseline_has_no_range():

@@ -19,13 +19,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
 
-__all__ = ["StepLength", "fuse_step_length", "step_length_from_ranges", "unit_step_ranges"]
+__all__ = [
+    "StepLength",
+    "fuse_step_length",
+    "step_length_from_ranges",
+    "unit_step_ranges",
+    "unit_step_ranges_reference",
+]
 
 _MIN_PARALLAX_RAD = 1e-3
 """Rays closer to parallel than this give no usable range (a point near the epipole)."""
@@ -53,10 +60,12 @@ def unit_step_ranges(
     rays_source: NDArray, rays_reference: NDArray, reference_from_source: Transform
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Each match's source range for a step of unit length in the pose's direction, and the derivative of its
-    logarithm by the reference ray's angle along the epipolar line.
+    logarithm by the reference ray's angle along the epipolar line (a compiled kernel;
+    `unit_step_ranges_reference` is the same in NumPy).
 
     In the reference frame the source centre is c = u (the unit direction of the translation) and the source ray
-    d = R f; the point is c + rho d = mu g, so rho = ((g x c) . (d x g)) / |d x g|^2.
+    d = R f; the point is c + rho d = mu g, so rho = ((g x c) . (d x g)) / |d x g|^2. The derivative is a finite
+    difference of 1e-5 rad with the reference ray turned within the epipolar plane (normal u x d).
 
     Args:
         rays_source, rays_reference: (M, 3) unit rays of the matches in each frame.
@@ -69,6 +78,12 @@ def unit_step_ranges(
     Raises:
         ValueError: rays that do not agree in shape, or a pose without translation.
     """
+    f, g, t, length = _checked(rays_source, rays_reference, reference_from_source)
+    d = np.ascontiguousarray(f @ np.asarray(reference_from_source.rotation, dtype=np.float64).T)
+    return _unit_step_kernel(d, np.ascontiguousarray(g), t / length)
+
+
+def _checked(rays_source, rays_reference, reference_from_source):
     f = np.asarray(rays_source, dtype=np.float64).reshape(-1, 3)
     g = np.asarray(rays_reference, dtype=np.float64).reshape(-1, 3)
     if f.shape != g.shape:
@@ -77,27 +92,85 @@ def unit_step_ranges(
     length = float(np.linalg.norm(t))
     if not length > 0:
         raise ValueError("unit_step_ranges: the relative pose has no translation")
-    u = t / length
-    d = f @ np.asarray(reference_from_source.rotation).T
+    return f, g, t, length
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _unit_step_kernel(d, g, u):  # pragma: no cover - compiled
+    m = d.shape[0]
+    rho = np.full(m, np.nan)
+    slope = np.full(m, np.nan)
+    min_dd = math.sin(_MIN_PARALLAX_RAD) ** 2
+    ux, uy, uz = u[0], u[1], u[2]
+    for i in range(m):
+        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+        gx, gy, gz = g[i, 0], g[i, 1], g[i, 2]
+        r0 = _rho_one(ux, uy, uz, dx, dy, dz, gx, gy, gz, min_dd)
+        if not math.isfinite(r0):
+            continue
+        # n = u x d, the epipolar plane's normal; a = n x g turns g within the plane
+        nx, ny, nz = uy * dz - uz * dy, uz * dx - ux * dz, ux * dy - uy * dx
+        ax, ay, az = ny * gz - nz * gy, nz * gx - nx * gz, nx * gy - ny * gx
+        scale = _ANGLE_STEP_RAD / max(math.sqrt(ax * ax + ay * ay + az * az), 1e-300)
+        tx, ty, tz = gx + scale * ax, gy + scale * ay, gz + scale * az
+        norm = math.sqrt(tx * tx + ty * ty + tz * tz)
+        r1 = _rho_one(ux, uy, uz, dx, dy, dz, tx / norm, ty / norm, tz / norm, min_dd)
+        rho[i] = r0
+        if r1 > 0:
+            slope[i] = (math.log(r1) - math.log(r0)) / _ANGLE_STEP_RAD
+    return rho, slope
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rho_one(ux, uy, uz, dx, dy, dz, gx, gy, gz, min_dd):  # pragma: no cover - compiled
+    # c = d x g, rho = ((g x u) . c) / |c|^2, mu = ((d x u) . c) / |c|^2
+    cx, cy, cz = dy * gz - dz * gy, dz * gx - dx * gz, dx * gy - dy * gx
+    cc = cx * cx + cy * cy + cz * cz
+    if cc <= min_dd:
+        return np.nan
+    rho = ((gy * uz - gz * uy) * cx + (gz * ux - gx * uz) * cy + (gx * uy - gy * ux) * cz) / cc
+    mu = ((dy * uz - dz * uy) * cx + (dz * ux - dx * uz) * cy + (dx * uy - dy * ux) * cz) / cc
+    return rho if rho > 0 and mu > 0 else np.nan
+
+
+def unit_step_ranges_reference(
+    rays_source: NDArray, rays_reference: NDArray, reference_from_source: Transform
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """`unit_step_ranges` in plain NumPy, the compiled kernel's reference: the same arguments, results and
+    errors."""
+    f, g, t, length = _checked(rays_source, rays_reference, reference_from_source)
+    # (3, M) columns: np.cross on (M, 3) rows costs several times more at a few hundred matches
+    u = (t / length).reshape(3, 1)
+    d = np.asarray(reference_from_source.rotation) @ f.T
+    g = g.T
     rho = _rho(u, d, g)
     # the reference ray turned within the epipolar plane (normal u x d), across itself
-    along = np.cross(np.cross(u, d), g)
-    along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-300)
+    along = _cross(_cross(u, d), g)
+    along /= np.maximum(np.sqrt(_dot(along, along)), 1e-300)
     turned = g + _ANGLE_STEP_RAD * along
-    turned /= np.linalg.norm(turned, axis=1, keepdims=True)
+    turned /= np.sqrt(_dot(turned, turned))
     with np.errstate(invalid="ignore", divide="ignore"):
         slope = (np.log(_rho(u, d, turned)) - np.log(rho)) / _ANGLE_STEP_RAD
     return rho, np.where(np.isfinite(rho), slope, np.nan)
 
 
 def _rho(u: NDArray, d: NDArray, g: NDArray) -> NDArray[np.float64]:
-    dxg = np.cross(d, g)
-    dd = np.einsum("ij,ij->i", dxg, dxg)
+    dxg = _cross(d, g)
+    dd = _dot(dxg, dxg)
     with np.errstate(invalid="ignore", divide="ignore"):
-        rho = np.einsum("ij,ij->i", np.cross(g, u), dxg) / dd
-        mu = np.einsum("ij,ij->i", np.cross(d, u), dxg) / dd
+        rho = _dot(_cross(g, u), dxg) / dd
+        mu = _dot(_cross(d, u), dxg) / dd
     ok = (dd > math.sin(_MIN_PARALLAX_RAD) ** 2) & (rho > 0) & (mu > 0)
     return np.where(ok, rho, np.nan)
+
+
+def _cross(a: NDArray, b: NDArray) -> NDArray:
+    """Cross products of (3, M) columns (either may be (3, 1))."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _dot(a: NDArray, b: NDArray) -> NDArray:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def step_length_from_ranges(
@@ -144,7 +217,7 @@ def step_length_from_ranges(
         return None
     y, weight = y[ok], 1.0 / var[ok]
     centre = _weighted_median(y, weight)
-    for _ in range(5):
+    for _ in range(3):
         z = (y - centre) * np.sqrt(weight)
         huber = np.where(np.abs(z) <= _HUBER_K, 1.0, _HUBER_K / np.maximum(np.abs(z), 1e-300))
         centre = float(np.sum(huber * weight * y) / np.sum(huber * weight))
