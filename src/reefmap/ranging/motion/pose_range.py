@@ -16,6 +16,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.transform import Transform, validate_covariance
 
 __all__ = ["MIN_PARALLAX_RAD", "pose_range_jacobian", "pose_range_variance", "pose_range_variance_reference"]
@@ -59,27 +60,21 @@ def _jacobian_columns(rays_reference, range_m, reference_from_source: Transform)
     f = f.T
     c = np.asarray(reference_from_source.translation_m, dtype=np.float64).reshape(3, 1)
     g = r * f - c
-    g = g / np.maximum(np.sqrt(_dot(g, g)), 1e-300)
-    a = _cross(c, g)
-    b = _cross(f, g)
-    bb = _dot(b, b)
+    g = g / np.maximum(np.sqrt(dot_columns(g, g)), 1e-300)
+    a = cross_columns(c, g)
+    b = cross_columns(f, g)
+    bb = dot_columns(b, b)
     bb = np.where(bb > _MIN_BB, bb, np.nan)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ranges = _dot(a, b) / bb
-        g_b = _cross(g, b)
+        ranges = dot_columns(a, b) / bb
+        g_b = cross_columns(g, b)
         d_w = (
-            _cross(c, g_b) + _cross(g, _cross(b, c)) + _cross(g, _cross(a, f)) - 2.0 * ranges * _cross(g, _cross(b, f))
+            cross_columns(c, g_b)
+            + cross_columns(g, cross_columns(b, c))
+            + cross_columns(g, cross_columns(a, f))
+            - 2.0 * ranges * cross_columns(g, cross_columns(b, f))
         )
         return ranges, np.concatenate([g_b, d_w]) / bb
-
-
-def _cross(a: NDArray, b: NDArray) -> NDArray:
-    """Cross products of (3, N) columns (either may be (3, 1))."""
-    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _dot(a: NDArray, b: NDArray) -> NDArray:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def pose_range_variance(

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter
 
 from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
 from reefmap.ranging.motion.step_length import fuse_step_length, step_length_from_ranges
@@ -439,12 +440,13 @@ def epipolar_residuals(
     Returns:
         ((M,) residuals, (M, 6) their derivatives by (v, w)).
     """
-    turned = rays_source @ np.asarray(rotation).T
-    normal = np.cross(translation_m, turned)
-    length = np.maximum(np.linalg.norm(normal, axis=1), 1e-12)
-    residual = np.einsum("ij,ij->i", rays_reference, normal) / length
-    slope = (rays_reference - residual[:, None] * normal / length[:, None]) / length[:, None]
-    jacobian = np.concatenate([np.cross(turned, slope), np.cross(normal, slope)], axis=1)
+    turned = np.asarray(rotation, dtype=np.float64) @ np.asarray(rays_source, dtype=np.float64).T
+    g = np.asarray(rays_reference, dtype=np.float64).T
+    normal = cross_columns(np.asarray(translation_m, dtype=np.float64).reshape(3, 1), turned)
+    length = np.maximum(np.sqrt(dot_columns(normal, normal)), 1e-12)
+    residual = dot_columns(g, normal) / length
+    slope = (g - residual * normal / length) / length
+    jacobian = np.concatenate([cross_columns(turned, slope), cross_columns(normal, slope)]).T
     return residual, jacobian
 
 

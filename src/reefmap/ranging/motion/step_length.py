@@ -23,6 +23,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
 
@@ -139,38 +140,28 @@ def unit_step_ranges_reference(
     """`unit_step_ranges` in plain NumPy, the compiled kernel's reference: the same arguments, results and
     errors."""
     f, g, t, length = _checked(rays_source, rays_reference, reference_from_source)
-    # (3, M) columns: np.cross on (M, 3) rows costs several times more at a few hundred matches
     u = (t / length).reshape(3, 1)
     d = np.asarray(reference_from_source.rotation) @ f.T
     g = g.T
     rho = _rho(u, d, g)
     # the reference ray turned within the epipolar plane (normal u x d), across itself
-    along = _cross(_cross(u, d), g)
-    along /= np.maximum(np.sqrt(_dot(along, along)), 1e-300)
+    along = cross_columns(cross_columns(u, d), g)
+    along /= np.maximum(np.sqrt(dot_columns(along, along)), 1e-300)
     turned = g + _ANGLE_STEP_RAD * along
-    turned /= np.sqrt(_dot(turned, turned))
+    turned /= np.sqrt(dot_columns(turned, turned))
     with np.errstate(invalid="ignore", divide="ignore"):
         slope = (np.log(_rho(u, d, turned)) - np.log(rho)) / _ANGLE_STEP_RAD
     return rho, np.where(np.isfinite(rho), slope, np.nan)
 
 
 def _rho(u: NDArray, d: NDArray, g: NDArray) -> NDArray[np.float64]:
-    dxg = _cross(d, g)
-    dd = _dot(dxg, dxg)
+    dxg = cross_columns(d, g)
+    dd = dot_columns(dxg, dxg)
     with np.errstate(invalid="ignore", divide="ignore"):
-        rho = _dot(_cross(g, u), dxg) / dd
-        mu = _dot(_cross(d, u), dxg) / dd
+        rho = dot_columns(cross_columns(g, u), dxg) / dd
+        mu = dot_columns(cross_columns(d, u), dxg) / dd
     ok = (dd > math.sin(_MIN_PARALLAX_RAD) ** 2) & (rho > 0) & (mu > 0)
     return np.where(ok, rho, np.nan)
-
-
-def _cross(a: NDArray, b: NDArray) -> NDArray:
-    """Cross products of (3, M) columns (either may be (3, 1))."""
-    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _dot(a: NDArray, b: NDArray) -> NDArray:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def step_length_from_ranges(
