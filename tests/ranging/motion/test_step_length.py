@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from reefmap.geometry.transform import Transform
-from reefmap.ranging.motion.plane_sweep import block_rays, grey_blocks
 from reefmap.ranging.motion.pose_refine import PoseRefineConfig, refine_relative_pose
 from reefmap.ranging.motion.step_length import (
     StepLength,
@@ -19,7 +18,7 @@ from reefmap.ranging.motion.step_length import (
     unit_step_ranges,
     unit_step_ranges_reference,
 )
-from tests.textured_floor import CAMERA, map_from_sensor, render
+from tests.textured_floor import CAMERA, floor_pair
 
 
 def _scene(seed: int, count: int = 300):
@@ -150,17 +149,10 @@ def test_the_update_is_the_inverse_variance_mean_of_the_two_lengths():
 
 
 def test_the_refinement_fixes_a_wrong_step_length_on_the_rendered_floor():
-    source, reference = map_from_sensor(1.0), map_from_sensor(1.2)
-    source_image, source_range = render(source)
-    reference_image = render(reference)[0]
-    uv = block_rays(CAMERA, 2)[0][::2, ::2].reshape(-1, 2)
-    range_m = source_range[uv[:, 1].astype(int), uv[:, 0].astype(int)]
-    near = np.isfinite(range_m) & (range_m < 2.5)
-    truth = reference.inverse() @ source
+    reference, source, uv, range_m, truth = floor_pair(0.2)
     nav = _longer(truth, 1.03)
-    grey = [grey_blocks(image, 2) for image in (reference_image, source_image)]
-    args = (grey[0], grey[1], uv[near], range_m[near], nav, 3, CAMERA, 2, 5, PoseRefineConfig(min_score=0.7))
-    var = (0.01 * range_m[near]) ** 2
+    args = (reference, source, uv, range_m, nav, 3, CAMERA, 2, 5, PoseRefineConfig(min_score=0.7))
+    var = (0.01 * range_m) ** 2
     fitted = refine_relative_pose(*args, source_range_var_m2=var, source_scale_var=0.0)
     kept = refine_relative_pose(*args)
     length = np.linalg.norm(truth.translation_m)

@@ -196,7 +196,7 @@ def refine_relative_pose(
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
     """
     prior = config.prior_covariance(reference_from_source.translation_m, frames_apart)
-    source_uv, reference_uv, matched = _match_cells(
+    source_uv, reference_uv, matched = match_cells(
         reference_grey,
         source_grey,
         source_cells_uv,
@@ -243,41 +243,14 @@ def match_cells(
     window_px: int,
     config: PoseRefineConfig,
     block_rays_grid: NDArray | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """((M, 2) source pixels, (M, 2) their matches in the reference), full-image (column, row); steps 1-2 of the
-    module docstring. `block_rays_grid` as `refine_relative_pose`.
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """((M, 2) source pixels, (M, 2) their matches in the reference), full-image (column, row), and (M,) each
+    match's index in the given cells; steps 1-2 of the module docstring. `block_rays_grid` as
+    `refine_relative_pose`.
 
     Raises:
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
     """
-    source_uv, reference_uv, _ = _match_cells(
-        reference_grey,
-        source_grey,
-        source_cells_uv,
-        source_range_m,
-        reference_from_source,
-        camera,
-        downsample,
-        window_px,
-        config,
-        block_rays_grid,
-    )
-    return source_uv, reference_uv
-
-
-def _match_cells(
-    reference_grey,
-    source_grey,
-    source_cells_uv,
-    source_range_m,
-    reference_from_source,
-    camera,
-    downsample,
-    window_px,
-    config,
-    block_rays_grid,
-):
-    """`match_cells` and (M,) each match's index in the given cells."""
     ref = np.ascontiguousarray(reference_grey, dtype=np.float64)
     src = np.ascontiguousarray(source_grey, dtype=np.float64)
     if ref.ndim != 2 or ref.shape != src.shape:
