@@ -180,9 +180,10 @@ class PosteriorSensor:
         self._pending: tuple | None = None
         self.last_posterior: RangePosterior | None = None
         """The posterior of the last measured frame (for figures and tests)."""
-        self.refinements: dict[str, int] = dict.fromkeys(("refined", *FALLBACK_REASONS), 0)
+        self.refinements: dict[str, int] = dict.fromkeys(("refined", *FALLBACK_REASONS, "length_disagreed"), 0)
         """Source relative poses of the kept frames by the refinement's outcome ("refined", or why the
-        navigation's pose was kept)."""
+        navigation's pose was kept), and "length_disagreed": refined poses whose length the source's ranges put
+        too far off the navigation's to be fused (`PoseRefinement.length`)."""
         self._outcomes: list[str] = []
         # (reference_from_source, covariance of its error) of each source of the frame being measured
         self._pose_errors: list[tuple[Transform, NDArray[np.float64]]] = []
@@ -339,6 +340,8 @@ class PosteriorSensor:
         )
         self.last_refine_s += time.perf_counter() - started
         self._outcomes.append(result.status)
+        if result.length == "disagreed":
+            self._outcomes.append("length_disagreed")
         return result.reference_from_source, result.covariance
 
     def _pose_variance(self, range_m: NDArray[np.float64]) -> NDArray[np.float64]:

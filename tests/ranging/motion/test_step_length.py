@@ -14,6 +14,7 @@ from reefmap.ranging.motion.pose_refine import PoseRefineConfig, refine_relative
 from reefmap.ranging.motion.step_length import (
     StepLength,
     fuse_step_length,
+    length_agrees,
     step_length_from_ranges,
     unit_step_ranges,
     unit_step_ranges_reference,
@@ -163,6 +164,37 @@ def test_the_refinement_fixes_a_wrong_step_length_on_the_rendered_floor():
     # the length is now known better than the prior's 3 %
     u = truth.translation_m / length
     assert math.sqrt(u @ fitted.covariance[:3, :3] @ u) / length < 0.01
+
+
+def test_ranges_far_off_the_navigations_length_are_not_fused():
+    reference, source, uv, range_m, truth = floor_pair(0.2)
+    nav = _longer(truth, 1.02)
+    config = PoseRefineConfig(min_score=0.7)
+    args = (reference, source, uv, 0.7 * range_m, nav, 3, CAMERA, 2, 5, config)
+    # ranges 30 % short (cells past the sweep's reach whose short peaks alone were kept): 12 prior sds off
+    kept = refine_relative_pose(*args, source_range_var_m2=(0.01 * range_m) ** 2, source_scale_var=0.0)
+    assert kept.status == "refined" and kept.length == "disagreed"
+    length = np.linalg.norm(truth.translation_m)
+    assert abs(np.linalg.norm(kept.reference_from_source.translation_m) / length - 1.02) < 0.005
+    # the same ranges with the gate opened would have been fused
+    opened = refine_relative_pose(
+        *args[:-1],
+        PoseRefineConfig(min_score=0.7, length_gate_sd=100.0),
+        source_range_var_m2=(0.01 * range_m) ** 2,
+        source_scale_var=0.0,
+    )
+    assert opened.length == "fitted"
+    assert np.linalg.norm(opened.reference_from_source.translation_m) / length < 0.8
+
+
+def test_the_gate_is_the_innovation_in_standard_deviations():
+    pose = Transform.from_ypr(0.0, 0.0, 0.0, [0.0, 0.0, -0.2])
+    covariance = np.diag([1e-6, 1e-6, (0.03 * 0.2) ** 2, 1e-6, 1e-6, 1e-6])
+    # innovation 0.2 (e^x - 1); its sd sqrt(0.03^2 + (0.01 e^x)^2) * 0.2
+    for log_ratio, inside in ((0.05, True), (0.12, False), (-0.12, False)):
+        step = StepLength(log_ratio, 0.01**2, 100)
+        z = abs(math.exp(log_ratio) - 1) / math.hypot(0.03, 0.01 * math.exp(log_ratio))
+        assert length_agrees(pose, covariance, step, 3.0) == inside == (z <= 3.0)
 
 
 def test_bad_inputs_are_one_clear_line():

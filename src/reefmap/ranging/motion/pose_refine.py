@@ -39,7 +39,7 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
-from reefmap.ranging.motion.step_length import fuse_step_length, step_length_from_ranges
+from reefmap.ranging.motion.step_length import fuse_step_length, length_agrees, step_length_from_ranges
 
 __all__ = [
     "FALLBACK_REASONS",
@@ -86,6 +86,9 @@ class PoseRefineConfig:
     length_from_ranges: bool = True
     """Also fit the step's length to the source's ranged cells (`reefmap.ranging.motion.step_length`), fused with
     the navigation's; off: the length stays the navigation's, within `scale_sd`."""
+    length_gate_sd: float = 3.0
+    """Largest disagreement of the ranges' length with the navigation's, in standard deviations of their
+    difference; beyond it the navigation's length is kept (`length` "disagreed")."""
     detail_sd_blocks: float = 1.0
     """The matches are made on the grey blocks less their Gaussian blur of this standard deviation, blocks (0: on
     the grey blocks): a light pattern that moves over the floor (the caustics of sunlit water) pulls matches of the
@@ -100,7 +103,7 @@ class PoseRefineConfig:
             raise ValueError(f"motion.posterior.refine.min_score: must lie in [-1, 1], got {self.min_score}")
         if not (math.isfinite(self.detail_sd_blocks) and self.detail_sd_blocks >= 0):
             raise ValueError(f"motion.posterior.refine.detail_sd_blocks: must be >= 0, got {self.detail_sd_blocks}")
-        for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px"):
+        for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px", "length_gate_sd"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"motion.posterior.refine.{name}: must be > 0, got {value}")
@@ -130,12 +133,15 @@ class PoseRefinement:
         covariance: (6, 6) covariance of delta = (translation m, rotation rad) about it.
         status: "refined" or one of `FALLBACK_REASONS`.
         matches: cells matched.
+        length: "fitted" (to the source's ranges), "disagreed" (they were more than `length_gate_sd` off the
+            navigation's, which is kept) or "navigation" (not tried: a fallback, no ranges, too few usable).
     """
 
     reference_from_source: Transform
     covariance: NDArray[np.float64]
     status: str
     matches: int
+    length: str = "navigation"
 
 
 def detail_blocks(grey: NDArray, sd_blocks: float) -> NDArray[np.float64]:
@@ -227,8 +233,11 @@ def refine_relative_pose(
             config.residual_sd_px / camera.fx_px,
             config.min_matches,
         )
-        if step is not None:
+        if step is not None and length_agrees(refined, covariance, step, config.length_gate_sd):
             refined, covariance = fuse_step_length(refined, covariance, step)
+            return PoseRefinement(refined, covariance, "refined", len(source_uv), "fitted")
+        if step is not None:
+            return PoseRefinement(refined, covariance, "refined", len(source_uv), "disagreed")
     return PoseRefinement(refined, covariance, "refined", len(source_uv))
 
 

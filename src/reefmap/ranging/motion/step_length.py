@@ -30,6 +30,7 @@ from reefmap.geometry.transform import Transform
 __all__ = [
     "StepLength",
     "fuse_step_length",
+    "length_agrees",
     "step_length_from_ranges",
     "unit_step_ranges",
     "unit_step_ranges_reference",
@@ -227,18 +228,21 @@ def _weighted_median(values: NDArray, weights: NDArray) -> float:
     return float(values[order][np.searchsorted(cumulative, 0.5 * cumulative[-1])])
 
 
-def fuse_step_length(
-    reference_from_source: Transform, covariance: NDArray, step: StepLength
-) -> tuple[Transform, NDArray[np.float64]]:
-    """The relative pose and its (6, 6) covariance of delta = (v, w) after the measurement of its length.
-
-    A Kalman update with the measured length L exp(log_ratio), of variance var times its square (its derivative
-    by delta: u on v, 0 on w, u the step's direction): the pose moves by delta = K z (applied on the left, as the
-    refinement's steps), the covariance becomes P - K S K^T.
+def length_agrees(reference_from_source: Transform, covariance: NDArray, step: StepLength, gate_sd: float) -> bool:
+    """Whether the ranges' length lies within `gate_sd` standard deviations of the pose's, the deviation's variance
+    the pose's length variance plus the measurement's (the innovation test of a Kalman update). A length far off
+    the navigation's is of ranges that are not the step's: cells past the sweep's reach whose short peaks alone
+    were kept, a source whose ranges drifted; fusing it would pass its error on to every later step.
 
     Raises:
-        ValueError: a covariance that is not (6, 6), a pose without translation, or a non-positive variance.
+        ValueError: as `fuse_step_length`.
     """
+    _, _, innovation, innovation_var = _innovation(reference_from_source, covariance, step)
+    return innovation**2 <= gate_sd**2 * innovation_var
+
+
+def _innovation(reference_from_source: Transform, covariance: NDArray, step: StepLength):
+    """(P, h, z, S): the covariance, the measurement's derivative, the innovation in metres and its variance."""
     cov = np.asarray(covariance, dtype=np.float64)
     if cov.shape != (6, 6):
         raise ValueError(f"fuse_step_length: expected a (6, 6) covariance, got {cov.shape}")
@@ -251,11 +255,25 @@ def fuse_step_length(
     # the measurement in metres, so that a certain one moves the length exactly onto it
     measured = length * math.exp(step.log_ratio)
     h = np.concatenate([t / length, np.zeros(3)])
-    ph = cov @ h
-    innovation_var = float(h @ ph) + step.var * measured**2
-    gain = ph / innovation_var
-    delta = gain * (measured - length)
+    return cov, h, measured - length, float(h @ cov @ h) + step.var * measured**2
+
+
+def fuse_step_length(
+    reference_from_source: Transform, covariance: NDArray, step: StepLength
+) -> tuple[Transform, NDArray[np.float64]]:
+    """The relative pose and its (6, 6) covariance of delta = (v, w) after the measurement of its length.
+
+    A Kalman update with the measured length L exp(log_ratio), of variance var times its square (its derivative
+    by delta: u on v, 0 on w, u the step's direction): the pose moves by delta = K z (applied on the left, as the
+    refinement's steps), the covariance becomes P - K S K^T.
+
+    Raises:
+        ValueError: a covariance that is not (6, 6), a pose without translation, or a non-positive variance.
+    """
+    cov, h, innovation, innovation_var = _innovation(reference_from_source, covariance, step)
+    gain = cov @ h / innovation_var
+    delta = gain * innovation
     turn = matrix_from_axis_angle(delta[3:])
-    moved = Transform(turn @ reference_from_source.rotation, turn @ t + delta[:3])
+    moved = Transform(turn @ reference_from_source.rotation, turn @ reference_from_source.translation_m + delta[:3])
     updated = cov - np.outer(gain, gain) * innovation_var
     return moved, 0.5 * (updated + updated.T)
