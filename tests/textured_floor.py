@@ -43,25 +43,3 @@ def render(map_from_sensor: Transform, gain: float = 1.0) -> tuple[np.ndarray, n
     grey = np.where(np.isfinite(range_m), texture(hit[:, 0], hit[:, 1]), 0.0) * gain
     image = np.repeat(np.clip(grey * 255.0 + 0.5, 0, 255).astype(np.uint8)[:, None], 3, axis=1)
     return image.reshape(CAMERA.height_px, CAMERA.width_px, 3), range_m.reshape(CAMERA.height_px, CAMERA.width_px)
-
-
-def floor_pair(step_m: float, downsample: int = 2, stride: int = 2, max_range_m: float = 2.5):
-    """Two frames step_m apart along the track (the source at x = 1 m): (reference grey blocks, source grey
-    blocks, the source's cells (N, 2) at every stride-th block within max_range_m, their true ranges (N,),
-    reference_from_source)."""
-    from reefmap.ranging.motion.plane_sweep import block_rays, grey_blocks
-
-    source, reference = map_from_sensor(1.0), map_from_sensor(1.0 + step_m)
-    source_image, source_range = render(source)
-    reference_image = render(reference)[0]
-    uv = block_rays(CAMERA, downsample)[0][::stride, ::stride].reshape(-1, 2)
-    range_m = source_range[uv[:, 1].astype(int), uv[:, 0].astype(int)]
-    near = np.isfinite(range_m) & (range_m < max_range_m)
-    truth = reference.inverse() @ source
-    return (
-        grey_blocks(reference_image, downsample),
-        grey_blocks(source_image, downsample),
-        uv[near],
-        range_m[near],
-        truth,
-    )

@@ -212,34 +212,3 @@ def test_the_relative_poses_uncertainty_widens_every_measurement():
         ]
     )
     assert len(pairs) > 300 and np.all(pairs[:, 0] > pairs[:, 1])
-
-
-def test_a_step_the_navigation_got_too_long_is_shortened_by_the_sources_ranges():
-    from reefmap.ranging.motion.pose_refine import PoseRefineConfig
-
-    # the last frame's navigation puts it 12 mm too far along the track: its steps to the sources at lags 2 and 4
-    # are 7.5 % and 3.75 % too long, which the epipolar geometry cannot see and the sources' ranges can
-    glitch_m = 0.012
-    frames = 9
-
-    def fly(length_from_ranges: bool) -> dict[int, float]:
-        sensor = _sensor(refine=PoseRefineConfig(length_from_ranges=length_from_ranges))
-        for k in range(frames):
-            image, range_m = render(map_from_sensor(STEP_M * k))
-            nav = (
-                _pose(k)
-                if k < frames - 1
-                else PoseWithCovariance(map_from_sensor(STEP_M * k + glitch_m), _pose(k).covariance)
-            )
-            sensor.measure(image, _vague(range_m), nav)
-            sensor.push(image, nav)
-        assert sensor.refinements["refined"] > 0
-        return {lag: float(np.linalg.norm(move.translation_m)) for lag, move in sensor.last_source_moves.items()}
-
-    fitted, kept = fly(True), fly(False)
-    for lag in SWEEP.lags_frames:
-        truth = STEP_M * lag
-        assert abs(kept[lag] - truth) > 0.8 * glitch_m
-        # the sources' own ranges were swept with steps known to the navigation's 3 %, about what this step's
-        # length is known to: the two weigh alike and the error about halves (12 -> 6 / 7 mm)
-        assert abs(fitted[lag] - truth) < 0.7 * glitch_m, (lag, fitted[lag] - truth)

@@ -180,10 +180,9 @@ class PosteriorSensor:
         self._pending: tuple | None = None
         self.last_posterior: RangePosterior | None = None
         """The posterior of the last measured frame (for figures and tests)."""
-        self.refinements: dict[str, int] = dict.fromkeys(("refined", *FALLBACK_REASONS, "length_disagreed"), 0)
+        self.refinements: dict[str, int] = dict.fromkeys(("refined", *FALLBACK_REASONS), 0)
         """Source relative poses of the kept frames by the refinement's outcome ("refined", or why the
-        navigation's pose was kept), and "length_disagreed": refined poses whose length the source's ranges put
-        too far off the navigation's to be fused (`PoseRefinement.length`)."""
+        navigation's pose was kept)."""
         self._outcomes: list[str] = []
         # (reference_from_source, covariance of its error) of each source of the frame being measured
         self._pose_errors: list[tuple[Transform, NDArray[np.float64]]] = []
@@ -318,7 +317,7 @@ class PosteriorSensor:
     ) -> tuple[Transform, NDArray[np.float64]]:
         """(reference_from_source, the (6, 6) covariance of its error) of one source: the navigation's with the
         refinement's prior, refined from the frames' `detail_blocks` where enabled."""
-        _, source_detail, map_from_source, (cells_uv, range_m, range_var_m2, scale_var) = source
+        _, source_detail, map_from_source, (cells_uv, range_m) = source
         nav = map_from_sensor.inverse() @ map_from_source
         if not self.config.refine.enabled:
             return nav, self.config.refine.prior_covariance(nav.translation_m, lag)
@@ -335,13 +334,9 @@ class PosteriorSensor:
             self.sweep.window_px,
             self.config.refine,
             self._grid[1],
-            range_var_m2,
-            scale_var,
         )
         self.last_refine_s += time.perf_counter() - started
         self._outcomes.append(result.status)
-        if result.length == "disagreed":
-            self._outcomes.append("length_disagreed")
         return result.reference_from_source, result.covariance
 
     def _pose_variance(self, range_m: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -362,28 +357,11 @@ class PosteriorSensor:
 
     def _ranged_cells(
         self, posterior: RangePosterior, peak: NDArray[np.bool_]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
-        """(cells_uv (N, 2), range_m (N,), range_var_m2 (N,), scale_var) of the cells whose peak measures
-        (`_measurements`): where later frames look for this one's cells to refine their relative pose, with the
-        peaks' variances and the relative variance of the scale its sources' step lengths give all its ranges."""
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(cells_uv (N, 2), range_m (N,)) of the cells whose peak measures (`_measurements`): where later frames
+        look for this one's cells to refine their relative pose."""
         ranged = peak & (posterior.far <= self.config.max_far)
-        var = self.config.peak_variance_gain * posterior.peak_var_m2[ranged]
-        return self._cell_uv[ranged], posterior.peak_range_m[ranged], var, self._scale_var()
-
-    def _scale_var(self) -> float:
-        """Relative variance of the step lengths of this frame's sources (their inverse-variance mean, the errors
-        fully correlated, as `_pose_variance`); the prior's `scale_sd` without sources."""
-        sds = []
-        for pose, cov in self._pose_errors:
-            t = np.asarray(pose.translation_m, dtype=np.float64)
-            length_sq = float(t @ t)
-            if length_sq > 0:
-                sds.append(math.sqrt(max(float(t @ cov[:3, :3] @ t), 0.0)) / length_sq)
-        sds = [sd for sd in sds if sd > 0]
-        if not sds:
-            return self.config.refine.scale_sd**2
-        weights = [1.0 / sd**2 for sd in sds]
-        return (sum(w * sd for w, sd in zip(weights, sds, strict=True)) / sum(weights)) ** 2
+        return self._cell_uv[ranged], posterior.peak_range_m[ranged]
 
     def _peak_cells(self, posterior: RangePosterior) -> NDArray[np.bool_]:
         cfg = self.config

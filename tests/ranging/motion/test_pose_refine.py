@@ -20,7 +20,7 @@ from reefmap.ranging.motion.pose_refine import (
     match_cells,
     refine_relative_pose,
 )
-from tests.textured_floor import CAMERA, floor_pair, map_from_sensor, render
+from tests.textured_floor import CAMERA, map_from_sensor, render
 
 WIDE = PinholeCamera.from_fov(512, 384, 80.0)
 
@@ -115,17 +115,27 @@ def _axis_angle(rotation):
     return axis / (2 * math.sin(angle)) * angle
 
 
+def _floor_pair(step_m: float):
+    source, reference = map_from_sensor(1.0), map_from_sensor(1.0 + step_m)
+    source_image, source_range = render(source)
+    reference_image = render(reference)[0]
+    uv = block_rays(CAMERA, 2)[0][::2, ::2].reshape(-1, 2)
+    range_m = source_range[uv[:, 1].astype(int), uv[:, 0].astype(int)]
+    near = np.isfinite(range_m) & (range_m < 2.5)
+    truth = reference.inverse() @ source
+    return grey_blocks(reference_image, 2), grey_blocks(source_image, 2), uv[near], range_m[near], truth
+
+
 def test_cells_of_a_textured_floor_are_found_where_they_moved():
-    reference, source, uv, range_m, truth = floor_pair(0.1)
+    reference, source, uv, range_m, truth = _floor_pair(0.1)
     nav = _step(truth, np.array([0.004, 0.0, 0.0, 0.0, 0.002, 0.0]))
     config = PoseRefineConfig(min_score=0.7)
     # ranges 5 % long place the search off the true match: it still finds it
-    found_source, found_reference, index = match_cells(reference, source, uv, 1.05 * range_m, nav, CAMERA, 2, 5, config)
+    found_source, found_reference = match_cells(reference, source, uv, 1.05 * range_m, nav, CAMERA, 2, 5, config)
     assert len(found_source) > 40
-    # each match names its cell
-    np.testing.assert_array_equal(uv[index], found_source)
     rays = CAMERA.rays(found_source)
-    ranges = range_m[index]
+    lookup = {tuple(p): r for p, r in zip(uv, range_m, strict=True)}
+    ranges = np.array([lookup[tuple(p)] for p in found_source])
     expected = CAMERA.project(truth.apply(rays * ranges[:, None]))
     error = np.linalg.norm(found_reference - expected, axis=1)
     assert np.median(error) < 0.5
@@ -218,7 +228,7 @@ def test_the_detail_keeps_a_drifting_light_from_pulling_the_matches():
     lean = {}
     for sd in (0.0, 1.0):
         grey_reference, grey_source = (detail_blocks(grey_blocks(image, 2), sd) for image in (reference, source))
-        found_source, found_reference, _ = match_cells(
+        found_source, found_reference = match_cells(
             grey_reference, grey_source, uv[near], range_m[near], truth, CAMERA, 2, 5, PoseRefineConfig()
         )
         assert len(found_source) > 100

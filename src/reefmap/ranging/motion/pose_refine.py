@@ -16,10 +16,7 @@ range its own posterior decided (a peak) are looked for in the reference frame:
    ray and the plane through the reference centre, the source centre and the cell's ray: the ranges do not
    enter, so an error of the ranges cannot feed back into the pose) plus the navigation's prior
    (`PoseRefineConfig.prior_covariance`). Two frames' images fix the rotation and the direction of the
-   translation, not its length;
-4. the length is fitted to the source's own ranges of the matched cells, fused with the navigation's
-   (`reefmap.ranging.motion.step_length`, `length_from_ranges`): where the source gives no ranges with
-   variances, or too few usable ones, it stays the navigation's, within `scale_sd`.
+   translation, not its length: that stays the navigation's, within `scale_sd`.
 The navigation's pose is kept, with the reason, where too few cells match (`few_matches`) or the epipolar cost
 did not fall (`no_improvement`). The result's covariance is the inverse of the Huber cost's Hessian (with the
 prior's) at the final pose.
@@ -39,7 +36,6 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
-from reefmap.ranging.motion.step_length import fuse_step_length, length_agrees, step_length_from_ranges
 
 __all__ = [
     "FALLBACK_REASONS",
@@ -83,12 +79,6 @@ class PoseRefineConfig:
     1 / |residual| (Huber)."""
     iterations: int = 5
     """Gauss-Newton iterations."""
-    length_from_ranges: bool = True
-    """Also fit the step's length to the source's ranged cells (`reefmap.ranging.motion.step_length`), fused with
-    the navigation's; off: the length stays the navigation's, within `scale_sd`."""
-    length_gate_sd: float = 3.0
-    """Largest disagreement of the ranges' length with the navigation's, in standard deviations of their
-    difference; beyond it the navigation's length is kept (`length` "disagreed")."""
     detail_sd_blocks: float = 1.0
     """The matches are made on the grey blocks less their Gaussian blur of this standard deviation, blocks (0: on
     the grey blocks): a light pattern that moves over the floor (the caustics of sunlit water) pulls matches of the
@@ -103,7 +93,7 @@ class PoseRefineConfig:
             raise ValueError(f"motion.posterior.refine.min_score: must lie in [-1, 1], got {self.min_score}")
         if not (math.isfinite(self.detail_sd_blocks) and self.detail_sd_blocks >= 0):
             raise ValueError(f"motion.posterior.refine.detail_sd_blocks: must be >= 0, got {self.detail_sd_blocks}")
-        for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px", "length_gate_sd"):
+        for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"motion.posterior.refine.{name}: must be > 0, got {value}")
@@ -133,15 +123,12 @@ class PoseRefinement:
         covariance: (6, 6) covariance of delta = (translation m, rotation rad) about it.
         status: "refined" or one of `FALLBACK_REASONS`.
         matches: cells matched.
-        length: "fitted" (to the source's ranges), "disagreed" (they were more than `length_gate_sd` off the
-            navigation's, which is kept) or "navigation" (not tried: a fallback, no ranges, too few usable).
     """
 
     reference_from_source: Transform
     covariance: NDArray[np.float64]
     status: str
     matches: int
-    length: str = "navigation"
 
 
 def detail_blocks(grey: NDArray, sd_blocks: float) -> NDArray[np.float64]:
@@ -173,8 +160,6 @@ def refine_relative_pose(
     window_px: int,
     config: PoseRefineConfig,
     block_rays_grid: NDArray | None = None,
-    source_range_var_m2: NDArray | None = None,
-    source_scale_var: float | None = None,
 ) -> PoseRefinement:
     """Refine the navigation's `reference_from_source` from the two frames' grey blocks (module docstring).
 
@@ -191,9 +176,6 @@ def refine_relative_pose(
         config: refinement settings.
         block_rays_grid: (h, w, 3) unit rays of the block centres (`block_rays(camera, downsample)[1]`), when
             the caller keeps them (computed from the camera otherwise).
-        source_range_var_m2: (N,) the variances of `source_range_m`, m^2, and
-        source_scale_var: the relative variance of the source's range scale: with both, and
-            `config.length_from_ranges`, the step's length is fitted to the ranges too.
 
     Returns:
         `PoseRefinement`.
@@ -202,7 +184,7 @@ def refine_relative_pose(
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
     """
     prior = config.prior_covariance(reference_from_source.translation_m, frames_apart)
-    source_uv, reference_uv, matched = match_cells(
+    source_uv, reference_uv = match_cells(
         reference_grey,
         source_grey,
         source_cells_uv,
@@ -222,22 +204,6 @@ def refine_relative_pose(
     if fit is None:
         return PoseRefinement(reference_from_source, prior, "no_improvement", len(source_uv))
     refined, covariance = fit
-    if config.length_from_ranges and source_range_var_m2 is not None and source_scale_var is not None:
-        step = step_length_from_ranges(
-            rays_source,
-            rays_reference,
-            np.asarray(source_range_m, dtype=np.float64).reshape(-1)[matched],
-            np.asarray(source_range_var_m2, dtype=np.float64).reshape(-1)[matched],
-            source_scale_var,
-            refined,
-            config.residual_sd_px / camera.fx_px,
-            config.min_matches,
-        )
-        if step is not None and length_agrees(refined, covariance, step, config.length_gate_sd):
-            refined, covariance = fuse_step_length(refined, covariance, step)
-            return PoseRefinement(refined, covariance, "refined", len(source_uv), "fitted")
-        if step is not None:
-            return PoseRefinement(refined, covariance, "refined", len(source_uv), "disagreed")
     return PoseRefinement(refined, covariance, "refined", len(source_uv))
 
 
@@ -252,10 +218,9 @@ def match_cells(
     window_px: int,
     config: PoseRefineConfig,
     block_rays_grid: NDArray | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
-    """((M, 2) source pixels, (M, 2) their matches in the reference), full-image (column, row), and (M,) each
-    match's index in the given cells; steps 1-2 of the module docstring. `block_rays_grid` as
-    `refine_relative_pose`.
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """((M, 2) source pixels, (M, 2) their matches in the reference), full-image (column, row); steps 1-2 of the
+    module docstring. `block_rays_grid` as `refine_relative_pose`.
 
     Raises:
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
@@ -271,12 +236,10 @@ def match_cells(
     s = float(downsample)
     offset = (s - 1.0) / 2.0
     keep = np.isfinite(rng) & (rng > 0) & np.all(np.isfinite(uv), axis=1)
-    index = np.flatnonzero(keep)
     uv, rng = uv[keep], rng[keep]
     grid = (uv - offset) / s
     cells = np.rint(grid).astype(np.int64)
-    chosen = _most_textured(src, cells, window_px // 2, config.max_cells)
-    uv, rng, cells, index = uv[chosen], rng[chosen], cells[chosen], index[chosen]
+    uv, rng, cells = _most_textured(src, uv, rng, cells, window_px // 2, config.max_cells)
     # each window block's point at the cell's range (the sweep's model of the surface), predicted in the reference
     half = window_px // 2
     steps = np.arange(-half, half + 1, dtype=np.float64)
@@ -294,7 +257,7 @@ def match_cells(
         config.min_score,
     )
     ok = np.isfinite(found[:, 0])
-    return uv[ok], found[ok] * s + offset, index[ok]
+    return uv[ok], found[ok] * s + offset
 
 
 def _block_rays(camera, downsample, uv, grid):
@@ -307,17 +270,15 @@ def _block_rays(camera, downsample, uv, grid):
     return np.asarray(grid)[row, col]
 
 
-def _most_textured(image, cells, half, count):
-    """Indices of the cells inside the image by a window whose window has the largest grey variance, at most
-    `count`."""
+def _most_textured(image, uv, rng, cells, half, count):
+    """The cells inside the image by a window whose window has the largest grey variance, at most `count`."""
     h, w = image.shape
-    inside = np.flatnonzero(
-        (cells[:, 0] >= half) & (cells[:, 0] < w - half) & (cells[:, 1] >= half) & (cells[:, 1] < h - half)
-    )
-    variance = _window_variance(image, cells[inside], half)
+    inside = (cells[:, 0] >= half) & (cells[:, 0] < w - half) & (cells[:, 1] >= half) & (cells[:, 1] < h - half)
+    uv, rng, cells = uv[inside], rng[inside], cells[inside]
+    variance = _window_variance(image, cells, half)
     order = np.argsort(variance)[::-1][:count]
     order = order[variance[order] > 1e-5]
-    return inside[order]
+    return uv[order], rng[order], cells[order]
 
 
 @numba.njit(cache=True, error_model="numpy")
