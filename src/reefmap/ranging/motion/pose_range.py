@@ -52,10 +52,7 @@ def pose_range_jacobian(
 
 def _jacobian_columns(rays_reference, range_m, reference_from_source: Transform):
     """(ranges (N,), dr / d(v, w) as (6, N) columns, NaN or inf without parallax)."""
-    f = np.asarray(rays_reference, dtype=np.float64).reshape(-1, 3)
-    r = np.asarray(range_m, dtype=np.float64).reshape(-1)
-    if len(f) != len(r):
-        raise ValueError(f"pose_range_jacobian: {len(f)} rays but {len(r)} ranges")
+    f, r = _cells(rays_reference, range_m, "pose_range_jacobian")
     # components as (N,) columns: np.cross on (N, 3) rows costs several times more at the sensor's 12,000 cells
     f = f.T
     c = np.asarray(reference_from_source.translation_m, dtype=np.float64).reshape(3, 1)
@@ -77,6 +74,15 @@ def _jacobian_columns(rays_reference, range_m, reference_from_source: Transform)
         return ranges, np.concatenate([g_b, d_w]) / bb
 
 
+def _cells(rays_reference: NDArray, range_m: NDArray, name: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(N, 3) rays and (N,) ranges as contiguous float64, or a one-line error naming `name`."""
+    f = np.ascontiguousarray(np.asarray(rays_reference, dtype=np.float64).reshape(-1, 3))
+    r = np.ascontiguousarray(np.asarray(range_m, dtype=np.float64).reshape(-1))
+    if len(f) != len(r):
+        raise ValueError(f"{name}: {len(f)} rays but {len(r)} ranges")
+    return f, r
+
+
 def pose_range_variance(
     rays_reference: NDArray, range_m: NDArray, reference_from_source: Transform, covariance: NDArray
 ) -> NDArray[np.float64]:
@@ -89,10 +95,7 @@ def pose_range_variance(
             (`validate_covariance`), or rays and ranges that do not agree.
     """
     cov = validate_covariance(covariance, "pose_range_variance: covariance")
-    f = np.ascontiguousarray(np.asarray(rays_reference, dtype=np.float64).reshape(-1, 3))
-    r = np.ascontiguousarray(np.asarray(range_m, dtype=np.float64).reshape(-1))
-    if len(f) != len(r):
-        raise ValueError(f"pose_range_variance: {len(f)} rays but {len(r)} ranges")
+    f, r = _cells(rays_reference, range_m, "pose_range_variance")
     c = np.asarray(reference_from_source.translation_m, dtype=np.float64)
     return _variance_kernel(f, r, c[0], c[1], c[2], cov)
 
