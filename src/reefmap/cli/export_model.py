@@ -71,17 +71,28 @@ def run_export_model(
         width_px, height_px = model.config.frame_size_px if model.config.position_input else (512, 384)
         export_onnx(model, work / "range_net.onnx", width_px=width_px, height_px=height_px, calibration=calibration)
         card = _card(model, ckpt, state, width_px, height_px, calibration_record, recipe, count_parameters(model))
-        for item in metrics:
-            name, _, path = item.partition("=")
-            try:
-                card["metrics"][name] = json.loads(Path(path).read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise ValueError(f"--metrics {item}: cannot read ({exc})") from exc
+        card["metrics"].update(read_metrics(metrics))
         write_json(work / "model_card.json", card)
-        write_atomic(work / "MODEL_CARD.md", lambda h: h.write(_markdown(card).encode()))
+        write_atomic(work / "MODEL_CARD.md", lambda h: h.write(markdown_card(card).encode()))
     size = sum((out_dir / n).stat().st_size for n in ("range_net.onnx", "range_net.pt"))
     print(f"reefmap export-model: {card['parameters']} parameters, {size / 1e6:.2f} MB -> {out_dir}")
     return card
+
+
+def read_metrics(items: list[str]) -> dict:
+    """NAME -> the metrics read from each `NAME=metrics.json` of `items`.
+
+    Raises:
+        ValueError: naming the item, where its file cannot be read or is not JSON.
+    """
+    found = {}
+    for item in items:
+        name, _, path = item.partition("=")
+        try:
+            found[name] = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--metrics {item}: cannot read ({exc})") from exc
+    return found
 
 
 def _envelope(summary: dict) -> dict:
@@ -130,7 +141,8 @@ def _card(
     }
 
 
-def _markdown(card: dict) -> str:
+def markdown_card(card: dict) -> str:
+    """MODEL_CARD.md of a model card."""
     lines = [
         f"# {card['name']}",
         "",
@@ -153,6 +165,7 @@ def _markdown(card: dict) -> str:
             f"{cal['nll_before']:.3f} -> {cal['nll_after']:.3f}",
             "",
         ]
+    lines += _familiarity_lines(card.get("familiarity"))
     if card.get("recipe"):
         lines += ["## Recipe", "", "```", card["recipe"], "```", ""]
     t = card.get("training", {})
@@ -184,6 +197,29 @@ def _markdown(card: dict) -> str:
             )
         lines.append("")
     return "\n".join(lines)
+
+
+def _familiarity_lines(record: dict | None) -> list[str]:
+    if not record:
+        return []
+    lines = [
+        "## Familiarity",
+        "",
+        f"- logits times 1 / (1 + {record['rate']:.4f} max(0, d - {record['onset']:.2f}) + {record['lens_rate']:.3f} "
+        f"|ln(f / {record['training_focal_px']:.1f} px)|), d the Mahalanobis distance of an image's mean deepest "
+        f"features from {record['reference_frames']} reference frames, f the camera's horizontal focal length at "
+        f"the input size (`reefmap fit-familiarity`; {record['fitted_on']}); the ONNX graph applies the d term and "
+        "gives d as its second output, RangeEstimator the lens term where it is given the camera",
+        "",
+        "| fitting set | frames | median d | pixel accuracy | NLL | ECE |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, s in record["sets"].items():
+        lines.append(
+            f"| {name} | {s['frames']} | {s['median_distance']:.1f} | {s['pixel_accuracy']:.3f} | "
+            f"{s['nll_before']:.3f} -> {s['nll_after']:.3f} | {s['ece_before']:.3f} -> {s['ece_after']:.3f} |"
+        )
+    return [*lines, ""]
 
 
 def register(groups: CommandGroups) -> None:

@@ -45,10 +45,10 @@ def run_evaluate_real(
         from reefmap.viz.frames import plot_frames  # matplotlib: loaded only to draw
     for frame in source.frames():
         labels = labels_with_holes(frame.range_m, estimator.bins)[None]
-        probs = estimator.probabilities(frame.image)
+        probs = estimator.probabilities(frame.image, frame.camera)
         scored = plain.add(probs, labels, [frame.frame])[0]
         twin = fit_image(grey_world(frame.image_full), size)
-        twins.add(estimator.probabilities(twin), labels, [frame.frame])
+        twins.add(estimator.probabilities(twin, frame.camera), labels, [frame.frame])
         if figures:
             accuracy = "-" if scored["pixel_accuracy"] is None else f"{scored['pixel_accuracy']:.2f}"
             caption = f"{frame.frame}: pixel accuracy {accuracy} ({scored['valid_pixels']} valid pixels)"

@@ -17,7 +17,7 @@ from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.measured import labels_with_holes
 from reefmap.ranging.network.training_split import SplitArrays, log_range_target, split_of_terrain
 
-__all__ = ["camera_envelope_of", "is_real_folder", "load_real_split", "load_split"]
+__all__ = ["camera_envelope_of", "is_real_folder", "load_real_split", "load_split", "split_fov_deg"]
 
 logger = logging.getLogger(__name__)
 
@@ -92,6 +92,32 @@ def _log_range(path: Path, shape: tuple[int, ...]) -> np.ndarray:
         return log_range_target(range_m)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
+
+
+def split_fov_deg(dataset_dir: str | os.PathLike, split: str) -> np.ndarray:
+    """(N,) the horizontal field of view (deg) of each frame `load_split([dataset_dir], split)` loads, in its
+    order: the frame's own where frames.csv gives one, else the folder's camera's.
+
+    Raises:
+        ValueError: not a training dataset, or a field of view that is not a number.
+    """
+    root = Path(dataset_dir)
+    frames, info = root / "frames.csv", root / "camera_info.yaml"
+    if not (frames.is_file() and info.is_file()):
+        raise ValueError(f"{root}: not a training dataset (no frames.csv or camera_info.yaml)")
+    folder_fov = read_camera_info_yaml(info).horizontal_fov_deg
+    with open(frames, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    try:
+        return np.array(
+            [
+                float(row.get("horizontal_fov_deg") or folder_fov)
+                for row in rows
+                if split == "all" or split_of_terrain(int(row["terrain_seed"])) == split
+            ]
+        )
+    except (KeyError, ValueError) as exc:
+        raise ValueError(f"{frames}: bad frame row ({exc})") from exc
 
 
 def camera_envelope_of(dataset_dirs: list[str | os.PathLike]) -> dict | None:

@@ -161,7 +161,7 @@ class Pipeline:
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         try:
-            probabilities = self.estimator.probabilities(img)[0]
+            probabilities = self.estimator.probabilities(img, self.camera)[0]
         except ValueError as exc:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started

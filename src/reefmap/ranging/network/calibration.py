@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 from scipy.special import log_softmax
 
+from reefmap.ranging.network.familiarity import Familiarity
 from reefmap.ranging.network.training_split import SplitArrays
 
 if TYPE_CHECKING:
@@ -33,12 +34,16 @@ logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class LogitCalibration:
-    """calibrated logits = inverse_temperature * logits + class_bias."""
+    """calibrated logits = g(d) (inverse_temperature * logits + class_bias), g the familiarity's flattening of
+    the image's feature distance d (1 without one); `apply` applies the part that needs no features."""
 
     inverse_temperature: float = 1.0
     """s > 0; above 1 sharpens the distribution, below 1 flattens it."""
     class_bias: tuple[float, ...] | None = None
     """(C,) added to the logits; None: no bias."""
+    familiarity: Familiarity | None = None
+    """The flattening of images far from the training frames (`reefmap.ranging.network.familiarity`), applied to
+    the calibrated logits by the exported graphs; None: every image keeps its probabilities."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.inverse_temperature) and self.inverse_temperature > 0):
@@ -62,10 +67,13 @@ class LogitCalibration:
         return z + np.asarray(self.class_bias).reshape(shape)
 
     def to_dict(self) -> dict:
-        return {
+        data = {
             "inverse_temperature": float(self.inverse_temperature),
             "class_bias": None if self.class_bias is None else [float(b) for b in self.class_bias],
         }
+        if self.familiarity is not None:
+            data["familiarity"] = self.familiarity.to_dict()
+        return data
 
     @classmethod
     def from_dict(cls, data: dict | None) -> LogitCalibration:
@@ -76,11 +84,16 @@ class LogitCalibration:
         """
         if not data:
             return cls()
-        unknown = set(data) - {"inverse_temperature", "class_bias"}
+        unknown = set(data) - {"inverse_temperature", "class_bias", "familiarity"}
         if unknown:
             raise ValueError(f"calibration: unknown keys {sorted(unknown)}")
         bias = data.get("class_bias")
-        return cls(float(data.get("inverse_temperature", 1.0)), None if bias is None else tuple(float(b) for b in bias))
+        familiarity = data.get("familiarity")
+        return cls(
+            float(data.get("inverse_temperature", 1.0)),
+            None if bias is None else tuple(float(b) for b in bias),
+            None if familiarity is None else Familiarity.from_dict(familiarity),
+        )
 
 
 def mean_nll(logits: ArrayLike, labels: ArrayLike) -> float:

@@ -20,9 +20,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.geometry.camera import PinholeCamera
 from reefmap.ranging.bins import RangeBins, range_moments
 from reefmap.ranging.network.calibration import LogitCalibration
 from reefmap.ranging.network.config import ERFNetConfig
+from reefmap.ranging.network.familiarity import flattening, lens_distance
 from reefmap.ranging.network.inputs import normalise
 
 if TYPE_CHECKING:
@@ -45,6 +47,7 @@ logger = logging.getLogger(__name__)
 SHIPPED_MODEL_DIR = Path(__file__).parents[1] / "models"
 _ONNX_NAME = "range_net.onnx"
 _TORCH_NAME = "range_net.pt"
+_OUTPUTS = ["probabilities", "feature_distance"]
 
 
 def load_torch_model(path: str | os.PathLike) -> RangeNet:
@@ -140,20 +143,35 @@ def channel_softmax(logits: torch.Tensor) -> torch.Tensor:
 
 
 def _probability_head(net: RangeNet, calibration: LogitCalibration):
-    """torch module: image batch -> calibrated softmax probabilities (what the ONNX file computes)."""
+    """torch module: image batch -> calibrated softmax probabilities (what the ONNX file computes), and with a
+    familiarity also each image's feature distance (N,)."""
     import torch
 
     scale = float(calibration.inverse_temperature)
     bias = torch.tensor(calibration.class_bias or [0.0] * net.config.num_classes, dtype=torch.float32)
+    familiarity = calibration.familiarity
+    if familiarity is not None and familiarity.num_features != net.config.widths[-1]:
+        raise ValueError(
+            f"calibration: the familiarity measures {familiarity.num_features} features, "
+            f"the network has {net.config.widths[-1]}"
+        )
 
     class _Probabilities(torch.nn.Module):
         def __init__(self) -> None:
             super().__init__()
             self.net = net
             self.register_buffer("bias", bias.view(1, -1, 1, 1))
+            if familiarity is not None:
+                self.register_buffer("feature_mean", torch.tensor(familiarity.feature_mean, dtype=torch.float32))
+                self.register_buffer("whitening", torch.tensor(familiarity.whitening.T, dtype=torch.float32))
 
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            return channel_softmax(self.net(x) * scale + self.bias)
+        def forward(self, x: torch.Tensor):
+            if familiarity is None:
+                return channel_softmax(self.net(x) * scale + self.bias)
+            logits, features = self.net.forward_with_features(x)
+            distance = ((features - self.feature_mean) @ self.whitening).square().sum(dim=1).sqrt()
+            flat = 1.0 / (1.0 + familiarity.rate * torch.relu(distance - familiarity.onset))
+            return channel_softmax((logits * scale + self.bias) * flat.view(-1, 1, 1, 1)), distance
 
     return _Probabilities().eval()
 
@@ -165,11 +183,12 @@ def export_onnx(
     height_px: int = 384,
     calibration: LogitCalibration | None = None,
 ) -> Path:
-    """Export to ONNX (opset 17) with a dynamic batch axis; the output is softmax probabilities of the
-    calibrated logits (`calibration`, default identity). The graph's input is `image` (N, 3, H, W).
+    """Export to ONNX (opset 17) with a dynamic batch axis; the output `probabilities` is softmax probabilities
+    of the calibrated logits (`calibration`, default identity), and with a familiarity a second output
+    `feature_distance` (N,) holds each image's distance. The graph's input is `image` (N, 3, H, W).
 
     Raises:
-        ValueError: if the size is not a multiple of the network's stride.
+        ValueError: if the size is not a multiple of the network's stride, or a familiarity of another width.
     """
     import torch
 
@@ -179,6 +198,7 @@ def export_onnx(
     wrapper = _probability_head(model.eval(), calibration or LogitCalibration())
     inputs = (torch.zeros(1, 3, height_px, width_px),)
     names = ["image"]
+    outputs = ["probabilities"] if (calibration is None or calibration.familiarity is None) else _OUTPUTS
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.onnx.export(
@@ -186,12 +206,49 @@ def export_onnx(
         inputs,
         str(out),
         input_names=names,
-        output_names=["probabilities"],
-        dynamic_axes={**{name: {0: "batch"} for name in names}, "probabilities": {0: "batch"}},
+        output_names=outputs,
+        dynamic_axes={name: {0: "batch"} for name in names + outputs},
         opset_version=17,
         dynamo=False,
     )
+    if calibration is not None and calibration.familiarity is not None:
+        _store_lens_terms(out, calibration.familiarity)
     return out
+
+
+def _store_lens_terms(path: Path, familiarity) -> None:
+    """The familiarity's scalars in the ONNX file's metadata: the graph applies the feature term, and
+    `RangeEstimator` reads these for the lens term, which needs the camera."""
+    import onnx
+
+    graph = onnx.load(str(path))
+    entry = graph.metadata_props.add()
+    entry.key = _LENS_METADATA
+    entry.value = json.dumps({key: float(getattr(familiarity, key)) for key in _LENS_KEYS})
+    onnx.save(graph, str(path))
+
+
+_LENS_KEYS = ("onset", "rate", "training_focal_px", "lens_rate")
+_LENS_METADATA = "reefmap.familiarity"
+
+
+def _lens_terms(metadata: dict[str, str], path: Path) -> dict[str, float] | None:
+    """The familiarity's scalars from an ONNX file's metadata (None where it has none).
+
+    Raises:
+        ValueError: naming the file, where the entry is not JSON, lacks a scalar or holds one that is not a
+            number >= 0.
+    """
+    if _LENS_METADATA not in metadata:
+        return None
+    try:
+        record = json.loads(metadata[_LENS_METADATA])
+        terms = {key: float(record[key]) for key in _LENS_KEYS}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: bad familiarity metadata ({type(exc).__name__}: {exc})") from exc
+    if not all(np.isfinite(v) and v >= 0 for v in terms.values()) or terms["training_focal_px"] <= 0:
+        raise ValueError(f"{path}: bad familiarity metadata {terms}")
+    return terms
 
 
 class RangeEstimator:
@@ -239,6 +296,9 @@ class RangeEstimator:
             except Exception as exc:  # onnxruntime raises its own exception types for unreadable models
                 raise ValueError(f"{path}: corrupt ONNX model ({type(exc).__name__}: {exc})") from exc
             self.num_classes = int(self._session.get_outputs()[0].shape[1])
+            self.has_familiarity = [o.name for o in self._session.get_outputs()] == _OUTPUTS
+            metadata = self._session.get_modelmeta().custom_metadata_map
+            self._lens = _lens_terms(metadata, path) if self.has_familiarity else None
             self.model_file = path
         elif backend == "torch":
             import torch
@@ -247,6 +307,9 @@ class RangeEstimator:
             net, calibration = load_checkpoint(self.model_dir / _TORCH_NAME)
             self._model = _probability_head(net, calibration)
             self.num_classes = net.config.num_classes
+            self.has_familiarity = calibration.familiarity is not None
+            familiarity = calibration.familiarity
+            self._lens = None if familiarity is None else {key: getattr(familiarity, key) for key in _LENS_KEYS}
             self.model_file = self.model_dir / _TORCH_NAME
         else:
             raise ValueError(f"backend {backend!r} unknown; use 'onnxruntime' or 'torch'")
@@ -274,19 +337,54 @@ class RangeEstimator:
             )
         return a
 
-    def probabilities(self, images: NDArray) -> NDArray[np.float32]:
-        """(N, C, H, W) float32 class probabilities of uint8 RGB images (H, W, 3) or (N, H, W, 3).
+    def probabilities(self, images: NDArray, camera: PinholeCamera | None = None) -> NDArray[np.float32]:
+        """(N, C, H, W) float32 class probabilities of uint8 RGB images (H, W, 3) or (N, H, W, 3); with the
+        `camera` (at the model's input size) the familiarity's lens term flattens them too.
 
         Raises:
-            ValueError: wrong shape, size, dtype or channel count.
+            ValueError: wrong shape, size, dtype or channel count, or a camera of another size.
+        """
+        return self.probabilities_and_distance(images, camera)[0]
+
+    def probabilities_and_distance(
+        self, images: NDArray, camera: PinholeCamera | None = None
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32] | None]:
+        """The class probabilities as `probabilities`, and (N,) each image's feature distance from the training
+        frames (`reefmap.ranging.network.familiarity`; None for a model without a familiarity).
+
+        Raises:
+            ValueError: as `probabilities`.
         """
         batch = normalise(self._check(images))
         if self.backend == "onnxruntime":
-            return self._session.run(None, {"image": batch})[0]
-        import torch
+            outputs = self._session.run(None, {"image": batch})
+        else:
+            import torch
 
-        with torch.no_grad():
-            return self._model(torch.from_numpy(batch)).numpy()
+            with torch.no_grad():
+                result = self._model(torch.from_numpy(batch))
+            outputs = [t.numpy() for t in result] if isinstance(result, tuple) else [result.numpy()]
+        if not self.has_familiarity:
+            return outputs[0], None
+        probabilities, distance = outputs
+        if camera is not None and self._lens is not None and self._lens["lens_rate"] > 0:
+            probabilities = self._through_lens(probabilities, distance, camera)
+        return probabilities, distance
+
+    def _through_lens(self, probabilities: NDArray, distance: NDArray, camera: PinholeCamera) -> NDArray:
+        """The graph's probabilities, softmax(g(d) z), raised to g(d, f) / g(d) and normalised: softmax(g(d, f) z)."""
+        if (camera.width_px, camera.height_px) != (self.width_px, self.height_px):
+            raise ValueError(
+                f"camera: {camera.width_px}x{camera.height_px} pixels, the model takes {self.width_px}x{self.height_px}"
+            )
+        t = self._lens
+        lens = lens_distance(camera.fx_px, t["training_focal_px"])
+        g_image = flattening(distance, t["onset"], t["rate"])
+        power = (flattening(distance, t["onset"], t["rate"], lens, t["lens_rate"]) / g_image).astype(np.float32)
+        if np.all(power >= 1.0 - 1e-6):  # the training lens: nothing to flatten
+            return probabilities
+        raised = np.power(probabilities, power.reshape(-1, 1, 1, 1))
+        return raised / raised.sum(axis=1, keepdims=True)
 
     def estimate(self, images: NDArray) -> tuple[NDArray[np.float32], NDArray, NDArray]:
         """(probabilities (N, C, H, W), range mean (N, H, W) m, range variance (N, H, W) m^2) of images as

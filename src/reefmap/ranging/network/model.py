@@ -130,17 +130,34 @@ class RangeNet(nn.Module):
             ValueError: an output_stride that does not divide the input stride; pooled input to a network
                 with input_stride 1.
         """
-        logits = self._upsampled(self.head(self._features(x, crop_origin_px, pooled_input)), output_stride)
+        return self.forward_with_features(x, crop_origin_px, output_stride, pooled_input)[0]
+
+    def forward_with_features(
+        self,
+        x: torch.Tensor,
+        crop_origin_px: torch.Tensor | None = None,
+        output_stride: int = 1,
+        pooled_input: bool = False,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits as `forward` and (N, widths[-1]) the mean over the frame of the deepest encoder features
+        (with `flip_average`, of both passes): what `reefmap.ranging.network.familiarity` measures an image's
+        distance from the training frames by. Arguments and errors as `forward`.
+        """
+        encoded = self._encoded(x, crop_origin_px, pooled_input)
+        logits = self._upsampled(self.head(self.decoder(encoded)), output_stride)
+        features = encoded.mean(dim=(2, 3))
         if not self.config.flip_average:
-            return logits
+            return logits, features
         # A mirrored crop is the crop of the mirrored frame at the mirrored place (as in training).
         mirrored_origin = None
         if crop_origin_px is not None:
             frame_w = self.config.frame_size_px[0]
             crop_w = x.shape[3] * (self.config.input_stride if pooled_input else 1)
             mirrored_origin = torch.stack([crop_origin_px[:, 0], frame_w - crop_w - crop_origin_px[:, 1]], dim=1)
-        mirrored = self.head(self._features(x.flip(3), mirrored_origin, pooled_input))
-        return 0.5 * (logits + self._upsampled(mirrored, output_stride).flip(3))
+        encoded = self._encoded(x.flip(3), mirrored_origin, pooled_input)
+        mirrored = self.head(self.decoder(encoded))
+        logits = 0.5 * (logits + self._upsampled(mirrored, output_stride).flip(3))
+        return logits, 0.5 * (features + encoded.mean(dim=(2, 3)))
 
     def forward_with_log_range(
         self,
@@ -162,6 +179,9 @@ class RangeNet(nn.Module):
         return logits, self._upsampled(self.log_range_head(features), output_stride)[:, 0]
 
     def _features(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None, pooled_input: bool) -> torch.Tensor:
+        return self.decoder(self._encoded(x, crop_origin_px, pooled_input))
+
+    def _encoded(self, x: torch.Tensor, crop_origin_px: torch.Tensor | None, pooled_input: bool) -> torch.Tensor:
         step = self.config.input_stride
         if pooled_input and step == 1:
             raise ValueError("RangeNet: pooled input needs input_stride > 1")
@@ -171,7 +191,7 @@ class RangeNet(nn.Module):
             # The block mean of a pixel coordinate is the block centre's: positions made on the pooled grid
             # equal the pooled full-resolution ones, without concatenating channels at full resolution.
             x = torch.cat([x, self._positions(x, crop_origin_px, step)], dim=1)
-        return self.decoder(self.encoder(x))
+        return self.encoder(x)
 
     def _upsampled(self, y: torch.Tensor, output_stride: int) -> torch.Tensor:
         if output_stride < 1 or self.config.input_stride % output_stride:
