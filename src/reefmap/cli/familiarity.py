@@ -18,7 +18,14 @@ from reefmap.io.training_data import load_split, split_fov_deg
 
 
 def run_fit_familiarity(
-    model_dir: str, out: str, *, reference: str, wide: str, metrics: list[str] | None = None, seed: int = 0
+    model_dir: str,
+    out: str,
+    *,
+    reference: str,
+    wide: str,
+    metrics: list[str] | None = None,
+    seed: int = 0,
+    onset_quantile: float = 1.0,
 ) -> dict:
     """Fit the familiarity of the model in `model_dir` and write the folder again to `out` (which may be
     `model_dir`): range_net.pt and range_net.onnx with it, the card with its record and `metrics`.
@@ -56,6 +63,7 @@ def run_fit_familiarity(
         (wide_frames.images, wide_frames.labels, split_fov_deg(wide, "all")),
         float(np.median(split_fov_deg(reference, "train"))),
         seed=seed,
+        onset_quantile=onset_quantile,
     )
     calibration = replace(calibration, familiarity=familiarity)
     card["familiarity"] = {
@@ -107,10 +115,23 @@ def register(groups: CommandGroups) -> None:
     fam.add_argument("--out", required=True, help="model folder to write (may be MODEL_DIR: replaced as a whole)")
     fam.add_argument("--metrics", action="append", default=[], help="NAME=metrics.json to add to the card")
     fam.add_argument("--seed", type=int, default=0, help="seed of the colour casts and the pixel draws")
+    fam.add_argument(
+        "--onset-quantile",
+        type=float,
+        default=1.0,
+        help="the onset: this quantile of the held-out frames' distances (default 1: no frame of the training "
+        "distribution is flattened)",
+    )
     fam.set_defaults(handler=_handle)
 
 
 def _handle(args: argparse.Namespace) -> None:
     run_fit_familiarity(
-        args.model_dir, args.out, reference=args.reference, wide=args.wide, metrics=args.metrics, seed=args.seed
+        args.model_dir,
+        args.out,
+        reference=args.reference,
+        wide=args.wide,
+        metrics=args.metrics,
+        seed=args.seed,
+        onset_quantile=args.onset_quantile,
     )

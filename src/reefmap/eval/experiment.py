@@ -253,6 +253,7 @@ def run_experiment(
     bins = bins or (estimator.bins if estimator is not None else RangeBins())
     map_config = map_config or experiment_map_config()
     results = [_variant_pipeline(v, sim_config, map_config, bins) for v in variants]
+    camera = sim_config.camera.camera()
     renderer = TerrainRenderer(scenario.terrain, sim_config.max_range_m)
     coverage = CoverageAccumulator(renderer, sim_config.coverage_range_m)
     timings = {"render_s": 0.0, "inference_s": 0.0, "stereo_s": 0.0}
@@ -269,7 +270,7 @@ def run_experiment(
         first = first or frame
         want_model = "model" in uses or frame.index in wanted_samples
         cast_image = blue_green_cast(frame.image) if CAST_SOURCE in uses else None
-        sources = _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings, cast_image)
+        sources = _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings, cast_image, camera)
         if frame.index in wanted_samples:
             samples.append((frame, sources["model"]))
         for result in results:
@@ -301,16 +302,19 @@ def _variant_pipeline(v: Variant, sim_config: SimConfig, map_config: MapConfig, 
     return VariantResult(v, Pipeline(None, camera, mount, map_config, v.sensor, bins=bins, motion_config=v.motion))
 
 
-def _label_sources(frame, uses, want_model, estimator, stereo_ranges, bins, timings, cast_image) -> dict[str, NDArray]:
-    """The class probabilities (C, H, W) of the frame from each label source the variants use."""
+def _label_sources(
+    frame, uses, want_model, estimator, stereo_ranges, bins, timings, cast_image, camera
+) -> dict[str, NDArray]:
+    """The class probabilities (C, H, W) of the frame from each label source the variants use (the network's
+    through `camera`, which its familiarity's lens term reads)."""
     sources: dict[str, NDArray[np.float32]] = {}
     if want_model:
         t = time.perf_counter()
-        sources["model"] = estimator.probabilities(frame.image)[0]
+        sources["model"] = estimator.probabilities(frame.image, camera)[0]
         timings["inference_s"] += time.perf_counter() - t
     if cast_image is not None:
         t = time.perf_counter()
-        sources[CAST_SOURCE] = estimator.probabilities(cast_image)[0]
+        sources[CAST_SOURCE] = estimator.probabilities(cast_image, camera)[0]
         timings["inference_s"] += time.perf_counter() - t
     if "oracle" in uses:
         sources["oracle"] = one_hot(frame.labels, bins.num_classes)

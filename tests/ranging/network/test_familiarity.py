@@ -162,3 +162,16 @@ def test_a_lens_other_than_the_training_lens_flattens_and_keeps_the_argmax(tmp_p
     assert flat.max(axis=1).mean() < plain.max(axis=1).mean()
     with pytest.raises(ValueError, match="camera: 128x96 pixels, the model takes 64x48"):
         estimator.probabilities(image, PinholeCamera.from_fov(128, 96, 80.0))
+
+
+def test_the_shipped_model_knows_its_lens():
+    estimator = RangeEstimator()
+    assert estimator.has_familiarity
+    record = estimator.card["familiarity"]
+    assert estimator._lens == {key: pytest.approx(record[key]) for key in estimator._lens}
+    image = np.random.default_rng(6).integers(0, 256, (384, 512, 3), dtype=np.uint8)
+    own = estimator.probabilities(image, PinholeCamera.from_fov(512, 384, 80.0))
+    np.testing.assert_array_equal(own, estimator.probabilities(image))
+    narrow = estimator.probabilities(image, PinholeCamera.from_fov(512, 384, 38.0))
+    np.testing.assert_array_equal(narrow.argmax(axis=1), own.argmax(axis=1))
+    assert narrow.max(axis=1).mean() < own.max(axis=1).mean() - 0.05

@@ -19,7 +19,7 @@ camera is calibrated: f is the camera's horizontal focal length at the model's i
 frames'. Feature statistics alone miss most of that shift (simulator frames of other lenses and poses lie at
 nearly the training frames' distances and score 0.6 instead of 0.85).
 
-`onset` is a high quantile of the distances of held-out frames of the training distribution; the two rates
+`onset` is the largest distance (a quantile, by choice) of held-out frames of the training distribution; the two rates
 minimise the NLL of simulated frames pushed off that distribution (wide colour casts, grey-world balance, other
 lenses and poses), never of real frames. Pure numpy: fitting and applying need no PyTorch. The exported graphs
 apply the feature term, which needs only the image (`reefmap.ranging.network.infer`); `RangeEstimator` applies

@@ -80,7 +80,7 @@ def fit_familiarity(
     wide: tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.float64]],
     training_fov_deg: float,
     *,
-    onset_quantile: float = 0.9,
+    onset_quantile: float = 1.0,
     shrinkage: float = 0.01,
     pixels_per_set: int = 200_000,
     seed: int = 0,
@@ -97,7 +97,8 @@ def fit_familiarity(
         wide: (images, labels, fields of view) frames of other lenses and poses: they and their cast twins
             enter the rates.
         training_fov_deg: the training frames' horizontal field of view (f_train).
-        onset_quantile: in (0, 1].
+        onset_quantile: in (0, 1]; 1, the largest held-out distance, flattens no frame of the training
+            distribution.
         shrinkage: of the reference covariance (`reference_statistics`).
         pixels_per_set: labelled pixels drawn from each of the five sets for the rate.
         seed: of the casts and the pixel draws.
