@@ -14,6 +14,7 @@ def test_evaluate_real_writes_pooled_per_frame_and_twin_scores(tmp_path, capsys)
     for key in ("pixel_accuracy", "mean_iou", "per_class_iou", "confusion_matrix", "nll", "ece"):
         assert key in metrics
     assert [f["frame"] for f in metrics["frames"]] == ["0000", "0001"]
+    assert all(f["feature_distance"] > 0 for f in metrics["frames"])  # the shipped model has a familiarity
     # 2 m everywhere but the corner hole: each frame's valid pixels are all of the mid class
     cm = np.array(metrics["confusion_matrix"])
     assert cm.sum() == sum(f["valid_pixels"] for f in metrics["frames"]) and cm.sum(axis=1)[1] == cm.sum()

@@ -45,8 +45,10 @@ def run_evaluate_real(
         from reefmap.viz.frames import plot_frames  # matplotlib: loaded only to draw
     for frame in source.frames():
         labels = labels_with_holes(frame.range_m, estimator.bins)[None]
-        probs = estimator.probabilities(frame.image, frame.camera)
+        probs, distance = estimator.probabilities_and_distance(frame.image, frame.camera)
         scored = plain.add(probs, labels, [frame.frame])[0]
+        if distance is not None:  # how far the frame lies from the training frames (docs/ranging.md, "Familiarity")
+            scored["feature_distance"] = float(distance[0])
         twin = fit_image(grey_world(frame.image_full), size)
         twins.add(estimator.probabilities(twin, frame.camera), labels, [frame.frame])
         if figures:
