@@ -175,3 +175,15 @@ def test_the_shipped_model_knows_its_lens():
     narrow = estimator.probabilities(image, PinholeCamera.from_fov(512, 384, 38.0))
     np.testing.assert_array_equal(narrow.argmax(axis=1), own.argmax(axis=1))
     assert narrow.max(axis=1).mean() < own.max(axis=1).mean() - 0.05
+
+
+def test_a_model_with_bad_familiarity_metadata_is_one_clear_line(tmp_path):
+    import onnx
+
+    folder = _familiar_model(tmp_path)[0]
+    graph = onnx.load(str(folder / "range_net.onnx"))
+    entry = next(e for e in graph.metadata_props if e.key == "reefmap.familiarity")
+    entry.value = '{"onset": 1.0}'
+    onnx.save(graph, str(folder / "range_net.onnx"))
+    with pytest.raises(ValueError, match=r"range_net.onnx: bad familiarity metadata \(KeyError"):
+        RangeEstimator(folder)

@@ -48,6 +48,9 @@ SHIPPED_MODEL_DIR = Path(__file__).parents[1] / "models"
 _ONNX_NAME = "range_net.onnx"
 _TORCH_NAME = "range_net.pt"
 _OUTPUTS = ["probabilities", "feature_distance"]
+# The familiarity's scalars, in the ONNX file's metadata under this key (the lens term needs the camera).
+_LENS_KEYS = ("onset", "rate", "training_focal_px", "lens_rate")
+_LENS_METADATA = "reefmap.familiarity"
 
 
 def load_torch_model(path: str | os.PathLike) -> RangeNet:
@@ -226,10 +229,6 @@ def _store_lens_terms(path: Path, familiarity) -> None:
     entry.key = _LENS_METADATA
     entry.value = json.dumps({key: float(getattr(familiarity, key)) for key in _LENS_KEYS})
     onnx.save(graph, str(path))
-
-
-_LENS_KEYS = ("onset", "rate", "training_focal_px", "lens_rate")
-_LENS_METADATA = "reefmap.familiarity"
 
 
 def _lens_terms(metadata: dict[str, str], path: Path) -> dict[str, float] | None:
