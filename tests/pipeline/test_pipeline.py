@@ -112,7 +112,26 @@ def test_a_pose_without_covariance_is_skipped_before_the_estimator_runs():
     assert not skipped.accepted and "PoseWithCovariance" in skipped.reason and estimator.calls == 1
 
 
-def test_an_estimator_without_the_tilt_gets_the_images_alone():
+def test_an_estimator_that_takes_a_camera_gets_the_pipelines():
+    seen = []
+
+    class _LensAware:
+        bins = RangeEstimator().bins
+
+        def probabilities(self, images, camera=None):
+            seen.append(camera)
+            probs = np.zeros((1, 4, *np.asarray(images).shape[:2]), np.float32)
+            probs[:, 0] = 1.0
+            return probs
+
+    cam_cfg = CameraConfig(width_px=64, height_px=48)
+    pipeline = Pipeline(_LensAware(), cam_cfg.camera(), cam_cfg.base_from_sensor(), MapConfig())
+    pose = PoseWithCovariance(Transform.from_ypr(0.0, 0.0, 0.0, [0.0, 0.0, 1.0]), np.eye(6) * 1e-6)
+    assert pipeline.process(np.zeros((48, 64, 3), np.uint8), 1, pose).accepted
+    assert seen == [pipeline.camera]
+
+
+def test_an_estimator_of_the_plain_protocol_gets_the_images_alone():
     """Estimators written to the plain protocol (`probabilities(images)`) keep working."""
 
     class _Plain:

@@ -25,7 +25,7 @@ from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.motion_sensor import MotionSensorConfig, gated_motion_config
-from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator
+from reefmap.pipeline.pipeline import Pipeline, ProbabilityEstimator, probabilities_of
 from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.ranging.bins import RangeBins, labels_from_range
 from reefmap.sim.color_cast import blue_green_cast
@@ -310,11 +310,11 @@ def _label_sources(
     sources: dict[str, NDArray[np.float32]] = {}
     if want_model:
         t = time.perf_counter()
-        sources["model"] = estimator.probabilities(frame.image, camera)[0]
+        sources["model"] = probabilities_of(estimator, frame.image, camera)[0]
         timings["inference_s"] += time.perf_counter() - t
     if cast_image is not None:
         t = time.perf_counter()
-        sources[CAST_SOURCE] = estimator.probabilities(cast_image, camera)[0]
+        sources[CAST_SOURCE] = probabilities_of(estimator, cast_image, camera)[0]
         timings["inference_s"] += time.perf_counter() - t
     if "oracle" in uses:
         sources["oracle"] = one_hot(frame.labels, bins.num_classes)

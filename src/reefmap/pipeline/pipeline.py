@@ -11,6 +11,7 @@ warning and counted; it never changes the map.
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
 import time
@@ -36,7 +37,7 @@ from reefmap.pipeline.sensor_model import (
 )
 from reefmap.ranging.bins import RangeBins
 
-__all__ = ["FrameResult", "Pipeline", "ProbabilityEstimator"]
+__all__ = ["FrameResult", "Pipeline", "ProbabilityEstimator", "probabilities_of"]
 
 logger = logging.getLogger(__name__)
 
@@ -47,8 +48,29 @@ class ProbabilityEstimator(Protocol):
     bins: RangeBins
 
     def probabilities(self, images: NDArray) -> NDArray[np.float32]:
-        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images."""
+        """(N, C, H, W) class probabilities of (H, W, 3) / (N, H, W, 3) uint8 images. An estimator whose
+        `probabilities` also takes a `camera` (as `RangeEstimator`'s, for its lens term) is given the pipeline's."""
         ...
+
+
+def probabilities_of(estimator: ProbabilityEstimator, images: NDArray, camera: PinholeCamera) -> NDArray[np.float32]:
+    """`estimator.probabilities(images)`, given the camera where the estimator takes one.
+
+    Raises:
+        ValueError: as the estimator's `probabilities`.
+    """
+    if _takes_camera(estimator):
+        return estimator.probabilities(images, camera=camera)
+    return estimator.probabilities(images)
+
+
+def _takes_camera(estimator: ProbabilityEstimator | None) -> bool:
+    if estimator is None:
+        return False
+    try:
+        return "camera" in inspect.signature(estimator.probabilities).parameters
+    except (TypeError, ValueError):  # a callable without a readable signature: the plain protocol
+        return False
 
 
 @dataclass(frozen=True)
@@ -101,6 +123,7 @@ class Pipeline:
         motion_config: MotionSensorConfig | None = None,
     ) -> None:
         self.estimator = estimator
+        self._estimator_takes_camera = _takes_camera(estimator)
         self.camera = camera
         self.bins = bins or (estimator.bins if estimator is not None else RangeBins())
         self.base_from_sensor = base_from_sensor
@@ -161,7 +184,10 @@ class Pipeline:
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         try:
-            probabilities = self.estimator.probabilities(img, self.camera)[0]
+            if self._estimator_takes_camera:
+                probabilities = self.estimator.probabilities(img, camera=self.camera)[0]
+            else:
+                probabilities = self.estimator.probabilities(img)[0]
         except ValueError as exc:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started
