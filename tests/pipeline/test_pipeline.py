@@ -86,8 +86,16 @@ def test_images_through_the_shipped_model(tmp_path):
         Pipeline(None, cam_cfg.camera(), cam_cfg.base_from_sensor()).process(image, 1, pose)
 
 
+def _all_near(images):
+    """(1, 4, H, W) probabilities of an (H, W, 3) image: every pixel near."""
+    probs = np.zeros((1, 4, *np.asarray(images).shape[:2]), np.float32)
+    probs[:, 0] = 1.0
+    return probs
+
+
 class _CallCounter:
-    """An estimator that counts its calls (and labels every pixel near)."""
+    """An estimator of the plain protocol (`probabilities(images)`) that counts its calls (and labels every
+    pixel near)."""
 
     bins = RangeEstimator().bins
 
@@ -96,9 +104,7 @@ class _CallCounter:
 
     def probabilities(self, images):
         self.calls += 1
-        probs = np.zeros((1, 4, *np.asarray(images).shape[:2]), np.float32)
-        probs[:, 0] = 1.0
-        return probs
+        return _all_near(images)
 
 
 def test_a_pose_without_covariance_is_skipped_before_the_estimator_runs():
@@ -120,9 +126,7 @@ def test_an_estimator_that_takes_a_camera_gets_the_pipelines():
 
         def probabilities(self, images, camera=None):
             seen.append(camera)
-            probs = np.zeros((1, 4, *np.asarray(images).shape[:2]), np.float32)
-            probs[:, 0] = 1.0
-            return probs
+            return _all_near(images)
 
     cam_cfg = CameraConfig(width_px=64, height_px=48)
     pipeline = Pipeline(_LensAware(), cam_cfg.camera(), cam_cfg.base_from_sensor(), MapConfig())
@@ -133,16 +137,8 @@ def test_an_estimator_that_takes_a_camera_gets_the_pipelines():
 
 def test_an_estimator_of_the_plain_protocol_gets_the_images_alone():
     """Estimators written to the plain protocol (`probabilities(images)`) keep working."""
-
-    class _Plain:
-        bins = RangeEstimator().bins
-
-        def probabilities(self, images):
-            probs = np.zeros((1, 4, *np.asarray(images).shape[:2]), np.float32)
-            probs[:, 0] = 1.0
-            return probs
-
+    estimator = _CallCounter()
     cam_cfg = CameraConfig(width_px=64, height_px=48)
-    pipeline = Pipeline(_Plain(), cam_cfg.camera(), cam_cfg.base_from_sensor(), MapConfig())
+    pipeline = Pipeline(estimator, cam_cfg.camera(), cam_cfg.base_from_sensor(), MapConfig())
     pose = PoseWithCovariance(Transform.from_ypr(0.0, 0.0, 0.0, [0.0, 0.0, 1.0]), np.eye(6) * 1e-6)
-    assert pipeline.process(np.zeros((48, 64, 3), np.uint8), 1, pose).accepted
+    assert pipeline.process(np.zeros((48, 64, 3), np.uint8), 1, pose).accepted and estimator.calls == 1

@@ -52,13 +52,14 @@ def run_fit_familiarity(
         card = json.loads(card_path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ValueError(f"{card_path}: cannot read the model card ({exc})") from exc
+    reference_frames = load_split([reference], "train").images
     held = [load_split([reference], split) for split in ("val", "test")]
     held_fov = np.concatenate([split_fov_deg(reference, split) for split in ("val", "test")])
     wide_frames = load_split([wide], "all")
     familiarity, record = fit_familiarity(
         net,
         calibration,
-        load_split([reference], "train").images,
+        reference_frames,
         (np.concatenate([h.images for h in held]), np.concatenate([h.labels for h in held]), held_fov),
         (wide_frames.images, wide_frames.labels, split_fov_deg(wide, "all")),
         float(np.median(split_fov_deg(reference, "train"))),
@@ -68,7 +69,8 @@ def run_fit_familiarity(
     calibration = replace(calibration, familiarity=familiarity)
     card["familiarity"] = {
         **record,
-        "fitted_on": f"reference {_made(reference)}, wide {_made(wide)}",
+        "fitted_on": f"reference {_made(reference, len(reference_frames) + sum(len(h.images) for h in held))}, "
+        f"wide {_made(wide, len(wide_frames.images))}",
         "seed": seed,
     }
     card.setdefault("metrics", {}).update(read_metrics(metrics or []))
@@ -89,18 +91,13 @@ def run_fit_familiarity(
     return card
 
 
-def _made(dataset: str) -> str:
-    """The dataset's folder name with the seed and frame count its generation.json records."""
+def _made(dataset: str, frames: int) -> str:
+    """The dataset's folder name with the seed its generation.json records and its frame count."""
     try:
         generation = json.loads((Path(dataset) / "generation.json").read_text())
     except (OSError, json.JSONDecodeError):
         return Path(dataset).name
-    return f"{Path(dataset).name} (simulate dataset seed {generation.get('seed')}, {_frame_count(dataset)} frames)"
-
-
-def _frame_count(dataset: str) -> int:
-    with open(Path(dataset) / "frames.csv", newline="") as handle:
-        return sum(1 for _ in handle) - 1
+    return f"{Path(dataset).name} (simulate dataset seed {generation.get('seed')}, {frames} frames)"
 
 
 def register(groups: CommandGroups) -> None:

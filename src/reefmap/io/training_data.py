@@ -102,22 +102,32 @@ def split_fov_deg(dataset_dir: str | os.PathLike, split: str) -> np.ndarray:
         ValueError: not a training dataset, or a field of view that is not a number.
     """
     root = Path(dataset_dir)
-    frames, info = root / "frames.csv", root / "camera_info.yaml"
-    if not (frames.is_file() and info.is_file()):
+    if not ((root / "frames.csv").is_file() and (root / "camera_info.yaml").is_file()):
         raise ValueError(f"{root}: not a training dataset (no frames.csv or camera_info.yaml)")
-    folder_fov = read_camera_info_yaml(info).horizontal_fov_deg
-    with open(frames, newline="") as handle:
-        rows = list(csv.DictReader(handle))
+    rows, folder_fov = _rows_and_folder_fov(root)
     try:
         return np.array(
             [
-                float(row.get("horizontal_fov_deg") or folder_fov)
+                _fov_deg(row, folder_fov)
                 for row in rows
                 if split == "all" or split_of_terrain(int(row["terrain_seed"])) == split
             ]
         )
     except (KeyError, ValueError) as exc:
-        raise ValueError(f"{frames}: bad frame row ({exc})") from exc
+        raise ValueError(f"{root / 'frames.csv'}: bad frame row ({exc})") from exc
+
+
+def _rows_and_folder_fov(root: Path) -> tuple[list[dict[str, str]], float]:
+    """frames.csv's rows and the horizontal field of view (deg) of the folder's camera (camera_info.yaml)."""
+    with open(root / "frames.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return rows, read_camera_info_yaml(root / "camera_info.yaml").horizontal_fov_deg
+
+
+def _fov_deg(row: dict[str, str], folder_fov: float) -> float:
+    """A frame's own horizontal field of view where its row gives one, else its folder's camera's."""
+    fov = row.get("horizontal_fov_deg")
+    return float(fov) if fov else folder_fov
 
 
 def camera_envelope_of(dataset_dirs: list[str | os.PathLike]) -> dict | None:
@@ -134,15 +144,12 @@ def camera_envelope_of(dataset_dirs: list[str | os.PathLike]) -> dict | None:
         frames, info = root / "frames.csv", root / "camera_info.yaml"
         if not (frames.is_file() and info.is_file()) or is_real_folder(root):
             continue
-        folder_fov = read_camera_info_yaml(info).horizontal_fov_deg
-        with open(frames, newline="") as handle:
-            rows = list(csv.DictReader(handle))
+        rows, folder_fov = _rows_and_folder_fov(root)
         try:
             for row in rows:
                 columns["altitude_m"].append(float(row["altitude_m"]))
                 columns["camera_pitch_down_deg"].append(float(row["pitch_down_deg"]))
-                fov = row.get("horizontal_fov_deg")
-                columns["horizontal_fov_deg"].append(float(fov) if fov else folder_fov)
+                columns["horizontal_fov_deg"].append(_fov_deg(row, folder_fov))
         except (KeyError, ValueError) as exc:
             raise ValueError(f"{frames}: bad frame row ({exc})") from exc
     if not columns["altitude_m"]:

@@ -64,9 +64,7 @@ def probabilities_of(estimator: ProbabilityEstimator, images: NDArray, camera: P
     return estimator.probabilities(images)
 
 
-def _takes_camera(estimator: ProbabilityEstimator | None) -> bool:
-    if estimator is None:
-        return False
+def _takes_camera(estimator: ProbabilityEstimator) -> bool:
     try:
         return "camera" in inspect.signature(estimator.probabilities).parameters
     except (TypeError, ValueError):  # a callable without a readable signature: the plain protocol
@@ -123,7 +121,6 @@ class Pipeline:
         motion_config: MotionSensorConfig | None = None,
     ) -> None:
         self.estimator = estimator
-        self._estimator_takes_camera = _takes_camera(estimator)
         self.camera = camera
         self.bins = bins or (estimator.bins if estimator is not None else RangeBins())
         self.base_from_sensor = base_from_sensor
@@ -184,10 +181,7 @@ class Pipeline:
         except ValueError as exc:
             return self._skip(stamp_ns, str(exc))
         try:
-            if self._estimator_takes_camera:
-                probabilities = self.estimator.probabilities(img, camera=self.camera)[0]
-            else:
-                probabilities = self.estimator.probabilities(img)[0]
+            probabilities = probabilities_of(self.estimator, img, self.camera)[0]
         except ValueError as exc:
             return self._skip(stamp_ns, f"image: {exc}")
         inference_s = time.perf_counter() - started

@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import softmax
 
 from reefmap.ranging.measured import IGNORE_LABEL
 from reefmap.ranging.metrics import calibration as calibration_scores
@@ -30,11 +31,15 @@ SHIFT_TONE = ToneRanges(gamma=(0.6, 1.6), cast=(0.35, 1.6))
 clear blue to green as cameras record it (docs/experiments.md, "colour randomisation")."""
 
 
+# The fit's pixels: every 4th row and column, from the 2nd (neighbouring pixels say nearly the same).
+_GRID_PX = 4
+
+
 def frame_features(
-    net: RangeNet, calibration: LogitCalibration, images: NDArray[np.uint8], *, stride_px: int = 4, batch: int = 8
+    net: RangeNet, calibration: LogitCalibration, images: NDArray[np.uint8], *, batch: int = 8
 ) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
-    """(N, F) frame-mean features and (N, C, H / stride, W / stride) calibrated logits (without the
-    familiarity's flattening) of uint8 frames (N, H, W, 3), every `stride_px`-th pixel.
+    """(N, F) frame-mean features and (N, C, H / 4, W / 4) calibrated logits (without the familiarity's
+    flattening) of uint8 frames (N, H, W, 3), on the fit's grid (`_grid`).
 
     Raises:
         ValueError: images not (N, H, W, 3) uint8.
@@ -49,10 +54,15 @@ def frame_features(
     with torch.no_grad():
         for start in range(0, len(images), batch):
             z, f = net.forward_with_features(torch.from_numpy(normalise(images[start : start + batch])))
-            offset = stride_px // 2
-            logits.append(plain.apply(z.numpy()[:, :, offset::stride_px, offset::stride_px]).astype(np.float32))
+            logits.append(plain.apply(_grid(z.numpy())).astype(np.float32))
             features.append(f.numpy().astype(np.float64))
     return np.concatenate(features), np.concatenate(logits)
+
+
+def _grid(a: NDArray) -> NDArray:
+    """The fit's grid of the last two axes."""
+    offset = _GRID_PX // 2
+    return a[..., offset::_GRID_PX, offset::_GRID_PX]
 
 
 def toned(images: NDArray[np.uint8], rng: np.random.Generator, tone: ToneRanges = SHIFT_TONE) -> NDArray[np.uint8]:
@@ -122,6 +132,7 @@ def fit_familiarity(
     width_px = reference.shape[2]
     training_focal_px = float(focal_px_of_fov(training_fov_deg, width_px))
     mean, whitening = reference_statistics(frame_features(net, calibration, reference)[0], shrinkage)
+    measure = Familiarity(mean, whitening, 0.0, 0.0)  # the distance alone, before the onset and rates exist
     held_lens, wide_lens = (lens_distance(focal_px_of_fov(s[2], width_px), training_focal_px) for s in (held_out, wide))
     sets = {
         "held_out": (held_out[0], held_out[1], held_lens),
@@ -130,7 +141,7 @@ def fit_familiarity(
         "wide": (wide[0], wide[1], wide_lens),
         "wide_cast": (toned(wide[0], rng), wide[1], wide_lens),
     }
-    sampled = {name: _pixels(net, calibration, *arrays, mean, whitening) for name, arrays in sets.items()}
+    sampled = {name: _pixels(net, calibration, *arrays, measure) for name, arrays in sets.items()}
     onset = float(np.quantile(sampled["held_out"][4], onset_quantile))
     drawn = [_draw(s, pixels_per_set, rng) for s in sampled.values()]
     rate, lens_rate = fit_rates(*(np.concatenate([d[i] for d in drawn]) for i in range(4)), onset)
@@ -150,12 +161,12 @@ def fit_familiarity(
     return familiarity, record
 
 
-def _pixels(net, calibration, images, labels, lens, mean, whitening):
+def _pixels(net, calibration, images, labels, lens, measure: Familiarity):
     """(logits (M, C), labels (M,), each pixel's image distance (M,) and lens distance (M,), the frames'
-    distances (N,)) of the labelled pixels on the 4-px grid."""
+    distances (N,)) of the labelled pixels on the fit's grid."""
     features, logits = frame_features(net, calibration, images)
-    distance = np.linalg.norm((features - mean) @ whitening.T, axis=1)
-    grid = labels[:, 2::4, 2::4]
+    distance = measure.distance(features)
+    grid = _grid(labels)
     keep = grid != IGNORE_LABEL
     per_pixel = [np.broadcast_to(np.asarray(a)[:, None, None], grid.shape)[keep] for a in (distance, lens)]
     return np.moveaxis(logits, 1, -1)[keep], grid[keep].astype(np.int64), *per_pixel, distance
@@ -169,8 +180,8 @@ def _draw(sample, count, rng):
 def _scores(sample, familiarity: Familiarity) -> dict:
     logits, labels, distance, lens, frame_distance = sample
     g = flattening(distance, familiarity.onset, familiarity.rate, lens, familiarity.lens_rate)
-    before = calibration_scores(_softmax(logits), labels)
-    after = calibration_scores(_softmax(logits * g[:, None]), labels)
+    before = calibration_scores(softmax(logits, axis=1), labels)
+    after = calibration_scores(softmax(logits * g[:, None], axis=1), labels)
     return {
         "frames": len(frame_distance),
         "median_distance": float(np.median(frame_distance)),
@@ -180,8 +191,3 @@ def _scores(sample, familiarity: Familiarity) -> dict:
         "ece_before": before["ece"],
         "ece_after": after["ece"],
     }
-
-
-def _softmax(z: NDArray) -> NDArray[np.float64]:
-    e = np.exp(z - z.max(axis=1, keepdims=True))
-    return e / e.sum(axis=1, keepdims=True)
