@@ -1,3 +1,5 @@
+import os
+
 import numpy as np
 import pytest
 from hypothesis import settings
@@ -18,6 +20,18 @@ def random_rotation(rng: np.random.Generator, max_angle_rad: float = np.pi):
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     return matrix_from_axis_angle(axis * rng.uniform(0, max_angle_rad))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Each pytest-xdist worker (`make test`: one per core) computes on one thread: two workers of two PyTorch
+    and numba threads each on two cores wait on each other. Commands a test starts as processes keep the
+    machine's threads, and the kernels' parallel loops run the same code on one thread."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import numba
+        import torch
+
+        torch.set_num_threads(1)
+        numba.set_num_threads(1)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

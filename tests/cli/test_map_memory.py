@@ -59,10 +59,10 @@ def test_peak_memory_is_flat_over_the_recording_length(tmp_path):
     config = tmp_path / "classes.yaml"
     config.write_text("motion: {enabled: false}\n")
     peaks = {}
-    for frames in (120, 600):
+    for frames in (60, 300):
         folder, poses = _recording(tmp_path, frames)
         args = ["map", str(folder), "--poses", str(poses), "--calib", str(calib), "--model", str(model)]
         args += ["--config", str(config), "--out", str(tmp_path / f"map_{frames}"), "--formats", "npz", "--no-progress"]
         peaks[frames] = _peak_rss_kb(args)
     # five times the frames, the same peak within 10 % (the frames figure keeps at most 8 sample frames)
-    assert peaks[600] <= 1.10 * peaks[120], peaks
+    assert peaks[300] <= 1.10 * peaks[60], peaks

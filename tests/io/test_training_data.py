@@ -9,7 +9,7 @@ import pytest
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.io.camera_info import write_camera_info_yaml
 from reefmap.io.dataset import DATASET_FORMAT, write_png
-from reefmap.io.training_data import camera_envelope_of, load_split
+from reefmap.io.training_data import camera_envelope_of, load_split, split_fov_deg
 from reefmap.ranging.network.train import log_range_target, split_of_terrain
 
 
@@ -77,9 +77,17 @@ def test_a_scenario_folder_is_one_terrain_evaluated_whole(tmp_path):
     np.testing.assert_array_equal(split.labels[:, 0, 0], [0, 1])
     with pytest.raises(ValueError, match=r"scenario folder.*'test'"):
         load_split([tmp_path], "test")
+    with pytest.raises(ValueError, match="no camera_info.yaml"):
+        split_fov_deg(tmp_path, "all")
+    assert np.isnan(split_fov_deg(tmp_path, "all", unknown_lens=True)).tolist() == [True, True]
+    write_camera_info_yaml(PinholeCamera.from_fov(16, 8, 70.0), tmp_path / "camera_info.yaml")
+    np.testing.assert_allclose(split_fov_deg(tmp_path, "all"), [70.0, 70.0])  # each frame its camera's lens
+    with pytest.raises(ValueError, match=r"scenario folder.*'test'"):
+        split_fov_deg(tmp_path, "test")
     (tmp_path / "metadata.json").unlink()
-    with pytest.raises(ValueError, match="not a training dataset"):
-        load_split([tmp_path], "all")
+    for load in (load_split, split_fov_deg):
+        with pytest.raises(ValueError, match="not a training dataset"):
+            load([tmp_path] if load is load_split else tmp_path, "all")
 
 
 @pytest.mark.parametrize(("folder", "shape"), [("images", (8, 12, 3)), ("labels", (6, 16))])

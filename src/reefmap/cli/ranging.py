@@ -9,12 +9,14 @@ import numpy as np
 
 from reefmap.cli.commands import CommandGroups, int_list
 from reefmap.io.atomic import write_json
-from reefmap.io.training_data import load_split
+from reefmap.io.training_data import load_split, split_fov_deg
 from reefmap.ranging.network.infer import RangeEstimator
 
 
 def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: str, backend: str) -> dict:
-    """Score a model on the frames of `split` ('test', 'val', 'train' or 'all') of the datasets.
+    """Score a model on the frames of `split` ('test', 'val', 'train' or 'all') of the datasets, each frame
+    through its own lens (its field of view in frames.csv, else its folder's camera; a folder without
+    camera_info.yaml: none), as the pipeline gives the estimator its camera.
 
     Raises:
         ValueError: bad model, data or split.
@@ -27,7 +29,9 @@ def run_evaluate_model(model: str | None, data: list[str], out: str, *, split: s
     # The log-range targets are the true ranges clipped to [0.1, 6] m (the edge score caps them there anyway);
     # kept in float16 (2-4 mm steps at 2-6 m), which holds a whole dataset's ranges in a third of its images' memory.
     ranges_m = None if frames.log_ranges is None else np.exp(frames.log_ranges)
-    scores = evaluate_estimator(estimator, frames.images, frames.labels, ranges_m=ranges_m)
+    # each frame through its own lens, as the pipeline gives the estimator its camera (NaN: a folder of no camera)
+    fov_deg = np.concatenate([split_fov_deg(d, split, unknown_lens=True) for d in data])
+    scores = evaluate_estimator(estimator, frames.images, frames.labels, ranges_m=ranges_m, fov_deg=fov_deg)
     scores.update(
         {
             "split": split,

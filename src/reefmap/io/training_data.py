@@ -94,34 +94,45 @@ def _log_range(path: Path, shape: tuple[int, ...]) -> np.ndarray:
         raise ValueError(f"{path}: {exc}") from exc
 
 
-def split_fov_deg(dataset_dir: str | os.PathLike, split: str) -> np.ndarray:
+def split_fov_deg(dataset_dir: str | os.PathLike, split: str, *, unknown_lens: bool = False) -> np.ndarray:
     """(N,) the horizontal field of view (deg) of each frame `load_split([dataset_dir], split)` loads, in its
-    order: the frame's own where frames.csv gives one, else the folder's camera's.
+    order: the frame's own where frames.csv gives one, else the folder's camera's (a scenario folder's frames:
+    its camera's, split 'all' only).
+
+    Args:
+        dataset_dir: a training dataset or scenario folder.
+        split: 'train', 'val', 'test' or 'all'.
+        unknown_lens: a folder without camera_info.yaml gives NaN (lens unknown) for the frames without their
+            own field of view instead of an error.
 
     Raises:
-        ValueError: not a training dataset, or a field of view that is not a number.
+        ValueError: neither a training dataset nor a scenario, no camera_info.yaml (unless `unknown_lens`), a
+            scenario asked for a split other than 'all', or a field of view that is not a number.
     """
     root = Path(dataset_dir)
-    if not ((root / "frames.csv").is_file() and (root / "camera_info.yaml").is_file()):
-        raise ValueError(f"{root}: not a training dataset (no frames.csv or camera_info.yaml)")
-    rows, folder_fov = _rows_and_folder_fov(root)
+    info = root / "camera_info.yaml"
+    if not (info.is_file() or unknown_lens):
+        raise ValueError(f"{root}: not a training dataset or scenario (no camera_info.yaml)")
+    folder_fov = read_camera_info_yaml(info).horizontal_fov_deg if info.is_file() else float("nan")
+    if not (root / "frames.csv").is_file():
+        return np.full(len(_frames(root, split)), folder_fov)  # a scenario: _frames' errors name the folder
     try:
         return np.array(
             [
                 _fov_deg(row, folder_fov)
-                for row in rows
+                for row in _rows(root)
                 if split == "all" or split_of_terrain(int(row["terrain_seed"])) == split
-            ]
+            ],
+            dtype=np.float64,
         )
     except (KeyError, ValueError) as exc:
         raise ValueError(f"{root / 'frames.csv'}: bad frame row ({exc})") from exc
 
 
-def _rows_and_folder_fov(root: Path) -> tuple[list[dict[str, str]], float]:
-    """frames.csv's rows and the horizontal field of view (deg) of the folder's camera (camera_info.yaml)."""
+def _rows(root: Path) -> list[dict[str, str]]:
+    """frames.csv's rows."""
     with open(root / "frames.csv", newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    return rows, read_camera_info_yaml(root / "camera_info.yaml").horizontal_fov_deg
+        return list(csv.DictReader(handle))
 
 
 def _fov_deg(row: dict[str, str], folder_fov: float) -> float:
@@ -144,7 +155,7 @@ def camera_envelope_of(dataset_dirs: list[str | os.PathLike]) -> dict | None:
         frames, info = root / "frames.csv", root / "camera_info.yaml"
         if not (frames.is_file() and info.is_file()) or is_real_folder(root):
             continue
-        rows, folder_fov = _rows_and_folder_fov(root)
+        rows, folder_fov = _rows(root), read_camera_info_yaml(info).horizontal_fov_deg
         try:
             for row in rows:
                 columns["altitude_m"].append(float(row["altitude_m"]))

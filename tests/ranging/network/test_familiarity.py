@@ -164,6 +164,36 @@ def test_a_lens_other_than_the_training_lens_flattens_and_keeps_the_argmax(tmp_p
         estimator.probabilities(image, PinholeCamera.from_fov(128, 96, 80.0))
 
 
+def test_evaluation_gives_each_frame_its_own_lens(tmp_path):
+    from reefmap.ranging.network.evaluate import evaluate_estimator
+
+    folder, _, _, reference = _familiar_model(tmp_path)
+    calls = []
+
+    class Recording(RangeEstimator):
+        def probabilities(self, images, camera=None):
+            calls.append((len(images), None if camera is None else round(camera.horizontal_fov_deg, 6)))
+            return super().probabilities(images, camera)
+
+    estimator = Recording(folder)
+    images, labels = reference[:6], np.zeros((6, 48, 64), np.uint8)
+    plain = evaluate_estimator(estimator, images, labels)
+    assert calls == [(4, None), (2, None)]
+    calls.clear()
+    # runs of one lens, at most a batch each; the training lens changes nothing, another lens flattens
+    assert evaluate_estimator(estimator, images, labels, fov_deg=np.full(6, 80.0))["nll"] == pytest.approx(plain["nll"])
+    calls.clear()
+    mixed = evaluate_estimator(estimator, images, labels, fov_deg=[80, 80, 40, 40, 40, 80])
+    assert calls == [(2, 80.0), (3, 40.0), (1, 80.0)]
+    calls.clear()
+    evaluate_estimator(estimator, images, labels, fov_deg=[np.nan, np.nan, 80, 80, 80, np.nan])  # NaN: no lens known
+    assert calls == [(2, None), (3, 80.0), (1, None)]
+    assert mixed["pixel_accuracy"] == plain["pixel_accuracy"] and mixed["nll"] != pytest.approx(plain["nll"])
+    for bad in ([80.0] * 5, [80.0] * 5 + [float("inf")], [80.0] * 5 + [180.0]):
+        with pytest.raises(ValueError, match="fov_deg"):
+            evaluate_estimator(estimator, images, labels, fov_deg=bad)
+
+
 def test_the_shipped_model_knows_its_lens():
     estimator = RangeEstimator()
     assert estimator.has_familiarity

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import uniform_filter
 from scipy.stats import spearmanr
 
+from reefmap.geometry.camera import PinholeCamera
 from reefmap.ranging.edge_shape import column_edge_rows, edge_row_gains
 from reefmap.ranging.edges import edge_range_errors, edge_range_scores
 from reefmap.ranging.metrics import calibration, confusion_matrix, segmentation_scores
@@ -25,6 +28,7 @@ def evaluate_estimator(
     batch: int = 4,
     calibration_stride: int = 7,
     ranges_m: NDArray | None = None,
+    fov_deg: NDArray | None = None,
 ) -> dict[str, object]:
     """Segmentation scores (pixel / class accuracy, per-class and mean IoU, confusion matrix), calibration
     (NLL of the true class, ECE), the edge row gains of each inner class edge (`edge_row_gain`, keyed by the
@@ -40,13 +44,21 @@ def evaluate_estimator(
         ranges_m: (N, H, W) true ranges, metres (inf: none), or None. With them the scores gain
             `edge_range_error` (`reefmap.ranging.edges.edge_range_scores` of the predicted top edges) and
             `truth_edge_range_error` (the same of the true labels: the one-pixel floor of the score).
+        fov_deg: (N,) each frame's horizontal field of view, degrees (NaN: not known), or None. With it the
+            estimator is given each frame's camera (a pinhole of that field of view at the frames' size), as the
+            pipeline gives its own: a model's familiarity then flattens frames through lenses other than its
+            training lens. A frame of unknown lens is given none.
 
     Raises:
-        ValueError: mismatched shapes.
+        ValueError: mismatched shapes, or a field of view outside (0, 180) or infinite.
     """
     if images.shape[:3] != labels.shape or (ranges_m is not None and ranges_m.shape != labels.shape):
         shapes = "" if ranges_m is None else f", ranges {ranges_m.shape}"
         raise ValueError(f"evaluate: images {images.shape} and labels {labels.shape}{shapes} differ")
+    if fov_deg is not None:
+        fov_deg = np.asarray(fov_deg, dtype=np.float64)
+        if fov_deg.shape != (len(images),) or not np.all(np.isnan(fov_deg) | ((fov_deg > 0) & (fov_deg < 180))):
+            raise ValueError(f"evaluate: fov_deg must be ({len(images)},) angles in (0, 180) degrees")
     c = estimator.num_classes
     bins = estimator.bins
     cm = np.zeros((c, c), dtype=np.int64)
@@ -55,9 +67,9 @@ def evaluate_estimator(
     true_edges: list[tuple[NDArray, NDArray]] = []
     edge_classes = range(1, bins.free_class + 1)
     edge_rows: dict[int, tuple[list[NDArray], list[NDArray]]] = {k: ([], []) for k in edge_classes}
-    for start in range(0, len(images), batch):
-        probs = estimator.probabilities(images[start : start + batch])
-        truth = labels[start : start + batch]
+    for start, stop, camera in _batches(images.shape, fov_deg, batch):
+        probs = estimator.probabilities(images[start:stop], camera)
+        truth = labels[start:stop]
         predicted = probs.argmax(axis=1)
         cm += confusion_matrix(truth, predicted, c)
         flat_p = np.moveaxis(probs, 1, -1).reshape(-1, c)[::calibration_stride]
@@ -85,6 +97,25 @@ def evaluate_estimator(
             classes = np.concatenate([k for _, k in pooled])
             scores[key] = edge_range_scores(errors, classes, len(images), n_true, bins)
     return scores
+
+
+def _batches(
+    shape: tuple[int, ...], fov_deg: NDArray | None, batch: int
+) -> Iterator[tuple[int, int, PinholeCamera | None]]:
+    """(start, stop, camera) of runs of at most `batch` consecutive frames with the same field of view."""
+    count, height, width = shape[0], shape[1], shape[2]
+    start = 0
+    while start < count:
+        stop = min(start + batch, count)
+        if fov_deg is None:
+            yield start, stop, None
+        else:
+            fov = float(fov_deg[start])
+            run = fov_deg[start:stop]
+            other = np.flatnonzero(~np.isnan(run) if np.isnan(fov) else run != fov)
+            stop = start + int(other[0]) if len(other) else stop
+            yield start, stop, None if np.isnan(fov) else PinholeCamera.from_fov(width, height, fov)
+        start = stop
 
 
 def _noisy(images: NDArray[np.uint8], sigma: float, rng: np.random.Generator) -> NDArray[np.uint8]:
