@@ -77,7 +77,7 @@ def test_a_scenario_folder_is_one_terrain_evaluated_whole(tmp_path):
     np.testing.assert_array_equal(split.labels[:, 0, 0], [0, 1])
     with pytest.raises(ValueError, match=r"scenario folder.*'test'"):
         load_split([tmp_path], "test")
-    with pytest.raises(ValueError, match="no camera_info.yaml"):
+    with pytest.raises(ValueError, match=r"no camera_info\.yaml"):
         split_fov_deg(tmp_path, "all")
     assert np.isnan(split_fov_deg(tmp_path, "all", unknown_lens=True)).tolist() == [True, True]
     write_camera_info_yaml(PinholeCamera.from_fov(16, 8, 70.0), tmp_path / "camera_info.yaml")
