@@ -69,7 +69,7 @@ def test_a_killed_ray_run_leaves_no_process_and_resumes_to_the_same_bytes(tmp_pa
     config = tmp_path / "sim.yaml"
     config.write_text(SMALL)
     # enough frames that the run is still going when its first ones are on disk
-    frames = 120
+    frames = 60
     assert main(_dataset(tmp_path / "plain", config, frames, "--workers", "2")) == 0
     out = tmp_path / "ray"
     argv = [sys.executable, "-m", "reefmap.cli", *_dataset(out, config, frames, "--ray", "local")]

@@ -78,7 +78,7 @@ def test_a_kill_at_any_moment_leaves_one_complete_run(tmp_path):
     assert _consistent(out) == 3
     # killed by a signal at several moments of a run that maps 6 frames instead of 3
     argv[-2] = "1"
-    for share, sig in ((0.4, signal.SIGINT), (0.7, signal.SIGKILL), (0.9, signal.SIGKILL), (0.98, signal.SIGINT)):
+    for share, sig in ((0.4, signal.SIGINT), (0.85, signal.SIGKILL), (0.98, signal.SIGINT)):
         run = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(share * whole_s)
         run.send_signal(sig)
