@@ -24,7 +24,7 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.ranging.bins import RangeBins, range_moments
 from reefmap.ranging.network.calibration import LogitCalibration
 from reefmap.ranging.network.config import ERFNetConfig
-from reefmap.ranging.network.familiarity import flattening, lens_distance
+from reefmap.ranging.network.familiarity import Familiarity, flattening, lens_distance
 from reefmap.ranging.network.inputs import normalise
 
 if TYPE_CHECKING:
@@ -227,8 +227,13 @@ def _store_lens_terms(path: Path, familiarity) -> None:
     graph = onnx.load(str(path))
     entry = graph.metadata_props.add()
     entry.key = _LENS_METADATA
-    entry.value = json.dumps({key: float(getattr(familiarity, key)) for key in _LENS_KEYS})
+    entry.value = json.dumps(_lens_of(familiarity))
     onnx.save(graph, str(path))
+
+
+def _lens_of(familiarity: Familiarity) -> dict[str, float]:
+    """The familiarity's scalars the lens term needs: what the ONNX metadata records."""
+    return {key: float(getattr(familiarity, key)) for key in _LENS_KEYS}
 
 
 def _lens_terms(metadata: dict[str, str], path: Path) -> dict[str, float] | None:
@@ -308,7 +313,7 @@ class RangeEstimator:
             self.num_classes = net.config.num_classes
             self.has_familiarity = calibration.familiarity is not None
             familiarity = calibration.familiarity
-            self._lens = None if familiarity is None else {key: getattr(familiarity, key) for key in _LENS_KEYS}
+            self._lens = None if familiarity is None else _lens_of(familiarity)
             self.model_file = self.model_dir / _TORCH_NAME
         else:
             raise ValueError(f"backend {backend!r} unknown; use 'onnxruntime' or 'torch'")
