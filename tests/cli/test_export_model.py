@@ -50,7 +50,9 @@ def test_export_model_with_calibration(tmp_path, capsys):
     assert card["input_size"] == [64, 48]
     assert cal["frames"] == 4 and cal["terrains"] == 2 and cal["pixels"] == 4 * 12 * 16
     assert cal["nll_after"] < cal["nll_before"]  # an untrained net's probabilities are far from calibrated
-    assert "## Calibration" in (out / "MODEL_CARD.md").read_text()
+    text = (out / "MODEL_CARD.md").read_text()
+    assert "## Calibration" in text and "- none: the probabilities are not flattened" in text
+    assert "no familiarity" in capsys.readouterr().out
     assert load_checkpoint(out / "range_net.pt")[1].inverse_temperature == pytest.approx(cal["inverse_temperature"])
     images = np.zeros((1, 48, 64, 3), np.uint8)
     np.testing.assert_allclose(

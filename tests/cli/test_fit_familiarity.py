@@ -60,7 +60,8 @@ def test_fit_familiarity_writes_the_folder_with_it(folders, capsys):
     assert set(record["sets"]) == {"held_out", "held_out_cast", "held_out_grey_world", "wide", "wide_cast"}
     assert record["sets"]["held_out"]["frames"] == 6 and record["reference_frames"] == 3
     assert record["training_focal_px"] == pytest.approx(PinholeCamera.from_fov(64, 48, 80.0).fx_px)
-    assert "## Familiarity" in (out / "MODEL_CARD.md").read_text()
+    text = (out / "MODEL_CARD.md").read_text()
+    assert "## Familiarity" in text and "- none:" not in text and "reference frames" in text
     after = load_checkpoint(out / "range_net.pt")[1]
     # the temperature and the bias stay; the familiarity is the one in the card
     assert (after.inverse_temperature, after.class_bias) == (before.inverse_temperature, before.class_bias)

@@ -76,6 +76,7 @@ def run_export_model(
         write_atomic(work / "MODEL_CARD.md", lambda h: h.write(markdown_card(card).encode()))
     size = sum((out_dir / n).stat().st_size for n in ("range_net.onnx", "range_net.pt"))
     print(f"reefmap export-model: {card['parameters']} parameters, {size / 1e6:.2f} MB -> {out_dir}")
+    print("  no familiarity: its probabilities stay as sharp on unfamiliar images; `reefmap fit-familiarity` adds one")
     return card
 
 
@@ -201,7 +202,13 @@ def markdown_card(card: dict) -> str:
 
 def _familiarity_lines(record: dict | None) -> list[str]:
     if not record:
-        return []
+        return [
+            "## Familiarity",
+            "",
+            "- none: the probabilities are not flattened on images unlike the training frames "
+            "(`reefmap fit-familiarity` fits one)",
+            "",
+        ]
     lines = [
         "## Familiarity",
         "",
