@@ -155,6 +155,15 @@ def test_the_camera_envelope_is_that_of_the_frames(tmp_path):
         "horizontal_fov_deg": [40.0, 95.5],
     }
     assert camera_envelope_of([tmp_path / "scenario"]) is None
+    np.testing.assert_allclose(split_fov_deg(tmp_path / "b", "all"), [40.0, 95.5])
+    for bad in ("nan", "180", "-5"):  # a field of view read from the file is an angle, or the row is refused
+        with open(tmp_path / "b" / "frames.csv", "a") as handle:
+            handle.write(f"9,1,1.0,10,{bad}\n")
+        for read in (lambda: split_fov_deg(tmp_path / "b", "all"), lambda: camera_envelope_of([tmp_path / "b"])):
+            with pytest.raises(ValueError, match=r"frames\.csv: bad frame row .*not an angle"):
+                read()
+        lines = (tmp_path / "b" / "frames.csv").read_text().splitlines()
+        (tmp_path / "b" / "frames.csv").write_text("\n".join(lines[:-1]) + "\n")
     with open(tmp_path / "a" / "frames.csv", "a") as handle:
         handle.write("2,1,high,10,\n")
     with pytest.raises(ValueError, match=r"frames\.csv: bad frame row"):

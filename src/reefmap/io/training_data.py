@@ -136,9 +136,18 @@ def _rows(root: Path) -> list[dict[str, str]]:
 
 
 def _fov_deg(row: dict[str, str], folder_fov: float) -> float:
-    """A frame's own horizontal field of view where its row gives one, else its folder's camera's."""
+    """A frame's own horizontal field of view where its row gives one, else its folder's camera's.
+
+    Raises:
+        ValueError: a field of view that is not an angle in (0, 180) degrees (NaN included).
+    """
     fov = row.get("horizontal_fov_deg")
-    return float(fov) if fov else folder_fov
+    if not fov:
+        return folder_fov
+    value = float(fov)
+    if not 0.0 < value < 180.0:
+        raise ValueError(f"horizontal_fov_deg {fov!r} is not an angle in (0, 180) degrees")
+    return value
 
 
 def camera_envelope_of(dataset_dirs: list[str | os.PathLike]) -> dict | None:
