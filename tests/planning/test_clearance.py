@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from reefmap.mapping.grid import GridMap
@@ -69,7 +69,10 @@ def _keep_out_loop(upper, radius):
                 for b in range(cols):
                     gx = max(abs(a - i) * RES - RES / 2, 0.0)
                     gy = max(abs(b - j) * RES - RES / 2, 0.0)
-                    if gx * gx + gy * gy <= radius * radius and np.isfinite(upper[a, b]):
+                    # a cell just touching the disc counts (keep_out's documented tolerance, 1e-9 of a cell):
+                    # at a radius of whole half-cells the gap's rounding decides otherwise
+                    reach = radius + 1e-9 * RES
+                    if gx * gx + gy * gy <= reach * reach and np.isfinite(upper[a, b]):
                         best = max(best, upper[a, b])
             if np.isfinite(best):
                 out[i, j] = best
@@ -78,6 +81,8 @@ def _keep_out_loop(upper, radius):
 
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), radius=st.floats(0.0, 0.35), holes=st.floats(0.0, 0.9))
+@example(seed=0, radius=0.25, holes=0.0)
+@example(seed=0, radius=0.35, holes=0.0)
 def test_the_keep_out_layer_is_the_plain_loop_and_the_path_clearance_agrees(seed, radius, holes):
     rng = np.random.default_rng(seed)
     upper = rng.normal(0.0, 0.2, (9, 7))

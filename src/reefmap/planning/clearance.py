@@ -150,7 +150,9 @@ def keep_out(upper_m: ArrayLike, resolution_m: float, radius_m: float) -> NDArra
     """
     upper = _check_upper(upper_m)
     reach = _reach(radius_m, resolution_m)
-    cells = int(math.floor(radius_m / resolution_m + 0.5))
+    # the farthest cell whose square the disc touches; from the reach, so that a radius of whole half-cells
+    # (0.35 m at 0.1 m, whose quotient rounds to 3.4999...) keeps the cells it touches
+    cells = int(math.floor(reach / resolution_m + 0.5))
     offsets = np.arange(-cells, cells + 1) * resolution_m
     gap = np.maximum(np.abs(offsets) - 0.5 * resolution_m, 0.0)
     footprint = gap[:, None] ** 2 + gap[None, :] ** 2 <= reach * reach
