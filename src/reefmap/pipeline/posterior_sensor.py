@@ -42,6 +42,7 @@ from reefmap.mapping.config import require_integer
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion.carry import carry_evidence
+from reefmap.ranging.motion.match_align import detail_image
 from reefmap.ranging.motion.plane_sweep import MotionStereoConfig, block_rays, grey_blocks, sweep_scores
 from reefmap.ranging.motion.pose_range import pose_range_variance
 from reefmap.ranging.motion.pose_refine import (
@@ -162,7 +163,8 @@ class PosteriorSensor:
         self.sweep = sweep
         self.config = config
         self.max_range_m = max_range_m
-        # (grey blocks, their detail for the refinement, map_from_sensor, the ranged cells) of the last kept frames:
+        # (grey blocks, the refinement's detail images (`_details`), map_from_sensor, the ranged cells) of the last
+        # kept frames:
         # the sweeps' sources
         self._history: deque[tuple] = deque(maxlen=max(sweep.lags_frames))
         self._grid = block_rays(camera, sweep.downsample)
@@ -217,7 +219,7 @@ class PosteriorSensor:
         map_from_sensor = map_from_base.transform @ self.base_from_sensor
         grey = grey_blocks(img, s)
         started = time.perf_counter()
-        detail = detail_blocks(grey, self.config.refine.detail_sd_blocks) if self.config.refine.enabled else None
+        detail = self._details(img, grey)
         detail_s = time.perf_counter() - started
         evidence, frames = self._evidence_now(grey, detail, map_from_sensor)
         if self._outcomes:
@@ -258,8 +260,19 @@ class PosteriorSensor:
         self._evidence, self._frames, self._evidence_from = evidence, frames, map_from_sensor
         self._pending = None
 
+    def _details(
+        self, image: NDArray[np.uint8], grey: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+        """(the grey blocks' `detail_blocks`, the full-resolution `detail_image`) the refinement matches and aligns
+        on; None for what it does not use."""
+        refine = self.config.refine
+        if not refine.enabled:
+            return None, None
+        blocks = detail_blocks(grey, refine.detail_sd_blocks)
+        return blocks, detail_image(image, refine.align_detail_sd_px) if refine.align_half_px else None
+
     def _evidence_now(
-        self, grey: NDArray[np.float64], detail: NDArray[np.float64] | None, map_from_sensor: Transform
+        self, grey: NDArray[np.float64], detail: tuple, map_from_sensor: Transform
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(K + 1, h, w) log evidence of this frame and (h, w) the frames it holds."""
         h, w = self._cell_rays.shape[:2]
@@ -313,17 +326,18 @@ class PosteriorSensor:
         return evidence, frames
 
     def _source_move(
-        self, detail: NDArray | None, source: tuple, map_from_sensor: Transform, lag: int
+        self, detail: tuple, source: tuple, map_from_sensor: Transform, lag: int
     ) -> tuple[Transform, NDArray[np.float64]]:
         """(reference_from_source, the (6, 6) covariance of its error) of one source: the navigation's with the
-        refinement's prior, refined from the frames' `detail_blocks` where enabled."""
-        _, source_detail, map_from_source, (cells_uv, range_m) = source
+        refinement's prior, refined from the frames' detail images (`_details`) where enabled."""
+        _, (source_detail, source_full), map_from_source, (cells_uv, range_m) = source
         nav = map_from_sensor.inverse() @ map_from_source
         if not self.config.refine.enabled:
             return nav, self.config.refine.prior_covariance(nav.translation_m, lag)
         started = time.perf_counter()
+        reference_detail, reference_full = detail
         result = refine_relative_pose(
-            detail,
+            reference_detail,
             source_detail,
             cells_uv,
             range_m,
@@ -334,6 +348,7 @@ class PosteriorSensor:
             self.sweep.window_px,
             self.config.refine,
             self._grid[1],
+            None if reference_full is None else (reference_full, source_full),
         )
         self.last_refine_s += time.perf_counter() - started
         self._outcomes.append(result.status)

@@ -8,9 +8,11 @@ import math
 import numpy as np
 import pytest
 
+import tests.textured_floor as floor
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
+from reefmap.ranging.motion.match_align import detail_image
 from reefmap.ranging.motion.plane_sweep import block_rays, grey_blocks
 from reefmap.ranging.motion.pose_refine import (
     PoseRefineConfig,
@@ -159,6 +161,10 @@ def test_a_blank_floor_keeps_the_navigation_pose():
         ({"scale_sd": 0.0}, "scale_sd: must be > 0"),
         ({"residual_sd_px": float("nan")}, "residual_sd_px: must be > 0"),
         ({"detail_sd_blocks": -0.5}, "detail_sd_blocks: must be >= 0"),
+        ({"align_half_px": -1}, "align_half_px: must be a whole number >= 0"),
+        ({"align_half_px": 2.5}, "align_half_px: must be a whole number >= 0"),
+        ({"align_detail_sd_px": 0.0}, "align_detail_sd_px: must be > 0"),
+        ({"align_min_score": 2.0}, r"align_min_score: must lie in \[-1, 1\]"),
     ],
 )
 def test_bad_settings_are_refused(kwargs, message):
@@ -238,3 +244,43 @@ def test_the_detail_keeps_a_drifting_light_from_pulling_the_matches():
         lean[sd] = abs(np.mean(residual)) * CAMERA.fx_px
     # the plain blocks follow the light across the epipolar lines (0.31 px here); the detail much less (0.19 px)
     assert lean[0.0] > 0.2 and lean[1.0] < 0.7 * lean[0.0], lean
+
+
+def _rotation_error_deg(a: Transform, b: Transform) -> float:
+    return math.degrees(math.acos(np.clip((np.trace(a.rotation @ b.rotation.T) - 1) / 2, -1, 1)))
+
+
+def test_matches_aligned_at_full_resolution_refine_the_rotation_on_a_textured_floor():
+    # the pipeline's frame size and blocks; the floor module renders through its CAMERA
+    original, floor.CAMERA = floor.CAMERA, WIDE
+    try:
+        source, reference = map_from_sensor(1.0), map_from_sensor(1.1)
+        source_image, reference_image = render(source)[0], render(reference)[0]
+    finally:
+        floor.CAMERA = original
+    truth = reference.inverse() @ source
+    uv = block_rays(WIDE, 4)[0][::2, ::2].reshape(-1, 2)
+    rays_map = WIDE.rays(uv) @ source.rotation.T
+    with np.errstate(divide="ignore"):
+        range_m = np.where(rays_map[:, 2] < -1e-6, -source.translation_m[2] / rays_map[:, 2], np.inf)
+    near = range_m < 3.0
+    config = PoseRefineConfig()
+    blocks = detail_blocks(grey_blocks(reference_image, 4), 1.0), detail_blocks(grey_blocks(source_image, 4), 1.0)
+    full = (
+        detail_image(reference_image, config.align_detail_sd_px),
+        detail_image(source_image, config.align_detail_sd_px),
+    )
+    aligned, plain, nav_errors = [], [], []
+    for seed in range(6):
+        nav = _step(truth, np.random.default_rng(seed).normal(0, [0.003, 0.003, 0.003, 0.0015, 0.0015, 0.0015]))
+        args = (*blocks, uv[near], range_m[near], nav, 3, WIDE, 4, 5, config)
+        with_full = refine_relative_pose(*args, full_detail=full)
+        assert with_full.status == "refined"
+        aligned.append(_rotation_error_deg(with_full.reference_from_source, truth))
+        plain.append(_rotation_error_deg(refine_relative_pose(*args).reference_from_source, truth))
+        nav_errors.append(_rotation_error_deg(nav, truth))
+    # navigation 0.06-0.28 deg off; the block matches' parabola leans toward it (0.05-0.66 deg), the aligned
+    # matches 0.012-0.064 deg (seeds 0-7)
+    assert all(a < n for a, n in zip(aligned, nav_errors, strict=True)), (aligned, nav_errors)
+    assert max(aligned) < 0.08 and np.median(aligned) < 0.045, aligned
+    assert np.median(aligned) < 0.5 * np.median(plain), (aligned, plain)

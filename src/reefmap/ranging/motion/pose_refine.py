@@ -10,7 +10,8 @@ range its own posterior decided (a peak) are looked for in the reference frame:
    `search_blocks` of that (a 2-D search: the true match lies off the predicted one by the pose's error and
    along the epipolar line by the range's), and the best offset refined by a parabola in each direction;
 2. a match counts where its score reaches `min_score`, the best offset is inside the search window and the
-   cell's window has texture;
+   cell's window has texture; given the frames' full-resolution detail, each match is then aligned on it
+   (`match_align`: the parabola leans toward the navigation's prediction) and kept where that succeeds;
 3. the pose T = Exp(delta) T_nav (delta = translation v and rotation vector w, applied on the left in the
    reference's frame) minimises the Huber-weighted squared epipolar residuals (the angle between each match's
    ray and the plane through the reference centre, the source centre and the cell's ray: the ranges do not
@@ -36,6 +37,7 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
+from reefmap.ranging.motion.match_align import align_matches, window_shapes
 
 __all__ = [
     "FALLBACK_REASONS",
@@ -83,14 +85,31 @@ class PoseRefineConfig:
     """The matches are made on the grey blocks less their Gaussian blur of this standard deviation, blocks (0: on
     the grey blocks): a light pattern that moves over the floor (the caustics of sunlit water) pulls matches of the
     plain blocks across the epipolar lines (docs/ranging.md, "Relative pose from the images")."""
+    align_half_px: int = 5
+    """Half the side of the full-resolution window each block match is aligned with, pixels (0: the block
+    matches are fitted as they are)."""
+    align_detail_sd_px: float = 2.0
+    """The alignment is made on the full-resolution grey image less its Gaussian blur of this standard deviation,
+    pixels (`match_align.detail_image`)."""
+    align_min_score: float = 0.65
+    """Least NCC of an aligned window (the pixels' own noise, which the blocks average, keeps it below the
+    blocks' scores: at 0.8 sim2 loses two in five matches and a sixth of its refinements)."""
 
     def __post_init__(self) -> None:
         for name in ("search_blocks", "max_cells", "min_matches", "iterations"):
             value = getattr(self, name)
             if int(value) != value or value < 1:
                 raise ValueError(f"motion.posterior.refine.{name}: must be a whole number >= 1, got {value}")
-        if not (math.isfinite(self.min_score) and -1 <= self.min_score <= 1):
-            raise ValueError(f"motion.posterior.refine.min_score: must lie in [-1, 1], got {self.min_score}")
+        if int(self.align_half_px) != self.align_half_px or self.align_half_px < 0:
+            raise ValueError(
+                f"motion.posterior.refine.align_half_px: must be a whole number >= 0, got {self.align_half_px}"
+            )
+        if not (math.isfinite(self.align_detail_sd_px) and self.align_detail_sd_px > 0):
+            raise ValueError(f"motion.posterior.refine.align_detail_sd_px: must be > 0, got {self.align_detail_sd_px}")
+        for name in ("min_score", "align_min_score"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and -1 <= value <= 1):
+                raise ValueError(f"motion.posterior.refine.{name}: must lie in [-1, 1], got {value}")
         if not (math.isfinite(self.detail_sd_blocks) and self.detail_sd_blocks >= 0):
             raise ValueError(f"motion.posterior.refine.detail_sd_blocks: must be >= 0, got {self.detail_sd_blocks}")
         for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px"):
@@ -160,6 +179,7 @@ def refine_relative_pose(
     window_px: int,
     config: PoseRefineConfig,
     block_rays_grid: NDArray | None = None,
+    full_detail: tuple[NDArray, NDArray] | None = None,
 ) -> PoseRefinement:
     """Refine the navigation's `reference_from_source` from the two frames' grey blocks (module docstring).
 
@@ -176,6 +196,8 @@ def refine_relative_pose(
         config: refinement settings.
         block_rays_grid: (h, w, 3) unit rays of the block centres (`block_rays(camera, downsample)[1]`), when
             the caller keeps them (computed from the camera otherwise).
+        full_detail: (reference, source) full-resolution detail images (`match_align.detail_image`, (H, W)) to
+            align the matches on (with `config.align_half_px` > 0); None: the block matches as they are.
 
     Returns:
         `PoseRefinement`.
@@ -195,10 +217,11 @@ def refine_relative_pose(
         window_px,
         config,
         block_rays_grid,
+        full_detail,
     )
     if len(source_uv) < config.min_matches:
         return PoseRefinement(reference_from_source, prior, "few_matches", len(source_uv))
-    rays_source = _block_rays(camera, downsample, source_uv, block_rays_grid)
+    rays_source = camera.rays(source_uv)
     rays_reference = camera.rays(reference_uv)
     fit = _fit(rays_source, rays_reference, reference_from_source, prior, camera, config)
     if fit is None:
@@ -218,9 +241,10 @@ def match_cells(
     window_px: int,
     config: PoseRefineConfig,
     block_rays_grid: NDArray | None = None,
+    full_detail: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """((M, 2) source pixels, (M, 2) their matches in the reference), full-image (column, row); steps 1-2 of the
-    module docstring. `block_rays_grid` as `refine_relative_pose`.
+    module docstring. `block_rays_grid` and `full_detail` as `refine_relative_pose`.
 
     Raises:
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
@@ -257,7 +281,22 @@ def match_cells(
         config.min_score,
     )
     ok = np.isfinite(found[:, 0])
-    return uv[ok], found[ok] * s + offset
+    uv, matched = uv[ok], found[ok] * s + offset
+    if full_detail is None or config.align_half_px == 0 or not len(uv):
+        return uv, matched
+    reference_full, source_full = full_detail
+    pixel, aligned = align_matches(
+        reference_full,
+        source_full,
+        uv,
+        matched,
+        window_shapes(predicted[ok], half),
+        config.align_half_px,
+        config.align_min_score,
+        s,
+    )
+    kept = np.isfinite(aligned[:, 0])
+    return pixel[kept], aligned[kept]
 
 
 def _block_rays(camera, downsample, uv, grid):
