@@ -74,7 +74,7 @@ def test_exact_matches_give_the_rotation_and_the_direction_and_the_navigation_ke
     nav = _step(truth, np.array([0.006, -0.004, 0.003, 0.002, -0.0015, 0.001]))
     config = PoseRefineConfig()
     prior = config.prior_covariance(nav.translation_m, 3)
-    refined, _ = _fit(rays_source, rays_reference, nav, prior, WIDE, config)
+    refined, _, _ = _fit(rays_source, rays_reference, nav, prior, WIDE, config)
     turn = refined.rotation @ truth.rotation.T
     assert math.degrees(np.linalg.norm(Transform(turn, np.zeros(3)).ypr_rad)) < 0.002
     direction = refined.translation_m / np.linalg.norm(refined.translation_m)
@@ -100,7 +100,7 @@ def test_the_covariance_covers_the_error_of_noisy_matches():
         noise = rng.normal(0, sigma, (len(rays_reference), 3))
         noisy = rays_reference + noise - np.sum(noise * rays_reference, axis=1, keepdims=True) * rays_reference
         noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
-        refined, covariance = _fit(rays_source, noisy, nav, prior, WIDE, config)
+        refined, covariance, _ = _fit(rays_source, noisy, nav, prior, WIDE, config)
         turn = Transform(refined.rotation @ truth.rotation.T, np.zeros(3))
         error = np.concatenate(
             [refined.translation_m - turn.rotation @ truth.translation_m, _axis_angle(turn.rotation)]

@@ -49,7 +49,7 @@ __all__ = [
     "refine_relative_pose",
 ]
 
-FALLBACK_REASONS = ("few_matches", "no_improvement")
+FALLBACK_REASONS = ("few_matches", "no_improvement", "off_prior")
 """Why a refinement kept the navigation's pose."""
 
 
@@ -91,6 +91,11 @@ class PoseRefineConfig:
     align_detail_sd_px: float = 2.0
     """The alignment is made on the full-resolution grey image less its Gaussian blur of this standard deviation,
     pixels (`match_align.detail_image`)."""
+    max_prior_chi2: float = 22.46
+    """Largest step from the navigation's pose, as its squared Mahalanobis distance under the prior; a farther
+    one keeps the navigation's (`off_prior`). 22.46 is the 6-degree chi-square's 0.999 quantile: the
+    navigation's own errors lie inside it, and matches that follow something other than the floor (light, water)
+    fit a motion beyond it."""
     align_min_score: float = 0.65
     """Least NCC of an aligned window (the pixels' own noise, which the blocks average, keeps it below the
     blocks' scores: at 0.8 sim2 loses two in five matches and a sixth of its refinements)."""
@@ -112,7 +117,7 @@ class PoseRefineConfig:
                 raise ValueError(f"motion.posterior.refine.{name}: must lie in [-1, 1], got {value}")
         if not (math.isfinite(self.detail_sd_blocks) and self.detail_sd_blocks >= 0):
             raise ValueError(f"motion.posterior.refine.detail_sd_blocks: must be >= 0, got {self.detail_sd_blocks}")
-        for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px"):
+        for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px", "max_prior_chi2"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"motion.posterior.refine.{name}: must be > 0, got {value}")
@@ -226,7 +231,9 @@ def refine_relative_pose(
     fit = _fit(rays_source, rays_reference, reference_from_source, prior, camera, config)
     if fit is None:
         return PoseRefinement(reference_from_source, prior, "no_improvement", len(source_uv))
-    refined, covariance = fit
+    refined, covariance, delta = fit
+    if float(delta @ np.linalg.solve(prior, delta)) > config.max_prior_chi2:
+        return PoseRefinement(reference_from_source, prior, "off_prior", len(source_uv))
     return PoseRefinement(refined, covariance, "refined", len(source_uv))
 
 
@@ -433,7 +440,8 @@ def epipolar_residuals(
 
 
 def _fit(rays_source, rays_reference, nav: Transform, prior, camera, config):
-    """Gauss-Newton on delta with the prior; (refined transform, covariance), or None if the cost did not fall."""
+    """Gauss-Newton on delta with the prior; (refined transform, covariance, delta), or None if the cost did not
+    fall."""
     information_prior = np.linalg.inv(prior)
     sigma = config.residual_sd_px / camera.fx_px
     k = 1.345
@@ -464,9 +472,8 @@ def _fit(rays_source, rays_reference, nav: Transform, prior, camera, config):
     final = robust(residual / sigma)[0] + 0.5 * float(delta @ information_prior @ delta)
     if not final < start:
         return None
-    return Transform(rotation, translation), _robust_covariance(
-        residual / sigma, jacobian / sigma, information_prior, k
-    )
+    covariance = _robust_covariance(residual / sigma, jacobian / sigma, information_prior, k)
+    return Transform(rotation, translation), covariance, delta
 
 
 def _robust_covariance(z: NDArray, jac: NDArray, information_prior: NDArray, k: float) -> NDArray[np.float64]:
