@@ -4,6 +4,7 @@ covariance, the matches on a rendered textured floor, and the detail images unde
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -284,3 +285,21 @@ def test_matches_aligned_at_full_resolution_refine_the_rotation_on_a_textured_fl
     assert all(a < n for a, n in zip(aligned, nav_errors, strict=True)), (aligned, nav_errors)
     assert max(aligned) < 0.08 and np.median(aligned) < 0.045, aligned
     assert np.median(aligned) < 0.5 * np.median(plain), (aligned, plain)
+
+
+def test_a_fit_far_beyond_the_prior_keeps_the_navigation_pose():
+    reference, source, uv, range_m, truth = _floor_pair(0.1)
+    # the navigation 0.6 deg off in yaw, a prior that claims 0.01 deg and 1 mm: the matches pull the fit 140
+    # (squared Mahalanobis) from the navigation's pose, beyond what that prior allows
+    nav = _step(truth, np.array([0.0, 0.0, 0.0, 0.0, math.radians(0.6), 0.0]))
+    config = PoseRefineConfig(min_score=0.7, rotation_sd_deg=0.01, translation_sd_m=0.001)
+    result = refine_relative_pose(reference, source, uv, range_m, nav, 1, CAMERA, 2, 5, config)
+    assert result.status == "off_prior" and result.matches >= 30
+    assert result.reference_from_source is nav
+    np.testing.assert_allclose(result.covariance, config.prior_covariance(nav.translation_m, 1))
+    # with a prior that allows the navigation's error, the same matches refine the pose toward the truth
+    wide = refine_relative_pose(
+        reference, source, uv, range_m, nav, 1, CAMERA, 2, 5, replace(config, rotation_sd_deg=0.5)
+    )
+    assert wide.status == "refined"
+    assert _rotation_error_deg(wide.reference_from_source, truth) < 0.3 * _rotation_error_deg(nav, truth)

@@ -18,8 +18,9 @@ range its own posterior decided (a peak) are looked for in the reference frame:
    enter, so an error of the ranges cannot feed back into the pose) plus the navigation's prior
    (`PoseRefineConfig.prior_covariance`). Two frames' images fix the rotation and the direction of the
    translation, not its length: that stays the navigation's, within `scale_sd`.
-The navigation's pose is kept, with the reason, where too few cells match (`few_matches`) or the epipolar cost
-did not fall (`no_improvement`). The result's covariance is the inverse of the Huber cost's Hessian (with the
+The navigation's pose is kept, with the reason, where too few cells match (`few_matches`), the epipolar cost
+did not fall (`no_improvement`) or the fit moved farther from the navigation's pose than its prior allows
+(`off_prior`). The result's covariance is the inverse of the Huber cost's Hessian (with the
 prior's) at the final pose.
 """
 
