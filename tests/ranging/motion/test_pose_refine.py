@@ -73,7 +73,8 @@ def test_the_epipolar_jacobian_matches_finite_differences(seed):
 def test_exact_matches_give_the_rotation_and_the_direction_and_the_navigation_keeps_the_length():
     truth, rays_source, rays_reference = _scene(4)
     nav = _step(truth, np.array([0.006, -0.004, 0.003, 0.002, -0.0015, 0.001]))
-    config = PoseRefineConfig()
+    # exact matches are worth more than the default's assumed noise: with it the prior keeps 0.002 deg
+    config = PoseRefineConfig(residual_sd_px=0.2)
     prior = config.prior_covariance(nav.translation_m, 3)
     refined, _, _ = _fit(rays_source, rays_reference, nav, prior, WIDE, config)
     turn = refined.rotation @ truth.rotation.T

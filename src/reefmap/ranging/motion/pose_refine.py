@@ -77,9 +77,10 @@ class PoseRefineConfig:
     scale_sd: float = 0.03
     """Prior standard deviation of the relative translation's length, as a share of it (the images do not
     observe it)."""
-    residual_sd_px: float = 0.3
+    residual_sd_px: float = 0.45
     """Standard deviation of a match's epipolar residual, pixels; beyond 1.345 of it a match's weight falls as
-    1 / |residual| (Huber)."""
+    1 / |residual| (Huber). On sim2 the refined poses' errors three frames apart have a mean squared Mahalanobis
+    distance of 6.5 under the covariance this gives (6 is honest; 11.7 at 0.3 px), at the same accuracy."""
     iterations: int = 5
     """Gauss-Newton iterations."""
     detail_sd_blocks: float = 1.0
