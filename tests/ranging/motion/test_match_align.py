@@ -108,3 +108,56 @@ def test_the_detail_image_of_a_ramp_is_flat_and_bad_images_are_refused():
         detail_image(ramp.astype(np.float64), 2.0)
     with pytest.raises(ValueError, match="sd_px must be > 0"):
         detail_image(ramp, 0.0)
+
+
+def _align_reference(reference, source, source_uv, start, shapes, half, min_score, max_move):
+    """A plain NumPy version of the compiled alignment (the same inverse-compositional steps), one match at a
+    time."""
+    from scipy.ndimage import map_coordinates
+
+    from reefmap.ranging.motion.match_align import ALIGN_STEPS
+
+    ref, src = np.asarray(reference, np.float64), np.asarray(source, np.float64)
+    pixel = np.rint(source_uv)
+    start = start + np.einsum("nij,nj->ni", shapes, pixel - source_uv)
+    steps = np.arange(-half, half + 1)
+    y, x = np.meshgrid(steps, steps, indexing="ij")
+    x, y = x.ravel(), y.ravel()
+    out = np.full((len(pixel), 2), np.nan)
+    for i, ((c, r), a) in enumerate(zip(pixel.astype(int), shapes, strict=True)):
+        patch = src[r + y, c + x]
+        grad = np.stack([src[r + y, c + x + 1] - src[r + y, c + x - 1], src[r + y + 1, c + x] - src[r + y - 1, c + x]])
+        jac = np.linalg.inv(a).T @ (0.5 * grad)
+        jac -= jac.mean(axis=1, keepdims=True)
+        patch = patch - patch.mean()
+        hessian = jac @ jac.T
+        offsets = a @ np.stack([x, y]).astype(np.float64)
+        position = start[i].copy()
+        for _ in range(ALIGN_STEPS + 1):
+            at = position[:, None] + offsets
+            values = map_coordinates(ref, [at[1], at[0]], order=1)
+            values -= values.mean()
+            score = patch @ values / np.sqrt((patch @ patch) * (values @ values))
+            gain = patch @ values / (values @ values)
+            step = np.clip(-np.linalg.solve(hessian, jac @ (gain * values - patch)), -1, 1)
+            if np.all(np.abs(step) < 0.01):
+                break
+            position += step
+        if score >= min_score and np.linalg.norm(position - start[i]) <= max_move:
+            out[i] = position
+    return pixel, out
+
+
+def test_the_compiled_alignment_matches_the_plain_reference():
+    rng = np.random.default_rng(5)
+    reference, source = _images((0.8, -0.6), gain=0.8)
+    source_uv = np.column_stack([rng.uniform(12, 68, 40), rng.uniform(12, 48, 40)])
+    start = source_uv + np.array([0.8, -0.6]) + rng.normal(0, 0.6, (40, 2))
+    shapes = np.eye(2) + rng.normal(0, 0.03, (40, 2, 2))
+    pixel, aligned = align_matches(reference, source, source_uv, start, shapes, 5, 0.5, 4.0)
+    plain_pixel, plain = _align_reference(
+        reference.astype(np.float32), source.astype(np.float32), source_uv, start, shapes, 5, 0.5, 4.0
+    )
+    np.testing.assert_array_equal(pixel, plain_pixel)
+    assert np.array_equal(np.isnan(aligned), np.isnan(plain)) and np.isfinite(aligned).sum() > 60
+    np.testing.assert_allclose(aligned, plain, atol=1e-5)

@@ -19,6 +19,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.ranging.motion.bilinear import bilinear
+
 __all__ = ["ALIGN_STEPS", "align_matches", "detail_image", "window_shapes"]
 
 ALIGN_STEPS = 10
@@ -124,18 +126,6 @@ def align_matches(
     )
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _bilinear(image, u, v):  # pragma: no cover - compiled
-    h, w = image.shape
-    u0 = min(int(math.floor(u)), w - 2)
-    v0 = min(int(math.floor(v)), h - 2)
-    fu = u - u0
-    fv = v - v0
-    top = image[v0, u0] + fu * (image[v0, u0 + 1] - image[v0, u0])
-    bottom = image[v0 + 1, u0] + fu * (image[v0 + 1, u0 + 1] - image[v0 + 1, u0])
-    return top + fv * (bottom - top)
-
-
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _align(ref, src, source_px, start, shapes, half, min_score, max_move):  # pragma: no cover - compiled
     """Inverse-compositional Gauss-Newton (Baker and Matthews, 2004) on each window's position: the
@@ -191,7 +181,7 @@ def _align(ref, src, source_px, start, shapes, half, min_score, max_move):  # pr
                 ok = False
                 break
             for k in range(n):
-                values[k] = _bilinear(ref, pu + du[k], pv + dv[k])
+                values[k] = bilinear(ref, pu + du[k], pv + dv[k])
             values -= values.mean()
             norm_r = math.sqrt(np.sum(values * values))
             if norm_r < 1e-12:

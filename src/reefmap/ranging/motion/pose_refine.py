@@ -38,6 +38,7 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
+from reefmap.ranging.motion.bilinear import bilinear
 from reefmap.ranging.motion.match_align import align_matches, window_shapes
 
 __all__ = [
@@ -347,18 +348,6 @@ def _window_variance(image, cells, half):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _sample(image, u, v):  # pragma: no cover - compiled
-    h, w = image.shape
-    u0 = min(int(math.floor(u)), w - 2)
-    v0 = min(int(math.floor(v)), h - 2)
-    fu = u - u0
-    fv = v - v0
-    top = image[v0, u0] + fu * (image[v0, u0 + 1] - image[v0, u0])
-    bottom = image[v0 + 1, u0] + fu * (image[v0 + 1, u0 + 1] - image[v0 + 1, u0])
-    return top + fv * (bottom - top)
-
-
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _search(src, ref, cells, predicted, half, radius, min_score):  # pragma: no cover - compiled
     """(N, 2) grid position (column, row) in `ref` of each source cell's best match, NaN where none counts.
@@ -392,7 +381,7 @@ def _search(src, ref, cells, predicted, half, radius, min_score):  # pragma: no 
                 if lo_u + su < 0 or hi_u + su > w - 1 or lo_v + sv < 0 or hi_v + sv > h - 1:
                     continue
                 for k in range(n):
-                    values[k] = _sample(ref, predicted[i, k, 0] + su, predicted[i, k, 1] + sv)
+                    values[k] = bilinear(ref, predicted[i, k, 0] + su, predicted[i, k, 1] + sv)
                 values -= values.mean()
                 denom = norm_p * math.sqrt(np.sum(values * values))
                 if denom > 1e-12:
