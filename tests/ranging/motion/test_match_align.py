@@ -96,6 +96,16 @@ def test_bad_inputs_are_one_clear_line():
         window_shapes(np.zeros((3, 9, 2)), 2)
 
 
+@pytest.mark.parametrize("sd_px", [0.7, 2.0, 3.3])
+def test_the_detail_image_is_the_grey_less_scipys_gaussian_blur(sd_px):
+    from scipy.ndimage import gaussian_filter
+
+    image = np.random.default_rng(int(10 * sd_px)).integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    grey = image.astype(np.float64).mean(axis=2) / 255.0
+    expected = grey - gaussian_filter(grey, sd_px, mode="nearest", truncate=3.0)
+    np.testing.assert_allclose(detail_image(image, sd_px), expected, atol=2e-6)
+
+
 def test_the_detail_image_of_a_ramp_is_flat_and_bad_images_are_refused():
     rows, cols = np.mgrid[0:40, 0:50]
     ramp = np.repeat((60 + 2 * rows + cols)[..., None], 3, axis=2).astype(np.uint8)
