@@ -92,6 +92,8 @@ def test_bad_inputs_are_one_clear_line():
         align_matches(grey, grey[:10], np.zeros((1, 2)), np.zeros((1, 2)), IDENTITY, 5, 0.8, 4.0)
     with pytest.raises(ValueError, match="2 cells, 1 matches and 1 shapes"):
         align_matches(grey, grey, np.zeros((2, 2)), np.zeros((1, 2)), IDENTITY, 5, 0.8, 4.0)
+    with pytest.raises(ValueError, match="must be finite"):
+        align_matches(grey, grey, np.full((1, 2), np.nan), np.zeros((1, 2)), IDENTITY, 5, 0.8, 4.0)
     with pytest.raises(ValueError, match=r"expected \(N, 25, 2\) predictions"):
         window_shapes(np.zeros((3, 9, 2)), 2)
 

@@ -2,10 +2,11 @@
 
 The block search (`pose_refine.match_cells`) places a match to about a tenth of a block, and its parabola leans
 toward where the navigation put it: on a textured floor at 512 x 384 with 4-pixel blocks the matches' median
-error is 0.5-1.1 px, and the relative pose fitted to them 0.35-0.66 degrees off where the navigation was
-0.06-0.28 degrees off (docs/ranging.md, "Relative pose from the images"). Here each match's window of full-resolution
-pixels around the source cell is aligned in the reference by Gauss-Newton on its 2-D position with a gain
-(Lucas and Kanade, 1981; the gain as DSO's affine brightness, Engel et al., 2018, with the offset taken out by
+error is 0.5-1.1 px, and the relative pose fitted to them 0.05-0.72 degrees off where the navigation was
+0.06-0.28 degrees off; aligned here, 0.012-0.064 degrees (docs/ranging.md, "Relative pose from the images").
+Each match's window of full-resolution pixels around the source cell is aligned in the reference by
+Gauss-Newton on its 2-D position with a gain (Lucas and Kanade, 1981, in Baker and Matthews' inverse-
+compositional form, 2004; the gain as DSO's affine brightness, Engel et al., 2018, with the offset taken out by
 the windows' means): the window's shape in the reference is the block window's prediction (an affine map fitted
 to it), so only the position is solved for, and the block match only starts it.
 """
@@ -23,7 +24,7 @@ from reefmap.ranging.motion.bilinear import bilinear
 __all__ = ["ALIGN_STEPS", "align_matches", "detail_image", "window_shapes"]
 
 ALIGN_STEPS = 10
-"""Gauss-Newton steps of one alignment at most (it stops once a step moves less than a thousandth of a pixel)."""
+"""Gauss-Newton steps of one alignment at most (it stops once a step moves less than a hundredth of a pixel)."""
 
 
 def detail_image(image: NDArray, sd_px: float) -> NDArray[np.float32]:
@@ -123,7 +124,7 @@ def align_matches(
     window), it moves farther than `max_move_px` or its final NCC is below `min_score`.
 
     Raises:
-        ValueError: images of different shapes, or positions and shapes that do not agree.
+        ValueError: images of different shapes, positions and shapes that do not agree, or a non-finite one.
     """
     ref = np.ascontiguousarray(reference, dtype=np.float32)
     src = np.ascontiguousarray(source, dtype=np.float32)
@@ -134,6 +135,8 @@ def align_matches(
     a = np.ascontiguousarray(shapes, dtype=np.float64).reshape(-1, 2, 2)
     if not (len(suv) == len(start) == len(a)):
         raise ValueError(f"align_matches: {len(suv)} cells, {len(start)} matches and {len(a)} shapes")
+    if not (np.isfinite(suv).all() and np.isfinite(start).all() and np.isfinite(a).all()):
+        raise ValueError("align_matches: cells, matches and shapes must be finite")
     pixel = np.rint(suv)
     start = start + np.einsum("nij,nj->ni", a, pixel - suv)
     return pixel, _align(
