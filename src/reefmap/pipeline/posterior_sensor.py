@@ -262,7 +262,7 @@ class PosteriorSensor:
 
     def _details(
         self, image: NDArray[np.uint8], grey: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+    ) -> tuple[NDArray[np.float64] | None, NDArray[np.float32] | None]:
         """(the grey blocks' `detail_blocks`, the full-resolution `detail_image`) the refinement matches and aligns
         on; None for what it does not use."""
         refine = self.config.refine

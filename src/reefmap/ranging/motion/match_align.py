@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from reefmap.ranging.motion.bilinear import bilinear
 
-__all__ = ["ALIGN_STEPS", "align_matches", "detail_image", "window_shapes"]
+__all__ = ["ALIGN_STEPS", "align_matches", "detail_image", "window_offsets", "window_shapes"]
 
 ALIGN_STEPS = 10
 """Gauss-Newton steps of one alignment at most (it stops once a step moves less than a hundredth of a pixel)."""
@@ -72,6 +72,12 @@ def _blur_columns(image, taps):  # pragma: no cover - compiled
     return out
 
 
+def window_offsets(half: int) -> NDArray[np.float64]:
+    """((2 half + 1)^2, 2) the (column, row) offsets of a square window's cells from its centre, row-major."""
+    steps = np.arange(-half, half + 1, dtype=np.float64)
+    return np.stack(np.meshgrid(steps, steps, indexing="xy"), axis=-1).reshape(-1, 2)
+
+
 def window_shapes(predicted_blocks: NDArray, half: int) -> NDArray[np.float64]:
     """(N, 2, 2) the affine map from a source window's offsets to the reference's, fitted (least squares) to the
     prediction of each cell's `2 half + 1` square block window.
@@ -88,8 +94,7 @@ def window_shapes(predicted_blocks: NDArray, half: int) -> NDArray[np.float64]:
     side = 2 * half + 1
     if p.ndim != 3 or p.shape[1:] != (side * side, 2):
         raise ValueError(f"window_shapes: expected (N, {side * side}, 2) predictions, got {p.shape}")
-    steps = np.arange(-half, half + 1, dtype=np.float64)
-    offsets = np.stack(np.meshgrid(steps, steps, indexing="xy"), axis=-1).reshape(-1, 2)
+    offsets = window_offsets(half)
     # the window's offsets are symmetric, so their normal matrix is the identity times this
     spread = float(np.sum(offsets[:, 0] ** 2))
     moved = p - p[:, side * side // 2][:, None, :]

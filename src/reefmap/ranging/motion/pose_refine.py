@@ -39,7 +39,7 @@ from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
 from reefmap.ranging.motion.bilinear import bilinear
-from reefmap.ranging.motion.match_align import align_matches, window_shapes
+from reefmap.ranging.motion.match_align import align_matches, window_offsets, window_shapes
 
 __all__ = [
     "FALLBACK_REASONS",
@@ -276,8 +276,7 @@ def match_cells(
     uv, rng, cells = _most_textured(src, uv, rng, cells, window_px // 2, config.max_cells)
     # each window block's point at the cell's range (the sweep's model of the surface), predicted in the reference
     half = window_px // 2
-    steps = np.arange(-half, half + 1, dtype=np.float64)
-    offsets = np.stack(np.meshgrid(steps, steps, indexing="xy"), axis=-1).reshape(-1, 2)
+    offsets = window_offsets(half)
     window_uv = (uv[:, None, :] + s * offsets[None]).reshape(-1, 2)
     points = _block_rays(camera, downsample, window_uv, block_rays_grid) * np.repeat(rng, len(offsets))[:, None]
     predicted = ((camera.project(reference_from_source.apply(points)) - offset) / s).reshape(len(uv), len(offsets), 2)
