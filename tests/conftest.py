@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-settings.register_profile("ci", max_examples=60, deadline=None)
-settings.load_profile("ci")
+# `make test` draws the same examples on every run (each property's seed is a hash of the test), so that CI
+# passes or fails by the code alone; HYPOTHESIS_PROFILE=explore draws new ones, and more, to look for cases the
+# fixed ones miss.
+settings.register_profile("ci", max_examples=60, deadline=None, derandomize=True)
+settings.register_profile("explore", max_examples=400, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture

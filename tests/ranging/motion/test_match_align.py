@@ -145,11 +145,13 @@ def _align_reference(reference, source, source_uv, start, shapes, half, min_scor
         hessian = jac @ jac.T
         offsets = a @ np.stack([x, y]).astype(np.float64)
         position = start[i].copy()
-        for _ in range(ALIGN_STEPS + 1):
+        for taken in range(ALIGN_STEPS + 1):
             at = position[:, None] + offsets
             values = map_coordinates(ref, [at[1], at[0]], order=1)
             values -= values.mean()
             score = patch @ values / np.sqrt((patch @ patch) * (values @ values))
+            if taken == ALIGN_STEPS:
+                break
             gain = patch @ values / (values @ values)
             step = np.clip(-np.linalg.solve(hessian, jac @ (gain * values - patch)), -1, 1)
             if np.all(np.abs(step) < 0.01):

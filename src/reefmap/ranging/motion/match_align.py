@@ -206,7 +206,7 @@ def _align(ref, src, source_px, start, shapes, half, min_score, max_move):  # pr
         values = np.empty(n)
         ok = True
         score = -1.0
-        for _ in range(ALIGN_STEPS + 1):
+        for taken in range(ALIGN_STEPS + 1):
             if pu + lo_u < 0 or pv + lo_v < 0 or pu + hi_u > w - 1 or pv + hi_v > h - 1:
                 ok = False
                 break
@@ -218,6 +218,8 @@ def _align(ref, src, source_px, start, shapes, half, min_score, max_move):  # pr
                 ok = False
                 break
             score = np.sum(patch * values) / (norm_p * norm_r)
+            if taken == ALIGN_STEPS:
+                break  # out of steps: the position returned is the one just scored
             # the gain that best maps the reference window onto the source's, then one step of its position
             gain = np.sum(patch * values) / (norm_r * norm_r)
             ru = 0.0
