@@ -41,12 +41,12 @@ def run_fit_familiarity(
     import torch  # the `train` extra, as export-model
 
     from reefmap.ranging.network.familiarity_fit import fit_familiarity
-    from reefmap.ranging.network.infer import export_onnx, load_checkpoint
+    from reefmap.ranging.network.infer import export_onnx, network_from_checkpoint, read_checkpoint
 
     source = Path(model_dir)
     check_separate(out, reference, wide)
-    net, calibration = load_checkpoint(source / "range_net.pt")
-    state = torch.load(source / "range_net.pt", map_location="cpu", weights_only=True)
+    state = read_checkpoint(source / "range_net.pt")
+    net, calibration = network_from_checkpoint(state, str(source / "range_net.pt"))
     card_path = source / "model_card.json"
     try:
         card = json.loads(card_path.read_text())

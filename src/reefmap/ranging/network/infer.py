@@ -40,6 +40,8 @@ __all__ = [
     "load_checkpoint",
     "load_torch_model",
     "network_config_from_dict",
+    "network_from_checkpoint",
+    "read_checkpoint",
 ]
 
 logger = logging.getLogger(__name__)
@@ -68,25 +70,45 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[RangeNet, LogitCalibration
     Raises:
         ValueError: missing or corrupt file, naming it.
     """
-    import torch
+    return network_from_checkpoint(read_checkpoint(path), str(path))
 
-    from reefmap.ranging.network.model import RangeNet
+
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """The checkpoint's saved dictionary (`config`, `model`, optional `calibration` and more), read without
+    executing anything from the file (`weights_only`).
+
+    Raises:
+        ValueError: a missing or unreadable file, or one without a network config, naming it.
+    """
+    import torch
 
     p = Path(path)
     if not p.exists():
         raise ValueError(f"{p}: model file not found")
     try:
         state = torch.load(p, map_location="cpu", weights_only=True)
-        config = state["config"]
+        state["config"]
     except Exception as exc:  # torch raises many types for a bad file; all mean the same to the user
         raise ValueError(f"{p}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
-    architecture = network_config_from_dict(config, str(p))  # its errors name the file and the option
+    return state
+
+
+def network_from_checkpoint(state: dict, source: str) -> tuple[RangeNet, LogitCalibration]:
+    """The network (in eval mode) and its calibration from a checkpoint's dictionary (`read_checkpoint`);
+    `source` names the file in errors.
+
+    Raises:
+        ValueError: an architecture, weights or calibration the network cannot take, naming `source`.
+    """
+    from reefmap.ranging.network.model import RangeNet
+
+    architecture = network_config_from_dict(state["config"], source)  # its errors name the file and the option
     try:
         model = RangeNet(architecture)
         model.load_state_dict(state["model"])
         calibration = LogitCalibration.from_dict(state.get("calibration"))
     except Exception as exc:
-        raise ValueError(f"{p}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
+        raise ValueError(f"{source}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
     model.eval()
     return model, calibration
 
