@@ -42,6 +42,16 @@ def test_a_model_file_with_a_payload_is_refused_and_nothing_runs(tmp_path):
     assert not marker.exists()
 
 
+@pytest.mark.parametrize("saved", [[1, 2, 3], {"model": {}}, {"config": {}}, torch.zeros(3)])
+def test_a_model_file_without_a_network_in_it_is_refused_naming_it(tmp_path, saved):
+    from reefmap.ranging.network.infer import load_checkpoint
+
+    path = tmp_path / "range_net.pt"
+    torch.save(saved, path)
+    with pytest.raises(ValueError, match=r"range_net\.pt: corrupt or incompatible model file"):
+        load_checkpoint(path)
+
+
 def test_export_model_refuses_a_checkpoint_with_a_payload(tmp_path, capsys):
     net = RangeNet(ERFNetConfig(position_input=True, frame_size_px=(64, 48)))
     ckpt = tmp_path / "best.pt"

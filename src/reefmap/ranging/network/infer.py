@@ -87,9 +87,10 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
         raise ValueError(f"{p}: model file not found")
     try:
         state = torch.load(p, map_location="cpu", weights_only=True)
-        state["config"]
     except Exception as exc:  # torch raises many types for a bad file; all mean the same to the user
         raise ValueError(f"{p}: corrupt or incompatible model file ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(state, dict) or "config" not in state or "model" not in state:
+        raise ValueError(f"{p}: corrupt or incompatible model file (no network config and weights in it)")
     return state
 
 
