@@ -41,12 +41,13 @@ def run_export_model(
     import torch
 
     from reefmap.ranging.network.calibration import fit_calibration
-    from reefmap.ranging.network.infer import export_onnx, load_torch_model
+    from reefmap.ranging.network.infer import export_onnx, network_from_checkpoint, read_checkpoint
     from reefmap.ranging.network.model import count_parameters
 
     ckpt = Path(checkpoint)
     check_separate(out, ckpt, *(calibration_data or []), *(item.partition("=")[2] for item in metrics))
-    model = load_torch_model(ckpt)
+    state = read_checkpoint(ckpt)
+    model = network_from_checkpoint(state, str(ckpt))[0]
     if flip_average:
         model.config = replace(model.config, flip_average=True)
     # Weights are rounded to float16 precision and stored so (half the size of range_net.pt, keeping the
@@ -54,7 +55,6 @@ def run_export_model(
     # backends still compute the same network.
     half_state = {k: v.half() if v.is_floating_point() else v for k, v in model.state_dict().items()}
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in half_state.items()})
-    state = torch.load(ckpt, map_location="cpu", weights_only=True)
     calibration, calibration_record = LogitCalibration(), None
     if calibration_data:
         frames = load_split(calibration_data, "val")

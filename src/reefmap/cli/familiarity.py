@@ -45,8 +45,9 @@ def run_fit_familiarity(
 
     source = Path(model_dir)
     check_separate(out, reference, wide)
-    state = read_checkpoint(source / "range_net.pt")
-    net, calibration = network_from_checkpoint(state, str(source / "range_net.pt"))
+    weights = source / "range_net.pt"
+    state = read_checkpoint(weights)
+    net, calibration = network_from_checkpoint(state, str(weights))
     card_path = source / "model_card.json"
     try:
         card = json.loads(card_path.read_text())
