@@ -45,9 +45,8 @@ bench: $(VENV)/.installed-dev
 
 # The recipe of the shipped range model: five datasets, training, a mirror-averaged export calibrated on the four
 # training sets' validation terrains, the familiarity fitted on two more simulated sets (docs/ranging.md,
-# "Familiarity"), the evaluations and the card. About 40 min on 2 cores on a fast day (datasets 9 min, training
-# 23 min, export, familiarity and evaluations 2 min); training is capped at 60 min (docs/ranging.md, "The shipped
-# model").
+# "Familiarity"), the evaluations and the card. About an hour on 2 cores on a fast day (datasets 13 min, training
+# 41 min, familiarity 2 min); training is capped at 60 min (docs/ranging.md, "The shipped model").
 # Its terrains are 10 x 8 m, not the generator's default 18 x 16 m: trained on those the same recipe mapped sim1 and
 # sim2 worse (docs/experiments.md).
 SHIPPED_TERRAIN_EXTENT = -1 9 -4 4
@@ -76,7 +75,7 @@ model: $(VENV)/.installed-dev
 		--metrics heldout_terrains=$(MODEL_DATA)/eval_test/metrics.json \
 		--metrics unseen_water_I=$(MODEL_DATA)/eval_water_I/metrics.json \
 		$(if $(wildcard $(REAL_DATA)/frames.csv),--metrics real_flsea=$(MODEL_DATA)/eval_real/metrics.json) \
-		--recipe "make model (seeds: datasets 1, 1, 3, 4, familiarity sets 7, 8, unseen-water test set 99, training 1, configs/train_shipped.yaml; see the Makefile)"
+		--recipe "make model (seeds: datasets 1, 1, 3, 4, familiarity sets 7, 8, unseen-water test set 99, training 0, configs/train_shipped.yaml; see the Makefile)"
 	$(FAMILIARITY) $(MODEL_DATA)/model_plain --out src/reefmap/ranging/models
 
 clean:
