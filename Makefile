@@ -69,13 +69,22 @@ model: $(VENV)/.installed-dev
 	$(FAMILIARITY) $(MODEL_DATA)/model_plain --out $(MODEL_DATA)/model
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/train3k --split test --out $(MODEL_DATA)/eval_test
 	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/test_water_I --split all --out $(MODEL_DATA)/eval_water_I
+	@# The frames the maps of docs/results.md are made from: a recipe can hold the held-out terrains and lose these.
+	$(R) simulate scenario sim1 --out $(MODEL_DATA)/scenario_sim1 --no-progress
+	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/scenario_sim1 --split all --out $(MODEL_DATA)/eval_sim1
+	$(R) simulate scenario sim2 --out $(MODEL_DATA)/scenario_sim2 --no-progress
+	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/scenario_sim2 --split all --out $(MODEL_DATA)/eval_sim2
+	$(R) simulate scenario reef --out $(MODEL_DATA)/scenario_reef --no-progress
+	$(R) evaluate model $(MODEL_DATA)/model --data $(MODEL_DATA)/scenario_reef --split all --out $(MODEL_DATA)/eval_reef
 	@# The real-water validation set (docs/ranging.md, "Real water"), where this checkout has it: scored, never trained on.
 	$(if $(wildcard $(REAL_DATA)/frames.csv),$(R) evaluate real $(REAL_DATA) --model $(MODEL_DATA)/model --out $(MODEL_DATA)/eval_real)
 	$(EXPORT) --out $(MODEL_DATA)/model_plain \
 		--metrics heldout_terrains=$(MODEL_DATA)/eval_test/metrics.json \
 		--metrics unseen_water_I=$(MODEL_DATA)/eval_water_I/metrics.json \
+		--metrics scenario_sim1=$(MODEL_DATA)/eval_sim1/metrics.json --metrics scenario_sim2=$(MODEL_DATA)/eval_sim2/metrics.json \
+		--metrics scenario_reef=$(MODEL_DATA)/eval_reef/metrics.json \
 		$(if $(wildcard $(REAL_DATA)/frames.csv),--metrics real_flsea=$(MODEL_DATA)/eval_real/metrics.json) \
-		--recipe "make model (seeds: datasets 1, 1, 3, 4, familiarity sets 7, 8, unseen-water test set 99, training 0, configs/train_shipped.yaml; see the Makefile)"
+		--recipe "make model (seeds: datasets 1, 1, 3, 4, familiarity sets 7, 8, unseen-water test set 99, scenario frames sim1 / sim2 / reef seed 0, training 0, configs/train_shipped.yaml; see the Makefile)"
 	$(FAMILIARITY) $(MODEL_DATA)/model_plain --out src/reefmap/ranging/models
 
 clean:
