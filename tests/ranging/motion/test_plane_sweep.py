@@ -247,3 +247,22 @@ def test_inactive_blocks_are_not_ranged_and_the_rest_as_without_a_mask():
     assert not np.any(np.isfinite(nothing.range_m)) and np.all(nothing.score == -1.0)
     with pytest.raises(ValueError, match=r"active: expected shape \(48, 64\)"):
         plane_sweep(*args, active=active[:10])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"lags_frames": ()}, "lags_frames: need one or more positive whole numbers"),
+        ({"lags_frames": (3, 3)}, "lags_frames: repeated lag"),
+        ({"downsample": 0}, "downsample: must be >= 1"),
+        ({"downsample": 2.0}, "downsample: must be a whole number, got 2.0"),
+        ({"hypotheses": True}, "hypotheses: must be a whole number, got True"),
+        ({"window_px": 4}, "window_px: must be odd and >= 3"),
+        ({"window_px": 5.0}, "window_px: must be a whole number, got 5.0"),
+        ({"min_range_m": 8.0}, "min_range_m, max_range_m: need 0 < min < max < inf"),
+        ({"min_texture": float("nan")}, "min_texture: must be finite and >= 0"),
+    ],
+)
+def test_bad_sweep_settings_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        MotionStereoConfig(**kwargs)

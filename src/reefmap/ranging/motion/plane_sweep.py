@@ -25,6 +25,7 @@ and the estimated poses (docs/ranging.md, "Range from motion").
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
@@ -80,6 +81,10 @@ class MotionStereoConfig:
             raise ValueError(f"lags_frames: need one or more positive whole numbers, got {self.lags_frames}")
         if len(set(self.lags_frames)) != len(self.lags_frames):
             raise ValueError(f"lags_frames: repeated lag in {self.lags_frames}")
+        for name in ("downsample", "hypotheses", "window_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise ValueError(f"{name}: must be a whole number, got {value!r}")
         if self.downsample < 1:
             raise ValueError(f"downsample: must be >= 1, got {self.downsample}")
         if not (0 < self.min_range_m < self.max_range_m < np.inf):

@@ -27,6 +27,7 @@ prior's) at the final pose.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numba
@@ -104,14 +105,13 @@ class PoseRefineConfig:
     blocks' scores: at 0.8 sim2 loses two in five matches and a sixth of its refinements)."""
 
     def __post_init__(self) -> None:
-        for name in ("search_blocks", "max_cells", "min_matches", "iterations"):
+        for name, least in (("search_blocks", 1), ("max_cells", 1), ("min_matches", 1), ("iterations", 1)) + (
+            ("align_half_px", 0),
+        ):
             value = getattr(self, name)
-            if int(value) != value or value < 1:
-                raise ValueError(f"motion.posterior.refine.{name}: must be a whole number >= 1, got {value}")
-        if int(self.align_half_px) != self.align_half_px or self.align_half_px < 0:
-            raise ValueError(
-                f"motion.posterior.refine.align_half_px: must be a whole number >= 0, got {self.align_half_px}"
-            )
+            # The counts size arrays and loops: 2.0 or True would only fail later, far from the setting.
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+                raise ValueError(f"motion.posterior.refine.{name}: must be a whole number >= {least}, got {value!r}")
         if not (math.isfinite(self.align_detail_sd_px) and self.align_detail_sd_px > 0):
             raise ValueError(f"motion.posterior.refine.align_detail_sd_px: must be > 0, got {self.align_detail_sd_px}")
         for name in ("min_score", "align_min_score"):
