@@ -1,4 +1,4 @@
-# The shipped model's training run (`make model`, 2026-12-18): the four training sets of the Makefile (8,000 frames
+# The shipped model's training run (`make model`): the four training sets of the Makefile (8,000 frames
 # of 300 + 100 + 100 terrains in their water types' own haze and in varied haze; the held-out terrains' seeds are
 # split off each the same way), whole 512x384 frames into a quarter-resolution encoder with wider stages and an
 # auxiliary log-range head, 32 epochs with the rate cut every 11, the weights' moving average validated and kept.
