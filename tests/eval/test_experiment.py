@@ -3,8 +3,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from reefmap.eval.experiment import Variant, default_variants, one_hot, run_experiment
+from reefmap.eval.experiment import Variant, default_variants, experiment_variants, one_hot, run_experiment
 from reefmap.peers.stereo import SgbmStereo
+from reefmap.pipeline.motion_sensor import MotionSensorConfig
+from reefmap.pipeline.sensor_model import SensorModelConfig
 from reefmap.sim.config import SimConfig
 from reefmap.sim.scenarios import make_scenario
 
@@ -87,3 +89,19 @@ def test_one_hot_marks_invalid_labels_nan():
     assert probs.shape == (4, 2, 2)
     np.testing.assert_array_equal(probs[:, 0, 0], [1, 0, 0, 0])
     assert np.all(np.isnan(probs[:, 1, 0]))
+
+
+def test_a_given_config_runs_in_the_default_and_every_variant_compared_with_it():
+    sensor = SensorModelConfig(smoothing_px=3)
+    motion = MotionSensorConfig()
+    motion = replace(motion, sweep=replace(motion.sweep, lags_frames=(2, 4)))
+    chosen = {v.name: v for v in experiment_variants(sensor, motion, visibility_cleanup=True)}
+    for name in ("default", "default_no_cleanup", "default_true_pose", "color_cast", "default_no_refine"):
+        assert chosen[name].sensor == sensor and chosen[name].motion.sweep.lags_frames == (2, 4), name
+    assert chosen["default_true_pose"].pose == "true" and chosen["color_cast"].color_cast
+    assert not chosen["default_no_refine"].motion.posterior.refine.enabled
+    assert chosen["default_true_pose"].visibility_cleanup and not chosen["default_no_cleanup"].visibility_cleanup
+    # the class-edge and oracle rows keep their own settings
+    assert not chosen["classes"].motion.enabled and chosen["classes"].sensor == SensorModelConfig()
+    without = {v.name: v for v in experiment_variants(sensor, motion, visibility_cleanup=False)}
+    assert not without["default"].visibility_cleanup and not without["default_true_pose"].visibility_cleanup

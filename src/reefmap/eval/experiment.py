@@ -151,15 +151,29 @@ def experiment_variants(
     visibility_cleanup: bool,
     names: Sequence[str] | None = None,
 ) -> list[Variant]:
-    """`default_variants` with the default one (and the color_cast one, the default on cast frames) running
-    the given sensor, motion and cleanup settings; with `names`, only those (and always the default).
+    """`default_variants` with the default one and its variants (default_no_cleanup, default_true_pose,
+    default_no_refine, color_cast) running the given sensor, motion and cleanup settings, so that each compares
+    with the default as it runs; with `names`, only those (and always the default).
 
     Raises:
         ValueError: an unknown variant name.
     """
-    given = {"default": motion, "color_cast": motion, "default_no_refine": without_pose_refinement(motion)}
+    given = {
+        "default": motion,
+        "default_no_cleanup": motion,
+        "default_true_pose": motion,
+        "color_cast": motion,
+        "default_no_refine": without_pose_refinement(motion),
+    }
     chosen = [
-        replace(v, sensor=sensor, motion=given[v.name], visibility_cleanup=visibility_cleanup) if v.name in given else v
+        replace(
+            v,
+            sensor=sensor,
+            motion=given[v.name],
+            visibility_cleanup=visibility_cleanup and v.name != "default_no_cleanup",
+        )
+        if v.name in given
+        else v
         for v in default_variants()
     ]
     if names:
