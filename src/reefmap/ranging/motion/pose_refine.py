@@ -105,9 +105,8 @@ class PoseRefineConfig:
     blocks' scores: at 0.8 sim2 loses two in five matches and a sixth of its refinements)."""
 
     def __post_init__(self) -> None:
-        for name, least in (("search_blocks", 1), ("max_cells", 1), ("min_matches", 1), ("iterations", 1)) + (
-            ("align_half_px", 0),
-        ):
+        counts = (("search_blocks", 1), ("max_cells", 1), ("min_matches", 1), ("iterations", 1), ("align_half_px", 0))
+        for name, least in counts:
             value = getattr(self, name)
             # The counts size arrays and loops: 2.0 or True would only fail later, far from the setting.
             if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
