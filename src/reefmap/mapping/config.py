@@ -5,17 +5,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["MapConfig", "require_integer"]
+from reefmap.config import require_integer
 
-
-def require_integer(where: str, value: object) -> None:
-    """Refuse a count given as anything but an int (a bool, a float such as 2.0).
-
-    Raises:
-        ValueError: naming `where` and the value.
-    """
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{where}: expected an integer, got {value!r}")
+__all__ = ["MapConfig"]
 
 
 @dataclass(frozen=True)

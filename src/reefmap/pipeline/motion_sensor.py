@@ -30,9 +30,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.config import require_integer
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
-from reefmap.mapping.config import MapConfig, require_integer
+from reefmap.mapping.config import MapConfig
 from reefmap.pipeline.posterior_sensor import PosteriorSensorConfig
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities, labels_of
 from reefmap.ranging.bins import RangeBins

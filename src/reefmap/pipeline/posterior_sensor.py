@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.config import require_integer
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
-from reefmap.mapping.config import require_integer
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities
 from reefmap.ranging.bins import RangeBins
 from reefmap.ranging.motion.carry import carry_evidence

@@ -25,7 +25,6 @@ and the estimated poses (docs/ranging.md, "Range from motion").
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
@@ -35,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import map_coordinates, uniform_filter
 
+from reefmap.config import require_integer
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
 from reefmap.ranging.motion.sweep_kernel import cell_scores
@@ -82,9 +82,7 @@ class MotionStereoConfig:
         if len(set(self.lags_frames)) != len(self.lags_frames):
             raise ValueError(f"lags_frames: repeated lag in {self.lags_frames}")
         for name in ("downsample", "hypotheses", "window_px"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-                raise ValueError(f"{name}: must be a whole number, got {value!r}")
+            require_integer(name, getattr(self, name))
         if self.downsample < 1:
             raise ValueError(f"downsample: must be >= 1, got {self.downsample}")
         if not (0 < self.min_range_m < self.max_range_m < np.inf):
