@@ -80,3 +80,28 @@ def test_the_seeds_summary_holds_the_best_any_follower_could_fly(tmp_path):
     scenario = follow_scenario("sim2", 0, SIM)
     expected = line_floor(replace(scenario, path=scenario.path[:22]), FollowConfig())
     assert per_seed[0] == pytest.approx(expected.rms_clearance_error_m)
+
+
+def test_the_default_follower_plans_on_confirmed_cells_so_one_frames_false_cell_does_not_lift_it():
+    from reefmap.eval.follow import FOLLOW_MAP
+    from reefmap.mapping.config import MapConfig
+    from reefmap.mapping.elevation_map import ElevationMap
+    from reefmap.planning.follow import depth_command
+
+    targets = {}
+    for name, cfg in (("confirmed", FOLLOW_MAP), ("every cell", MapConfig())):
+        emap = ElevationMap(config=cfg)
+        x0, y0 = emap.grid.position_m
+        # two frames on a flat floor ahead of the vehicle, their points on alternate 2 cm cells
+        cells = [(x0 + 0.01 + 0.02 * i, y0 + 0.01 + 0.02 * j) for i in range(100) for j in range(-15, 15)]
+        for frame in (0, 1):
+            points = [(x, y, 0.0) for k, (x, y) in enumerate(cells) if k % 2 == frame]
+            if frame == 0:
+                points.append((x0 + 0.81, y0 + 0.01, 1.0))  # one frame's false cell 1 m up, 0.8 m ahead
+            emap.add(np.array(points), np.full(len(points), 1e-4))
+        # flying at 0.8 m: with nothing known ahead it would hold 0.8
+        command = depth_command(emap.fused(), np.array([x0, y0, 0.8]), np.array([1.0, 0.0]), FollowConfig())
+        assert command.known_fraction > 0.9
+        targets[name] = command.target_m
+    assert targets["confirmed"] == pytest.approx(0.5, abs=0.02)
+    assert targets["every cell"] > 1.2  # 0.25 m above the false cell's upper bound at least

@@ -1,8 +1,8 @@
 """Terrain following with the simulator in the loop (`reefmap experiment follow`).
 
 The vehicle flies the scenario's transect line forward at the simulator's speed; each frame is rendered at
-its true pose, mapped with the variant's pipeline at its estimated pose, and the live map sets the height of
-the next frame (`reefmap.planning.follow`). Variants:
+its true pose, mapped with the variant's pipeline at its estimated pose, and the live map (the default's: its
+confirmed cells, `FOLLOW_MAP`) sets the height of the next frame (`reefmap.planning.follow`). Variants:
 - `default`: the default pipeline (the posterior sensor, the shipped network);
 - `classes`: the network's class edges alone (no motion sensor);
 - `oracle`: the true range classes through the class edges;
@@ -45,6 +45,7 @@ from reefmap.sim.trajectory import transect
 
 __all__ = [
     "FOLLOW_LINE_Y_M",
+    "FOLLOW_MAP",
     "FOLLOW_START_X_M",
     "FOLLOW_VARIANTS",
     "FollowRun",
@@ -60,6 +61,15 @@ FOLLOW_VARIANTS = ("default", "classes", "oracle", "fixed_depth")
 FOLLOW_LINE_Y_M = {"sim1": 1.0, "sim2": 0.0, "reef": 0.0}
 """The line each scenario is followed along: sim1's runs over its coral heads (y = 1 m: 0.7-1.5 m tall on
 seeds 0-4, most taller than the 1 m the vehicle starts at), sim2's and reef's along the mapping transect."""
+
+FOLLOW_MAP = MapConfig(min_support_scans=2, support_radius_cells=2)
+"""The live map the follower plans on: a cell shows once a second frame measured it, or a cell within 2 cells
+that another frame wrote agrees with it (`MapConfig.min_support_scans`, `reefmap.mapping.support`). One frame's
+false match would otherwise set the corridor's highest upper bound alone: flying 2-3 m over sim1's floor, single
+frames put tight cells up to 2.6 m above it, most of them on the marine snow and fish in the water ahead, and the
+vehicle climbed to keep off them (docs/results.md, "Terrain following"). The class edges' cells lie on the
+lines of the class boundaries, which move forward with the vehicle (4 cells a frame at 0.4 m/s): they would never
+be confirmed, so the `classes` and `oracle` variants plan on every cell (`MapConfig()`)."""
 
 FOLLOW_START_X_M = -2.5
 """Where the line starts: 2.5 m before the transect's start, so that the camera sees sim1's first coral head
@@ -224,11 +234,12 @@ def run_follow(
 
 
 def _pipeline(variant: str, estimator, camera, mount, bins) -> Pipeline | None:
-    """The variant's pipeline on the live robot-centric map (`MapConfig()`); None for the fixed depth."""
+    """The variant's pipeline on the live robot-centric map (`FOLLOW_MAP` for the default); None for the fixed
+    depth."""
     if variant == "fixed_depth":
         return None
     if variant == "default":
-        return Pipeline(estimator, camera, mount, MapConfig(), motion_config=PipelineConfig().motion)
+        return Pipeline(estimator, camera, mount, FOLLOW_MAP, motion_config=PipelineConfig().motion)
     if variant == "classes":
         return Pipeline(estimator, camera, mount, MapConfig())
     return Pipeline(None, camera, mount, MapConfig(), bins=bins)

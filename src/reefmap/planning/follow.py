@@ -7,7 +7,9 @@ target is `clearance_m` above the corridor's highest estimate (the fused elevati
 `min_clearance_m` to its highest upper bound: where the map is sure the two agree, where it is unsure the upper
 bound keeps the vehicle off. The vehicle climbs towards a higher target at up to `max_climb_m_s` and descends at
 up to `max_descent_m_s` (descending slowly: a wrong low bound is the dangerous error). Where no cell of the
-corridor is known it holds its height.
+corridor is known it holds its height. The highest upper bound is one cell's: plan on a map that shows confirmed
+cells (`MapConfig.min_support_scans` 2 with a `support_radius_cells`, as `reefmap experiment follow` does), or a
+single frame's false cell in the water ahead sets it.
 """
 
 from __future__ import annotations
