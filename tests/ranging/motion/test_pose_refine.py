@@ -307,3 +307,70 @@ def test_a_fit_far_beyond_the_prior_keeps_the_navigation_pose():
     )
     assert wide.status == "refined"
     assert _rotation_error_deg(wide.reference_from_source, truth) < 0.3 * _rotation_error_deg(nav, truth)
+
+
+def _search_reference(src, ref, cells, predicted, half, radius, min_score):
+    """The block search of `pose_refine._search` written plainly: every whole-block shift of the window whose
+    blocks all lie inside the reference, each block sampled bilinearly on its own, NCC of the sampled window
+    against the source's, the best shift inside the search refined by a parabola in each direction."""
+    h, w = ref.shape
+
+    def sample(u, v):
+        u0, v0 = min(math.floor(u), w - 2), min(math.floor(v), h - 2)
+        fu, fv = u - u0, v - v0
+        top = ref[v0, u0] + fu * (ref[v0, u0 + 1] - ref[v0, u0])
+        bottom = ref[v0 + 1, u0] + fu * (ref[v0 + 1, u0 + 1] - ref[v0 + 1, u0])
+        return top + fv * (bottom - top)
+
+    def parabola(left, mid, right):
+        curvature = left - 2.0 * mid + right
+        return min(max(0.5 * (left - right) / curvature, -0.5), 0.5) if curvature < 0 else 0.0
+
+    side = 2 * radius + 1
+    out = np.full((len(cells), 2), np.nan)
+    for i, (c, r) in enumerate(cells):
+        patch = src[r - half : r + half + 1, c - half : c + half + 1].ravel()
+        patch = patch - patch.mean()
+        scores = np.full((side, side), -1.0)
+        for a in range(side):
+            for b in range(side):
+                shifted = predicted[i] + (b - radius, a - radius)
+                if shifted.min(axis=0).min() < 0 or shifted[:, 0].max() > w - 1 or shifted[:, 1].max() > h - 1:
+                    continue
+                values = np.array([sample(u, v) for u, v in shifted])
+                values -= values.mean()
+                denom = np.linalg.norm(patch) * np.linalg.norm(values)
+                if denom > 1e-12:
+                    scores[a, b] = patch @ values / denom
+        a, b = np.unravel_index(np.argmax(scores), scores.shape)
+        if scores[a, b] < min_score or a in (0, side - 1) or b in (0, side - 1):
+            continue
+        centre = predicted[i, len(patch) // 2]
+        out[i] = centre + (
+            b - radius + parabola(*scores[a, b - 1 : b + 2]),
+            a - radius + parabola(*scores[a - 1 : a + 2, b]),
+        )
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_compiled_block_search_matches_the_plain_one(seed):
+    from scipy.ndimage import gaussian_filter
+
+    from reefmap.ranging.motion.pose_refine import _search
+
+    rng = np.random.default_rng(seed)
+    ref = gaussian_filter(rng.random((40, 56)), 1.0)
+    src = np.roll(ref, (1, -2), axis=(0, 1)) + rng.normal(0, 0.01, ref.shape)
+    half, radius = 2, 4
+    cells = np.column_stack([rng.integers(half, 56 - half, 60), rng.integers(half, 40 - half, 60)])
+    offsets = np.stack(np.meshgrid(np.arange(-half, half + 1), np.arange(-half, half + 1), indexing="xy"), -1)
+    shear = rng.uniform(0.9, 1.1, (60, 1, 2))
+    predicted = cells[:, None, :] + offsets.reshape(1, -1, 2) * shear + rng.uniform(-1.5, 1.5, (60, 1, 2))
+    # windows on whole pixels whose shifts reach the last column and row exactly (the samples' far-edge case)
+    predicted[:3] = (offsets.reshape(-1, 2) + (49.0, 33.0))[None]
+    compiled = _search(src, ref, cells, predicted, half, radius, 0.5)
+    plain = _search_reference(src, ref, cells, predicted, half, radius, 0.5)
+    np.testing.assert_array_equal(np.isfinite(compiled[:, 0]), np.isfinite(plain[:, 0]))
+    assert np.isfinite(plain[:, 0]).sum() > 20
+    np.testing.assert_allclose(compiled, plain, atol=1e-9, equal_nan=True)

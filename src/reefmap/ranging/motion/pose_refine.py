@@ -39,7 +39,6 @@ from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
-from reefmap.ranging.motion.bilinear import bilinear
 from reefmap.ranging.motion.match_align import align_matches, window_offsets, window_shapes
 
 __all__ = [
@@ -351,7 +350,10 @@ def _search(src, ref, cells, predicted, half, radius, min_score):  # pragma: no 
     """(N, 2) grid position (column, row) in `ref` of each source cell's best match, NaN where none counts.
 
     predicted: (N, (2 half + 1)^2, 2) where each block of the cell's window is predicted in `ref` (row-major
-    window order); the search shifts all of them together by whole blocks, then refines the best shift."""
+    window order); the search shifts all of them together by whole blocks, then refines the best shift. A whole
+    shift keeps each block's bilinear weights, so each block is sampled over all the shifts at once, and the
+    NCC of a shift comes from the sums of the samples, their squares and their products with the zero-mean
+    source window (tests/ranging/motion/test_pose_refine.py holds it to the plain per-shift NCC)."""
     h, w = ref.shape
     n_cells = cells.shape[0]
     n = (2 * half + 1) ** 2
@@ -368,22 +370,37 @@ def _search(src, ref, cells, predicted, half, radius, min_score):  # pragma: no 
                 k += 1
         patch -= patch.mean()
         norm_p = math.sqrt(np.sum(patch * patch))
-        lo_u, hi_u = predicted[i, :, 0].min(), predicted[i, :, 0].max()
-        lo_v, hi_v = predicted[i, :, 1].min(), predicted[i, :, 1].max()
+        # the shifts (a, b) - radius whose whole window lies inside the reference
+        a_lo = max(0, int(math.ceil(-predicted[i, :, 1].min())) + radius)
+        a_hi = min(side - 1, int(math.floor(h - 1 - predicted[i, :, 1].max())) + radius)
+        b_lo = max(0, int(math.ceil(-predicted[i, :, 0].min())) + radius)
+        b_hi = min(side - 1, int(math.floor(w - 1 - predicted[i, :, 0].max())) + radius)
+        if a_lo > a_hi or b_lo > b_hi:
+            continue
+        dot = np.zeros((side, side))
+        total = np.zeros((side, side))
+        square = np.zeros((side, side))
+        for k in range(n):
+            _accumulate(
+                ref,
+                predicted[i, k, 0],
+                predicted[i, k, 1],
+                patch[k],
+                radius,
+                a_lo,
+                a_hi,
+                b_lo,
+                b_hi,
+                dot,
+                total,
+                square,
+            )
         scores = np.full((side, side), -1.0)
-        values = np.empty(n)
-        for a in range(side):
-            for b in range(side):
-                su = float(b - radius)
-                sv = float(a - radius)
-                if lo_u + su < 0 or hi_u + su > w - 1 or lo_v + sv < 0 or hi_v + sv > h - 1:
-                    continue
-                for k in range(n):
-                    values[k] = bilinear(ref, predicted[i, k, 0] + su, predicted[i, k, 1] + sv)
-                values -= values.mean()
-                denom = norm_p * math.sqrt(np.sum(values * values))
+        for a in range(a_lo, a_hi + 1):
+            for b in range(b_lo, b_hi + 1):
+                denom = norm_p * math.sqrt(max(square[a, b] - total[a, b] * total[a, b] / n, 0.0))
                 if denom > 1e-12:
-                    scores[a, b] = np.sum(patch * values) / denom
+                    scores[a, b] = dot[a, b] / denom
         best = np.argmax(scores)
         a, b = best // side, best % side
         if scores[a, b] < min_score or a == 0 or b == 0 or a == side - 1 or b == side - 1:
@@ -393,6 +410,30 @@ def _search(src, ref, cells, predicted, half, radius, min_score):  # pragma: no 
         out[i, 0] = predicted[i, centre, 0] + (b - radius) + du
         out[i, 1] = predicted[i, centre, 1] + (a - radius) + dv
     return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _accumulate(ref, pu, pv, weight, radius, a_lo, a_hi, b_lo, b_hi, dot, total, square):  # pragma: no cover
+    """Add one window block's bilinear samples of `ref` at (pu, pv) shifted by every (a, b) - radius to the
+    shifts' sums: `weight` times the sample, the sample, its square (as `bilinear`, rows and columns up to the
+    far edge)."""
+    h, w = ref.shape
+    floor_u = int(math.floor(pu))
+    floor_v = int(math.floor(pv))
+    for a in range(a_lo, a_hi + 1):
+        v0 = min(floor_v + a - radius, h - 2)
+        fv = pv + (a - radius) - v0
+        row0, row1 = ref[v0], ref[v0 + 1]
+        dot_a, total_a, square_a = dot[a], total[a], square[a]
+        for b in range(b_lo, b_hi + 1):
+            u0 = min(floor_u + b - radius, w - 2)
+            fu = pu + (b - radius) - u0
+            top = row0[u0] + fu * (row0[u0 + 1] - row0[u0])
+            bottom = row1[u0] + fu * (row1[u0 + 1] - row1[u0])
+            value = top + fv * (bottom - top)
+            dot_a[b] += weight * value
+            total_a[b] += value
+            square_a[b] += value * value
 
 
 @numba.njit(cache=True, error_model="numpy")
