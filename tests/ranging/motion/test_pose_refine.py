@@ -374,3 +374,45 @@ def test_the_compiled_block_search_matches_the_plain_one(seed):
     np.testing.assert_array_equal(np.isfinite(compiled[:, 0]), np.isfinite(plain[:, 0]))
     assert np.isfinite(plain[:, 0]).sum() > 20
     np.testing.assert_allclose(compiled, plain, atol=1e-9, equal_nan=True)
+
+
+def _fit_reference(rays_source, rays_reference, nav, information_prior, sigma, k, iterations):
+    """The epipolar fit's Gauss-Newton written plainly with `epipolar_residuals` (as `pose_refine._gauss_newton`)."""
+
+    def robust(z):
+        a = np.abs(z)
+        return float(np.where(a <= k, 0.5 * z * z, k * a - 0.5 * k * k).sum()), np.where(a <= k, 1.0, k / a)
+
+    rotation, translation, delta = nav.rotation.copy(), nav.translation_m.copy(), np.zeros(6)
+    residual, jacobian = epipolar_residuals(rays_source, rays_reference, rotation, translation)
+    start = robust(residual / sigma)[0]
+    for _ in range(iterations):
+        z, jac = residual / sigma, jacobian / sigma
+        weight = robust(z)[1]
+        hessian = (jac * weight[:, None]).T @ jac + information_prior
+        step = -np.linalg.solve(hessian, jac.T @ (weight * z) + information_prior @ delta)
+        turn = matrix_from_axis_angle(step[3:])
+        rotation, translation, delta = turn @ rotation, turn @ translation + step[:3], delta + step
+        residual, jacobian = epipolar_residuals(rays_source, rays_reference, rotation, translation)
+        if np.max(np.abs(step)) < 1e-9:
+            break
+    return rotation, translation, delta, start, robust(residual / sigma)[0] + 0.5 * delta @ information_prior @ delta
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_compiled_epipolar_fit_matches_the_plain_one(seed):
+    from reefmap.ranging.motion.pose_refine import HUBER_K, _gauss_newton
+
+    truth, rays_source, rays_reference = _scene(seed)
+    rng = np.random.default_rng(seed)
+    noisy = rays_reference + rng.normal(0, 0.002, rays_reference.shape)
+    noisy[:10] += rng.normal(0, 0.05, (10, 3))  # outliers past the Huber threshold
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    nav = _step(truth, rng.normal(0, [0.01] * 3 + [0.005] * 3))
+    prior = PoseRefineConfig().prior_covariance(nav.translation_m, 3)
+    info = np.linalg.inv(prior)
+    plain = _fit_reference(rays_source, noisy, nav, info, 0.001, HUBER_K, 5)
+    compiled = _gauss_newton(rays_source, noisy, nav.rotation.copy(), nav.translation_m.copy(), info, 0.001, HUBER_K, 5)
+    for a, b in zip(plain, compiled[:5], strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12)
+    assert compiled[4] < compiled[3]  # the fit lowered the cost

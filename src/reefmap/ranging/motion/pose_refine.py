@@ -37,7 +37,6 @@ from scipy.ndimage import gaussian_filter
 
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.columns import cross_columns, dot_columns
-from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
 from reefmap.ranging.motion.match_align import align_matches, window_offsets, window_shapes
 
@@ -470,40 +469,109 @@ def epipolar_residuals(
 
 
 def _fit(rays_source, rays_reference, nav: Transform, prior, camera, config):
-    """Gauss-Newton on delta with the prior; (refined transform, covariance, delta), or None if the cost did not
-    fall."""
+    """Gauss-Newton on delta with the prior (compiled, `_gauss_newton`); (refined transform, covariance, delta),
+    or None if the cost did not fall."""
     information_prior = np.linalg.inv(prior)
     sigma = config.residual_sd_px / camera.fx_px
-    k = 1.345
-
-    def robust(z):
-        a = np.abs(z)
-        rho = np.where(a <= k, 0.5 * z * z, k * a - 0.5 * k * k)
-        return float(rho.sum()), np.where(a <= k, 1.0, k / np.maximum(a, 1e-300))
-
-    rotation, translation = nav.rotation.copy(), nav.translation_m.copy()
-    delta = np.zeros(6)
-    residual, jacobian = epipolar_residuals(rays_source, rays_reference, rotation, translation)
-    start, _ = robust(residual / sigma)
-    hessian = information_prior
-    for _ in range(config.iterations):
-        z = residual / sigma
-        _, weight = robust(z)
-        jac = jacobian / sigma
-        hessian = (jac * weight[:, None]).T @ jac + information_prior
-        gradient = jac.T @ (weight * z) + information_prior @ delta
-        step = -np.linalg.solve(hessian, gradient)
-        turn = matrix_from_axis_angle(step[3:])
-        rotation, translation = turn @ rotation, turn @ translation + step[:3]
-        delta = delta + step
-        residual, jacobian = epipolar_residuals(rays_source, rays_reference, rotation, translation)
-        if np.max(np.abs(step)) < 1e-9:
-            break
-    final = robust(residual / sigma)[0] + 0.5 * float(delta @ information_prior @ delta)
+    rotation, translation, delta, start, final, residual, jacobian = _gauss_newton(
+        np.ascontiguousarray(rays_source, dtype=np.float64),
+        np.ascontiguousarray(rays_reference, dtype=np.float64),
+        np.ascontiguousarray(nav.rotation),
+        np.ascontiguousarray(nav.translation_m),
+        information_prior,
+        sigma,
+        HUBER_K,
+        config.iterations,
+    )
     if not final < start:
         return None
-    covariance = _robust_covariance(residual / sigma, jacobian / sigma, information_prior, k)
+    covariance = _robust_covariance(residual / sigma, jacobian / sigma, information_prior, HUBER_K)
     return Transform(rotation, translation), covariance, delta
+
+
+HUBER_K = 1.345
+"""The Huber threshold of the epipolar fit, in residual standard deviations."""
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gauss_newton(f, g, rotation, translation, information_prior, sigma, k, iterations):  # pragma: no cover
+    """The epipolar fit's iterations: Huber-reweighted Gauss-Newton on delta = (v, w) applied on the left, from
+    the navigation's pose, with the prior's information; `epipolar_residuals` per match. Returns (rotation,
+    translation, delta, the robust cost at the start, at the end with the prior's term, the final residuals and
+    their Jacobian)."""
+    rotation = rotation.copy()
+    translation = translation.copy()
+    delta = np.zeros(6)
+    residual, jacobian = _residuals(f, g, rotation, translation)
+    start = _huber_cost(residual / sigma, k)
+    for _ in range(iterations):
+        hessian = information_prior.copy()
+        gradient = information_prior @ delta
+        for i in range(residual.shape[0]):
+            z = residual[i] / sigma
+            weight = 1.0 if abs(z) <= k else k / max(abs(z), 1e-300)
+            for a in range(6):
+                ja = jacobian[i, a] / sigma
+                gradient[a] += ja * weight * z
+                for b in range(6):
+                    hessian[a, b] += ja * weight * jacobian[i, b] / sigma
+        step = -np.linalg.solve(hessian, gradient)
+        turn = _axis_angle(step[3:])
+        rotation = turn @ rotation
+        translation = turn @ translation + step[:3]
+        delta += step
+        residual, jacobian = _residuals(f, g, rotation, translation)
+        if np.max(np.abs(step)) < 1e-9:
+            break
+    final = _huber_cost(residual / sigma, k) + 0.5 * (delta @ (information_prior @ delta))
+    return rotation, translation, delta, start, final, residual, jacobian
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _residuals(f, g, rotation, translation):  # pragma: no cover - compiled
+    """`epipolar_residuals`, compiled: ((M,) residuals, (M, 6) Jacobian)."""
+    m = f.shape[0]
+    residual = np.empty(m)
+    jacobian = np.empty((m, 6))
+    tx, ty, tz = translation[0], translation[1], translation[2]
+    for i in range(m):
+        # scalars throughout: small arrays per match would be allocated in the loop
+        rx = rotation[0, 0] * f[i, 0] + rotation[0, 1] * f[i, 1] + rotation[0, 2] * f[i, 2]
+        ry = rotation[1, 0] * f[i, 0] + rotation[1, 1] * f[i, 1] + rotation[1, 2] * f[i, 2]
+        rz = rotation[2, 0] * f[i, 0] + rotation[2, 1] * f[i, 1] + rotation[2, 2] * f[i, 2]
+        nx, ny, nz = ty * rz - tz * ry, tz * rx - tx * rz, tx * ry - ty * rx
+        length = max(math.sqrt(nx * nx + ny * ny + nz * nz), 1e-12)
+        r = (g[i, 0] * nx + g[i, 1] * ny + g[i, 2] * nz) / length
+        residual[i] = r
+        sx = (g[i, 0] - r * nx / length) / length
+        sy = (g[i, 1] - r * ny / length) / length
+        sz = (g[i, 2] - r * nz / length) / length
+        jacobian[i, 0], jacobian[i, 1], jacobian[i, 2] = ry * sz - rz * sy, rz * sx - rx * sz, rx * sy - ry * sx
+        jacobian[i, 3], jacobian[i, 4], jacobian[i, 5] = ny * sz - nz * sy, nz * sx - nx * sz, nx * sy - ny * sx
+    return residual, jacobian
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _huber_cost(z, k):  # pragma: no cover - compiled
+    total = 0.0
+    for value in z:
+        a = abs(value)
+        total += 0.5 * value * value if a <= k else k * a - 0.5 * k * k
+    return total
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _axis_angle(w):  # pragma: no cover - compiled
+    """`matrix_from_axis_angle` of one rotation vector (the same series near zero)."""
+    angle = math.sqrt(w @ w)
+    skew = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if angle < 1e-8:
+        a = 1.0 - angle**2 / 6.0
+        b = 0.5 - angle**2 / 24.0
+    else:
+        a = math.sin(angle) / angle
+        b = (1.0 - math.cos(angle)) / angle**2
+    return np.eye(3) + a * skew + b * (skew @ skew)
 
 
 def _robust_covariance(z: NDArray, jac: NDArray, information_prior: NDArray, k: float) -> NDArray[np.float64]:
