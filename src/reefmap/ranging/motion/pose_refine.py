@@ -53,6 +53,9 @@ __all__ = [
 FALLBACK_REASONS = ("few_matches", "no_improvement", "off_prior")
 """Why a refinement kept the navigation's pose."""
 
+HUBER_K = 1.345
+"""The Huber threshold of the epipolar fit, in residual standard deviations."""
+
 
 @dataclass(frozen=True)
 class PoseRefineConfig:
@@ -487,10 +490,6 @@ def _fit(rays_source, rays_reference, nav: Transform, prior, camera, config):
         return None
     covariance = _robust_covariance(residual / sigma, jacobian / sigma, information_prior, HUBER_K)
     return Transform(rotation, translation), covariance, delta
-
-
-HUBER_K = 1.345
-"""The Huber threshold of the epipolar fit, in residual standard deviations."""
 
 
 @numba.njit(cache=True, error_model="numpy")
