@@ -61,6 +61,7 @@ def test_the_command_writes_each_variants_scores(tmp_path, capsys):
         assert key in metrics["variants"]["oracle"]
     for name in ("follow.png", "follow.yaml", "sim_config.yaml"):
         assert (out / name).stat().st_size > 0
+    assert not (out / "default_map.yaml").exists()  # the default mode's map settings only where it flew
     assert "oracle" in capsys.readouterr().out
     # 12 frames end before the scored part of the line: no floor to give
     assert metrics["rate_limited_floor"] == {"rms_clearance_error_m": None}
@@ -105,3 +106,12 @@ def test_the_default_follower_plans_on_confirmed_cells_so_one_frames_false_cell_
         targets[name] = command.target_m
     assert targets["confirmed"] == pytest.approx(0.5, abs=0.02)
     assert targets["every cell"] > 1.2  # 0.25 m above the false cell's upper bound at least
+
+
+def test_the_default_modes_map_settings_written_beside_a_run_read_back_the_same(tmp_path):
+    from reefmap.eval.follow import FOLLOW_MAP
+    from reefmap.io.config import load_config, save_config
+    from reefmap.mapping.config import MapConfig
+
+    assert load_config(MapConfig, save_config(FOLLOW_MAP, tmp_path / "default_map.yaml")) == FOLLOW_MAP
+    assert FOLLOW_MAP.min_support_scans >= 2 and FOLLOW_MAP != MapConfig()

@@ -20,6 +20,7 @@ from reefmap.cli.commands import (
 from reefmap.cli.simulate import resolve_config
 from reefmap.eval.follow import (
     FOLLOW_LINE_Y_M,
+    FOLLOW_MAP,
     FOLLOW_VARIANTS,
     FollowRun,
     follow_scenario,
@@ -55,7 +56,8 @@ def run_follow_command(
     progress: bool = True,
 ) -> dict:
     """Fly each variant along the scenario's line (its first `frames` frames when given); metrics.json (per
-    variant `reefmap.eval.follow` scores), follow.png, follow.yaml and sim_config.yaml in `out_dir`.
+    variant `reefmap.eval.follow` scores), follow.png, follow.yaml and sim_config.yaml in `out_dir`, and the
+    default mode's live map settings (`FOLLOW_MAP`) as default_map.yaml.
 
     Raises:
         ValueError: an unknown scenario or variant, a bad model.
@@ -97,6 +99,8 @@ def run_follow_command(
         write_json(work / "metrics.json", metrics)
         save_config(follow, work / "follow.yaml")
         save_config(sim, work / "sim_config.yaml")
+        if "default" in chosen:
+            save_config(FOLLOW_MAP, work / "default_map.yaml")
         title = f"{scenario_name}, seed {seed}: terrain following"
         _figure(scenario, runs, floor, follow, work / "follow.png", title)
     print(f"reefmap experiment follow {scenario_name} (seed {seed}):")
