@@ -170,7 +170,7 @@ def experiment_variants(
             v,
             sensor=sensor,
             motion=given[v.name],
-            visibility_cleanup=visibility_cleanup and v.name != "default_no_cleanup",
+            visibility_cleanup=visibility_cleanup and v.visibility_cleanup,
         )
         if v.name in given
         else v
