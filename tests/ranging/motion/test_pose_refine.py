@@ -13,6 +13,7 @@ import tests.textured_floor as floor
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
+from reefmap.ranging.motion.map_length import MapLengthConfig, fuse_length, length_from_map
 from reefmap.ranging.motion.match_align import detail_image
 from reefmap.ranging.motion.plane_sweep import block_rays, grey_blocks
 from reefmap.ranging.motion.pose_refine import (
@@ -76,7 +77,7 @@ def test_exact_matches_give_the_rotation_and_the_direction_and_the_navigation_ke
     # exact matches are worth more than the default's assumed noise: with it the prior keeps 0.002 deg
     config = PoseRefineConfig(residual_sd_px=0.2)
     prior = config.prior_covariance(nav.translation_m, 3)
-    refined, _, _ = _fit(rays_source, rays_reference, nav, prior, WIDE, config)
+    refined, _, _, _ = _fit(rays_source, rays_reference, nav, prior, WIDE, config)
     turn = refined.rotation @ truth.rotation.T
     assert math.degrees(np.linalg.norm(Transform(turn, np.zeros(3)).ypr_rad)) < 0.002
     direction = refined.translation_m / np.linalg.norm(refined.translation_m)
@@ -102,13 +103,41 @@ def test_the_covariance_covers_the_error_of_noisy_matches():
         noise = rng.normal(0, sigma, (len(rays_reference), 3))
         noisy = rays_reference + noise - np.sum(noise * rays_reference, axis=1, keepdims=True) * rays_reference
         noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
-        refined, covariance, _ = _fit(rays_source, noisy, nav, prior, WIDE, config)
+        refined, covariance, _, _ = _fit(rays_source, noisy, nav, prior, WIDE, config)
         turn = Transform(refined.rotation @ truth.rotation.T, np.zeros(3))
         error = np.concatenate(
             [refined.translation_m - turn.rotation @ truth.translation_m, _axis_angle(turn.rotation)]
         )
         inside += error @ np.linalg.solve(covariance, error) <= 12.59  # chi-square, 6 dof, 95 %
     assert inside >= 0.95 * trials
+
+
+def test_false_matches_are_dropped_and_the_pose_fitted_without_them():
+    truth, rays_source, rays_reference = _scene(6)
+    nav = _step(truth, np.array([0.004, -0.003, 0.002, 0.0015, -0.001, 0.001]))
+    config = PoseRefineConfig()
+    prior = config.prior_covariance(nav.translation_m, 3)
+    sigma = config.residual_sd_px / WIDE.fx_px
+    rng = np.random.default_rng(3)
+    noisy = rays_reference + rng.normal(0, 0.3 * sigma, rays_reference.shape)
+    clean = noisy / np.linalg.norm(noisy, axis=1, keepdims=True)
+    # eight matches on the wrong period of a texture: 8-12 px off, all one way
+    false = np.arange(0, 80, 10)
+    noisy[false] += np.array([1.0, 0.6, 0.0]) * rng.uniform(8, 12, (len(false), 1)) / WIDE.fx_px
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    refined, _, _, kept = _fit(rays_source, noisy, nav, prior, WIDE, config)
+    assert not kept[false].any() and kept.sum() >= len(kept) - len(false) - 2
+    # as good as the fit of the matches without them (0.005 / 0.006 deg); Huber alone (the first of the fit's two
+    # passes) keeps their pull (0.009 deg; seeds 6-10: 1.3-2.6 times the refit's error)
+    from reefmap.ranging.motion.pose_refine import HUBER_K, _gauss_newton
+
+    info = np.linalg.inv(prior)
+    huber_only = _gauss_newton(
+        rays_source, noisy, nav.rotation.copy(), nav.translation_m.copy(), info, sigma, HUBER_K, 5
+    )
+    error = _rotation_error_deg(refined, truth)
+    assert error < _rotation_error_deg(_fit(rays_source, clean, nav, prior, WIDE, config)[0], truth) + 0.001
+    assert error < 0.7 * _rotation_error_deg(Transform(huber_only[0], huber_only[1]), truth)
 
 
 def _axis_angle(rotation):
@@ -255,40 +284,75 @@ def _rotation_error_deg(a: Transform, b: Transform) -> float:
     return math.degrees(math.acos(np.clip((np.trace(a.rotation @ b.rotation.T) - 1) / 2, -1, 1)))
 
 
-def test_matches_aligned_at_full_resolution_refine_the_rotation_on_a_textured_floor():
-    # the pipeline's frame size and blocks; the floor module renders through its CAMERA
+def _wide_floor_pair():
+    """The textured floor at the pipeline's frame size and blocks, a 0.1 m step: (source and reference grey
+    blocks' detail, (reference, source) full-resolution detail, the ranged cells, their ranges, the poses)."""
+    # the floor module renders through its CAMERA
     original, floor.CAMERA = floor.CAMERA, WIDE
     try:
         source, reference = map_from_sensor(1.0), map_from_sensor(1.1)
         source_image, reference_image = render(source)[0], render(reference)[0]
     finally:
         floor.CAMERA = original
-    truth = reference.inverse() @ source
     uv = block_rays(WIDE, 4)[0][::2, ::2].reshape(-1, 2)
     rays_map = WIDE.rays(uv) @ source.rotation.T
     with np.errstate(divide="ignore"):
         range_m = np.where(rays_map[:, 2] < -1e-6, -source.translation_m[2] / rays_map[:, 2], np.inf)
     near = range_m < 3.0
-    config = PoseRefineConfig()
     blocks = detail_blocks(grey_blocks(reference_image, 4), 1.0), detail_blocks(grey_blocks(source_image, 4), 1.0)
-    full = (
-        detail_image(reference_image, config.align_detail_sd_px),
-        detail_image(source_image, config.align_detail_sd_px),
-    )
+    sd_px = PoseRefineConfig().align_detail_sd_px
+    full = detail_image(reference_image, sd_px), detail_image(source_image, sd_px)
+    return blocks, full, uv[near], range_m[near], source, reference
+
+
+def _navigation_off(truth: Transform, seed: int) -> Transform:
+    return _step(truth, np.random.default_rng(seed).normal(0, [0.003, 0.003, 0.003, 0.0015, 0.0015, 0.0015]))
+
+
+def test_matches_aligned_at_full_resolution_refine_the_rotation_on_a_textured_floor():
+    blocks, full, uv, range_m, source, reference = _wide_floor_pair()
+    truth = reference.inverse() @ source
+    config = PoseRefineConfig()
     aligned, plain, nav_errors = [], [], []
     for seed in range(6):
-        nav = _step(truth, np.random.default_rng(seed).normal(0, [0.003, 0.003, 0.003, 0.0015, 0.0015, 0.0015]))
-        args = (*blocks, uv[near], range_m[near], nav, 3, WIDE, 4, 5, config)
+        nav = _navigation_off(truth, seed)
+        args = (*blocks, uv, range_m, nav, 3, WIDE, 4, 5, config)
         with_full = refine_relative_pose(*args, full_detail=full)
         assert with_full.status == "refined"
         aligned.append(_rotation_error_deg(with_full.reference_from_source, truth))
         plain.append(_rotation_error_deg(refine_relative_pose(*args).reference_from_source, truth))
         nav_errors.append(_rotation_error_deg(nav, truth))
-    # navigation 0.06-0.28 deg off; the block matches' parabola leans toward it (0.05-0.66 deg), the aligned
-    # matches 0.012-0.064 deg (seeds 0-7)
+    # navigation 0.06-0.28 deg off; the block matches' parabola leans toward it (0.12-0.55 deg), the aligned
+    # matches 0.005-0.032 deg (seeds 0-7; the navigation's prior holds the plane's weak direction where it is
+    # furthest off)
     assert all(a < n for a, n in zip(aligned, nav_errors, strict=True)), (aligned, nav_errors)
-    assert max(aligned) < 0.08 and np.median(aligned) < 0.045, aligned
+    assert max(aligned) < 0.04 and np.median(aligned) < 0.015, aligned
     assert np.median(aligned) < 0.5 * np.median(plain), (aligned, plain)
+
+
+def test_the_refinement_and_the_map_s_length_recover_a_small_motion_to_a_millimetre_and_a_hundredth_of_a_degree():
+    blocks, full, uv, range_m, source, reference = _wide_floor_pair()
+    truth = reference.inverse() @ source
+    # settings for this floor: its aligned matches are 0.04 px off (median; sim2's 0.45 px is the default's),
+    # and it holds no steep faces, so 15-px windows are sound; the map is the floor itself, exact
+    config = PoseRefineConfig(residual_sd_px=0.15, align_half_px=7)
+    lengths = MapLengthConfig(length_sd=0.002, height_floor_m=0.002)
+
+    def flat(xy):
+        return np.zeros(len(xy)), np.full(len(xy), 1e-8)
+
+    for seed in range(8):
+        nav = _navigation_off(truth, seed)
+        result = refine_relative_pose(*blocks, uv, range_m, nav, 3, WIDE, 4, 5, config, full_detail=full)
+        assert result.status == "refined"
+        fit = length_from_map(
+            result.rays_source, result.rays_reference, result.reference_from_source, reference, flat, lengths
+        )
+        move, _, fused = fuse_length(result.reference_from_source, result.covariance, fit.length_m, lengths)
+        # 0.002-0.007 deg and 0.14-0.30 mm (the navigation: 0.06-0.28 deg, 1-9 mm; the length alone stays off by
+        # up to 9 mm)
+        assert fused and _rotation_error_deg(move, truth) < 0.01, seed
+        assert np.linalg.norm(move.translation_m - truth.translation_m) < 0.001, seed
 
 
 def test_a_fit_far_beyond_the_prior_keeps_the_navigation_pose():

@@ -5,8 +5,9 @@ The plane sweep needs the relative pose of the frames it compares to about a pix
 over 0.6-1.2 s is off by a centimetre and a few tenths of a degree (docs/ranging.md, "Relative pose from the
 images"), enough for a wrong range to match better than the true one. Here each source frame's cells whose
 range its own posterior decided (a peak) are looked for in the reference frame:
-1. the cell's point at its range is carried into the reference with the navigation's pose and projected; the
-   cell's `window_px` window of grey blocks is matched by NCC at every whole-block offset within
+1. the points of the cell's `window_px` window of grey blocks, on the plane of the ranged cells around it
+   (`window_plane`) or at the cell's range, are carried into the reference with the navigation's pose and
+   projected; the window is matched by NCC at every whole-block offset within
    `search_blocks` of that (a 2-D search: the true match lies off the predicted one by the pose's error and
    along the epipolar line by the range's), and the best offset refined by a parabola in each direction;
 2. a match counts where its score reaches `min_score`, the best offset is inside the search window and the
@@ -16,10 +17,11 @@ range its own posterior decided (a peak) are looked for in the reference frame:
    reference's frame) minimises the Huber-weighted squared epipolar residuals (the angle between each match's
    ray and the plane through the reference centre, the source centre and the cell's ray: the ranges do not
    enter, so an error of the ranges cannot feed back into the pose) plus the navigation's prior
-   (`PoseRefineConfig.prior_covariance`). Two frames' images fix the rotation and the direction of the
-   translation, not its length: that stays the navigation's, within `scale_sd`, until the posterior sensor
-   fuses it with the length the matches take on the live map (`map_length`; the matches' rays are returned
-   for it).
+   (`PoseRefineConfig.prior_covariance`); the matches that fit leaves beyond `REJECT_Z` residual deviations
+   are dropped and the pose fitted again from the navigation's without them. Two frames' images fix the
+   rotation and the direction of the translation, not its length: that stays the navigation's, within
+   `scale_sd`, until the posterior sensor fuses it with the length the matches take on the live map
+   (`map_length`; the matches' rays are returned for it).
 The navigation's pose is kept, with the reason, where too few cells match (`few_matches`), the epipolar cost
 did not fall (`no_improvement`) or the fit moved farther from the navigation's pose than its prior allows
 (`off_prior`). The result's covariance is the inverse of the Huber cost's Hessian (with the
@@ -42,6 +44,7 @@ from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.transform import Transform
 from reefmap.ranging.motion.map_length import MapLengthConfig
 from reefmap.ranging.motion.match_align import align_matches, window_offsets, window_shapes
+from reefmap.ranging.motion.window_plane import window_ranges
 
 __all__ = [
     "FALLBACK_REASONS",
@@ -58,6 +61,10 @@ FALLBACK_REASONS = ("few_matches", "no_improvement", "off_prior")
 
 HUBER_K = 1.345
 """The Huber threshold of the epipolar fit, in residual standard deviations."""
+
+REJECT_Z = 3.0
+"""Matches the epipolar fit leaves beyond this many residual standard deviations are dropped and the pose fitted
+again without them."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,11 @@ class PoseRefineConfig:
     one keeps the navigation's (`off_prior`). 22.46 is the 6-degree chi-square's 0.999 quantile: the
     navigation's own errors lie inside it, and matches that follow something other than the floor (light, water)
     fit a motion beyond it."""
+    plane_max_misfit: float = 0.05
+    """Each window's blocks are placed on the plane of the source's ranged cells around it
+    (`reefmap.ranging.motion.window_plane`) where those cells' rms misfit to it is at most this share of the
+    cell's inverse depth; elsewhere, and everywhere at 0, every block lies at the cell's range. On the analytic
+    floor of the tests the aligned matches are then 0.04 px off instead of 0.15."""
     align_min_score: float = 0.65
     """Least NCC of an aligned window (the pixels' own noise, which the blocks average, keeps it below the
     blocks' scores: at 0.8 sim2 loses two in five matches and a sixth of its refinements)."""
@@ -126,6 +138,8 @@ class PoseRefineConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and -1 <= value <= 1):
                 raise ValueError(f"motion.posterior.refine.{name}: must lie in [-1, 1], got {value}")
+        if not (math.isfinite(self.plane_max_misfit) and self.plane_max_misfit >= 0):
+            raise ValueError(f"motion.posterior.refine.plane_max_misfit: must be >= 0, got {self.plane_max_misfit}")
         if not (math.isfinite(self.detail_sd_blocks) and self.detail_sd_blocks >= 0):
             raise ValueError(f"motion.posterior.refine.detail_sd_blocks: must be >= 0, got {self.detail_sd_blocks}")
         for name in ("rotation_sd_deg", "translation_sd_m", "scale_sd", "residual_sd_px", "max_prior_chi2"):
@@ -159,7 +173,8 @@ class PoseRefinement:
         status: "refined" or one of `FALLBACK_REASONS`.
         matches: cells matched.
         rays_source, rays_reference: (M, 3) unit rays of the matches the pose was fitted to, in the source and
-            reference sensor frames ((0, 3) where too few matched).
+            reference sensor frames (the rejected ones left out; (0, 3) where too few matched).
+        rejected: matches the fit dropped as beyond `REJECT_Z` residual deviations.
     """
 
     reference_from_source: Transform
@@ -168,6 +183,7 @@ class PoseRefinement:
     matches: int
     rays_source: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     rays_reference: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    rejected: int = 0
 
 
 def detail_blocks(grey: NDArray, sd_blocks: float) -> NDArray[np.float64]:
@@ -247,10 +263,12 @@ def refine_relative_pose(
     rays = {"rays_source": rays_source, "rays_reference": rays_reference}
     if fit is None:
         return PoseRefinement(reference_from_source, prior, "no_improvement", len(source_uv), **rays)
-    refined, covariance, delta = fit
+    refined, covariance, delta, kept = fit
     if float(delta @ np.linalg.solve(prior, delta)) > config.max_prior_chi2:
         return PoseRefinement(reference_from_source, prior, "off_prior", len(source_uv), **rays)
-    return PoseRefinement(refined, covariance, "refined", len(source_uv), **rays)
+    return PoseRefinement(
+        refined, covariance, "refined", len(source_uv), rays_source[kept], rays_reference[kept], int(np.sum(~kept))
+    )
 
 
 def match_cells(
@@ -285,14 +303,12 @@ def match_cells(
     keep = np.isfinite(rng) & (rng > 0) & np.all(np.isfinite(uv), axis=1)
     uv, rng = uv[keep], rng[keep]
     grid = (uv - offset) / s
-    cells = np.rint(grid).astype(np.int64)
-    uv, rng, cells = _most_textured(src, uv, rng, cells, window_px // 2, config.max_cells)
-    # each window block's point at the cell's range (the sweep's model of the surface), predicted in the reference
+    ranged = np.rint(grid).astype(np.int64), _block_rays(camera, downsample, uv, block_rays_grid), rng
+    uv, rng, cells = _most_textured(src, uv, rng, ranged[0], window_px // 2, config.max_cells)
     half = window_px // 2
-    offsets = window_offsets(half)
-    window_uv = (uv[:, None, :] + s * offsets[None]).reshape(-1, 2)
-    points = _block_rays(camera, downsample, window_uv, block_rays_grid) * np.repeat(rng, len(offsets))[:, None]
-    predicted = ((camera.project(reference_from_source.apply(points)) - offset) / s).reshape(len(uv), len(offsets), 2)
+    points = _window_points(camera, downsample, uv, rng, cells, ranged, half, block_rays_grid, config)
+    window = (2 * half + 1) ** 2
+    predicted = ((camera.project(reference_from_source.apply(points)) - offset) / s).reshape(len(uv), window, 2)
     found = _search(
         src,
         ref,
@@ -319,6 +335,21 @@ def match_cells(
     )
     kept = np.isfinite(aligned[:, 0])
     return pixel[kept], aligned[kept]
+
+
+def _window_points(camera, downsample, uv, rng, cells, ranged, half, grid, config):
+    """(N (2 half + 1)^2, 3) each window block's point in the source frame, on the plane of the source's ranged
+    cells around it (`window_plane`; `ranged`: their block indices, rays and ranges), the window's blocks in
+    row-major order."""
+    offsets = window_offsets(half)
+    window_uv = (uv[:, None, :] + float(downsample) * offsets[None]).reshape(-1, 2)
+    rays = _block_rays(camera, downsample, window_uv, grid).reshape(len(uv), len(offsets), 3)
+    if config.plane_max_misfit > 0:
+        cell_rays = _block_rays(camera, downsample, uv, grid)
+        ranges = window_ranges(cells, cell_rays, rng, *ranged, rays, half, config.plane_max_misfit)
+    else:
+        ranges = np.repeat(rng[:, None], len(offsets), axis=1)
+    return (rays * ranges[..., None]).reshape(-1, 3)
 
 
 def _block_rays(camera, downsample, uv, grid):
@@ -485,24 +516,35 @@ def epipolar_residuals(
 
 
 def _fit(rays_source, rays_reference, nav: Transform, prior, camera, config):
-    """Gauss-Newton on delta with the prior (compiled, `_gauss_newton`); (refined transform, covariance, delta),
-    or None if the cost did not fall."""
+    """Gauss-Newton on delta with the prior (compiled, `_gauss_newton`), then again without the matches the first
+    fit leaves beyond `REJECT_Z` residual deviations; (refined transform, covariance, delta, (M,) bool the matches
+    kept), or None if the cost did not fall."""
     information_prior = np.linalg.inv(prior)
     sigma = config.residual_sd_px / camera.fx_px
-    rotation, translation, delta, start, final, residual, jacobian = _gauss_newton(
-        np.ascontiguousarray(rays_source, dtype=np.float64),
-        np.ascontiguousarray(rays_reference, dtype=np.float64),
-        np.ascontiguousarray(nav.rotation),
-        np.ascontiguousarray(nav.translation_m),
-        information_prior,
-        sigma,
-        HUBER_K,
-        config.iterations,
-    )
+    f = np.ascontiguousarray(rays_source, dtype=np.float64)
+    g = np.ascontiguousarray(rays_reference, dtype=np.float64)
+    kept = np.ones(len(f), dtype=bool)
+    for _ in range(2):
+        rotation, translation, delta, start, final, residual, jacobian = _gauss_newton(
+            np.ascontiguousarray(f[kept]),
+            np.ascontiguousarray(g[kept]),
+            np.ascontiguousarray(nav.rotation),
+            np.ascontiguousarray(nav.translation_m),
+            information_prior,
+            sigma,
+            HUBER_K,
+            config.iterations,
+        )
+        # Huber bounds a false match's pull but does not end it: a few matches on the wrong period of a texture
+        # (blocks off) lean the fit along the directions the matches leave weak
+        inlier = np.abs(residual) <= REJECT_Z * sigma
+        if inlier.all() or inlier.sum() < config.min_matches or not kept.all():
+            break
+        kept[np.flatnonzero(kept)[~inlier]] = False
     if not final < start:
         return None
     covariance = _robust_covariance(residual / sigma, jacobian / sigma, information_prior, HUBER_K)
-    return Transform(rotation, translation), covariance, delta
+    return Transform(rotation, translation), covariance, delta, kept
 
 
 @numba.njit(cache=True, error_model="numpy")
