@@ -111,11 +111,12 @@ class PoseRefineConfig:
     one keeps the navigation's (`off_prior`). 22.46 is the 6-degree chi-square's 0.999 quantile: the
     navigation's own errors lie inside it, and matches that follow something other than the floor (light, water)
     fit a motion beyond it."""
-    plane_max_misfit: float = 0.05
+    plane_max_misfit: float = 0.1
     """Each window's blocks are placed on the plane of the source's ranged cells around it
     (`reefmap.ranging.motion.window_plane`) where those cells' rms misfit to it is at most this share of the
-    cell's inverse depth; elsewhere, and everywhere at 0, every block lies at the cell's range. On the analytic
-    floor of the tests the aligned matches are then 0.04 px off instead of 0.15."""
+    cell's inverse depth (a tenth passes the posterior's own spread of ranges and stops at a face's edge);
+    elsewhere, and everywhere at 0, every block lies at the cell's range. On the analytic floor of the tests the
+    aligned matches are then 0.04 px off instead of 0.15."""
     align_min_score: float = 0.65
     """Least NCC of an aligned window (the pixels' own noise, which the blocks average, keeps it below the
     blocks' scores: at 0.8 sim2 loses two in five matches and a sixth of its refinements)."""
