@@ -8,10 +8,12 @@ import pytest
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.ranging.motion.match_align import window_offsets
 from reefmap.ranging.motion.plane_sweep import block_rays
+from reefmap.ranging.motion.pose_refine import PoseRefineConfig
 from reefmap.ranging.motion.window_plane import window_ranges
 
 CAMERA = PinholeCamera.from_fov(256, 192, 80.0)
 DOWNSAMPLE = 4
+DEFAULT_MISFIT = PoseRefineConfig().plane_max_misfit
 
 
 def _plane_range(rays: np.ndarray, normal: np.ndarray, distance_m: float) -> np.ndarray:
@@ -59,7 +61,7 @@ def test_a_window_without_a_plane_keeps_the_cell_s_range():
     np.testing.assert_array_equal(got, constant)
     # a step in the surface across the window (a face's edge): the cells stray from any plane
     stepped = np.where(index[:, 0] > index[cell[0], 0], 1.0, 3.0)
-    got = window_ranges(index[cell], rays[cell], np.array([1.7]), index, rays, stepped, window, 2, 0.05)
+    got = window_ranges(index[cell], rays[cell], np.array([1.7]), index, rays, stepped, window, 2, DEFAULT_MISFIT)
     np.testing.assert_array_equal(got, constant)
     # cells in one row cannot tell the plane's tilt across it
     row = index[:, 1] == index[cell[0], 1]
@@ -76,3 +78,44 @@ def test_mismatched_inputs_are_refused():
         window_ranges(index[:2], rays[:2], np.ones(2), index, rays, np.ones(3), window, 2, 0.05)
     with pytest.raises(ValueError, match="reach_blocks"):
         window_ranges(index[:2], rays[:2], np.ones(2), index, rays, np.ones(len(index)), window, -1, 0.05)
+
+
+def _planes_reference(index, cell_rays, cell_range, all_index, all_rays, all_range, rays, reach, max_misfit):
+    """Plain NumPy: each window's least-squares plane in inverse depth over the cells within reach."""
+    out = np.repeat(cell_range[:, None], rays.shape[1], axis=1).astype(float)
+    depth = all_range * all_rays[:, 2]
+    for i, (c, r) in enumerate(index):
+        near = (np.abs(all_index[:, 0] - c) <= reach) & (np.abs(all_index[:, 1] - r) <= reach) & (depth > 0)
+        if near.sum() < 3:
+            continue
+        basis = np.column_stack(
+            [np.ones(near.sum()), all_rays[near, 0] / all_rays[near, 2], all_rays[near, 1] / all_rays[near, 2]]
+        )
+        inverse = 1.0 / depth[near]
+        if np.linalg.matrix_rank(basis) < 3:
+            continue
+        coef = np.linalg.lstsq(basis, inverse, rcond=None)[0]
+        if np.sqrt(np.mean((basis @ coef - inverse) ** 2)) > max_misfit / (cell_range[i] * cell_rays[i, 2]):
+            continue
+        w = coef[0] + coef[1] * rays[i, :, 0] / rays[i, :, 2] + coef[2] * rays[i, :, 1] / rays[i, :, 2]
+        if np.all(w > 0):
+            out[i] = 1.0 / (w * rays[i, :, 2])
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_compiled_fit_matches_the_plain_one(seed):
+    rng = np.random.default_rng(seed)
+    index, rays, grid_rays = _cells()
+    normal = np.array([0.1, np.cos(np.radians(35)), np.sin(np.radians(35))])
+    # a rough floor: some windows hold a plane within the limit, some do not; a fifth of the cells unranged
+    range_m = _plane_range(rays, normal / np.linalg.norm(normal), 1.0) * rng.lognormal(0, 0.1, len(index))
+    ranged = (range_m > 0) & (rng.random(len(index)) > 0.2)
+    cells = np.flatnonzero(ranged)[::5]
+    window = _window_rays(index[cells], grid_rays, 2)
+    args = (index[cells], rays[cells], range_m[cells], index[ranged], rays[ranged], range_m[ranged], window, 2, 0.06)
+    got = window_ranges(*args)
+    expected = _planes_reference(*args)
+    np.testing.assert_allclose(got, expected, rtol=1e-9)
+    on_plane = np.any(got != range_m[cells][:, None], axis=1)
+    assert 0.1 < on_plane.mean() < 0.9, on_plane.mean()
