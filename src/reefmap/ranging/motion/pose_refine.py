@@ -93,7 +93,7 @@ class PoseRefineConfig:
     residual_sd_px: float = 0.45
     """Standard deviation of a match's epipolar residual, pixels; beyond 1.345 of it a match's weight falls as
     1 / |residual| (Huber). On sim2 the refined poses' errors three frames apart have a mean squared Mahalanobis
-    distance of 6.5 under the covariance this gives (6 is honest; 11.7 at 0.3 px), at the same accuracy."""
+    distance of 6.1 under the covariance this gives (6 is honest; 11.3 at 0.3 px), at the same accuracy."""
     iterations: int = 5
     """Gauss-Newton iterations."""
     detail_sd_blocks: float = 1.0
