@@ -14,6 +14,8 @@ every block (a face's edge, where no plane holds the window).
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -77,41 +79,54 @@ def window_ranges(
 @numba.njit(cache=True, error_model="numpy")
 def _planes(grid, idx, centre_w, rays, constant, reach, max_misfit):  # pragma: no cover - compiled
     """Each window's plane fitted to the grid cells within `reach` of its centre and its blocks' ranges on it;
-    `constant` where no plane holds."""
+    `constant` where no plane holds. The normal equations of 1 / z = a + b x + c y are summed as scalars and
+    solved by Cramer's rule (no arrays per window), the misfit from the same sums."""
     out = constant.copy()
     h, w = grid.shape[0], grid.shape[1]
     for i in range(idx.shape[0]):
         c0, r0 = idx[i, 0], idx[i, 1]
-        normal = np.zeros((3, 3))
-        rhs = np.zeros(3)
-        count = 0
-        for dr in range(-reach, reach + 1):
-            for dc in range(-reach, reach + 1):
-                r, c = r0 + dr, c0 + dc
-                if r < 0 or c < 0 or r >= h or c >= w or not np.isfinite(grid[r, c, 2]):
+        n = sx = sy = sxx = sxy = syy = sv = sxv = syv = svv = 0.0
+        for r in range(max(r0 - reach, 0), min(r0 + reach + 1, h)):
+            for c in range(max(c0 - reach, 0), min(c0 + reach + 1, w)):
+                v = grid[r, c, 2]
+                if not np.isfinite(v):
                     continue
-                basis = np.array([1.0, grid[r, c, 0], grid[r, c, 1]])
-                normal += np.outer(basis, basis)
-                rhs += basis * grid[r, c, 2]
-                count += 1
-        if count < 3 or abs(np.linalg.det(normal)) < 1e-12 * max(normal[0, 0], 1.0) ** 3:
+                x, y = grid[r, c, 0], grid[r, c, 1]
+                n += 1.0
+                sx += x
+                sy += y
+                sxx += x * x
+                sxy += x * y
+                syy += y * y
+                sv += v
+                sxv += x * v
+                syv += y * v
+                svv += v * v
+        if n < 3:
             continue
-        coef = np.linalg.solve(normal, rhs)
-        misfit = 0.0
-        for dr in range(-reach, reach + 1):
-            for dc in range(-reach, reach + 1):
-                r, c = r0 + dr, c0 + dc
-                if r < 0 or c < 0 or r >= h or c >= w or not np.isfinite(grid[r, c, 2]):
-                    continue
-                e = coef[0] + coef[1] * grid[r, c, 0] + coef[2] * grid[r, c, 1] - grid[r, c, 2]
-                misfit += e * e
-        if np.sqrt(misfit / count) > max_misfit * centre_w[i]:
+        # the normal matrix [[n, sx, sy], [sx, sxx, sxy], [sy, sxy, syy]] and its cofactors
+        c00 = sxx * syy - sxy * sxy
+        c01 = sxy * sy - sx * syy
+        c02 = sx * sxy - sxx * sy
+        det = n * c00 + sx * c01 + sy * c02
+        spread = (sxx - sx * sx / n) * (syy - sy * sy / n)
+        if not (spread > 0 and det > 1e-9 * n * spread):
+            continue  # the cells in a line, or one point
+        c11 = n * syy - sy * sy
+        c12 = sx * sy - n * sxy
+        c22 = n * sxx - sx * sx
+        a = (c00 * sv + c01 * sxv + c02 * syv) / det
+        b = (c01 * sv + c11 * sxv + c12 * syv) / det
+        g = (c02 * sv + c12 * sxv + c22 * syv) / det
+        # sum of squared misfits: v.v - 2 coef.rhs + coef.N.coef, and N coef = rhs at the solution
+        square = svv - (a * sv + b * sxv + g * syv)
+        if math.sqrt(max(square, 0.0) / n) > max_misfit * centre_w[i]:
             continue
         ranges = np.empty(rays.shape[1])
         ok = True
         for k in range(rays.shape[1]):
             gz = rays[i, k, 2]
-            inverse = coef[0] + coef[1] * rays[i, k, 0] / gz + coef[2] * rays[i, k, 1] / gz
+            inverse = a + b * rays[i, k, 0] / gz + g * rays[i, k, 1] / gz
             if not (gz > 0 and inverse > 0):
                 ok = False
                 break
