@@ -304,7 +304,7 @@ def match_cells(
     keep = np.isfinite(rng) & (rng > 0) & np.all(np.isfinite(uv), axis=1)
     uv, rng = uv[keep], rng[keep]
     grid = (uv - offset) / s
-    ranged = np.rint(grid).astype(np.int64), _block_rays(camera, downsample, uv, block_rays_grid), rng
+    ranged = np.rint(grid).astype(np.int64), uv, rng
     uv, rng, cells = _most_textured(src, uv, rng, ranged[0], window_px // 2, config.max_cells)
     half = window_px // 2
     points = _window_points(camera, downsample, uv, rng, cells, ranged, half, block_rays_grid, config)
@@ -340,14 +340,16 @@ def match_cells(
 
 def _window_points(camera, downsample, uv, rng, cells, ranged, half, grid, config):
     """(N (2 half + 1)^2, 3) each window block's point in the source frame, on the plane of the source's ranged
-    cells around it (`window_plane`; `ranged`: their block indices, rays and ranges), the window's blocks in
-    row-major order."""
+    cells around it (`window_plane`; `ranged`: their block indices, full-image pixels and ranges), the window's
+    blocks in row-major order."""
     offsets = window_offsets(half)
     window_uv = (uv[:, None, :] + float(downsample) * offsets[None]).reshape(-1, 2)
     rays = _block_rays(camera, downsample, window_uv, grid).reshape(len(uv), len(offsets), 3)
     if config.plane_max_misfit > 0:
+        index, pixels, range_m = ranged
+        around = index, _block_rays(camera, downsample, pixels, grid), range_m
         cell_rays = _block_rays(camera, downsample, uv, grid)
-        ranges = window_ranges(cells, cell_rays, rng, *ranged, rays, half, config.plane_max_misfit)
+        ranges = window_ranges(cells, cell_rays, rng, *around, rays, half, config.plane_max_misfit)
     else:
         ranges = np.repeat(rng[:, None], len(offsets), axis=1)
     return (rays * ranges[..., None]).reshape(-1, 3)
@@ -524,9 +526,9 @@ def _fit(rays_source, rays_reference, nav: Transform, prior, camera, config):
     sigma = config.residual_sd_px / camera.fx_px
     f = np.ascontiguousarray(rays_source, dtype=np.float64)
     g = np.ascontiguousarray(rays_reference, dtype=np.float64)
-    kept = np.ones(len(f), dtype=bool)
-    for _ in range(2):
-        rotation, translation, delta, start, final, residual, jacobian = _gauss_newton(
+
+    def fit(kept):
+        return _gauss_newton(
             np.ascontiguousarray(f[kept]),
             np.ascontiguousarray(g[kept]),
             np.ascontiguousarray(nav.rotation),
@@ -536,12 +538,15 @@ def _fit(rays_source, rays_reference, nav: Transform, prior, camera, config):
             HUBER_K,
             config.iterations,
         )
-        # Huber bounds a false match's pull but does not end it: a few matches on the wrong period of a texture
-        # (blocks off) lean the fit along the directions the matches leave weak
-        inlier = np.abs(residual) <= REJECT_Z * sigma
-        if inlier.all() or inlier.sum() < config.min_matches or not kept.all():
-            break
-        kept[np.flatnonzero(kept)[~inlier]] = False
+
+    kept = np.ones(len(f), dtype=bool)
+    rotation, translation, delta, start, final, residual, jacobian = fit(kept)
+    # Huber bounds a false match's pull but does not end it: a few matches on the wrong period of a texture
+    # (blocks off) lean the fit along the directions the matches leave weak
+    inlier = np.abs(residual) <= REJECT_Z * sigma
+    if not inlier.all() and inlier.sum() >= config.min_matches:
+        kept = inlier
+        rotation, translation, delta, start, final, residual, jacobian = fit(kept)
     if not final < start:
         return None
     covariance = _robust_covariance(residual / sigma, jacobian / sigma, information_prior, HUBER_K)
