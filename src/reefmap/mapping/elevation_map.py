@@ -263,6 +263,33 @@ class ElevationMap:
             self._cell_scan[region.slices] = -1
         return regions
 
+    def surface_heights(self, xy_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The raw layers' heights at map-frame positions and the variance of the surface's height there.
+
+        The variance is the cell's own plus the square of its largest step to a 4-neighbour: on a steep face a
+        point's height within the cell is not the cell's. Across the window's edge the circular buffer's
+        neighbour is the window's other edge, so the edge cells count as steep.
+
+        Args:
+            xy_m: (N, 2) map-frame (x, y), metres.
+
+        Returns:
+            ((N,) heights, m; (N,) variances, m^2), NaN off the window or where it has no cell.
+
+        Raises:
+            ValueError: if the positions are not (N, 2).
+        """
+        elevation = self.grid["elevation"]
+        index, inside = self.grid.buffer_indices(xy_m)
+        rows, cols = index[:, 0], index[:, 1]
+        height = np.where(inside, elevation[rows, cols], np.nan)
+        size_rows, size_cols = elevation.shape
+        step = np.zeros(len(height))
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            neighbour = elevation[(rows + dr) % size_rows, (cols + dc) % size_cols]
+            step = np.fmax(step, np.abs(neighbour - height))
+        return height, np.where(inside, self.grid["variance"][rows, cols] + step**2, np.nan)
+
     # --- fusion -----------------------------------------------------------------------------------------
     @property
     def cell_scan(self) -> NDArray[np.int64]:

@@ -154,21 +154,9 @@ class Pipeline:
         return dict(getattr(self.motion, "map_lengths", {}))
 
     def _map_heights(self, xy_m: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The live window's heights at (N, 2) map-frame positions and the variance of the surface's height there
-        (NaN off the window or where it has no cell): the cell's own plus the square of its largest step to a
-        neighbour, since on a steep face a point's height within the cell is not the cell's (across the window's
-        edge the circular buffer's neighbour is the window's other edge, so the edge cells count as steep)."""
-        grid = self.mapper.map.grid
-        elevation = grid["elevation"]
-        index, inside = grid.buffer_indices(xy_m)
-        rows, cols = index[:, 0], index[:, 1]
-        height = np.where(inside, elevation[rows, cols], np.nan)
-        size_rows, size_cols = elevation.shape
-        step = np.zeros(len(height))
-        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-            neighbour = elevation[(rows + dr) % size_rows, (cols + dc) % size_cols]
-            step = np.fmax(step, np.abs(neighbour - height))
-        return height, np.where(inside, grid["variance"][rows, cols] + step**2, np.nan)
+        """The live window's surface heights and their variances (`ElevationMap.surface_heights`), the lookup the
+        posterior sensor fuses the refined lengths with."""
+        return self.mapper.map.surface_heights(xy_m)
 
     @property
     def pose_refinements(self) -> dict[str, int]:
