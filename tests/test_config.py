@@ -1,9 +1,10 @@
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from reefmap.config import ConfigError, config_from_dict, config_to_dict
+from reefmap.config import ConfigError, config_from_dict, config_to_dict, require_count
 from reefmap.io.config import load_config, save_config
 from reefmap.mapping.config import MapConfig
 from reefmap.ranging.network.train import TrainConfig
@@ -157,3 +158,14 @@ def test_a_config_file_fills_in_from_given_defaults(tmp_path):
     path.write_text("epoch: 3\n")
     with pytest.raises(ConfigError, match="epoch"):
         load_config(TrainConfig, path, defaults=finetune_config())
+
+
+@pytest.mark.parametrize("value", [3, np.int64(3), np.int32(7)])
+def test_a_count_of_any_integral_type_passes(value):
+    require_count("section.count", value, 3)
+
+
+@pytest.mark.parametrize("value", [True, 3.0, "3", 2, np.int64(-1)])
+def test_a_count_that_is_not_a_whole_number_at_least_the_bound_is_refused(value):
+    with pytest.raises(ValueError, match=r"section\.count: must be a whole number >= 3"):
+        require_count("section.count", value, 3)

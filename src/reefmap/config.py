@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import re
 import types
 import typing
 from typing import Any, TypeVar
 
-__all__ = ["ConfigError", "config_from_dict", "config_to_dict", "require_integer"]
+__all__ = ["ConfigError", "config_from_dict", "config_to_dict", "require_count", "require_integer"]
 
 ConfigT = TypeVar("ConfigT")
 
@@ -33,6 +34,18 @@ def require_integer(where: str, value: object) -> None:
     """
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f"{where}: expected an integer, got {value!r}")
+
+
+def require_count(where: str, value: object, least: int) -> None:
+    """Refuse a count that is not a whole number (any integral type, numpy's too; not a bool or a float such as
+    2.0) of at least `least`: counts size arrays and loops, and a wrong one would only fail later, far from the
+    setting.
+
+    Raises:
+        ValueError: naming `where`, the bound and the value.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+        raise ValueError(f"{where}: must be a whole number >= {least}, got {value!r}")
 
 
 def _convert(value: Any, annotation: Any, where: str, base: Any = None) -> Any:

@@ -19,13 +19,13 @@ on the map more than on the navigation would follow the map's own errors (docs/r
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from reefmap.config import require_count
 from reefmap.geometry.rotations import matrix_from_axis_angle
 from reefmap.geometry.transform import Transform
 
@@ -82,11 +82,7 @@ class MapLengthConfig:
 
     def __post_init__(self) -> None:
         for name, least in (("min_cells", 1), ("steps", 3)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
-                raise ValueError(
-                    f"motion.posterior.refine.map_length.{name}: must be a whole number >= {least}, got {value!r}"
-                )
+            require_count(f"motion.posterior.refine.map_length.{name}", getattr(self, name), least)
         if self.steps % 2 == 0:
             raise ValueError(f"motion.posterior.refine.map_length.steps: must be odd, got {self.steps}")
         for name in ("length_sd", "max_height_sd_m", "max_innovation_chi2"):

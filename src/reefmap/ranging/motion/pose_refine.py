@@ -31,7 +31,6 @@ prior's) at the final pose.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field
 
 import numba
@@ -39,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter
 
+from reefmap.config import require_count
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.columns import cross_columns, dot_columns
 from reefmap.geometry.transform import Transform
@@ -129,10 +129,7 @@ class PoseRefineConfig:
             raise ValueError(f"motion.posterior.refine.map_length: expected a MapLengthConfig, got {self.map_length!r}")
         counts = (("search_blocks", 1), ("max_cells", 1), ("min_matches", 1), ("iterations", 1), ("align_half_px", 0))
         for name, least in counts:
-            value = getattr(self, name)
-            # The counts size arrays and loops: 2.0 or True would only fail later, far from the setting.
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
-                raise ValueError(f"motion.posterior.refine.{name}: must be a whole number >= {least}, got {value!r}")
+            require_count(f"motion.posterior.refine.{name}", getattr(self, name), least)
         if not (math.isfinite(self.align_detail_sd_px) and self.align_detail_sd_px > 0):
             raise ValueError(f"motion.posterior.refine.align_detail_sd_px: must be > 0, got {self.align_detail_sd_px}")
         for name in ("min_score", "align_min_score"):
