@@ -345,7 +345,8 @@ def _window_points(camera, downsample, uv, rng, cells, ranged, half, grid, confi
     if config.plane_max_misfit > 0:
         index, pixels, range_m = ranged
         around = index, _block_rays(camera, downsample, pixels, grid), range_m
-        cell_rays = _block_rays(camera, downsample, uv, grid)
+        # the window's centre block is the cell itself
+        cell_rays = rays[:, len(offsets) // 2]
         ranges = window_ranges(cells, cell_rays, rng, *around, rays, half, config.plane_max_misfit)
     else:
         ranges = np.repeat(rng[:, None], len(offsets), axis=1)
