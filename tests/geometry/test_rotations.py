@@ -91,6 +91,17 @@ def test_is_rotation_matrix():
     assert not is_rotation_matrix(np.diag([1, 1, -1]))
     assert not is_rotation_matrix(np.ones((3, 3)))
     assert not is_rotation_matrix(np.eye(4))
+    assert not is_rotation_matrix(np.full((3, 3), np.nan))
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(-8, -3))
+def test_is_rotation_matrix_agrees_with_numpys_allclose_and_det(seed, log_noise):
+    """The plain-arithmetic check against the reference it stands for, on rotations perturbed around the
+    tolerance."""
+    rng = np.random.default_rng(seed)
+    m = random_rotation(rng) + 10.0**log_noise * rng.normal(size=(3, 3))
+    reference = np.allclose(m.T @ m, np.eye(3), atol=1e-6) and abs(np.linalg.det(m) - 1.0) < 1e-6
+    assert is_rotation_matrix(m) == reference
 
 
 def test_angular_rate_matrix_is_the_euler_derivative(rng):

@@ -26,6 +26,8 @@ __all__ = [
     "ypr_from_matrix",
 ]
 
+_IDENTITY = np.eye(3)
+
 
 def _as_float(array: ArrayLike, name: str) -> NDArray[np.float64]:
     out = np.asarray(array, dtype=np.float64)
@@ -233,9 +235,17 @@ def is_rotation_matrix(matrix: ArrayLike, tol: float = 1e-6) -> bool:
         Nothing; a wrong shape or non-finite input gives False.
     """
     m = np.asarray(matrix, dtype=np.float64)
-    if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+    if m.shape != (3, 3) or not np.isfinite(m).all():
         return False
-    return bool(np.allclose(m.T @ m, np.eye(3), atol=tol) and abs(np.linalg.det(m) - 1.0) < tol)
+    # every Transform is checked here, many per frame: plain arithmetic, a third of np.allclose's and det's cost;
+    # the diagonal's tolerance is allclose's (atol plus its default relative 1e-5 of the identity's 1)
+    gram = m.T @ m - _IDENTITY
+    det = (
+        m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+        - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+        + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])
+    )
+    return bool((np.abs(gram) <= tol + 1e-5 * _IDENTITY).all() and abs(det - 1.0) < tol)
 
 
 def angular_rate_matrix_ypr(yaw_rad: float, pitch_rad: float) -> NDArray[np.float64]:
