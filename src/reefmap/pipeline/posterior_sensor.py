@@ -60,6 +60,7 @@ from reefmap.ranging.motion.pose_refine import (
     PoseRefinement,
     detail_blocks,
     refine_relative_pose,
+    source_windows,
 )
 from reefmap.ranging.motion.posterior import (
     PEAK_HALF_WIDTH,
@@ -174,7 +175,8 @@ class PosteriorSensor:
         self.config = config
         self.max_range_m = max_range_m
         # (grey blocks, the refinement's detail images (`_details`), map_from_sensor, the ranged cells, the position
-        # covariance) of the last kept frames: the sweeps' sources
+        # covariance, the refinement's `SourceWindows` once a reference prepared them) of the last kept frames:
+        # the sweeps' sources
         self._history: deque[tuple] = deque(maxlen=max(sweep.lags_frames))
         self._grid = block_rays(camera, sweep.downsample)
         stride = config.stride_blocks
@@ -272,7 +274,7 @@ class PosteriorSensor:
         if self._pending is None or self._pending[0] is not image:
             raise ValueError("PosteriorSensor.push: the frame must be the one last given to measure")
         _, grey, detail, evidence, frames, map_from_sensor, ranged, position_cov = self._pending
-        self._history.append((grey, detail, map_from_sensor, ranged, position_cov))
+        self._history.append((grey, detail, map_from_sensor, ranged, position_cov, {}))
         for outcome in self._outcomes:
             self.refinements[outcome] += 1
         for outcome in self._length_outcomes:
@@ -352,12 +354,23 @@ class PosteriorSensor:
     ) -> tuple[Transform, NDArray[np.float64]]:
         """(reference_from_source, the (6, 6) covariance of its error) of one source: the navigation's with the
         refinement's prior, refined from the frames' detail images (`_details`) where enabled."""
-        _, (source_detail, source_full), map_from_source, (cells_uv, range_m), source_cov = source
+        _, (source_detail, source_full), map_from_source, (cells_uv, range_m), source_cov, prepared = source
         nav = map_from_sensor.inverse() @ map_from_source
         if not self.config.refine.enabled:
             return nav, self.config.refine.prior_covariance(nav.translation_m, lag)
         started = time.perf_counter()
         reference_detail, reference_full = detail
+        if "windows" not in prepared:
+            prepared["windows"] = source_windows(
+                source_detail,
+                cells_uv,
+                range_m,
+                self.camera,
+                self.sweep.downsample,
+                self.sweep.window_px,
+                self.config.refine,
+                self._grid[1],
+            )
         result = refine_relative_pose(
             reference_detail,
             source_detail,
@@ -371,6 +384,7 @@ class PosteriorSensor:
             self.config.refine,
             self._grid[1],
             None if reference_full is None else (reference_full, source_full),
+            prepared["windows"],
         )
         move, covariance = result.reference_from_source, result.covariance
         lengths = self.config.refine.map_length

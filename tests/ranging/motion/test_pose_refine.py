@@ -23,6 +23,7 @@ from reefmap.ranging.motion.pose_refine import (
     epipolar_residuals,
     match_cells,
     refine_relative_pose,
+    source_windows,
 )
 from tests.textured_floor import CAMERA, map_from_sensor, render
 
@@ -353,6 +354,25 @@ def test_the_refinement_and_the_map_s_length_recover_a_small_motion_to_a_millime
         # up to 9 mm)
         assert fused and _rotation_error_deg(move, truth) < 0.01, seed
         assert np.linalg.norm(move.translation_m - truth.translation_m) < 0.001, seed
+
+
+def test_a_sources_windows_prepared_once_serve_every_reference_alike():
+    """The source's part of the matching, kept by the caller, gives every reference the refinement it would
+    have prepared itself, bit for bit."""
+    config = PoseRefineConfig(min_score=0.7)
+    _, source, uv, range_m, _ = _floor_pair(0.1)
+    windows = source_windows(source, uv, range_m, CAMERA, 2, 5, config)
+    assert 0 < len(windows.uv) <= config.max_cells and windows.points_source.shape == (25 * len(windows.uv), 3)
+    for step_m in (0.06, 0.1):
+        reference, _, _, _, truth = _floor_pair(step_m)
+        nav = _step(truth, np.array([0.003, 0.0, 0.0, 0.0, 0.002, 0.0]))
+        own = refine_relative_pose(reference, source, uv, range_m, nav, 2, CAMERA, 2, 5, config)
+        kept = refine_relative_pose(reference, source, uv, range_m, nav, 2, CAMERA, 2, 5, config, windows=windows)
+        assert own.status == kept.status == "refined"
+        np.testing.assert_array_equal(own.reference_from_source.matrix, kept.reference_from_source.matrix)
+        np.testing.assert_array_equal(own.covariance, kept.covariance)
+    with pytest.raises(ValueError, match="ranges"):
+        source_windows(source, uv, range_m[:-1], CAMERA, 2, 5, config)
 
 
 def test_a_fit_far_beyond_the_prior_keeps_the_navigation_pose():

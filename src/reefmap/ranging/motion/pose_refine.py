@@ -50,10 +50,12 @@ __all__ = [
     "FALLBACK_REASONS",
     "PoseRefineConfig",
     "PoseRefinement",
+    "SourceWindows",
     "detail_blocks",
     "epipolar_residuals",
     "match_cells",
     "refine_relative_pose",
+    "source_windows",
 ]
 
 FALLBACK_REASONS = ("few_matches", "no_improvement", "off_prior")
@@ -214,6 +216,7 @@ def refine_relative_pose(
     config: PoseRefineConfig,
     block_rays_grid: NDArray | None = None,
     full_detail: tuple[NDArray, NDArray] | None = None,
+    windows: SourceWindows | None = None,
 ) -> PoseRefinement:
     """Refine the navigation's `reference_from_source` from the two frames' grey blocks (module docstring).
 
@@ -232,6 +235,8 @@ def refine_relative_pose(
             the caller keeps them (computed from the camera otherwise).
         full_detail: (reference, source) full-resolution detail images (`match_align.detail_image`, (H, W)) to
             align the matches on (with `config.align_half_px` > 0); None: the block matches as they are.
+        windows: the source's `source_windows` of these cells and ranges, when the caller keeps them (a frame that
+            is the source of several references); prepared here otherwise.
 
     Returns:
         `PoseRefinement`.
@@ -252,6 +257,7 @@ def refine_relative_pose(
         config,
         block_rays_grid,
         full_detail,
+        windows,
     )
     if len(source_uv) < config.min_matches:
         return PoseRefinement(reference_from_source, prior, "few_matches", len(source_uv))
@@ -269,6 +275,58 @@ def refine_relative_pose(
     )
 
 
+@dataclass(frozen=True)
+class SourceWindows:
+    """A source frame's cells ready to be looked for (steps 1-2 of the module docstring up to the reference
+    frame): what depends on the source alone, so that a frame that is the source of several references
+    prepares it once (`source_windows`).
+
+    Attributes:
+        uv: (N, 2) full-image (column, row) of the chosen cells, the most textured first.
+        cells: (N, 2) their integer block (column, row).
+        points_source: (N (2 half + 1)^2, 3) each window block's point in the source frame, metres, the
+            windows' blocks in row-major order.
+    """
+
+    uv: NDArray[np.float64]
+    cells: NDArray[np.int64]
+    points_source: NDArray[np.float64]
+
+
+def source_windows(
+    source_grey: NDArray,
+    source_cells_uv: NDArray,
+    source_range_m: NDArray,
+    camera: PinholeCamera,
+    downsample: int,
+    window_px: int,
+    config: PoseRefineConfig,
+    block_rays_grid: NDArray | None = None,
+) -> SourceWindows:
+    """The source's ranged cells, the `max_cells` most textured with their windows' points (`SourceWindows`);
+    arguments as `refine_relative_pose`.
+
+    Raises:
+        ValueError: a grey image that is not 2-D, or cells and ranges that do not agree.
+    """
+    src = np.ascontiguousarray(source_grey, dtype=np.float64)
+    if src.ndim != 2:
+        raise ValueError(f"source_windows: need a 2-D grey image, got {src.shape}")
+    uv = np.asarray(source_cells_uv, dtype=np.float64).reshape(-1, 2)
+    rng = np.asarray(source_range_m, dtype=np.float64).reshape(-1)
+    if len(uv) != len(rng):
+        raise ValueError(f"source_windows: {len(uv)} cells but {len(rng)} ranges")
+    s = float(downsample)
+    keep = np.isfinite(rng) & (rng > 0) & np.all(np.isfinite(uv), axis=1)
+    uv, rng = uv[keep], rng[keep]
+    grid = (uv - (s - 1.0) / 2.0) / s
+    ranged = np.rint(grid).astype(np.int64), uv, rng
+    half = window_px // 2
+    uv, rng, cells = _most_textured(src, uv, rng, ranged[0], half, config.max_cells)
+    points = _window_points(camera, downsample, uv, rng, cells, ranged, half, block_rays_grid, config)
+    return SourceWindows(uv, cells, points)
+
+
 def match_cells(
     reference_grey: NDArray,
     source_grey: NDArray,
@@ -281,9 +339,10 @@ def match_cells(
     config: PoseRefineConfig,
     block_rays_grid: NDArray | None = None,
     full_detail: tuple[NDArray, NDArray] | None = None,
+    windows: SourceWindows | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """((M, 2) source pixels, (M, 2) their matches in the reference), full-image (column, row); steps 1-2 of the
-    module docstring. `block_rays_grid` and `full_detail` as `refine_relative_pose`.
+    module docstring. `block_rays_grid`, `full_detail` and `windows` as `refine_relative_pose`.
 
     Raises:
         ValueError: grey images of different shapes, or cells and ranges that do not agree.
@@ -292,21 +351,17 @@ def match_cells(
     src = np.ascontiguousarray(source_grey, dtype=np.float64)
     if ref.ndim != 2 or ref.shape != src.shape:
         raise ValueError(f"match_cells: need two grey images of one shape, got {ref.shape} and {src.shape}")
-    uv = np.asarray(source_cells_uv, dtype=np.float64).reshape(-1, 2)
-    rng = np.asarray(source_range_m, dtype=np.float64).reshape(-1)
-    if len(uv) != len(rng):
-        raise ValueError(f"match_cells: {len(uv)} cells but {len(rng)} ranges")
+    if windows is None:
+        windows = source_windows(
+            src, source_cells_uv, source_range_m, camera, downsample, window_px, config, block_rays_grid
+        )
+    uv, cells = windows.uv, windows.cells
     s = float(downsample)
     offset = (s - 1.0) / 2.0
-    keep = np.isfinite(rng) & (rng > 0) & np.all(np.isfinite(uv), axis=1)
-    uv, rng = uv[keep], rng[keep]
-    grid = (uv - offset) / s
-    ranged = np.rint(grid).astype(np.int64), uv, rng
-    uv, rng, cells = _most_textured(src, uv, rng, ranged[0], window_px // 2, config.max_cells)
     half = window_px // 2
-    points = _window_points(camera, downsample, uv, rng, cells, ranged, half, block_rays_grid, config)
     window = (2 * half + 1) ** 2
-    predicted = ((camera.project(reference_from_source.apply(points)) - offset) / s).reshape(len(uv), window, 2)
+    projected = camera.project(reference_from_source.apply(windows.points_source))
+    predicted = ((projected - offset) / s).reshape(len(uv), window, 2)
     found = _search(
         src,
         ref,
