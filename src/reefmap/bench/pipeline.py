@@ -10,10 +10,12 @@
 - pose_refine_ms: of the default's frame, the refinement of its sources' relative poses from the images
   (`reefmap.ranging.motion.pose_refine`, both sources), median over the same frames.
   The map has its dive map on (`MapConfig.dive_map`, the default): the cells the window leaves are folded in.
-- end_to_end_fps_no_dive: the default with the dive map off, timed A/B in the same run on the same frames.
-- end_to_end_fps_gated: the same with the gated motion sensor (`gated_motion_config()`), timed A/B in the same
-  run on the same frames.
+- end_to_end_fps_no_dive: the default with the dive map off.
+- end_to_end_fps_gated: the same with the gated motion sensor (`gated_motion_config()`).
 - end_to_end_fps_classes: the same with the class edges measuring (no motion sensor).
+  The four pipelines take the same frames in turn, alternating frame by frame in one process, so that a host
+  whose speed drifts during the run weighs on all alike (timed one after the other, one run on the 2-core VM
+  read the dive map as 10 ms a frame dearer; alternated, it costs 0.2 ms).
 - stereo_sgbm_ratio: our per-frame ranging time (inference) over OpenCV StereoSGBM's on the same frame's
   stereo pair (the simulator's right image); below 1 means the network is faster.
 """
@@ -49,14 +51,15 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     estimator.probabilities(frames[0].image)  # warm
     camera, mount = sim.camera.camera(), sim.camera.base_from_sensor()
     motion = PipelineConfig().motion
-    default = Pipeline(estimator, camera, mount, MapConfig(), motion_config=motion)
-    warm_up = max(motion.sweep.lags_frames)
-    frame_s, inference_s, fuse_s, refine_s = _time_stream(default, frames, warm_up)
-    no_dive = Pipeline(estimator, camera, mount, MapConfig(dive_map=False), motion_config=motion)
-    no_dive_s = _time_stream(no_dive, frames, warm_up)[0]
-    gated = Pipeline(estimator, camera, mount, MapConfig(), motion_config=gated_motion_config())
-    gated_s = _time_stream(gated, frames, warm_up)[0]
-    classes_s = _time_stream(Pipeline(estimator, camera, mount, MapConfig()), frames, 0)[0]
+    pipelines = {
+        "default": Pipeline(estimator, camera, mount, MapConfig(), motion_config=motion),
+        "no_dive": Pipeline(estimator, camera, mount, MapConfig(dive_map=False), motion_config=motion),
+        "gated": Pipeline(estimator, camera, mount, MapConfig(), motion_config=gated_motion_config()),
+        "classes": Pipeline(estimator, camera, mount, MapConfig()),
+    }
+    times = _time_streams(pipelines, frames, max(motion.sweep.lags_frames))
+    frame_s, inference_s, fuse_s, refine_s = times["default"]
+    no_dive_s, gated_s, classes_s = (times[name][0] for name in ("no_dive", "gated", "classes"))
     t_frame, t_fuse, t_inference = (statistics.median(v) for v in (frame_s, fuse_s, inference_s))
     stereo = SgbmStereo(sim.camera.camera(), sim.camera.stereo_baseline_m)
     pair = frames[len(frames) // 2]
@@ -75,20 +78,26 @@ def run_pipeline_bench(repeats: int = 30) -> dict[str, float]:
     }
 
 
-def _time_stream(pipeline: Pipeline, frames: list, warm_up: int) -> tuple[list[float], ...]:
-    """(frame, inference, fusion, pose refinement) seconds of each frame after the first `warm_up` (the motion
-    sensor's stream holds the longest lag from then on); the refinement's are 0 for sensors without it."""
-    frame_s, inference_s, fuse_s, refine_s = [], [], [], []
+def _time_streams(pipelines: dict[str, Pipeline], frames: list, warm_up: int) -> dict[str, tuple[list[float], ...]]:
+    """Per pipeline, (frame, inference, fusion, pose refinement) seconds of each frame after the first `warm_up`
+    (the motion sensor's stream holds the longest lag from then on); the refinement's are 0 for sensors without
+    it. The pipelines take each frame in turn, the first of them rotating from frame to frame, so that a host
+    whose speed drifts over the run, and the caches one pipeline leaves the next, weigh on all alike."""
+    names = list(pipelines)
+    times: dict[str, tuple[list[float], ...]] = {name: ([], [], [], []) for name in names}
     for index, frame in enumerate(frames):
-        steady = index >= warm_up
-        start = time.perf_counter()
-        result = pipeline.process(frame.image, frame.stamp_ns, frame.estimate)
-        elapsed = time.perf_counter() - start
-        start = time.perf_counter()
-        pipeline.fused()
-        if steady:
-            frame_s.append(elapsed)
-            inference_s.append(result.inference_s)
-            fuse_s.append(time.perf_counter() - start)
-            refine_s.append(getattr(pipeline.motion, "last_refine_s", 0.0))
-    return frame_s, inference_s, fuse_s, refine_s
+        for turn in range(len(names)):
+            name = names[(index + turn) % len(names)]
+            pipeline = pipelines[name]
+            start = time.perf_counter()
+            result = pipeline.process(frame.image, frame.stamp_ns, frame.estimate)
+            elapsed = time.perf_counter() - start
+            start = time.perf_counter()
+            pipeline.fused()
+            if index >= warm_up:
+                frame_s, inference_s, fuse_s, refine_s = times[name]
+                frame_s.append(elapsed)
+                inference_s.append(result.inference_s)
+                fuse_s.append(time.perf_counter() - start)
+                refine_s.append(getattr(pipeline.motion, "last_refine_s", 0.0))
+    return times
