@@ -140,6 +140,17 @@ def test_a_refused_frame_is_not_kept():
         sensor.push(other, _pose(1))
 
 
+def test_the_refinements_counts_move_only_with_the_frames_kept():
+    sensor = _sensor()
+    _fly(sensor, 8)
+    refined, matches = dict(sensor.refinements), dict(sensor.fit_matches)
+    assert refined["refined"] > 0 and matches["kept"] >= 30 * refined["refined"] and matches["rejected"] >= 0
+    # a frame measured and then refused by the map (never pushed) leaves every count as it was
+    image, range_m = render(map_from_sensor(STEP_M * 8))
+    sensor.measure(image, _vague(range_m), _pose(8))
+    assert sensor.refinements == refined and sensor.fit_matches == matches
+
+
 def test_the_pipeline_maps_a_floor_densely_in_posterior_mode():
     motion = MotionSensorConfig(mode="posterior", sweep=SWEEP, max_range_m=3.0, confirm_scans=1, confirm_radius_cells=0)
     pipeline = Pipeline(

@@ -170,6 +170,7 @@ def _summary(run: StreamResult, source: MapSource, estimator: RangeEstimator, ca
         "frames_motion_measured": run.frames_motion_measured,
         "pose_refinements": run.pose_refinements,
         "map_lengths": run.map_lengths,
+        "fit_matches": run.fit_matches,
         "skipped_by_reason": dict(run.skipped),
         "observed_cells": int(np.count_nonzero(np.isfinite(run.dive_fused["elevation"]))),
         "window_observed_cells": int(np.count_nonzero(np.isfinite(run.fused["elevation"]))),

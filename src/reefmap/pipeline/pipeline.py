@@ -159,6 +159,12 @@ class Pipeline:
         return self.mapper.map.surface_heights(xy_m)
 
     @property
+    def fit_matches(self) -> dict[str, int]:
+        """The posterior sensor's matches behind the accepted frames' refined source poses: "kept" by the epipolar
+        fit, "rejected" by it as false (`PosteriorSensor.fit_matches`); empty for the other sensors."""
+        return dict(getattr(self.motion, "fit_matches", {}))
+
+    @property
     def pose_refinements(self) -> dict[str, int]:
         """The posterior sensor's source relative poses of the accepted frames by the refinement's outcome
         ("refined", or the reason the navigation's pose was kept; `reefmap.ranging.motion.pose_refine`); empty

@@ -201,6 +201,10 @@ class PosteriorSensor:
         """Refined source poses of the kept frames by what became of their length (`map_length`): "fused" with
         the live map's, or why the refined length was kept."""
         self._length_outcomes: list[str] = []
+        self.fit_matches: dict[str, int] = {"kept": 0, "rejected": 0}
+        """Matches of the kept frames' refined source poses: those the epipolar fit kept, and those it dropped as
+        beyond `REJECT_Z` residual deviations (`PoseRefinement.rejected`: false matches)."""
+        self._fit_matches: list[tuple[int, int]] = []
         self.map_heights: HeightLookup | None = None
         """The live map's heights, where the refined lengths are fused with the map's (`Pipeline` sets it; None:
         the refined lengths are kept)."""
@@ -277,6 +281,9 @@ class PosteriorSensor:
         self._history.append((grey, detail, map_from_sensor, ranged, position_cov, {}))
         for outcome in self._outcomes:
             self.refinements[outcome] += 1
+        for kept, rejected in self._fit_matches:
+            self.fit_matches["kept"] += kept
+            self.fit_matches["rejected"] += rejected
         for outcome in self._length_outcomes:
             self.map_lengths[outcome] += 1
         self._evidence, self._frames, self._evidence_from = evidence, frames, map_from_sensor
@@ -307,6 +314,7 @@ class PosteriorSensor:
         lags = [lag for lag in self.sweep.lags_frames if lag <= held] or ([held] if held else [])
         self._outcomes = []
         self._length_outcomes = []
+        self._fit_matches = []
         self._pose_errors = []
         self.last_refine_s = 0.0
         self.last_source_moves = {}
@@ -393,6 +401,8 @@ class PosteriorSensor:
             move, covariance = self._map_length(result, map_from_sensor, position_cov - source_cov, lengths)
         self.last_refine_s += time.perf_counter() - started
         self._outcomes.append(result.status)
+        if result.status == "refined":
+            self._fit_matches.append((len(result.rays_source), result.rejected))
         return move, covariance
 
     def _map_length(

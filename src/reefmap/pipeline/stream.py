@@ -102,6 +102,7 @@ class StreamResult:
         frames_motion_measured: accepted frames measured from the camera's motion.
         pose_refinements: the sources' relative poses by the refinement's outcome (`Pipeline.pose_refinements`).
         map_lengths: the refined ones by what became of their length (`Pipeline.map_lengths`).
+        fit_matches: their matches the epipolar fits kept and rejected (`Pipeline.fit_matches`).
         first_stamp_ns, last_stamp_ns: stamps of the first and the last accepted frame.
         trajectory_xy_m: (n, 2) the vehicle's map-frame (x, y) at each accepted frame, metres.
         samples: up to `MAX_SAMPLES` accepted frames as (stamp_ns, image, class probabilities (C, H, W)).
@@ -118,6 +119,7 @@ class StreamResult:
     frames_motion_measured: int
     pose_refinements: dict[str, int]
     map_lengths: dict[str, int]
+    fit_matches: dict[str, int]
     first_stamp_ns: int | None
     last_stamp_ns: int | None
     trajectory_xy_m: NDArray[np.float64]
@@ -183,6 +185,7 @@ def map_stream(
         frames_motion_measured=pipeline.frames_motion_measured,
         pose_refinements=pipeline.pose_refinements,
         map_lengths=pipeline.map_lengths,
+        fit_matches=pipeline.fit_matches,
         first_stamp_ns=first_ns,
         last_stamp_ns=last_ns,
         trajectory_xy_m=np.array(trajectory, dtype=np.float64).reshape(-1, 2),
