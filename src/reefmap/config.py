@@ -14,7 +14,7 @@ import types
 import typing
 from typing import Any, TypeVar
 
-__all__ = ["ConfigError", "config_from_dict", "config_to_dict", "require_count", "require_integer"]
+__all__ = ["ConfigError", "config_from_dict", "config_to_dict", "require_count"]
 
 ConfigT = TypeVar("ConfigT")
 
@@ -24,16 +24,6 @@ _YAML11_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 class ConfigError(ValueError):
     """A configuration value or key is wrong; the message names the field."""
-
-
-def require_integer(where: str, value: object) -> None:
-    """Refuse a count given as anything but an int (a bool, a float such as 2.0).
-
-    Raises:
-        ValueError: naming `where` and the value.
-    """
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{where}: expected an integer, got {value!r}")
 
 
 def require_count(where: str, value: object, least: int) -> None:

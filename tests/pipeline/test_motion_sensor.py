@@ -141,10 +141,10 @@ def test_neighbours_agree_by_hand():
         ({"lag_agreement": -0.1}, "lag_agreement"),
         ({"min_neighbours": 9}, "min_neighbours"),
         ({"sweep": {"window_px": 5}}, "expected a MotionStereoConfig"),
-        ({"confirm_scans": 0}, "confirm_scans must be >= 1"),
-        ({"confirm_radius_cells": -1}, "confirm_radius_cells >= 0"),
-        ({"confirm_scans": 2.0}, "confirm_scans: expected an integer"),
-        ({"confirm_radius_cells": True}, "confirm_radius_cells: expected an integer"),
+        ({"confirm_scans": 0}, "confirm_scans: must be a whole number >= 1, got 0"),
+        ({"confirm_radius_cells": -1}, "confirm_radius_cells: must be a whole number >= 0, got -1"),
+        ({"confirm_scans": 2.0}, "confirm_scans: must be a whole number >= 1, got 2.0"),
+        ({"confirm_radius_cells": True}, "confirm_radius_cells: must be a whole number >= 0, got True"),
     ],
 )
 def test_bad_settings_are_refused(kwargs, message):

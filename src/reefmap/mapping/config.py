@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from reefmap.config import require_integer
+from reefmap.config import require_count
 
 __all__ = ["MapConfig"]
 
@@ -96,20 +96,13 @@ class MapConfig:
     """Tiles the dive map holds in memory; the least recently used beyond these go to a spill folder on disk."""
 
     def __post_init__(self) -> None:
-        for name in ("dive_tile_cells", "dive_tiles_in_memory"):
-            require_integer(name, getattr(self, name))
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: must be >= 1, got {getattr(self, name)}")
+        for name in ("dive_tile_cells", "dive_tiles_in_memory", "min_support_scans"):
+            require_count(name, getattr(self, name), 1)
+        require_count("support_radius_cells", self.support_radius_cells, 0)
         for name in ("max_speed_m_s", "max_jump_slack_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be finite and > 0, got {value}")
-        require_integer("min_support_scans", self.min_support_scans)
-        if self.min_support_scans < 1:
-            raise ValueError(f"min_support_scans: must be >= 1, got {self.min_support_scans}")
-        require_integer("support_radius_cells", self.support_radius_cells)
-        if self.support_radius_cells < 0:
-            raise ValueError(f"support_radius_cells: must be >= 0, got {self.support_radius_cells}")
         if not (math.isfinite(self.visibility_margin_m) and self.visibility_margin_m >= 0):
             raise ValueError(f"visibility_margin_m: must be >= 0, got {self.visibility_margin_m}")
         if len(self.length_m) != 2 or not all(math.isfinite(v) and v > 0 for v in self.length_m):

@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from reefmap.config import require_integer
+from reefmap.config import require_count
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
@@ -146,13 +146,8 @@ class MotionSensorConfig:
             raise ValueError(f"motion.classes_beyond_m: must be >= 0 (inf: none), got {self.classes_beyond_m}")
         if not (math.isfinite(self.class_variance_gain) and self.class_variance_gain >= 1):
             raise ValueError(f"motion.class_variance_gain: must be finite and >= 1, got {self.class_variance_gain}")
-        for name in ("confirm_scans", "confirm_radius_cells"):
-            require_integer(f"motion.{name}", getattr(self, name))
-        if self.confirm_scans < 1 or self.confirm_radius_cells < 0:
-            raise ValueError(
-                f"motion: confirm_scans must be >= 1 and confirm_radius_cells >= 0, got {self.confirm_scans} "
-                f"and {self.confirm_radius_cells}"
-            )
+        require_count("motion.confirm_scans", self.confirm_scans, 1)
+        require_count("motion.confirm_radius_cells", self.confirm_radius_cells, 0)
         if not (0 <= self.min_neighbours <= 8):
             raise ValueError(f"motion.min_neighbours: must be in 0 .. 8, got {self.min_neighbours}")
         for name in ("max_range_m", "lag_agreement", "class_margin_m", "range_sd_per_m2", "neighbour_agreement"):

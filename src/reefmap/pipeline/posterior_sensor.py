@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from reefmap.config import require_integer
+from reefmap.config import require_count
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities
@@ -110,9 +110,7 @@ class PosteriorSensorConfig:
             raise ValueError(f"motion.posterior.refine: expected a PoseRefineConfig, got {self.refine!r}")
         if not (math.isfinite(self.decay) and 0 <= self.decay < 1):
             raise ValueError(f"motion.posterior.decay: must lie in [0, 1), got {self.decay}")
-        require_integer("motion.posterior.stride_blocks", self.stride_blocks)
-        if self.stride_blocks < 1:
-            raise ValueError(f"motion.posterior.stride_blocks: must be >= 1, got {self.stride_blocks}")
+        require_count("motion.posterior.stride_blocks", self.stride_blocks, 1)
         for name in ("max_far", "min_peak_mass"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value <= 1):

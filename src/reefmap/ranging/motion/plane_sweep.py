@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import map_coordinates, uniform_filter
 
-from reefmap.config import require_integer
+from reefmap.config import require_count
 from reefmap.geometry.camera import PinholeCamera
 from reefmap.geometry.transform import Transform
 from reefmap.ranging.motion.sweep_kernel import cell_scores
@@ -81,17 +81,14 @@ class MotionStereoConfig:
             raise ValueError(f"lags_frames: need one or more positive whole numbers, got {self.lags_frames}")
         if len(set(self.lags_frames)) != len(self.lags_frames):
             raise ValueError(f"lags_frames: repeated lag in {self.lags_frames}")
-        for name in ("downsample", "hypotheses", "window_px"):
-            require_integer(name, getattr(self, name))
-        if self.downsample < 1:
-            raise ValueError(f"downsample: must be >= 1, got {self.downsample}")
+        require_count("downsample", self.downsample, 1)
+        require_count("hypotheses", self.hypotheses, 3)
+        require_count("window_px", self.window_px, 3)
         if not (0 < self.min_range_m < self.max_range_m < np.inf):
             raise ValueError(
                 f"min_range_m, max_range_m: need 0 < min < max < inf, got {self.min_range_m}, {self.max_range_m}"
             )
-        if self.hypotheses < 3:
-            raise ValueError(f"hypotheses: need at least 3, got {self.hypotheses}")
-        if self.window_px < 3 or self.window_px % 2 == 0:
+        if self.window_px % 2 == 0:
             raise ValueError(f"window_px: must be odd and >= 3, got {self.window_px}")
         if not (-1.0 <= self.min_score <= 1.0):
             raise ValueError(f"min_score: must lie in [-1, 1], got {self.min_score}")
