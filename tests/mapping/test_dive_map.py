@@ -124,7 +124,11 @@ def test_a_window_of_another_lattice_is_refused():
 
 @pytest.mark.parametrize(
     "field, value, message",
-    [("dive_tile_cells", 0, ">= 1"), ("dive_tiles_in_memory", 2.5, "whole number >= 1"), ("dive_tile_cells", True, "whole number")],
+    [
+        ("dive_tile_cells", 0, ">= 1"),
+        ("dive_tiles_in_memory", 2.5, "whole number >= 1"),
+        ("dive_tile_cells", True, "whole number"),
+    ],
 )
 def test_dive_map_config_is_checked(field, value, message):
     with pytest.raises(ValueError, match=f"{field}: .*{message}"):
