@@ -373,6 +373,8 @@ def test_a_sources_windows_prepared_once_serve_every_reference_alike():
         np.testing.assert_array_equal(own.covariance, kept.covariance)
     with pytest.raises(ValueError, match="ranges"):
         source_windows(source, uv, range_m[:-1], CAMERA, 2, 5, config)
+    with pytest.raises(ValueError, match="another window than 7"):
+        refine_relative_pose(reference, source, uv, range_m, nav, 2, CAMERA, 2, 7, config, windows=windows)
 
 
 def test_a_fit_far_beyond_the_prior_keeps_the_navigation_pose():

@@ -345,7 +345,8 @@ def match_cells(
     module docstring. `block_rays_grid`, `full_detail` and `windows` as `refine_relative_pose`.
 
     Raises:
-        ValueError: grey images of different shapes, or cells and ranges that do not agree.
+        ValueError: grey images of different shapes, cells and ranges that do not agree, or windows prepared for
+            another window size.
     """
     ref = np.ascontiguousarray(reference_grey, dtype=np.float64)
     src = np.ascontiguousarray(source_grey, dtype=np.float64)
@@ -360,6 +361,8 @@ def match_cells(
     offset = (s - 1.0) / 2.0
     half = window_px // 2
     window = (2 * half + 1) ** 2
+    if windows.points_source.shape != (len(uv) * window, 3) or cells.shape != (len(uv), 2):
+        raise ValueError(f"match_cells: the source's windows were prepared for another window than {window_px} blocks")
     projected = camera.project(reference_from_source.apply(windows.points_source))
     predicted = ((projected - offset) / s).reshape(len(uv), window, 2)
     found = _search(
