@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from reefmap.geometry.steps import StepFilterConfig
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.pipeline.motion_sensor import MotionSensorConfig
@@ -225,15 +226,25 @@ def test_the_relative_poses_uncertainty_widens_every_measurement():
     assert len(pairs) > 300 and np.all(pairs[:, 0] > pairs[:, 1])
 
 
-def _fly_pipeline(map_length, errors_m, growth_m2=0.004**2):
+_STEPS_OFF = StepFilterConfig(enabled=False)
+
+
+def _fly_pipeline(map_length, errors_m, growth_m2=0.004**2, steps=_STEPS_OFF):
     """A posterior-mode pipeline over the floor with the navigation's positions off along the track by
-    `errors_m`, its position variance growing by `growth_m2` a frame (odometry's); (the pipeline, per frame:
-    {lag: (swept length, navigation's length, true length)})."""
+    `errors_m`, its position variance growing by `growth_m2` a frame (odometry's), its steps filtered by `steps`
+    (default: not, the navigation's own); (the pipeline, per frame: {lag: (swept length, navigation's length,
+    true length)})."""
     from reefmap.ranging.motion.pose_refine import PoseRefineConfig
 
     posterior = PosteriorSensorConfig(refine=PoseRefineConfig(map_length=map_length, min_matches=20))
     motion = MotionSensorConfig(
-        mode="posterior", sweep=SWEEP, posterior=posterior, max_range_m=3.0, confirm_scans=1, confirm_radius_cells=0
+        mode="posterior",
+        sweep=SWEEP,
+        posterior=posterior,
+        steps=steps,
+        max_range_m=3.0,
+        confirm_scans=1,
+        confirm_radius_cells=0,
     )
     pipeline = Pipeline(
         None, CAMERA, MOUNT, MapConfig(resolution_m=0.05, length_m=(8.0, 6.0)), bins=BINS, motion_config=motion

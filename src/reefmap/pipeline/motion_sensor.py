@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from reefmap.config import require_count
 from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.steps import StepFilterConfig, TrackedPose
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.pipeline.posterior_sensor import PosteriorSensorConfig
@@ -104,6 +105,9 @@ class MotionSensorConfig:
     """Plane-sweep settings (lags in accepted frames; the hypotheses reach past `max_range_m` and the free
     class's 4 m edge, so that the posterior can tell far floor from open water). A `sweep` section in YAML
     changes only the fields it names."""
+    steps: StepFilterConfig = field(default_factory=StepFilterConfig)
+    """How the navigation's steps between the frames the sweeps compare are filtered (`reefmap.geometry.steps`;
+    both modes)."""
     max_range_m: float = 3.0
     """Farthest range that measures, metres."""
     lag_agreement: float = 0.05
@@ -140,6 +144,8 @@ class MotionSensorConfig:
     def __post_init__(self) -> None:
         if self.mode not in MOTION_MODES:
             raise ValueError(f"motion.mode: {self.mode!r} unknown; use one of {', '.join(MOTION_MODES)}")
+        if not isinstance(self.steps, StepFilterConfig):
+            raise ValueError(f"motion.steps: expected a StepFilterConfig, got {type(self.steps).__name__}")
         if not isinstance(self.sweep, MotionStereoConfig):
             raise ValueError(f"motion.sweep: expected a MotionStereoConfig, got {type(self.sweep).__name__}")
         if math.isnan(self.classes_beyond_m) or self.classes_beyond_m < 0:
@@ -220,9 +226,13 @@ class MotionSensor:
         """Whether the stream holds the longest lag, so that the next frame can be swept."""
         return len(self._history) == self._history.maxlen
 
-    def push(self, image: NDArray[np.uint8], map_from_base: PoseWithCovariance) -> None:
-        """Keep an accepted frame as a source for the frames after it."""
-        self._history.append((self._grey(image), map_from_base.transform @ self.base_from_sensor))
+    def push(
+        self, image: NDArray[np.uint8], map_from_base: PoseWithCovariance, tracked: TrackedPose | None = None
+    ) -> None:
+        """Keep an accepted frame as a source for the frames after it, at its pose on the filtered track
+        (`reefmap.geometry.steps`; None: the navigation's pose)."""
+        track_from_base = map_from_base.transform if tracked is None else tracked.track_from_base
+        self._history.append((self._grey(image), track_from_base @ self.base_from_sensor))
 
     def _grey(self, image: NDArray[np.uint8]) -> NDArray[np.float64]:
         # `measure` and then `push` of one frame make its grey blocks once (the image itself is held, so that
@@ -234,14 +244,20 @@ class MotionSensor:
         return grey
 
     def measure(
-        self, image: NDArray[np.uint8], probabilities: NDArray, map_from_base: PoseWithCovariance
+        self,
+        image: NDArray[np.uint8],
+        probabilities: NDArray,
+        map_from_base: PoseWithCovariance,
+        tracked: TrackedPose | None = None,
     ) -> SensorMeasurements:
         """Measurements of one frame from its sweep against the kept frames (see the module docstring).
 
         Args:
             image: (H, W, 3) uint8 at the camera's size.
             probabilities: (C, H, W) class probabilities of the image.
-            map_from_base: the vehicle pose with its covariance at the image time.
+            map_from_base: the vehicle pose with its covariance at the image time (places the measurements).
+            tracked: the frame on the filtered track (`reefmap.geometry.steps`), whose steps to the kept frames
+                the sweeps use; None: the navigation's own steps.
 
         Returns:
             `SensorMeasurements` (possibly empty); pixels_uv are the block centres rounded down.
@@ -255,7 +271,8 @@ class MotionSensor:
         cfg = self.config
         sweep_cfg = cfg.sweep
         probs = check_probabilities(probabilities, self.bins, self.camera)
-        map_from_sensor = map_from_base.transform @ self.base_from_sensor
+        track_from_base = map_from_base.transform if tracked is None else tracked.track_from_base
+        track_from_sensor = track_from_base @ self.base_from_sensor
         s = sweep_cfg.downsample
         h, w = self.camera.height_px // s, self.camera.width_px // s
         # The class of the pixel at (or just up-left of) each block centre gates its range.
@@ -274,8 +291,8 @@ class MotionSensor:
         grey = self._grey(img)
         sweeps = []
         for lag in sweep_cfg.lags_frames:
-            source_grey, map_from_source = self._history[-lag]
-            move = map_from_source.inverse() @ map_from_sensor
+            source_grey, track_from_source = self._history[-lag]
+            move = track_from_source.inverse() @ track_from_sensor
             sweeps.append(
                 sweep_blocks(grey, [source_grey], [move], self.camera, sweep_cfg, active=active, grid=self._grid)
             )

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.steps import StepFilter
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
@@ -131,6 +132,8 @@ class Pipeline:
         self.motion_config = motion_config if enabled else None
         """The motion sensor's settings (None when it is off)."""
         self.motion = _motion_sensor(camera, base_from_sensor, self.bins, motion_config) if enabled else None
+        self.steps = StepFilter(motion_config.steps if enabled else None)
+        """The navigation's steps filtered for the motion sensor's sweeps (`reefmap.geometry.steps`)."""
         if isinstance(self.motion, PosteriorSensor):
             self.motion.map_heights = self._map_heights
         self.frames_accepted = 0
@@ -240,8 +243,9 @@ class Pipeline:
         from_motion = self.motion is not None and self.motion.ready
         try:
             self.mapper.check_frame(stamp_ns, pose)  # the stamp and the pose, before any work
+            tracked = self.steps.propose(stamp_ns, pose) if self.motion is not None else None
             if from_motion:
-                measurements = self.motion.measure(img, probabilities, pose)
+                measurements = self.motion.measure(img, probabilities, pose, tracked)
                 beyond = self.motion_config.classes_beyond_m
                 if math.isfinite(beyond):
                     classes = self.sensor.measure(probabilities, pose)
@@ -272,7 +276,8 @@ class Pipeline:
         self.frames_accepted += 1
         if self.motion is not None:
             # only accepted frames become sources: a skipped one may carry a bad pose
-            self.motion.push(img, pose)
+            self.steps.accept(tracked)
+            self.motion.push(img, pose, tracked)
             self.frames_motion_measured += int(from_motion)
         self.last_measurements = measurements
         return FrameResult(

@@ -4,7 +4,8 @@ Per frame (docs/pipeline.md, "The posterior sensor"), on the cells of every `str
 each row and column:
 1. the plane sweep of the frame against each earlier frame of `motion.sweep.lags_frames` that the stream
    holds (the oldest it holds while it holds none of them; none for the first frame), every hypothesis
-   (`reefmap.ranging.motion.plane_sweep.sweep_scores`), with each source's relative pose refined from the images
+   (`reefmap.ranging.motion.plane_sweep.sweep_scores`), each source's relative pose the step between them on the
+   navigation's filtered track (`reefmap.geometry.steps`, the `tracked` pose `Pipeline` gives), refined from the images
    (`reefmap.ranging.motion.pose_refine`) and its length fused with the length its matches take on the live
    map's heights (`reefmap.ranging.motion.map_length`, through `map_heights`, which `Pipeline` sets);
 2. the evidence: those sources' log likelihoods plus the previous frame's evidence carried into this frame
@@ -40,6 +41,7 @@ from numpy.typing import NDArray
 
 from reefmap.config import require_count
 from reefmap.geometry.camera import PinholeCamera
+from reefmap.geometry.steps import TrackedPose, step_covariance
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.pipeline.sensor_model import SensorMeasurements, check_probabilities
 from reefmap.ranging.bins import RangeBins
@@ -172,9 +174,8 @@ class PosteriorSensor:
         self.sweep = sweep
         self.config = config
         self.max_range_m = max_range_m
-        # (grey blocks, the refinement's detail images (`_details`), map_from_sensor, the ranged cells, the position
-        # covariance, the refinement's `SourceWindows` once a reference prepared them) of the last kept frames:
-        # the sweeps' sources
+        # (grey blocks, the refinement's detail images (`_details`), the `TrackedPose`, the ranged cells, the
+        # refinement's `SourceWindows` once a reference prepared them) of the last kept frames: the sweeps' sources
         self._history: deque[tuple] = deque(maxlen=max(sweep.lags_frames))
         self._grid = block_rays(camera, sweep.downsample)
         stride = config.stride_blocks
@@ -215,14 +216,20 @@ class PosteriorSensor:
         """Seconds the last measured frame spent refining its sources' relative poses."""
 
     def measure(
-        self, image: NDArray[np.uint8], probabilities: NDArray, map_from_base: PoseWithCovariance
+        self,
+        image: NDArray[np.uint8],
+        probabilities: NDArray,
+        map_from_base: PoseWithCovariance,
+        tracked: TrackedPose | None = None,
     ) -> SensorMeasurements:
         """Measurements of one frame (module docstring); the frame is kept only when `push` follows.
 
         Args:
             image: (H, W, 3) uint8 at the camera's size.
             probabilities: (C, H, W) class probabilities of the image.
-            map_from_base: the vehicle pose with its covariance at the image time.
+            map_from_base: the vehicle pose with its covariance at the image time (places the measurements).
+            tracked: the frame on the filtered track (`reefmap.geometry.steps`), whose steps to the sources the
+                sweeps use; None: the navigation's own steps.
 
         Returns:
             `SensorMeasurements` (possibly empty); pixels_uv are the block centres rounded down.
@@ -237,13 +244,13 @@ class PosteriorSensor:
         probs = check_probabilities(probabilities, self.bins, self.camera)
         s = self.sweep.downsample
         map_from_sensor = map_from_base.transform @ self.base_from_sensor
+        if tracked is None:
+            tracked = TrackedPose.of_navigation(0, map_from_base)
         grey = grey_blocks(img, s)
         started = time.perf_counter()
         detail = self._details(img, grey)
         detail_s = time.perf_counter() - started
-        # the navigation's position covariance: its growth between two frames is the error of their step
-        position_cov = np.asarray(map_from_base.covariance, dtype=np.float64)[:3, :3]
-        evidence, frames = self._evidence_now(grey, detail, map_from_sensor, position_cov)
+        evidence, frames = self._evidence_now(grey, detail, map_from_sensor, tracked)
         if self._outcomes:
             self.last_refine_s += detail_s
         stride = self.config.stride_blocks
@@ -257,7 +264,7 @@ class PosteriorSensor:
         posterior = range_posterior(prior, evidence, self._hypotheses, far_m=self.max_range_m)
         peak = self._peak_cells(posterior)
         ranged = self._ranged_cells(posterior, peak)
-        self._pending = (image, grey, detail, evidence, frames, map_from_sensor, ranged, position_cov)
+        self._pending = (image, grey, detail, evidence, frames, tracked, ranged)
         self.last_posterior = posterior
         return self._measurements(posterior, peak, frames, map_from_base)
 
@@ -266,17 +273,22 @@ class PosteriorSensor:
         """Always True: the first frame measures with its prior alone, the next ones with what the stream holds."""
         return True
 
-    def push(self, image: NDArray[np.uint8], map_from_base: PoseWithCovariance) -> None:
+    def push(
+        self, image: NDArray[np.uint8], map_from_base: PoseWithCovariance, tracked: TrackedPose | None = None
+    ) -> None:
         """Keep an accepted frame as a source for the frames after it, and its evidence as the one carried next
-        (the pipeline calls this once the map took the frame: a refused frame leaves no trace).
+        (the pipeline calls this once the map took the frame: a refused frame leaves no trace). The frame keeps
+        the poses `measure` had (`map_from_base` and `tracked` name the frame as the gated sensor's `push` does).
 
         Raises:
-            ValueError: `image` is not the frame last given to `measure` (its evidence would not match it).
+            ValueError: `image` (or a `tracked` pose given) is not the one last given to `measure` (its evidence
+                would not match it).
         """
-        if self._pending is None or self._pending[0] is not image:
+        pending = self._pending
+        if pending is None or pending[0] is not image or (tracked is not None and pending[5] is not tracked):
             raise ValueError("PosteriorSensor.push: the frame must be the one last given to measure")
-        _, grey, detail, evidence, frames, map_from_sensor, ranged, position_cov = self._pending
-        self._history.append((grey, detail, map_from_sensor, ranged, position_cov, {}))
+        _, grey, detail, evidence, frames, tracked, ranged = self._pending
+        self._history.append((grey, detail, tracked, ranged, {}))
         for outcome in self._outcomes:
             self.refinements[outcome] += 1
         for kept, rejected in self._fit_matches:
@@ -284,7 +296,7 @@ class PosteriorSensor:
             self.fit_matches["rejected"] += rejected
         for outcome in self._length_outcomes:
             self.map_lengths[outcome] += 1
-        self._evidence, self._frames, self._evidence_from = evidence, frames, map_from_sensor
+        self._evidence, self._frames, self._evidence_from = evidence, frames, self._track_from_sensor(tracked)
         self._pending = None
 
     def _details(
@@ -299,10 +311,10 @@ class PosteriorSensor:
         return blocks, detail_image(image, refine.align_detail_sd_px) if refine.align_half_px else None
 
     def _evidence_now(
-        self, grey: NDArray[np.float64], detail: tuple, map_from_sensor: Transform, position_cov: NDArray
+        self, grey: NDArray[np.float64], detail: tuple, map_from_sensor: Transform, tracked: TrackedPose
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(K + 1, h, w) log evidence of this frame and (h, w) the frames it holds; `position_cov` is the frame's
-        (3, 3) navigation position covariance, map frame."""
+        """(K + 1, h, w) log evidence of this frame and (h, w) the frames it holds; the frame is at
+        `map_from_sensor` in the map and `tracked` on the track its steps to the sources come from."""
         h, w = self._cell_rays.shape[:2]
         stride = self.config.stride_blocks
         k_count = len(self._hypotheses)
@@ -319,7 +331,7 @@ class PosteriorSensor:
         if lags:
             sources = [self._history[-lag] for lag in lags]
             refined = [
-                self._source_move(detail, source, map_from_sensor, position_cov, lag)
+                self._source_move(detail, source, map_from_sensor, tracked, lag)
                 for source, lag in zip(sources, lags, strict=True)
             ]
             moves = [reference_from_source.inverse() for reference_from_source, _ in refined]
@@ -343,7 +355,7 @@ class PosteriorSensor:
             carried, carried_frames = carry_evidence(
                 self._evidence,
                 self._frames,
-                self._evidence_from.inverse() @ map_from_sensor,
+                self._evidence_from.inverse() @ self._track_from_sensor(tracked),
                 self._cell_rays,
                 self._hypotheses,
                 self.camera,
@@ -356,12 +368,12 @@ class PosteriorSensor:
         return evidence, frames
 
     def _source_move(
-        self, detail: tuple, source: tuple, map_from_sensor: Transform, position_cov: NDArray, lag: int
+        self, detail: tuple, source: tuple, map_from_sensor: Transform, tracked: TrackedPose, lag: int
     ) -> tuple[Transform, NDArray[np.float64]]:
-        """(reference_from_source, the (6, 6) covariance of its error) of one source: the navigation's with the
+        """(reference_from_source, the (6, 6) covariance of its error) of one source: the track's step with the
         refinement's prior, refined from the frames' detail images (`_details`) where enabled."""
-        _, (source_detail, source_full), map_from_source, (cells_uv, range_m), source_cov, prepared = source
-        nav = map_from_sensor.inverse() @ map_from_source
+        _, (source_detail, source_full), source_tracked, (cells_uv, range_m), prepared = source
+        nav = self._track_from_sensor(tracked).inverse() @ self._track_from_sensor(source_tracked)
         if not self.config.refine.enabled:
             return nav, self.config.refine.prior_covariance(nav.translation_m, lag)
         started = time.perf_counter()
@@ -396,7 +408,8 @@ class PosteriorSensor:
         lengths = self.config.refine.map_length
         stepped = np.linalg.norm(result.reference_from_source.translation_m) > 0  # a hover has no length to fit
         if result.status == "refined" and stepped and lengths.enabled and self.map_heights is not None:
-            move, covariance = self._map_length(result, map_from_sensor, position_cov - source_cov, lengths)
+            growth_cov = step_covariance(tracked, source_tracked)
+            move, covariance = self._map_length(result, map_from_sensor, growth_cov, lengths)
         self.last_refine_s += time.perf_counter() - started
         self._outcomes.append(result.status)
         if result.status == "refined":
@@ -408,9 +421,9 @@ class PosteriorSensor:
     ) -> tuple[Transform, NDArray[np.float64]]:
         """A refined pose with its length fused with the live map's (`reefmap.ranging.motion.map_length`), and its
         covariance; the outcome is kept for `map_lengths`. The navigation's variance of the step's length is
-        `growth_cov`, its (3, 3) position covariance's growth from the source to this frame, along the step (errors
-        that accumulate, as dead reckoning's and odometry's do); a navigation that reports no growth leaves the
-        map's length out, a precise one lets it count for little."""
+        `growth_cov` along the step, the (3, 3) covariance of the track's step from the source to this frame
+        (`reefmap.geometry.steps.step_covariance`); a navigation that reports no growth leaves the map's length
+        out, a precise one lets it count for little."""
         t = result.reference_from_source.translation_m
         along = map_from_sensor.rotation @ (t / np.linalg.norm(t))
         navigation_var = float(along @ growth_cov @ along)
@@ -433,6 +446,9 @@ class PosteriorSensor:
         )
         self._length_outcomes.append("fused" if fused else "gated")
         return move, covariance
+
+    def _track_from_sensor(self, tracked: TrackedPose) -> Transform:
+        return tracked.track_from_base @ self.base_from_sensor
 
     def _pose_variance(self, range_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """(h, w) range variance, m^2, that the errors of the sources' relative poses give the cells' ranges: each
