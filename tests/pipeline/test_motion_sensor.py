@@ -245,3 +245,21 @@ def test_one_sweeps_cells_show_only_once_another_frame_confirms_them():
     shown = np.isfinite(elevation)
     # the second sweep confirms most of what the first one saw, and the flat floor stays flat
     assert (shown & lone).sum() > 0.5 * lone.sum() and np.median(np.abs(elevation[shown])) < 0.01
+
+
+def test_the_pipeline_counts_the_step_filters_restarts_of_accepted_frames_only():
+    from reefmap.geometry.steps import StepFilterConfig
+
+    pipeline = Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=_config())
+    _fly(pipeline, 3)
+    image, probabilities, pose = _frame(3)
+    # a frame the map refuses (its stamp not after the last) leaves no trace in the filter
+    assert not pipeline.process_probabilities(probabilities, 200_000_000, pose, image=image).accepted
+    # two seconds without a frame: the velocity starts again
+    assert pipeline.process_probabilities(probabilities, 2_800_000_000, pose, image=image).accepted
+    assert pipeline.step_restarts == {"gap": 1, "jump": 0, "fix": 0}
+    off = Pipeline(
+        None, CAMERA, MOUNT, SMALL_MAP, bins=BINS, motion_config=_config(steps=StepFilterConfig(enabled=False))
+    )
+    _fly(off, 2)
+    assert off.step_restarts == {} and Pipeline(None, CAMERA, MOUNT, SMALL_MAP, bins=BINS).step_restarts == {}

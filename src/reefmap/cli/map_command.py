@@ -171,6 +171,7 @@ def _summary(run: StreamResult, source: MapSource, estimator: RangeEstimator, ca
         "pose_refinements": run.pose_refinements,
         "map_lengths": run.map_lengths,
         "fit_matches": run.fit_matches,
+        "step_restarts": run.step_restarts,
         "skipped_by_reason": dict(run.skipped),
         "observed_cells": int(np.count_nonzero(np.isfinite(run.dive_fused["elevation"]))),
         "window_observed_cells": int(np.count_nonzero(np.isfinite(run.fused["elevation"]))),

@@ -168,6 +168,14 @@ class Pipeline:
         return dict(getattr(self.motion, "fit_matches", {}))
 
     @property
+    def step_restarts(self) -> dict[str, int]:
+        """Accepted frames whose navigation step restarted the step filter's velocity, by reason ("gap", "jump",
+        "fix"; `reefmap.geometry.steps`); empty when the motion sensor or the filter is off."""
+        if self.motion is None or not self.steps.config.enabled:
+            return {}
+        return dict(self.steps.restarts)
+
+    @property
     def pose_refinements(self) -> dict[str, int]:
         """The posterior sensor's source relative poses of the accepted frames by the refinement's outcome
         ("refined", or the reason the navigation's pose was kept; `reefmap.ranging.motion.pose_refine`); empty

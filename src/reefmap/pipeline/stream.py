@@ -103,6 +103,7 @@ class StreamResult:
         pose_refinements: the sources' relative poses by the refinement's outcome (`Pipeline.pose_refinements`).
         map_lengths: the refined ones by what became of their length (`Pipeline.map_lengths`).
         fit_matches: their matches the epipolar fits kept and rejected (`Pipeline.fit_matches`).
+        step_restarts: frames whose navigation step restarted the step filter, by reason (`Pipeline.step_restarts`).
         first_stamp_ns, last_stamp_ns: stamps of the first and the last accepted frame.
         trajectory_xy_m: (n, 2) the vehicle's map-frame (x, y) at each accepted frame, metres.
         samples: up to `MAX_SAMPLES` accepted frames as (stamp_ns, image, class probabilities (C, H, W)).
@@ -120,6 +121,7 @@ class StreamResult:
     pose_refinements: dict[str, int]
     map_lengths: dict[str, int]
     fit_matches: dict[str, int]
+    step_restarts: dict[str, int]
     first_stamp_ns: int | None
     last_stamp_ns: int | None
     trajectory_xy_m: NDArray[np.float64]
@@ -186,6 +188,7 @@ def map_stream(
         pose_refinements=pipeline.pose_refinements,
         map_lengths=pipeline.map_lengths,
         fit_matches=pipeline.fit_matches,
+        step_restarts=pipeline.step_restarts,
         first_stamp_ns=first_ns,
         last_stamp_ns=last_ns,
         trajectory_xy_m=np.array(trajectory, dtype=np.float64).reshape(-1, 2),
