@@ -109,6 +109,9 @@ def test_a_navigation_that_claims_exact_steps_keeps_them():
         step = tracked[k].track_from_base.translation_m - tracked[k - 3].track_from_base.translation_m
         nav = poses[k].transform.translation_m - poses[k - 3].transform.translation_m
         np.testing.assert_allclose(step, nav, atol=1e-9)
+    # from the first step on they are exact, so the map's length is left out for each (`navigation_certain`)
+    for k in range(1, 20):
+        np.testing.assert_allclose(step_covariance(tracked[k], tracked[k - 1]), 0.0, atol=1e-15)
     assert steps.restarts == {"gap": 0, "jump": 0, "fix": 0}
 
 

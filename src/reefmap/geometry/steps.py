@@ -169,8 +169,10 @@ class StepFilter:
                 velocity_cov = (np.eye(3) - gain) @ predicted_cov
                 velocity_cov = 0.5 * (velocity_cov + velocity_cov.T)
         if reason is not None or predicted_cov is None:
-            # the step alone: the velocity it measures, with its noise and one step of the walk
-            velocity, velocity_cov = measured, _psd(measured_cov) + np.diag(self._walk_var * dt_s)
+            # the step alone: the velocity it measures, with its noise and one step of the walk (none for a step
+            # the navigation claims exact, which the filter keeps as it is)
+            walk = np.zeros(3) if certain else self._walk_var * dt_s
+            velocity, velocity_cov = measured, _psd(measured_cov) + np.diag(walk)
         track = track0 + rotation0 @ velocity * dt_s
         # after a restart the next step starts the velocity afresh (a jump's velocity is not the vehicle's)
         state = (velocity, velocity_cov) if reason is None else (None, None)
