@@ -78,6 +78,35 @@ def test_on_a_steady_course_the_filtered_steps_err_less_and_their_covariance_cov
     assert np.mean(np.array(mahalanobis) <= 7.81) >= 0.95
 
 
+def test_a_depth_measured_absolutely_beside_dead_reckoned_x_and_y_is_filtered_with_its_own_noise():
+    # a DVL's x and y wander with a growing covariance; a pressure sensor's depth errs by 1.5 cm, white, at a
+    # constant variance (no growth), so its steps err by about 2 cm where the growth claims them exact
+    lag, depth_sd = 3, 0.015
+    errors_nav, errors_track, mahalanobis, restarts = [], [], [], 0
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        poses, truth = _navigation(*_straight(80), rng)
+        depth_error = rng.normal(0.0, depth_sd, len(poses))
+        for k, p in enumerate(poses):
+            translation = p.transform.translation_m.copy()
+            translation[2] = truth[k].translation_m[2] + depth_error[k]
+            cov = p.covariance.copy()
+            cov[2, 2] = depth_sd**2
+            poses[k] = PoseWithCovariance(Transform(p.transform.rotation, translation), cov)
+        steps, tracked = _run(poses)
+        restarts += sum(steps.restarts.values())
+        for k in range(40, 80):
+            true_step = truth[k].translation_m - truth[k - lag].translation_m
+            errors_nav.append(poses[k].transform.translation_m[2] - poses[k - lag].transform.translation_m[2])
+            step = tracked[k].track_from_base.translation_m - tracked[k - lag].track_from_base.translation_m
+            errors_track.append(step[2] - true_step[2])
+            cov = step_covariance(tracked[k], tracked[k - lag])
+            mahalanobis.append(float((step - true_step) @ np.linalg.solve(cov, step - true_step)))
+    assert restarts <= 3  # the gate's 0.1 % of false alarms over 790 steps: the depth's noise is no jump
+    assert np.sqrt(np.mean(np.square(errors_track))) < 0.3 * np.sqrt(np.mean(np.square(errors_nav)))
+    assert np.mean(np.array(mahalanobis) <= 7.81) >= 0.95
+
+
 def test_a_turn_at_a_steady_speed_is_followed_in_the_vehicles_own_axes():
     n, speed, yaw_rate = 80, 0.4, math.radians(10.0)  # a full circle in 36 s
     t = np.arange(n) * DT_NS * 1e-9

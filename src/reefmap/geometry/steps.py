@@ -10,6 +10,11 @@ covariance growth between the two frames as its noise) under a random walk of th
 estimate into a track: positions in a frame that follows the map's up to a slowly moving offset, whose
 differences over a few frames are the steps the sweeps use. Rotations stay the navigation's.
 
+A step's noise is the navigation's position-covariance growth between the two frames, the error that dead
+reckoning accumulates; along a direction in which the covariance does not grow while it does in others (a
+pressure sensor's depth beside a DVL's x and y) the navigation measures the position absolutely, and the step's
+noise there is the two positions' own variances summed.
+
 The velocity is filtered in the base frame (surge, sway, heave) because a vehicle on a turn keeps its speed
 along its own axes, not the map's; each axis has its own random walk (a commanded climb changes the heave
 quickly, the surge rarely). A step that the filter cannot explain (an innovation beyond `gate_chi2`: a
@@ -34,6 +39,9 @@ RESTART_REASONS: tuple[str, ...] = ("gap", "jump", "fix")
 # the covariance shrank (a fix) when an eigenvalue of its change is below minus this share of its largest entry
 # (rounding in a log's text leaves far less)
 _SHRINK_TOLERANCE = 1e-6
+# a direction whose covariance growth is below this share of the largest growth is one the navigation measures
+# absolutely (depth from pressure beside dead-reckoned x and y)
+_FLAT_GROWTH = 1e-6
 
 
 @dataclass(frozen=True)
@@ -152,11 +160,12 @@ class StepFilter:
         measured = rotation0.T @ (map_from_base.transform.translation_m - pose0.translation_m) / dt_s
         growth = position_cov - cov0
         growth = 0.5 * (growth + growth.T)
-        measured_cov = rotation0.T @ growth @ rotation0 / (dt_s * dt_s)
         reason = self._restart_reason(dt_s, growth, cov0)
-        predicted_cov = None if velocity_cov is None else velocity_cov + np.diag(self._walk_var * dt_s)
         # a navigation that reports no growth claims its step exact: the filter takes it as is, ungated
         certain = not float(np.max(np.linalg.eigvalsh(growth))) > 0
+        step_cov = growth if certain else _step_noise(growth, cov0, position_cov)
+        measured_cov = rotation0.T @ step_cov @ rotation0 / (dt_s * dt_s)
+        predicted_cov = None if velocity_cov is None else velocity_cov + np.diag(self._walk_var * dt_s)
         if reason is None and predicted_cov is not None:
             innovation = measured - velocity
             innovation_cov = predicted_cov + measured_cov
@@ -210,6 +219,19 @@ class StepFilter:
         if float(np.min(np.linalg.eigvalsh(growth))) < -_SHRINK_TOLERANCE * scale:
             return "fix"
         return None
+
+
+def _step_noise(growth: NDArray, last_cov: NDArray, cov: NDArray) -> NDArray[np.float64]:
+    """(3, 3) covariance of a navigation step's error, map frame: the position covariance's growth, and along
+    the directions in which it does not grow while it does in others (an axis measured absolutely, as a pressure
+    sensor's depth beside a DVL's dead-reckoned x and y) the two positions' own variances summed: their errors
+    are not the accumulating kind the growth counts, and are taken as independent."""
+    values, vectors = np.linalg.eigh(growth)
+    flat = vectors[:, values <= _FLAT_GROWTH * float(np.max(values))]
+    if flat.shape[1] == 0:
+        return growth
+    projector = flat @ flat.T
+    return _psd(growth) + projector @ (last_cov + cov) @ projector
 
 
 def _psd(cov: NDArray) -> NDArray[np.float64]:
