@@ -39,6 +39,7 @@ def test_a_mapped_run_climbs_towards_the_target_above_what_it_maps():
     scenario = follow_scenario("reef", 0, SIM)
     run = run_follow(replace(scenario, path=scenario.path[:25]), SIM, "oracle", None)
     assert run.crashed_at is None and run.metrics["frames_flown"] == 25
+    assert run.metrics["step_restarts"] == {}  # the true classes map alone: no motion sensor, no step filter
     known = np.isfinite(run.highest_ahead_m)
     assert known.sum() > 15
     # it moves from the 1 m start towards 0.5 m above the seabed it sees, at its descent limit at most
