@@ -169,6 +169,16 @@ def test_the_motion_section_loads_from_yaml(tmp_path):
     path.write_text("motion:\n  sweep:\n    lags: [2]\n")
     with pytest.raises(ConfigError, match="lags"):
         load_config(PipelineConfig, path)
+    # the step filter's section: a partial one keeps its other defaults; bad values and unknown keys are named
+    path.write_text("motion:\n  steps:\n    velocity_walk_m_s: [0.001, 0.001, 0.1]\n")
+    steps = load_config(PipelineConfig, path).motion.steps
+    assert steps.velocity_walk_m_s == (0.001, 0.001, 0.1) and steps.enabled and steps.max_gap_s == 1.0
+    path.write_text("motion:\n  steps:\n    velocity_walk_m_s: [0.001, -1, 0.1]\n")
+    with pytest.raises(ConfigError, match="velocity_walk_m_s"):
+        load_config(PipelineConfig, path)
+    path.write_text("motion:\n  steps:\n    gate: 3\n")
+    with pytest.raises(ConfigError, match="gate"):
+        load_config(PipelineConfig, path)
     assert PipelineConfig().motion.enabled
 
 
