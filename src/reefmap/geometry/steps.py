@@ -145,12 +145,13 @@ class StepFilter:
         Raises:
             ValueError: a stamp not after the last accepted frame's.
         """
-        position_cov = np.asarray(map_from_base.covariance, dtype=np.float64)[:3, :3]
         if not self.config.enabled:
             return TrackedPose.of_navigation(stamp_ns, map_from_base)
+        position_cov = np.asarray(map_from_base.covariance, dtype=np.float64)[:3, :3]
         last = self._last
-        if last is None:
-            self._pending = (int(stamp_ns), map_from_base.transform, position_cov, None, None, None, None)
+        if last is None:  # the first frame starts the track at the navigation's position
+            track = map_from_base.transform.translation_m
+            self._pending = (int(stamp_ns), map_from_base.transform, position_cov, track, None, None, None)
             return TrackedPose(int(stamp_ns), map_from_base.transform, position_cov)
         stamp0, pose0, cov0, track0, velocity, velocity_cov = last
         dt_s = (int(stamp_ns) - stamp0) * 1e-9
@@ -160,10 +161,11 @@ class StepFilter:
         measured = rotation0.T @ (map_from_base.transform.translation_m - pose0.translation_m) / dt_s
         growth = position_cov - cov0
         growth = 0.5 * (growth + growth.T)
-        reason = self._restart_reason(dt_s, growth, cov0)
+        growth_values, growth_vectors = np.linalg.eigh(growth)
+        reason = self._restart_reason(dt_s, growth_values, cov0)
         # a navigation that reports no growth claims its step exact: the filter takes it as is, ungated
-        certain = not float(np.max(np.linalg.eigvalsh(growth))) > 0
-        step_cov = growth if certain else _step_noise(growth, cov0, position_cov)
+        certain = not float(growth_values[-1]) > 0
+        step_cov = growth if certain else _step_noise(growth, growth_values, growth_vectors, cov0, position_cov)
         measured_cov = rotation0.T @ step_cov @ rotation0 / (dt_s * dt_s)
         predicted_cov = None if velocity_cov is None else velocity_cov + np.diag(self._walk_var * dt_s)
         if reason is None and predicted_cov is not None:
@@ -205,33 +207,34 @@ class StepFilter:
         if pending is None or pending[0] != tracked.stamp_ns:
             raise ValueError("StepFilter.accept: the frame must be the one last given to propose")
         stamp, pose, cov, track, velocity, velocity_cov, reason = pending
-        if track is None:  # the first frame starts the track at the navigation's position
-            track = pose.translation_m
         if reason is not None:
             self.restarts[reason] += 1
         self._last = (stamp, pose, cov, track, velocity, velocity_cov)
         self._pending = None
 
-    def _restart_reason(self, dt_s: float, growth: NDArray, last_cov: NDArray) -> str | None:
+    def _restart_reason(self, dt_s: float, growth_values: NDArray, last_cov: NDArray) -> str | None:
+        """Why the step restarts the velocity, or None; `growth_values` are the covariance growth's eigenvalues."""
         if dt_s > self.config.max_gap_s:
             return "gap"
         scale = max(float(np.max(np.abs(last_cov))), 1e-12)
-        if float(np.min(np.linalg.eigvalsh(growth))) < -_SHRINK_TOLERANCE * scale:
+        if float(growth_values[0]) < -_SHRINK_TOLERANCE * scale:
             return "fix"
         return None
 
 
-def _step_noise(growth: NDArray, last_cov: NDArray, cov: NDArray) -> NDArray[np.float64]:
-    """(3, 3) covariance of a navigation step's error, map frame: the position covariance's growth, and along
-    the directions in which it does not grow while it does in others (an axis measured absolutely, as a pressure
-    sensor's depth beside a DVL's dead-reckoned x and y) the two positions' own variances summed: their errors
-    are not the accumulating kind the growth counts, and are taken as independent."""
-    values, vectors = np.linalg.eigh(growth)
-    flat = vectors[:, values <= _FLAT_GROWTH * float(np.max(values))]
+def _step_noise(
+    growth: NDArray, values: NDArray, vectors: NDArray, last_cov: NDArray, cov: NDArray
+) -> NDArray[np.float64]:
+    """(3, 3) covariance of a navigation step's error, map frame: the position covariance's growth (its
+    eigenvalues `values`, ascending, and `vectors`), and along the directions in which it does not grow while it
+    does in others (an axis measured absolutely, as a pressure sensor's depth beside a DVL's dead-reckoned x and
+    y) the two positions' own variances summed: their errors are not the accumulating kind the growth counts, and
+    are taken as independent."""
+    flat = vectors[:, values <= _FLAT_GROWTH * float(values[-1])]
     if flat.shape[1] == 0:
         return growth
     projector = flat @ flat.T
-    return _psd(growth) + projector @ (last_cov + cov) @ projector
+    return (vectors * np.clip(values, 0, None)) @ vectors.T + projector @ (last_cov + cov) @ projector
 
 
 def _psd(cov: NDArray) -> NDArray[np.float64]:
