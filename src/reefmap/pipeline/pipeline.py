@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.geometry.camera import PinholeCamera
-from reefmap.geometry.steps import StepFilter
+from reefmap.geometry.steps import StepFilter, StepFilterConfig
 from reefmap.geometry.transform import PoseWithCovariance, Transform
 from reefmap.mapping.config import MapConfig
 from reefmap.mapping.grid import GridMap
@@ -132,8 +132,9 @@ class Pipeline:
         self.motion_config = motion_config if enabled else None
         """The motion sensor's settings (None when it is off)."""
         self.motion = _motion_sensor(camera, base_from_sensor, self.bins, motion_config) if enabled else None
-        self.steps = StepFilter(motion_config.steps if enabled else None)
-        """The navigation's steps filtered for the motion sensor's sweeps (`reefmap.geometry.steps`)."""
+        self.steps = StepFilter(motion_config.steps if enabled else StepFilterConfig(enabled=False))
+        """The navigation's steps filtered for the motion sensor's sweeps (`reefmap.geometry.steps`; off with the
+        motion sensor)."""
         if isinstance(self.motion, PosteriorSensor):
             self.motion.map_heights = self._map_heights
         self.frames_accepted = 0
@@ -171,7 +172,7 @@ class Pipeline:
     def step_restarts(self) -> dict[str, int]:
         """Accepted frames whose navigation step restarted the step filter's velocity, by reason ("gap", "jump",
         "fix"; `reefmap.geometry.steps`); empty when the motion sensor or the filter is off."""
-        if self.motion is None or not self.steps.config.enabled:
+        if not self.steps.config.enabled:
             return {}
         return dict(self.steps.restarts)
 
