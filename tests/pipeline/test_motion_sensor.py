@@ -163,22 +163,20 @@ def test_the_motion_section_loads_from_yaml(tmp_path):
     posterior = load_config(PipelineConfig, path).motion.posterior
     assert posterior.decay == 0.7 and posterior.likelihood.outlier_share == 0.5
     assert posterior.likelihood.score_temperature == MotionSensorConfig().posterior.likelihood.score_temperature
-    path.write_text("motion:\n  mode: best\n")
-    with pytest.raises(ConfigError, match="mode"):
-        load_config(PipelineConfig, path)
-    path.write_text("motion:\n  sweep:\n    lags: [2]\n")
-    with pytest.raises(ConfigError, match="lags"):
-        load_config(PipelineConfig, path)
-    # the step filter's section: a partial one keeps its other defaults; bad values and unknown keys are named
+    # the step filter's section: a partial one keeps its other defaults
     path.write_text("motion:\n  steps:\n    velocity_walk_m_s: [0.001, 0.001, 0.1]\n")
     steps = load_config(PipelineConfig, path).motion.steps
     assert steps.velocity_walk_m_s == (0.001, 0.001, 0.1) and steps.enabled and steps.max_gap_s == 1.0
-    path.write_text("motion:\n  steps:\n    velocity_walk_m_s: [0.001, -1, 0.1]\n")
-    with pytest.raises(ConfigError, match="velocity_walk_m_s"):
-        load_config(PipelineConfig, path)
-    path.write_text("motion:\n  steps:\n    gate: 3\n")
-    with pytest.raises(ConfigError, match="gate"):
-        load_config(PipelineConfig, path)
+    # bad values and unknown keys, the steps' too, are named
+    for text, named in (
+        ("mode: best", "mode"),
+        ("sweep:\n    lags: [2]", "lags"),
+        ("steps:\n    velocity_walk_m_s: [0.001, -1, 0.1]", "velocity_walk_m_s"),
+        ("steps:\n    gate: 3", "gate"),
+    ):
+        path.write_text(f"motion:\n  {text}\n")
+        with pytest.raises(ConfigError, match=named):
+            load_config(PipelineConfig, path)
     assert PipelineConfig().motion.enabled
 
 
