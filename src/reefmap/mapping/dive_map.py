@@ -251,28 +251,59 @@ class DiveMap:
         extent = self.extent_cells(window)
         if extent is None:
             raise ValueError("dive map: empty (no cell has left the window and no window was given)")
-        r0, c0, rows, cols = extent
-        check_dive_memory(rows, cols, available_memory_bytes())
+        check_dive_memory(extent[2], extent[3], available_memory_bytes())
+        return self.block(*extent, window=window)
+
+    def block(
+        self, first_row: int, first_col: int, rows: int, cols: int, window: ElevationMap | None = None
+    ) -> tuple[GridMap, NDArray[np.int64]]:
+        """The dive's raw layers and scan numbers over a box of the lattice (the window's cells in the box, when
+        given, merged onto the tiles as in `raw`; the tiles are not changed).
+
+        Args:
+            first_row, first_col: the box's first lattice cell (`GridMap.global_indices`).
+            rows, cols: its size, cells (>= 1).
+            window: the live map, or None.
+
+        Returns:
+            (a `GridMap` with `RAW_LAYERS`, start index (0, 0), NaN where no tile holds a cell; (rows, cols)
+            int64 scan numbers, -1 where none).
+
+        Raises:
+            ValueError: an empty box or a window of another lattice.
+        """
+        if rows < 1 or cols < 1:
+            raise ValueError(f"dive map block: {rows} x {cols} cells is empty")
+        if window is not None:
+            self._check_lattice(window.grid)
         t = self.tile_cells
         res = self.resolution_m
-        centre = self.first_corner_m - (np.array([r0, c0]) + 0.5 * np.array([rows, cols])) * res
+        centre = self.first_corner_m - (np.array([first_row, first_col]) + 0.5 * np.array([rows, cols])) * res
         grid = GridMap((rows * res, cols * res), res, tuple(centre), RAW_LAYERS, ("elevation", "variance"))
         scan = np.full((rows, cols), -1, dtype=np.int64)
+        last_row, last_col = first_row + rows, first_col + cols
         # each tile straight into the grid's layers: a stacked copy of the whole box would double the peak
         for key in self.tile_keys:
+            i0, j0 = max(key[0] * t, first_row), max(key[1] * t, first_col)
+            i1, j1 = min((key[0] + 1) * t, last_row), min((key[1] + 1) * t, last_col)
+            if i0 >= i1 or j0 >= j1:
+                continue
             tile = self._tile(key, create=False)
-            i, j = key[0] * t - r0, key[1] * t - c0
-            _put(grid, scan, (slice(i, i + t), slice(j, j + t)), tile)
+            part = tile[:, i0 - key[0] * t : i1 - key[0] * t, j0 - key[1] * t : j1 - key[1] * t]
+            _put(grid, scan, (slice(i0 - first_row, i1 - first_row), slice(j0 - first_col, j1 - first_col)), part)
         if window is not None:
-            self._merge_window_into(grid, scan, r0, c0, window)
+            self._merge_window_into(grid, scan, first_row, first_col, window)
         return grid, scan
 
     def _merge_window_into(self, grid: GridMap, scan: NDArray, r0: int, c0: int, window: ElevationMap) -> None:
-        """The window's valid cells merged into the dive's `grid` and `scan` (a look at the dive, not a fold: no
-        count changes)."""
+        """The window's valid cells inside the box of `grid` (first lattice cell (r0, c0)) merged into it and its
+        `scan` (a look at the dive, not a fold: no count changes)."""
         gi, gj, values = _cell_values(window, window.grid.valid_mask())
-        if len(gi) == 0:
+        rows, cols = scan.shape
+        inside = (gi >= r0) & (gi < r0 + rows) & (gj >= c0) & (gj < c0 + cols)
+        if not inside.any():
             return
+        gi, gj, values = gi[inside], gj[inside], values[:, inside]
         box = (slice(int(gi.min()) - r0, int(gi.max()) - r0 + 1), slice(int(gj.min()) - c0, int(gj.max()) - c0 + 1))
         block = np.stack([grid[name][box] for name in RAW_LAYERS] + [scan[box].astype(np.float64)])
         block[_SCAN][block[_SCAN] < 0] = np.nan

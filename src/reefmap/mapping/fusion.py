@@ -27,7 +27,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["cell_mass_1d", "ellipse_stencil", "fuse_layers", "weighted_quantile"]
+__all__ = ["cell_mass_1d", "ellipse_stencil", "fuse_layers", "fusion_reach_cells", "weighted_quantile"]
 
 _SQRT2 = math.sqrt(2.0)
 # Eigenvalue floor: keeps a degenerate (zero-width) ellipse axis from dividing by zero.
@@ -280,6 +280,62 @@ def _row_largest_eigenvalue(
 
 
 @numba.njit(cache=True)
+def _reach_cells(largest_eigenvalue: float, resolution_m: float, factor: float) -> int:
+    """Cells (with a margin of two) within which an ellipse of that largest eigenvalue finds its neighbours."""
+    reach = factor * math.sqrt(max(largest_eigenvalue, _MIN_EIGENVALUE)) + 0.5 * resolution_m
+    return int(reach / resolution_m) + 2
+
+
+@numba.njit(cache=True)
+def _largest_eigenvalue(
+    elevation: NDArray[np.float64],
+    variance: NDArray[np.float64],
+    hvar_x: NDArray[np.float64],
+    hvar_y: NDArray[np.float64],
+    hvar_xy: NDArray[np.float64],
+    min_hvar: float,
+) -> float:
+    largest = 0.0
+    for i in range(elevation.shape[0]):
+        largest = max(largest, _row_largest_eigenvalue(i, elevation, variance, hvar_x, hvar_y, hvar_xy, min_hvar))
+    return largest
+
+
+def fusion_reach_cells(
+    elevation: ArrayLike,
+    variance: ArrayLike,
+    hvar_x: ArrayLike,
+    hvar_y: ArrayLike,
+    hvar_xy: ArrayLike,
+    resolution_m: float,
+    *,
+    ellipse_factor: float = 2.486,
+    min_horizontal_variance_m2: float | None = None,
+) -> int:
+    """How many cells from a cell the fusion of these layers may look (`fuse_layers`' border): a cell's fused
+    values depend on no cell farther away, so a part of a larger map with this many cells around it fuses as
+    it would in the whole.
+
+    Args:
+        elevation, variance, hvar_x, hvar_y, hvar_xy: (rows, cols) layers, metres and m^2 (any buffer order).
+        resolution_m: cell edge, metres.
+        ellipse_factor, min_horizontal_variance_m2: as `fuse_layers`.
+
+    Returns:
+        The reach in cells (>= 2).
+
+    Raises:
+        ValueError: if the layers differ in shape or are not 2-D.
+    """
+    layers = [np.ascontiguousarray(a, dtype=np.float64) for a in (elevation, variance, hvar_x, hvar_y, hvar_xy)]
+    if layers[0].ndim != 2 or any(a.shape != layers[0].shape for a in layers):
+        raise ValueError(f"fusion_reach_cells: layers must share one 2-D shape, got {[a.shape for a in layers]}")
+    min_hvar = (0.5 * resolution_m) ** 2 if min_horizontal_variance_m2 is None else min_horizontal_variance_m2
+    largest = _largest_eigenvalue(*layers, float(min_hvar))
+    return int(_reach_cells(largest, float(resolution_m), float(ellipse_factor)))
+
+
+@numba.njit(cache=True)
 def _pad_row(
     ui: int,
     i: int,
@@ -358,8 +414,7 @@ def _fuse_kernel(
     largest = 0.0
     for i in range(rows):
         largest = max(largest, row_largest[i])
-    reach = factor * math.sqrt(max(largest, _MIN_EIGENVALUE)) + 0.5 * resolution_m
-    pad = min(int(reach / resolution_m) + 2, max(rows, cols))
+    pad = min(_reach_cells(largest, resolution_m, factor), max(rows, cols))
     width = cols + 2 * pad
     capacity = (2 * pad + 1) * (2 * pad + 1)
 
