@@ -9,7 +9,13 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from reefmap.mapping.grid import GridMap
-from reefmap.planning.clearance import keep_out, map_keep_out, map_path_clearance, path_clearance
+from reefmap.planning.clearance import (
+    blocked_path_clearance,
+    keep_out,
+    map_keep_out,
+    map_path_clearance,
+    path_clearance,
+)
 
 RES = 0.1
 
@@ -169,3 +175,47 @@ def test_bad_input_is_one_clear_line():
         keep_out(np.full((2, 2), np.inf), RES, 0.1)
     with pytest.raises(ValueError, match="has no 'upper_bound' layer"):
         map_path_clearance(GridMap((1.0, 1.0), RES, (0.0, 0.0), ["elevation"]), [[0.0, 0.0, 1.0]], 0.1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.07, 0.3]), st.sampled_from([0.15, 0.5, 3.0]))
+def test_the_clearance_part_by_part_is_the_clearance_on_the_whole_map(seed, radius, chunk_m):
+    rng = np.random.default_rng(seed)
+    grid = GridMap((3.0, 2.0), RES, (0.5, 0.2), ["elevation", "upper_bound"])
+    grid.move((0.9, 0.1))
+    grid["upper_bound"][...] = np.where(rng.random(grid.size) < 0.3, np.nan, rng.uniform(-0.2, 0.2, grid.size))
+    path = np.column_stack([rng.uniform(-1.5, 3.0, 30), rng.uniform(-1.5, 1.8, 30), rng.uniform(0.0, 1.0, 30)])
+    path = path[np.argsort(path[:, 0])]  # a path that goes somewhere, partly off the map
+
+    upper = grid.unwrapped("upper_bound")
+    x_rows, y_cols = (grid.unwrap(a) for a in grid.cell_positions())
+    x_rows, y_cols = x_rows[:, 0], y_cols[0]
+
+    def around(xy, margin):
+        """The map's cells within the margin (and a cell) of the points, cut out as a grid of their own."""
+        rows = np.flatnonzero(np.abs(x_rows - np.clip(x_rows, xy[:, 0].min(), xy[:, 0].max())) <= margin + RES)
+        cols = np.flatnonzero(np.abs(y_cols - np.clip(y_cols, xy[:, 1].min(), xy[:, 1].max())) <= margin + RES)
+        if not (rows.size and cols.size):
+            return None
+        centre = (x_rows[rows].mean(), y_cols[cols].mean())
+        part = GridMap((rows.size * RES, cols.size * RES), RES, centre, ["upper_bound"])
+        part["upper_bound"][...] = upper[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+        return part
+
+    whole = map_path_clearance(grid, path, radius)
+    parts = blocked_path_clearance(path, radius, around, chunk_m=chunk_m)
+    for name in ("clearance_m", "known", "known_fraction", "highest_m"):
+        np.testing.assert_allclose(getattr(parts, name), getattr(whole, name), atol=1e-12, err_msg=name)
+
+
+def test_the_clearance_part_by_part_checks_its_input():
+    with pytest.raises(ValueError, match="chunk_m: must be finite and > 0"):
+        blocked_path_clearance(np.zeros((2, 3)), 0.1, lambda xy, m: None, chunk_m=0.0)
+    with pytest.raises(ValueError, match="radius: must be a finite number >= 0"):
+        blocked_path_clearance(np.zeros((2, 3)), -1.0, lambda xy, m: None)
+    with pytest.raises(ValueError, match="path: holds NaN"):
+        blocked_path_clearance([[0.0, np.nan, 0.0]], 0.1, lambda xy, m: None)
+    empty = blocked_path_clearance(np.zeros((0, 3)), 0.1, lambda xy, m: None)
+    assert len(empty.known) == 0 and empty.unknown_fraction == 0.0
+    off = blocked_path_clearance(np.zeros((3, 3)), 0.1, lambda xy, m: None)
+    assert not off.known.any() and off.min_clearance_m is None

@@ -26,6 +26,7 @@ from reefmap.io.config import load_config, save_config
 from reefmap.io.map_archive import save_map_npz
 from reefmap.io.map_source import MapSource, SourceOptions, camera_for_model, fit_frames, open_source
 from reefmap.io.output_folder import check_separate, staged_output
+from reefmap.mapping.grid import GridMap
 from reefmap.mapping.memory import available_memory_bytes, check_grid_memory
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.pipeline.pipeline import Pipeline
@@ -137,9 +138,13 @@ def _write_outputs(
     end with `extra` (files written elsewhere, the rerun recording)."""
     save_config(config, work / "config.yaml")
     summary = _summary(run, source, estimator, camera, name)
-    written = _write_maps(run, source, config, estimator, summary, work, exports, geo, name)
+    metadata = _metadata(source, config, estimator, summary, name)
+    if run.dive_fused is None:
+        written, whole = _write_tiled_maps(run, metadata, summary, work, exports, geo, source, truth is not None)
+    else:
+        written, whole = _write_maps(run, metadata, summary, work, exports, geo, source), run.dive_fused
     written.append(_write_track(run, work / "track.csv"))
-    written += _write_figures_and_scores(run, estimator, truth, summary, work, out, name)
+    written += _write_figures_and_scores(run, whole, estimator, truth, summary, work, out, name)
     summary["outputs"] = written + extra
     write_json(work / "summary.json", summary)
     return summary
@@ -176,7 +181,7 @@ def _map_source(source: MapSource, estimator, config, every, start_s, end_s, nam
         fit_frames(frames, source.camera, size, name), pipeline, name=name, progress=progress, on_accepted=on_accepted
     )
     if recording is not None:
-        recording.log_map(run.dive_fused)
+        recording.log_map(run.fused if run.dive_fused is None else run.dive_fused)
         recording.close()
     return run, camera
 
@@ -191,9 +196,13 @@ def _summary(run: StreamResult, source: MapSource, estimator: RangeEstimator, ca
         "fit_matches": run.fit_matches,
         "step_restarts": run.step_restarts,
         "skipped_by_reason": dict(run.skipped),
-        "observed_cells": int(np.count_nonzero(np.isfinite(run.dive_fused["elevation"]))),
+        # a dive written tile by tile counts its cells as it is written (`_write_tiled_maps`)
+        "observed_cells": None
+        if run.dive_fused is None
+        else int(np.count_nonzero(np.isfinite(run.dive_fused["elevation"]))),
         "window_observed_cells": int(np.count_nonzero(np.isfinite(run.fused["elevation"]))),
         "dive_map": run.dive_stats,
+        "dive_layout": "tiles" if run.dive_fused is None else "grid",
         "first_stamp_ns": run.first_stamp_ns,
         "last_stamp_ns": run.last_stamp_ns,
         "wall_s": run.wall_s,
@@ -209,10 +218,9 @@ def _summary(run: StreamResult, source: MapSource, estimator: RangeEstimator, ca
     }
 
 
-def _write_maps(run, source, config, estimator, summary, out: Path, exports, geo, input_path) -> list[str]:
-    from reefmap.io.map_export import write_geotiff, write_grid_map_bag, write_ply
-
-    metadata = {
+def _metadata(source, config, estimator, summary: dict, input_path) -> dict:
+    """What map.npz and window.npz record of the run."""
+    return {
         "frame": source.frame_name,
         "input": str(input_path),
         "input_kind": source.kind,
@@ -224,6 +232,11 @@ def _write_maps(run, source, config, estimator, summary, out: Path, exports, geo
         "summary": summary,
         "reefmap_version": __version__,
     }
+
+
+def _write_maps(run, metadata: dict, summary: dict, out: Path, exports, geo, source) -> list[str]:
+    from reefmap.io.map_export import write_geotiff, write_grid_map_bag, write_ply
+
     written = []
     if "npz" in exports:
         save_map_npz({"raw": run.dive_raw, "fused": run.dive_fused}, out / "map.npz", metadata=metadata)
@@ -242,24 +255,74 @@ def _write_maps(run, source, config, estimator, summary, out: Path, exports, geo
     return written
 
 
-def _write_figures_and_scores(run, estimator, truth, summary, work: Path, out: Path, input_path: str) -> list[str]:
-    """The map figures, drawn once: with the truth's error where a simulated dataset has truth (its scores
-    then go to metrics.json and the summary), and the sample frames with the probabilities the map used."""
+def _write_tiled_maps(
+    run, metadata: dict, summary: dict, out: Path, exports, geo, source, full_resolution: bool
+) -> tuple[list[str], GridMap]:
+    """The outputs of a dive written tile by tile (`reefmap.mapping.dive_tiles`): map.npz as a tiled archive
+    (`reefmap.io.map_tiles`; staged and removed when npz is not asked for), the exports from it one tile at a
+    time; with the map for the figures: the whole box at the map's resolution when `full_resolution` is asked
+    (to score against a truth) and it fits in memory, else the tiles' overview."""
+    from reefmap.io.map_export import write_geotiff_tiles, write_grid_map_bag_tiles, write_ply_tiles
+    from reefmap.io.map_tiles import MapTiles, save_map_tiles_npz
+    from reefmap.mapping.dive_tiles import fused_tiles
+
+    dive = run.dive_map
+    archive = out / ("map.npz" if "npz" in exports else ".map_tiles.npz")
+
+    def counted(observed: int) -> dict:
+        summary["observed_cells"] = observed
+        return metadata
+
+    lattice = (dive.first_corner_m, dive.resolution_m, dive.tile_cells)
+    save_map_tiles_npz(archive, fused_tiles(dive, run.window), *lattice, counted, dive.extent_cells(run.window))
+    written = []
+    if "npz" in exports:
+        save_map_npz({"raw": run.raw, "fused": run.fused}, out / "window.npz", metadata=metadata)
+        written += ["map.npz", "window.npz"]
+    with MapTiles(archive) as tiles:
+        if summary["observed_cells"] and "tif" in exports:
+            written.append(write_geotiff_tiles(tiles, out / "map.tif", geo).name)
+        if summary["observed_cells"] and "ply" in exports:
+            written.append(write_ply_tiles(tiles, out / "map.ply").name)
+        if "gridmap" in exports:
+            write_grid_map_bag_tiles(tiles, out / "map_bag", summary["last_stamp_ns"] or 0, _ros_frame(source))
+            written.append("map_bag/")
+        whole = _whole_or_overview(tiles, full_resolution)
+    if "npz" not in exports:
+        archive.unlink()
+    return written, whole
+
+
+def _whole_or_overview(tiles, full_resolution: bool) -> GridMap:
+    if full_resolution:
+        from reefmap.cli.mapping import whole_tiled_map
+
+        try:
+            return whole_tiled_map(tiles)
+        except ValueError as exc:
+            logger.warning("the whole dive is not scored against the truth: %s", exc)
+    return tiles.overview()
+
+
+def _write_figures_and_scores(
+    run, whole: GridMap, estimator, truth, summary, work: Path, out: Path, input_path: str
+) -> list[str]:
+    """The map figures of `whole` (the dive, or a tiled dive's overview), drawn once: with the truth's error where
+    a simulated dataset has truth and `whole` is at the map's resolution (its scores then go to metrics.json and
+    the summary), and the sample frames with the probabilities the map used."""
     from reefmap.cli.mapping import score_dataset_truth, summary_table
     from reefmap.viz.map_figures import write_map_figures
 
     truth_m, written = None, []
-    if truth is not None:
-        metrics, truth_grid = score_dataset_truth(run.dive_fused, truth, summary["input_report"].get("first_frame"))
+    if truth is not None and whole.resolution_m == run.window.grid.resolution_m:
+        metrics, truth_grid = score_dataset_truth(whole, truth, summary["input_report"].get("first_frame"))
         metrics.update({"map": str(out / "map.npz"), "truth": str(input_path), "frames": run.frames})
         write_json(work / "metrics.json", metrics)
         summary["metrics"] = metrics
         truth_m = truth_grid.height_m
         written.append("metrics.json")
         print(f"reefmap map: scored against the truth of {input_path}\n{summary_table(metrics)}")
-    written += write_map_figures(
-        run.dive_fused, truth_m, work, f"reefmap map {Path(input_path).name}", run.trajectory_xy_m
-    )
+    written += write_map_figures(whole, truth_m, work, f"reefmap map {Path(input_path).name}", run.trajectory_xy_m)
     if run.samples:
         from reefmap.viz.frames import plot_frames
 

@@ -31,8 +31,10 @@ from reefmap.io.atomic import write_json
 from reefmap.io.config import load_config, save_config
 from reefmap.io.dataset import DatasetReader
 from reefmap.io.map_archive import load_map_npz
+from reefmap.io.map_tiles import MapTiles, is_tiled_archive
 from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.mapping.grid import GridMap
+from reefmap.mapping.memory import available_memory_bytes, check_dive_memory
 from reefmap.pipeline.config import PipelineConfig
 from reefmap.ranging.network.infer import RangeEstimator
 from reefmap.sim.config import SimConfig
@@ -122,18 +124,37 @@ def score_dataset_truth(fused: GridMap, truth: DatasetTruth, first_frame: int | 
 
 
 def load_fused_map(map_dir: str) -> tuple[Path, GridMap, dict]:
-    """(the path of map.npz, its fused map, its metadata) of a map folder.
+    """(the path of map.npz, its fused map, its metadata) of a map folder; a tiled dive's map.npz
+    (`reefmap.io.map_tiles`) as one grid over its tiles' box.
 
     Raises:
-        ValueError: no map.npz, a corrupt one, or one without a fused map, naming the file.
+        ValueError: no map.npz, a corrupt one, one without a fused map, or a tiled one whose box would not fit
+            in the available memory, naming the file.
     """
     map_path = Path(map_dir) / "map.npz"
     if not map_path.exists():
         raise ValueError(f"{map_path}: not found (make it with `reefmap map`)")
+    if is_tiled_archive(map_path):
+        with MapTiles(map_path) as tiles:
+            return map_path, whole_tiled_map(tiles), tiles.metadata
     grids, metadata = load_map_npz(map_path)
     if "fused" not in grids:
         raise ValueError(f"{map_path}: holds no fused map")
     return map_path, grids["fused"], metadata
+
+
+def whole_tiled_map(tiles: MapTiles) -> GridMap:
+    """A tiled dive's fused layers as one grid over its tiles' box.
+
+    Raises:
+        ValueError: a box that would not fit in the available memory (naming the file), or a corrupt tile.
+    """
+    r0, c0, rows, cols = tiles.extent_cells()
+    try:
+        check_dive_memory(rows, cols, available_memory_bytes())
+    except ValueError as exc:
+        raise ValueError(f"{tiles.path}: a tiled dive too large to read as one grid ({exc})") from None
+    return tiles.block("fused", r0, c0, rows, cols)
 
 
 def run_evaluate_map(map_dir: str, truth_dir: str, out_dir: str) -> dict:

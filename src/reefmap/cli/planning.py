@@ -6,18 +6,20 @@ import argparse
 import csv
 import io
 import math
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 
 from reefmap.cli.commands import CommandGroups
-from reefmap.cli.mapping import load_dataset_truth, load_fused_map, score_dataset_truth
+from reefmap.cli.mapping import load_dataset_truth, load_fused_map, score_dataset_truth, whole_tiled_map
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.map_archive import save_map_npz
+from reefmap.io.map_tiles import MapTiles, is_tiled_archive
 from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.io.path_file import read_path_csv
 from reefmap.mapping.grid import GridMap
-from reefmap.planning.clearance import PathClearance, map_keep_out, map_path_clearance
+from reefmap.planning.clearance import PathClearance, blocked_path_clearance, map_keep_out, map_path_clearance
 from reefmap.viz.clearance_figure import plot_clearance
 
 __all__ = ["run_clearance"]
@@ -25,7 +27,8 @@ __all__ = ["run_clearance"]
 
 def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, truth_dir: str | None = None) -> dict:
     """Clearance of a path above a map folder's fused upper bound; writes clearance.csv, metrics.json,
-    keep_out.npz and clearance.png into `out_dir`.
+    keep_out.npz and clearance.png into `out_dir`. A tiled dive too large to read as one grid is read around
+    the path, part by part (`blocked_path_clearance`): no keep_out.npz then, and no true clearance.
 
     Args:
         map_dir: a folder with map.npz (`reefmap map`, `reefmap demo`, an experiment's folder).
@@ -42,11 +45,20 @@ def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, tr
         ValueError: missing or corrupt inputs, a map without a fused upper bound, a bad path or radius.
     """
     check_separate(out_dir, map_dir, path_csv, truth_dir)
-    map_path, fused, metadata = load_fused_map(map_dir)
-    origin = _geodetic_origin(metadata, map_path)
-    path, geodetic = read_path_csv(path_csv, origin)
-    result = map_path_clearance(fused, path, radius_m)
-    section = {layer: map_path_clearance(fused, path, 0.0, layer).highest_m for layer in _SECTION_LAYERS}
+    with ExitStack() as stack:
+        map_path, fused, tiles, metadata = _open_map(map_dir, stack)
+        if tiles is not None and truth_dir is not None:
+            raise ValueError(f"--truth: {map_path} is a tiled dive too large to read as one grid (no true clearance)")
+        origin = _geodetic_origin(metadata, map_path)
+        path, geodetic = read_path_csv(path_csv, origin)
+
+        def clearance_of(radius: float, layer: str = "upper_bound") -> PathClearance:
+            if fused is not None:
+                return map_path_clearance(fused, path, radius, layer)
+            return blocked_path_clearance(path, radius, tiles.fused_around, layer)
+
+        result = clearance_of(radius_m)
+        section = {layer: clearance_of(0.0, layer).highest_m for layer in _SECTION_LAYERS}
     metrics: dict = {
         "min_clearance_m": result.min_clearance_m,
         "unknown_fraction": result.unknown_fraction,
@@ -63,13 +75,17 @@ def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, tr
         truth_clearance, truth_under = _true_clearance(fused, truth_dir, metadata, path, radius_m)
         metrics["truth"] = str(truth_dir)
         metrics["min_true_clearance_m"] = truth_clearance.min_clearance_m
-    keep = fused.empty_like(["keep_out"])
-    keep["keep_out"][...] = map_keep_out(fused, radius_m)
+    keep = None
+    if fused is not None:
+        keep = fused.empty_like(["keep_out"])
+        keep["keep_out"][...] = map_keep_out(fused, radius_m)
+    metrics["keep_out"] = None if keep is None else "keep_out.npz"
     out = Path(out_dir)
     with staged_output(out) as work:
         _write_csv(work / "clearance.csv", path, result, truth_clearance)
         write_json(work / "metrics.json", metrics)
-        save_map_npz({"keep_out": keep}, work / "keep_out.npz", {"radius_m": float(radius_m), "map": str(map_path)})
+        if keep is not None:
+            save_map_npz({"keep_out": keep}, work / "keep_out.npz", {"radius_m": float(radius_m), "map": str(map_path)})
         plot_clearance(
             path, section, result.highest_m, radius_m, work / "clearance.png", truth_m=truth_under, title=str(path_csv)
         )
@@ -83,6 +99,24 @@ def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, tr
 
 
 _SECTION_LAYERS = ("elevation", "lower_bound", "upper_bound")
+
+
+def _open_map(map_dir: str, stack: ExitStack) -> tuple[Path, GridMap | None, MapTiles | None, dict]:
+    """(map.npz's path, its fused map, None, metadata), or for a tiled dive too large to read as one grid
+    (path, None, its tiles, open until `stack` closes, metadata): its clearance is then found part by part.
+
+    Raises:
+        ValueError: a missing or corrupt map.
+    """
+    map_path = Path(map_dir) / "map.npz"
+    if map_path.exists() and is_tiled_archive(map_path):
+        tiles = stack.enter_context(MapTiles(map_path))
+        try:
+            return map_path, whole_tiled_map(tiles), None, tiles.metadata
+        except ValueError:
+            return map_path, None, tiles, tiles.metadata
+    map_path, fused, metadata = load_fused_map(map_dir)
+    return map_path, fused, None, metadata
 
 
 def _geodetic_origin(metadata: dict, map_path: Path) -> tuple[float, float] | None:

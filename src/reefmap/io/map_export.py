@@ -7,6 +7,10 @@ The fused map's layers `elevation`, `lower_bound`, `upper_bound`, `variance` (me
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
+from collections.abc import Iterable
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.io.atomic import atomic_folder, atomic_path, write_atomic
+from reefmap.io.map_tiles import MapTiles
+from reefmap.mapping.elevation_map import FUSED_LAYERS
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.mesh import grid_mesh
 
@@ -24,8 +30,11 @@ __all__ = [
     "grid_map_from_message",
     "raster_from_grid",
     "write_geotiff",
+    "write_geotiff_tiles",
     "write_grid_map_bag",
+    "write_grid_map_bag_tiles",
     "write_ply",
+    "write_ply_tiles",
 ]
 
 GEOTIFF_BANDS = ("elevation", "lower_bound", "upper_bound", "variance")
@@ -106,38 +115,82 @@ def write_geotiff(grid: GridMap, path: str | os.PathLike, origin: GeoOrigin | No
     Raises:
         ValueError: missing layers. OSError: not writable.
     """
-    import rasterio
-    from rasterio.transform import from_origin
-
     _check_layers(grid, GEOTIFF_BANDS, "write_geotiff")
     rows, cols = grid.size
     lx, ly = grid.length_m
-    west = grid.position_m[0] - 0.5 * lx + (origin.easting_m if origin else 0.0)
-    north = grid.position_m[1] + 0.5 * ly + (origin.northing_m if origin else 0.0)
-    transform = from_origin(west, north, grid.resolution_m, grid.resolution_m)
+    west = grid.position_m[0] - 0.5 * lx
+    north = grid.position_m[1] + 0.5 * ly
+    with _geotiff(path, (west, north), (rows, cols), grid.resolution_m, origin) as dst:
+        for band, name in enumerate(GEOTIFF_BANDS, start=1):
+            dst.write(raster_from_grid(grid, name).astype(np.float32), band)
+    return Path(path)
+
+
+def write_geotiff_tiles(tiles: MapTiles, path: str | os.PathLike, origin: GeoOrigin | None = None) -> Path:
+    """`write_geotiff` of a tiled dive (`reefmap.io.map_tiles`), one tile at a time: the raster spans the tiles'
+    box, its blocks are the tiles (when their edge is a multiple of 16 cells, as GeoTIFF needs; else 16-cell
+    blocks, uncompressed), and blocks no tile wrote are left out of the file (GDAL's SPARSE_OK: they read as
+    nodata), so the file grows with the tiles, not with the box.
+
+    Raises:
+        ValueError: a corrupt tile. OSError: not writable.
+    """
+    r0, c0, rows, cols = tiles.tile_box_cells()
+    res, t = tiles.resolution_m, tiles.tile_cells
+    west = tiles.first_corner_m[0] - (r0 + rows) * res
+    north = tiles.first_corner_m[1] - c0 * res
+    aligned = t % 16 == 0
+    layout = {"tiled": True, "blockxsize": t if aligned else 16, "blockysize": t if aligned else 16, "sparse_ok": True}
+    if not aligned:
+        layout["compress"] = None
+    with _geotiff(path, (west, north), (rows, cols), res, origin, **layout) as dst:
+        from rasterio.windows import Window
+
+        for key in tiles.keys:
+            layers = tiles.tile_layers("fused", key)
+            window = Window(r0 + rows - (key[0] + 1) * t, key[1] * t - c0, t, t)
+            for band, name in enumerate(GEOTIFF_BANDS, start=1):
+                raster = layers[FUSED_LAYERS.index(name)].T[:, ::-1]
+                dst.write(raster.astype(np.float32), band, window=window)
+    return Path(path)
+
+
+@contextmanager
+def _geotiff(path, west_north_m, rows_cols, resolution_m: float, origin: GeoOrigin | None, **layout):
+    """An open GeoTIFF of the fused bands (west / north edge in map-frame metres, `rows_cols` of the grid: the
+    raster's width and height), written atomically when the block ends."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    west = west_north_m[0] + (origin.easting_m if origin else 0.0)
+    north = west_north_m[1] + (origin.northing_m if origin else 0.0)
     crs = (origin.proj or (f"EPSG:{origin.epsg}" if origin.epsg else None)) if origin else None
-    with atomic_path(path, suffix=".tif") as tmp:
-        with rasterio.open(
+    options = {"compress": "deflate", **layout}
+    if options["compress"] is None:
+        del options["compress"]
+    with (
+        atomic_path(path, suffix=".tif") as tmp,
+        rasterio.open(
             tmp,
             "w",
             driver="GTiff",
-            width=rows,
-            height=cols,
+            width=rows_cols[0],
+            height=rows_cols[1],
             count=len(GEOTIFF_BANDS),
             dtype="float32",
             nodata=float("nan"),
-            transform=transform,
+            transform=from_origin(west, north, resolution_m, resolution_m),
             crs=crs,
-            compress="deflate",
-        ) as dst:
-            for band, name in enumerate(GEOTIFF_BANDS, start=1):
-                dst.write(raster_from_grid(grid, name).astype(np.float32), band)
-                dst.set_band_description(band, name)
-            dst.update_tags(
-                frame="map frame shifted by the origin" if origin else "map frame (x east/forward, y north/left)",
-                units="elevation / bounds in metres (up), variance in m^2",
-            )
-    return Path(path)
+            **options,
+        ) as dst,
+    ):
+        yield dst
+        for band, name in enumerate(GEOTIFF_BANDS, start=1):
+            dst.set_band_description(band, name)
+        dst.update_tags(
+            frame="map frame shifted by the origin" if origin else "map frame (x east/forward, y north/left)",
+            units="elevation / bounds in metres (up), variance in m^2",
+        )
 
 
 def write_grid_map_bag(
@@ -150,16 +203,47 @@ def write_grid_map_bag(
     Raises:
         ValueError: missing layers, an existing output, an unknown storage. OSError: not writable.
     """
+    _check_layers(grid, GRID_MAP_LAYERS, "write_grid_map_bag")
+    return _write_grid_maps([grid], path, stamp_ns, frame_id, storage)
+
+
+def write_grid_map_bag_tiles(
+    tiles: MapTiles, path: str | os.PathLike, stamp_ns: int, frame_id: str = "odom", storage: str = "mcap"
+) -> Path:
+    """`write_grid_map_bag` of a tiled dive: one grid_map_msgs/GridMap a tile on `/elevation_map`, all at
+    `stamp_ns` (grid_map's `GridMap::addDataFrom` or a map server joins them).
+
+    Raises:
+        ValueError: a corrupt tile, an existing output, an unknown storage. OSError: not writable.
+    """
+    grids = (
+        tiles.block("fused", key[0] * tiles.tile_cells, key[1] * tiles.tile_cells, *(tiles.tile_cells,) * 2)
+        for key in tiles.keys
+    )
+    return _write_grid_maps(grids, path, stamp_ns, frame_id, storage)
+
+
+def _write_grid_maps(grids: Iterable[GridMap], path, stamp_ns: int, frame_id: str, storage: str) -> Path:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from reefmap.io.ros_messages import GRID_MAP_TYPE, header, ros2_typestore
+    from reefmap.io.ros_messages import GRID_MAP_TYPE, ros2_typestore
 
-    _check_layers(grid, GRID_MAP_LAYERS, "write_grid_map_bag")
     plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
     if storage not in plugins:
         raise ValueError(f"grid map bag: storage must be one of {sorted(plugins)}, got {storage!r}")
     out = Path(path)
     store = ros2_typestore()
+    with atomic_folder(out) as partial, Writer(partial, version=9, storage_plugin=plugins[storage]) as writer:
+        connection = writer.add_connection("/elevation_map", GRID_MAP_TYPE, typestore=store)
+        for grid in grids:
+            message = _grid_map_message(store, grid, stamp_ns, frame_id)
+            writer.write(connection, int(stamp_ns), store.serialize_cdr(message, GRID_MAP_TYPE))
+    return out
+
+
+def _grid_map_message(store, grid: GridMap, stamp_ns: int, frame_id: str):
+    from reefmap.io.ros_messages import GRID_MAP_TYPE, header
+
     t = store.types
     rows, cols = grid.size
     layout = t["std_msgs/msg/MultiArrayLayout"](
@@ -183,7 +267,7 @@ def write_grid_map_bag(
         length_y=grid.length_m[1],
         pose=t["geometry_msgs/msg/Pose"](position=position, orientation=orientation),
     )
-    message = t[GRID_MAP_TYPE](
+    return t[GRID_MAP_TYPE](
         header=header(store, stamp_ns, frame_id),
         info=info,
         layers=list(GRID_MAP_LAYERS),
@@ -192,10 +276,6 @@ def write_grid_map_bag(
         outer_start_index=grid.start_index[0],
         inner_start_index=grid.start_index[1],
     )
-    with atomic_folder(out) as partial, Writer(partial, version=9, storage_plugin=plugins[storage]) as writer:
-        connection = writer.add_connection("/elevation_map", GRID_MAP_TYPE, typestore=store)
-        writer.write(connection, int(stamp_ns), store.serialize_cdr(message, GRID_MAP_TYPE))
-    return out
 
 
 def grid_map_from_message(message) -> GridMap:
@@ -225,6 +305,10 @@ def grid_map_from_message(message) -> GridMap:
     return grid
 
 
+_VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("bound_width", "<f4"), ("variance", "<f4")])
+_FACE = np.dtype([("n", "u1"), ("v", "<i4", (3,))])
+
+
 def write_ply(grid: GridMap, path: str | os.PathLike) -> Path:
     """Binary PLY mesh of the fused surface: a vertex per known cell centre (x, y, elevation, with the
     properties `bound_width` = upper - lower bound and `variance`), two triangles per 2x2 block of known cells.
@@ -233,27 +317,68 @@ def write_ply(grid: GridMap, path: str | os.PathLike) -> Path:
         ValueError: missing layers or no known cell. OSError: not writable.
     """
     _check_layers(grid, GEOTIFF_BANDS, "write_ply")
-    points, faces, width, variance = grid_mesh(grid)
-    if len(points) == 0:
+    vertices, faces = _ply_records(grid, 0)
+    if len(vertices) == 0:
         raise ValueError("write_ply: the map has no known cell")
-    vertices = np.zeros(
-        len(points), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("bound_width", "<f4"), ("variance", "<f4")]
-    )
-    vertices["x"], vertices["y"], vertices["z"] = points.T
-    vertices["bound_width"], vertices["variance"] = width, np.nan_to_num(variance, nan=0.0)
-    face_records = np.zeros(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,))])
-    face_records["n"] = 3
-    face_records["v"] = faces
-    head = (
-        "ply\nformat binary_little_endian 1.0\ncomment reefmap fused elevation map (metres, map frame)\n"
-        f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n"
-        "property float bound_width\nproperty float variance\n"
-        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
-    )
 
     def write(handle) -> None:
-        handle.write(head.encode("ascii"))
+        handle.write(_ply_header(len(vertices), len(faces)))
         handle.write(vertices.tobytes())
-        handle.write(face_records.tobytes())
+        handle.write(faces.tobytes())
 
     return write_atomic(path, write)
+
+
+def write_ply_tiles(tiles: MapTiles, path: str | os.PathLike) -> Path:
+    """`write_ply` of a tiled dive, one tile at a time: each tile's mesh takes one row and one column of cells
+    from the tiles after it, so that the triangles close the seams (those cells' vertices are written by both
+    tiles, at the same positions). Vertices and faces are staged in two files beside the output, then joined.
+
+    Raises:
+        ValueError: a corrupt tile or no known cell. OSError: not writable.
+    """
+    t = tiles.tile_cells
+    counts = [0, 0]
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent, prefix=f".{target.name}.") as staging:
+        parts = (Path(staging) / "vertices", Path(staging) / "faces")
+        with open(parts[0], "wb") as vertex_file, open(parts[1], "wb") as face_file:
+            for key in tiles.keys:
+                grid = tiles.block("fused", key[0] * t, key[1] * t, t + 1, t + 1)
+                vertices, faces = _ply_records(grid, counts[0])
+                vertex_file.write(vertices.tobytes())
+                face_file.write(faces.tobytes())
+                counts[0] += len(vertices)
+                counts[1] += len(faces)
+        if counts[0] == 0:
+            raise ValueError("write_ply: the map has no known cell")
+
+        def write(handle) -> None:
+            handle.write(_ply_header(*counts))
+            for part in parts:
+                with open(part, "rb") as source:
+                    shutil.copyfileobj(source, handle)
+
+        return write_atomic(target, write)
+
+
+def _ply_records(grid: GridMap, first_vertex: int) -> tuple[NDArray, NDArray]:
+    """(vertex records, face records) of a fused grid's mesh, the faces' indices counted from `first_vertex`."""
+    points, faces, width, variance = grid_mesh(grid)
+    vertices = np.zeros(len(points), dtype=_VERTEX)
+    vertices["x"], vertices["y"], vertices["z"] = points.T
+    vertices["bound_width"], vertices["variance"] = width, np.nan_to_num(variance, nan=0.0)
+    records = np.zeros(len(faces), dtype=_FACE)
+    records["n"] = 3
+    records["v"] = faces + first_vertex
+    return vertices, records
+
+
+def _ply_header(vertices: int, faces: int) -> bytes:
+    return (
+        "ply\nformat binary_little_endian 1.0\ncomment reefmap fused elevation map (metres, map frame)\n"
+        f"element vertex {vertices}\nproperty float x\nproperty float y\nproperty float z\n"
+        "property float bound_width\nproperty float variance\n"
+        f"element face {faces}\nproperty list uchar int vertex_indices\nend_header\n"
+    ).encode("ascii")

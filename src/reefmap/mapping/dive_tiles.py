@@ -84,6 +84,8 @@ def needs_tiles(dive: DiveMap, window: ElevationMap | None = None) -> bool:
         return False
     box_cells = extent[2] * extent[3]
     tiled_cells = len(dive_tile_keys(dive, window)) * dive.tile_cells**2
+    if tiled_cells == 0:
+        return False
     return box_cells > DENSE_FILL_FACTOR * tiled_cells or box_cells > DENSE_MAX_CELLS
 
 

@@ -19,7 +19,9 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from reefmap.geometry.transform import PoseWithCovariance
-from reefmap.mapping.elevation_map import fuse_map
+from reefmap.mapping.dive_map import DiveMap
+from reefmap.mapping.dive_tiles import needs_tiles
+from reefmap.mapping.elevation_map import ElevationMap, fuse_map
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.pipeline import Pipeline
 
@@ -94,8 +96,11 @@ class StreamResult:
     Attributes:
         fused: the fused robot-centric window at the end.
         raw: the window's raw layers.
-        dive_fused: the whole dive fused (the window when the dive map is off).
-        dive_raw: the whole dive's raw layers.
+        dive_fused: the whole dive fused (the window when the dive map is off); None for a dive written tile
+            by tile (`reefmap.mapping.dive_tiles.needs_tiles`: then `fused_tiles(dive_map, window)` gives it).
+        dive_raw: the whole dive's raw layers (None with `dive_fused`).
+        dive_map: the dive map (None when it is off).
+        window: the live window at the end (the pipeline's).
         dive_stats: the dive map's counts (`DiveMap.stats`; empty when it is off).
         frames: accepted frames.
         skipped: skipped frames by `skip_kind`.
@@ -115,8 +120,10 @@ class StreamResult:
 
     fused: GridMap
     raw: GridMap
-    dive_fused: GridMap
-    dive_raw: GridMap
+    dive_fused: GridMap | None
+    dive_raw: GridMap | None
+    dive_map: DiveMap | None
+    window: ElevationMap
     dive_stats: dict[str, int]
     frames: int
     skipped: Counter
@@ -180,13 +187,18 @@ def map_stream(
     if pipeline.frames_accepted == 0:
         detail = ", ".join(f"{n} {why}" for why, n in skipped.items()) or "the input holds no frame in range"
         raise ValueError(f"{name}: no frame could be mapped ({detail})")
-    dive = pipeline.mapper.dive
-    dive_raw, dive_scan = pipeline.mapper.dive_raw()
+    dive, window = pipeline.mapper.dive, pipeline.mapper.map
+    dive_raw = dive_fused = None
+    if dive is None or not needs_tiles(dive, window):
+        dive_raw, dive_scan = pipeline.mapper.dive_raw()
+        dive_fused = fuse_map(dive_raw, dive_scan, pipeline.map_config)
     return StreamResult(
         fused=pipeline.fused(),
-        raw=pipeline.mapper.map.grid,
-        dive_fused=fuse_map(dive_raw, dive_scan, pipeline.map_config),
+        raw=window.grid,
+        dive_fused=dive_fused,
         dive_raw=dive_raw,
+        dive_map=dive,
+        window=window,
         dive_stats={} if dive is None else dive.stats,
         frames=pipeline.frames_accepted,
         skipped=skipped,

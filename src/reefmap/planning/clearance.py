@@ -15,6 +15,7 @@ column, so that the map's layers and a truth heightfield on the same cells are t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +24,14 @@ from scipy.ndimage import maximum_filter
 
 from reefmap.mapping.grid import GridMap
 
-__all__ = ["PathClearance", "keep_out", "map_keep_out", "map_path_clearance", "path_clearance"]
+__all__ = [
+    "PathClearance",
+    "blocked_path_clearance",
+    "keep_out",
+    "map_keep_out",
+    "map_path_clearance",
+    "path_clearance",
+]
 
 
 @dataclass(frozen=True)
@@ -205,6 +213,61 @@ def map_path_clearance(
         values = fused.unwrap(buffer)
     x, y = _unwrapped_axes(fused)
     return path_clearance(values, x, y, fused.resolution_m, path_map, radius_m)
+
+
+def blocked_path_clearance(
+    path_map: ArrayLike,
+    radius_m: float,
+    block_around: Callable[[NDArray[np.float64], float], GridMap | None],
+    layer: str = "upper_bound",
+    chunk_m: float = 5.0,
+) -> PathClearance:
+    """`map_path_clearance` over a map too large to hold at once (a tiled dive): the path cut into runs of
+    consecutive waypoints that span at most `chunk_m` in x and in y, each run's clearance on the part of the
+    map around it, `block_around(xy, margin_m)` (the cells within `margin_m` of the (n, 2) points, or None where
+    the map has none there). The same per waypoint as on the whole map, when each part holds every map cell
+    within the radius of its waypoints.
+
+    Raises:
+        ValueError: as `map_path_clearance`, or a chunk length that is not finite and > 0.
+    """
+    path = np.asarray(path_map, dtype=np.float64)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path: expected (N, 3) waypoints (x, y, z), got shape {path.shape}")
+    if not (math.isfinite(chunk_m) and chunk_m > 0):
+        raise ValueError(f"chunk_m: must be finite and > 0, got {chunk_m}")
+    _reach(radius_m, 1.0)
+    if not np.isfinite(path).all():
+        raise ValueError("path: holds NaN or infinite coordinates")
+    parts = [_unknown(0)]
+    for run in _runs(path[:, :2], chunk_m):
+        block = block_around(path[run, :2], float(radius_m))
+        part = path[run]
+        parts.append(_unknown(len(part)) if block is None else map_path_clearance(block, part, radius_m, layer))
+    return PathClearance(*(np.concatenate([getattr(part, name) for part in parts]) for name in _FIELDS))
+
+
+def _unknown(n: int) -> PathClearance:
+    """n waypoints over no map cell."""
+    return PathClearance(np.full(n, np.nan), np.zeros(n, bool), np.zeros(n), np.full(n, np.nan))
+
+
+_FIELDS = ("clearance_m", "known", "known_fraction", "highest_m")
+
+
+def _runs(xy: NDArray[np.float64], chunk_m: float) -> list[slice]:
+    """Consecutive waypoints in runs whose x and y each span at most `chunk_m`."""
+    runs, start = [], 0
+    low = high = None
+    for k, point in enumerate(xy):
+        low = point if low is None else np.minimum(low, point)
+        high = point if high is None else np.maximum(high, point)
+        if np.any(high - low > chunk_m):
+            runs.append(slice(start, k))
+            start, low, high = k, point, point
+    if len(xy):
+        runs.append(slice(start, len(xy)))
+    return runs
 
 
 def map_keep_out(fused: GridMap, radius_m: float, layer: str = "upper_bound") -> NDArray[np.float64]:
