@@ -60,6 +60,7 @@ def save_map_tiles_npz(
         OSError: if the file cannot be written.
     """
     keys: list[list[int]] = []
+    seen: set[tuple[int, int]] = set()
     observed = 0
 
     def write(handle) -> None:
@@ -67,8 +68,9 @@ def save_map_tiles_npz(
         with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
             for tile in tiles:
                 key = [int(tile.key[0]), int(tile.key[1])]
-                if key in keys:
+                if tuple(key) in seen:
                     raise ValueError(f"save_map_tiles_npz: tile {tuple(key)} given twice")
+                seen.add(tuple(key))
                 for prefix, grid in (("raw", tile.raw), ("fused", tile.fused)):
                     _check_tile(grid, prefix, tile_cells, key)
                     layers = np.stack([grid[name] for name in _PREFIXES[prefix]])
