@@ -119,3 +119,16 @@ def test_evaluate_map_and_clearance_read_a_tiled_dive(dives, tmp_path, monkeypat
     assert "is a tiled dive too large to read as one grid" in capsys.readouterr().err
     assert main(["evaluate", "map", str(tiles_dir), "--truth", str(data), "--out", str(tmp_path / "ev_big")]) == 2
     assert "a tiled dive too large to read as one grid" in capsys.readouterr().err
+
+
+def test_a_tiled_dive_without_npz_stages_its_archive_and_removes_it(dives, tmp_path, monkeypatch):
+    data, _, tiles_dir = dives
+    monkeypatch.setattr(dive_tiles, "DENSE_FILL_FACTOR", 0)
+    out = tmp_path / "tif_only"
+    assert main(["map", str(data), "--out", str(out), "--formats", "tif", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["dive_layout"] == "tiles" and "map.tif" in summary["outputs"]
+    assert sorted(p.name for p in out.iterdir() if p.suffix in (".npz", ".tif")) == ["map.tif"]
+    assert not any(p.name.startswith(".") for p in out.iterdir())
+    with rasterio.open(out / "map.tif") as a, rasterio.open(tiles_dir / "map.tif") as b:
+        np.testing.assert_array_equal(a.read(), b.read())
