@@ -9,6 +9,7 @@ from reefmap.mapping.dive_tiles import dive_tile_keys, fused_tiles, fusion_halo_
 from reefmap.mapping.elevation_map import RAW_LAYERS, fuse_map
 from reefmap.mapping.fusion import fuse_layers, fusion_reach_cells
 from reefmap.mapping.mapper import ElevationMapper
+from reefmap.mapping.memory import LAYERS_IN_MEMORY
 
 
 def _run(heading_deg, frames=50, step_m=0.08, **config):
@@ -70,6 +71,10 @@ def test_a_line_across_the_axes_is_written_in_tiles_and_one_along_them_in_one_gr
     along, across = _run(0.0, frames=150), _run(45.0, frames=150)
     assert not needs_tiles(along.dive, along.map)
     assert needs_tiles(across.dive, across.map)
+    # a box that fits the rule but not the memory left is tiled too
+    rows, cols = along.dive.extent_cells(along.map)[2:]
+    need = rows * cols * 8 * LAYERS_IN_MEMORY
+    assert not needs_tiles(along.dive, along.map, need) and needs_tiles(along.dive, along.map, need - 1)
 
 
 def test_a_part_with_the_reach_as_border_fuses_as_in_the_whole_grid():

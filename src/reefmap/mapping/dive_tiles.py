@@ -20,6 +20,7 @@ from reefmap.mapping.dive_map import DiveMap
 from reefmap.mapping.elevation_map import RAW_LAYERS, ElevationMap, fuse_map
 from reefmap.mapping.fusion import fusion_reach_cells
 from reefmap.mapping.grid import GridMap
+from reefmap.mapping.memory import check_dive_memory
 
 __all__ = [
     "DENSE_FILL_FACTOR",
@@ -72,9 +73,10 @@ def dive_tile_keys(dive: DiveMap, window: ElevationMap | None = None) -> list[tu
     return sorted(keys)
 
 
-def needs_tiles(dive: DiveMap, window: ElevationMap | None = None) -> bool:
+def needs_tiles(dive: DiveMap, window: ElevationMap | None = None, available_bytes: int | None = None) -> bool:
     """Whether the whole dive should be fused and written tile by tile: its bounding box holds more than
-    `DENSE_FILL_FACTOR` times the cells of its tiles, or more than `DENSE_MAX_CELLS` cells.
+    `DENSE_FILL_FACTOR` times the cells of its tiles, or more than `DENSE_MAX_CELLS` cells, or (with
+    `available_bytes`) more than fit in that memory as one grid (`check_dive_memory`).
 
     Raises:
         ValueError: a window of another lattice.
@@ -86,7 +88,13 @@ def needs_tiles(dive: DiveMap, window: ElevationMap | None = None) -> bool:
     tiled_cells = len(dive_tile_keys(dive, window)) * dive.tile_cells**2
     if tiled_cells == 0:
         return False
-    return box_cells > DENSE_FILL_FACTOR * tiled_cells or box_cells > DENSE_MAX_CELLS
+    if box_cells > DENSE_FILL_FACTOR * tiled_cells or box_cells > DENSE_MAX_CELLS:
+        return True
+    try:
+        check_dive_memory(extent[2], extent[3], available_bytes)
+    except ValueError:
+        return True
+    return False
 
 
 def fusion_halo_cells(dive: DiveMap, window: ElevationMap | None = None) -> int:

@@ -64,6 +64,6 @@ def check_dive_memory(rows: int, cols: int, available_bytes: int | None) -> None
     if available_bytes is not None and need > available_bytes:
         raise ValueError(
             f"dive map: the whole dive fuses into a {rows} x {cols} grid (the bounding box of its tiles), which needs"
-            f" about {need / 2**30:.1f} GiB where {available_bytes / 2**30:.1f} GiB are available; map the recording"
-            " in parts (--start / --end) or at a coarser map.resolution_m"
+            f" about {need / 2**30:.1f} GiB where {available_bytes / 2**30:.1f} GiB are available; fuse it tile by"
+            " tile (reefmap.mapping.dive_tiles.fused_tiles, as reefmap map does), or map it in parts or coarser"
         )

@@ -22,6 +22,7 @@ from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.dive_map import DiveMap
 from reefmap.mapping.dive_tiles import needs_tiles
 from reefmap.mapping.elevation_map import ElevationMap, fuse_map
+from reefmap.mapping.memory import available_memory_bytes
 from reefmap.mapping.grid import GridMap
 from reefmap.pipeline.pipeline import Pipeline
 
@@ -97,7 +98,8 @@ class StreamResult:
         fused: the fused robot-centric window at the end.
         raw: the window's raw layers.
         dive_fused: the whole dive fused (the window when the dive map is off); None for a dive written tile
-            by tile (`reefmap.mapping.dive_tiles.needs_tiles`: then `fused_tiles(dive_map, window)` gives it).
+            by tile (`reefmap.mapping.dive_tiles.needs_tiles`, with the memory available now: then
+            `fused_tiles(dive_map, window)` gives it).
         dive_raw: the whole dive's raw layers (None with `dive_fused`).
         dive_map: the dive map (None when it is off).
         window: the live window at the end (the pipeline's).
@@ -189,7 +191,7 @@ def map_stream(
         raise ValueError(f"{name}: no frame could be mapped ({detail})")
     dive, window = pipeline.mapper.dive, pipeline.mapper.map
     dive_raw = dive_fused = None
-    if dive is None or not needs_tiles(dive, window):
+    if dive is None or not needs_tiles(dive, window, available_memory_bytes()):
         dive_raw, dive_scan = pipeline.mapper.dive_raw()
         dive_fused = fuse_map(dive_raw, dive_scan, pipeline.map_config)
     return StreamResult(
