@@ -178,7 +178,9 @@ def test_a_whole_dive_too_large_for_the_memory_is_one_clear_error(monkeypatch):
     rows, cols = mapper.dive.extent_cells(mapper.map)[2:]
     need = rows * cols * 8 * memory.LAYERS_IN_MEMORY
     monkeypatch.setattr(dive_map, "available_memory_bytes", lambda: need - 1)
-    with pytest.raises(ValueError, match=rf"dive map: the whole dive fuses into a {rows} x {cols} grid .* fuse it tile by tile"):
+    with pytest.raises(
+        ValueError, match=rf"dive map: the whole dive fuses into a {rows} x {cols} grid .* fuse it tile by tile"
+    ):
         mapper.fused_dive()
     monkeypatch.setattr(dive_map, "available_memory_bytes", lambda: need)
     assert np.isfinite(mapper.fused_dive()["elevation"]).any()

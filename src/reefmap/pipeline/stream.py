@@ -22,8 +22,8 @@ from reefmap.geometry.transform import PoseWithCovariance
 from reefmap.mapping.dive_map import DiveMap
 from reefmap.mapping.dive_tiles import needs_tiles
 from reefmap.mapping.elevation_map import ElevationMap, fuse_map
-from reefmap.mapping.memory import available_memory_bytes
 from reefmap.mapping.grid import GridMap
+from reefmap.mapping.memory import available_memory_bytes
 from reefmap.pipeline.pipeline import Pipeline
 
 __all__ = ["MAX_SAMPLES", "SourceFrame", "StreamResult", "map_stream", "skip_kind"]
