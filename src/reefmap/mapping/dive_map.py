@@ -86,7 +86,7 @@ class DiveMap:
             ValueError: a window of another lattice or a mask of the wrong shape.
         """
         grid = window.grid
-        self._check_lattice(grid)
+        self.check_lattice(grid)
         if mask is not None and mask.shape != grid.size:
             raise ValueError(f"mask: expected the window's {grid.size} cells, got shape {mask.shape}")
         if mask is not None and not mask.any():
@@ -99,7 +99,12 @@ class DiveMap:
         self._counts["cells_folded"] += len(gi)
         return len(gi)
 
-    def _check_lattice(self, grid: GridMap) -> None:
+    def check_lattice(self, grid: GridMap) -> None:
+        """Refuse a grid of another lattice (first corner, resolution) than the dive map's.
+
+        Raises:
+            ValueError: naming both lattices.
+        """
         if grid.resolution_m != self.resolution_m or not np.array_equal(grid.first_corner_m, self.first_corner_m):
             raise ValueError(
                 f"window: its lattice (corner {grid.first_corner_m.tolist()}, {grid.resolution_m} m) is not the dive "
@@ -227,7 +232,7 @@ class DiveMap:
         t = self.tile_cells
         boxes = [(r * t, c * t, (r + 1) * t, (c + 1) * t) for r, c in self.tile_keys]
         if window is not None:
-            self._check_lattice(window.grid)
+            self.check_lattice(window.grid)
             gi, gj = window.grid.global_indices()
             boxes.append((int(gi.min()), int(gj.min()), int(gi.max()) + 1, int(gj.max()) + 1))
         if not boxes:
@@ -275,7 +280,7 @@ class DiveMap:
         if rows < 1 or cols < 1:
             raise ValueError(f"dive map block: {rows} x {cols} cells is empty")
         if window is not None:
-            self._check_lattice(window.grid)
+            self.check_lattice(window.grid)
         t = self.tile_cells
         res = self.resolution_m
         centre = self.first_corner_m - (np.array([first_row, first_col]) + 0.5 * np.array([rows, cols])) * res

@@ -64,8 +64,7 @@ def dive_tile_keys(dive: DiveMap, window: ElevationMap | None = None) -> list[tu
     """
     keys = set(dive.tile_keys)
     if window is not None:
-        box = dive.extent_cells(window)  # checks the window's lattice
-        assert box is not None
+        dive.check_lattice(window.grid)
         rows, cols = np.nonzero(window.grid.valid_mask())
         global_rows, global_cols = window.grid.global_indices()
         t = dive.tile_cells
