@@ -113,7 +113,21 @@ def test_evaluate_map_and_clearance_read_a_tiled_dive(dives, tmp_path, monkeypat
     assert main([*args, "--out", str(tmp_path / "cl_parts")]) == 0
     assert (tmp_path / "cl_parts" / "clearance.csv").read_text() == expected
     metrics = json.loads((tmp_path / "cl_parts" / "metrics.json").read_text())
-    assert metrics["keep_out"] is None and not (tmp_path / "cl_parts" / "keep_out.npz").exists()
+    assert metrics["keep_out"] == "keep_out.tif" and not (tmp_path / "cl_parts" / "keep_out.npz").exists()
+    # its keep-out, dilated tile by tile, is the whole map's cell for cell
+    keep = load_map_npz(tmp_path / "cl_grid" / "keep_out.npz")[0]["keep_out"]
+    assert np.isfinite(keep["keep_out"]).sum() > 1000
+    x, y = keep.cell_positions()
+    with rasterio.open(tmp_path / "cl_parts" / "keep_out.tif") as tif:
+        assert tif.descriptions == ("keep_out",)
+        band = tif.read(1)
+        west, north, res = tif.bounds.left, tif.bounds.top, tif.res[0]
+    rows = np.floor((north - y.ravel()) / res).astype(int)
+    cols = np.floor((x.ravel() - west) / res).astype(int)
+    inside = (rows >= 0) & (rows < band.shape[0]) & (cols >= 0) & (cols < band.shape[1])
+    got = np.full(x.size, np.nan)
+    got[inside] = band[rows[inside], cols[inside]]
+    np.testing.assert_array_equal(got, keep["keep_out"].ravel().astype(np.float32))
     capsys.readouterr()
     assert main([*args, "--truth", str(data), "--out", str(tmp_path / "cl_truth")]) == 2
     assert "is a tiled dive too large to read as one grid" in capsys.readouterr().err

@@ -15,6 +15,7 @@ from reefmap.cli.commands import CommandGroups
 from reefmap.cli.mapping import load_dataset_truth, load_fused_map, score_dataset_truth, whole_tiled_map
 from reefmap.io.atomic import write_atomic, write_json
 from reefmap.io.map_archive import save_map_npz
+from reefmap.io.map_export import GeoOrigin, write_keep_out_tiles
 from reefmap.io.map_tiles import MapTiles, is_tiled_archive
 from reefmap.io.output_folder import check_separate, staged_output
 from reefmap.io.path_file import read_path_csv
@@ -28,7 +29,8 @@ __all__ = ["run_clearance"]
 def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, truth_dir: str | None = None) -> dict:
     """Clearance of a path above a map folder's fused upper bound; writes clearance.csv, metrics.json,
     keep_out.npz and clearance.png into `out_dir`. A tiled dive too large to read as one grid is read around
-    the path, part by part (`blocked_path_clearance`): no keep_out.npz then, and no true clearance.
+    the path, part by part (`blocked_path_clearance`), its keep-out written tile by tile as keep_out.tif
+    (`write_keep_out_tiles`), and it has no true clearance.
 
     Args:
         map_dir: a folder with map.npz (`reefmap map`, `reefmap demo`, an experiment's folder).
@@ -79,13 +81,17 @@ def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, tr
     if fused is not None:
         keep = fused.empty_like(["keep_out"])
         keep["keep_out"][...] = map_keep_out(fused, radius_m)
-    metrics["keep_out"] = None if keep is None else "keep_out.npz"
+    metrics["keep_out"] = "keep_out.npz" if fused is not None else "keep_out.tif"
     out = Path(out_dir)
     with staged_output(out) as work:
         _write_csv(work / "clearance.csv", path, result, truth_clearance)
         write_json(work / "metrics.json", metrics)
         if keep is not None:
             save_map_npz({"keep_out": keep}, work / "keep_out.npz", {"radius_m": float(radius_m), "map": str(map_path)})
+        else:
+            with MapTiles(map_path) as tiles:
+                geo = GeoOrigin.tangent_plane(*origin) if origin is not None else None
+                write_keep_out_tiles(tiles, radius_m, work / "keep_out.tif", geo)
         plot_clearance(
             path, section, result.highest_m, radius_m, work / "clearance.png", truth_m=truth_under, title=str(path_csv)
         )

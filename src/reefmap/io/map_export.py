@@ -6,6 +6,7 @@ The fused map's layers `elevation`, `lower_bound`, `upper_bound`, `variance` (me
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tempfile
@@ -33,6 +34,7 @@ __all__ = [
     "write_geotiff_tiles",
     "write_grid_map_bag",
     "write_grid_map_bag_tiles",
+    "write_keep_out_tiles",
     "write_ply",
     "write_ply_tiles",
 ]
@@ -135,6 +137,36 @@ def write_geotiff_tiles(tiles: MapTiles, path: str | os.PathLike, origin: GeoOri
     Raises:
         ValueError: a corrupt tile. OSError: not writable.
     """
+    order = [FUSED_LAYERS.index(name) for name in GEOTIFF_BANDS]
+    return _write_tiled_raster(tiles, path, origin, GEOTIFF_BANDS, lambda key: tiles.tile_layers("fused", key)[order])
+
+
+def write_keep_out_tiles(
+    tiles: MapTiles, radius_m: float, path: str | os.PathLike, origin: GeoOrigin | None = None
+) -> Path:
+    """The keep-out layer of a tiled dive (`reefmap.planning.clearance.keep_out`: the upper bound dilated by the
+    radius) as a one-band GeoTIFF laid out as `write_geotiff_tiles`', each tile dilated with a border of its
+    neighbours' cells as wide as the radius reaches, so that it is the whole map's keep-out cell for cell.
+
+    Raises:
+        ValueError: a bad radius or a corrupt tile. OSError: not writable.
+    """
+    from reefmap.planning.clearance import keep_out
+
+    t, res = tiles.tile_cells, tiles.resolution_m
+    border = int(math.ceil(radius_m / res)) + 1 if math.isfinite(radius_m) and radius_m >= 0 else 0
+
+    def dilated(key: tuple[int, int]) -> NDArray[np.float64]:
+        block = tiles.block("fused", key[0] * t - border, key[1] * t - border, t + 2 * border, t + 2 * border)
+        return keep_out(block["upper_bound"], res, radius_m)[None, border : border + t, border : border + t]
+
+    return _write_tiled_raster(tiles, path, origin, ("keep_out",), dilated)
+
+
+def _write_tiled_raster(tiles: MapTiles, path, origin, bands, tile_bands) -> Path:
+    """A sparse GeoTIFF over the tiles' box, `tile_bands(key)` ((len(bands), t, t) in the lattice's order) a tile."""
+    from rasterio.windows import Window
+
     r0, c0, rows, cols = tiles.tile_box_cells()
     res, t = tiles.resolution_m, tiles.tile_cells
     west = tiles.first_corner_m[0] - (r0 + rows) * res
@@ -143,21 +175,20 @@ def write_geotiff_tiles(tiles: MapTiles, path: str | os.PathLike, origin: GeoOri
     layout = {"tiled": True, "blockxsize": t if aligned else 16, "blockysize": t if aligned else 16, "sparse_ok": True}
     if not aligned:
         layout["compress"] = None
-    with _geotiff(path, (west, north), (rows, cols), res, origin, **layout) as dst:
-        from rasterio.windows import Window
-
+    with _geotiff(path, (west, north), (rows, cols), res, origin, bands, **layout) as dst:
         for key in tiles.keys:
-            layers = tiles.tile_layers("fused", key)
+            values = tile_bands(key)
             window = Window(r0 + rows - (key[0] + 1) * t, key[1] * t - c0, t, t)
-            for band, name in enumerate(GEOTIFF_BANDS, start=1):
-                raster = layers[FUSED_LAYERS.index(name)].T[:, ::-1]
-                dst.write(raster.astype(np.float32), band, window=window)
+            for band in range(len(bands)):
+                dst.write(values[band].T[:, ::-1].astype(np.float32), band + 1, window=window)
     return Path(path)
 
 
 @contextmanager
-def _geotiff(path, west_north_m, rows_cols, resolution_m: float, origin: GeoOrigin | None, **layout):
-    """An open GeoTIFF of the fused bands (west / north edge in map-frame metres, `rows_cols` of the grid: the
+def _geotiff(
+    path, west_north_m, rows_cols, resolution_m: float, origin: GeoOrigin | None, bands=GEOTIFF_BANDS, **layout
+):
+    """An open GeoTIFF of float32 `bands` (west / north edge in map-frame metres, `rows_cols` of the grid: the
     raster's width and height), written atomically when the block ends."""
     import rasterio
     from rasterio.transform import from_origin
@@ -176,7 +207,7 @@ def _geotiff(path, west_north_m, rows_cols, resolution_m: float, origin: GeoOrig
             driver="GTiff",
             width=rows_cols[0],
             height=rows_cols[1],
-            count=len(GEOTIFF_BANDS),
+            count=len(bands),
             dtype="float32",
             nodata=float("nan"),
             transform=from_origin(west, north, resolution_m, resolution_m),
@@ -185,7 +216,7 @@ def _geotiff(path, west_north_m, rows_cols, resolution_m: float, origin: GeoOrig
         ) as dst,
     ):
         yield dst
-        for band, name in enumerate(GEOTIFF_BANDS, start=1):
+        for band, name in enumerate(bands, start=1):
             dst.set_band_description(band, name)
         dst.update_tags(
             frame="map frame shifted by the origin" if origin else "map frame (x east/forward, y north/left)",
