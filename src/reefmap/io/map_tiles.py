@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reefmap.io.atomic import write_atomic
+from reefmap.mapping.dive_map import box_grid, tile_parts
 from reefmap.mapping.dive_tiles import FusedTile
 from reefmap.mapping.elevation_map import FUSED_LAYERS, RAW_LAYERS
 from reefmap.mapping.grid import GridMap
@@ -211,21 +212,14 @@ class MapTiles:
             raise ValueError(f"map tiles: a {rows} x {cols} box is empty")
         if prefix not in _PREFIXES:
             raise ValueError(f"map tiles: prefix {prefix!r} is not one of {sorted(_PREFIXES)}")
-        res, t = self.resolution_m, self.tile_cells
-        centre = self.first_corner_m - (np.array([first_row, first_col]) + 0.5 * np.array([rows, cols])) * res
         names = _PREFIXES[prefix]
         basic = ("elevation", "variance") if prefix == "raw" else ("elevation",)
-        grid = GridMap((rows * res, cols * res), res, tuple(centre), names, basic)
-        for key in self.keys:
-            i0, j0 = max(key[0] * t, first_row), max(key[1] * t, first_col)
-            i1, j1 = min((key[0] + 1) * t, first_row + rows), min((key[1] + 1) * t, first_col + cols)
-            if i0 >= i1 or j0 >= j1:
-                continue
+        box = (first_row, first_col, rows, cols)
+        grid = box_grid(self.first_corner_m, self.resolution_m, box, names, basic)
+        for key, in_box, in_tile in tile_parts(self.keys, self.tile_cells, box):
             layers = self.tile_layers(prefix, key)
             for k, name in enumerate(names):
-                grid[name][i0 - first_row : i1 - first_row, j0 - first_col : j1 - first_col] = layers[
-                    k, i0 - key[0] * t : i1 - key[0] * t, j0 - key[1] * t : j1 - key[1] * t
-                ]
+                grid[name][in_box] = layers[(k, *in_tile)]
         return grid
 
     def box_around(self, x_m: NDArray, y_m: NDArray, margin_m: float) -> tuple[int, int, int, int] | None:

@@ -23,6 +23,7 @@ import shutil
 import tempfile
 import weakref
 from collections import OrderedDict
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,7 @@ from reefmap.mapping.elevation_map import RAW_LAYERS, ElevationMap, fuse_map
 from reefmap.mapping.grid import GridMap
 from reefmap.mapping.memory import available_memory_bytes, check_dive_memory
 
-__all__ = ["TILE_LAYERS", "DiveMap"]
+__all__ = ["TILE_LAYERS", "DiveMap", "box_grid", "tile_parts"]
 
 TILE_LAYERS = (*RAW_LAYERS, "scan")
 """The layers of a tile: the window's raw layers and the scan that last wrote the cell (-1 / NaN: none)."""
@@ -281,21 +282,12 @@ class DiveMap:
             raise ValueError(f"dive map block: {rows} x {cols} cells is empty")
         if window is not None:
             self.check_lattice(window.grid)
-        t = self.tile_cells
-        res = self.resolution_m
-        centre = self.first_corner_m - (np.array([first_row, first_col]) + 0.5 * np.array([rows, cols])) * res
-        grid = GridMap((rows * res, cols * res), res, tuple(centre), RAW_LAYERS, ("elevation", "variance"))
+        box = (first_row, first_col, rows, cols)
+        grid = box_grid(self.first_corner_m, self.resolution_m, box, RAW_LAYERS, ("elevation", "variance"))
         scan = np.full((rows, cols), -1, dtype=np.int64)
-        last_row, last_col = first_row + rows, first_col + cols
         # each tile straight into the grid's layers: a stacked copy of the whole box would double the peak
-        for key in self.tile_keys:
-            i0, j0 = max(key[0] * t, first_row), max(key[1] * t, first_col)
-            i1, j1 = min((key[0] + 1) * t, last_row), min((key[1] + 1) * t, last_col)
-            if i0 >= i1 or j0 >= j1:
-                continue
-            tile = self._tile(key, create=False)
-            part = tile[:, i0 - key[0] * t : i1 - key[0] * t, j0 - key[1] * t : j1 - key[1] * t]
-            _put(grid, scan, (slice(i0 - first_row, i1 - first_row), slice(j0 - first_col, j1 - first_col)), part)
+        for key, in_box, in_tile in tile_parts(self.tile_keys, self.tile_cells, box):
+            _put(grid, scan, in_box, self._tile(key, create=False)[(slice(None), *in_tile)])
         if window is not None:
             self._merge_window_into(grid, scan, first_row, first_col, window)
         return grid, scan
@@ -323,6 +315,37 @@ class DiveMap:
         """
         grid, scan = self.raw(window)
         return fuse_map(grid, scan, self.config)
+
+
+def box_grid(
+    first_corner_m: NDArray[np.float64],
+    resolution_m: float,
+    box: tuple[int, int, int, int],
+    layers: tuple[str, ...],
+    basic_layers: tuple[str, ...],
+) -> GridMap:
+    """An all-NaN grid (start index (0, 0)) on a lattice box (first row, first column, rows, columns) of the
+    lattice whose cell (i, j) is centred at first_corner_m - (i + 0.5, j + 0.5) resolution_m."""
+    first_row, first_col, rows, cols = box
+    res = resolution_m
+    centre = first_corner_m - (np.array([first_row, first_col]) + 0.5 * np.array([rows, cols])) * res
+    return GridMap((rows * res, cols * res), res, tuple(centre), layers, basic_layers)
+
+
+def tile_parts(
+    keys: list[tuple[int, int]], tile_cells: int, box: tuple[int, int, int, int]
+) -> Iterator[tuple[tuple[int, int], tuple[slice, slice], tuple[slice, slice]]]:
+    """The tiles (of `tile_cells` a side) that overlap a lattice box (first row, first column, rows, columns), each
+    as (its key, the overlap's (rows, columns) in the box, the same cells' (rows, columns) in the tile)."""
+    first_row, first_col, rows, cols = box
+    t = tile_cells
+    for key in keys:
+        i0, j0 = max(key[0] * t, first_row), max(key[1] * t, first_col)
+        i1, j1 = min((key[0] + 1) * t, first_row + rows), min((key[1] + 1) * t, first_col + cols)
+        if i0 < i1 and j0 < j1:
+            in_box = (slice(i0 - first_row, i1 - first_row), slice(j0 - first_col, j1 - first_col))
+            in_tile = (slice(i0 - key[0] * t, i1 - key[0] * t), slice(j0 - key[1] * t, j1 - key[1] * t))
+            yield key, in_box, in_tile
 
 
 def _put(grid: GridMap, scan: NDArray[np.int64], box: tuple[slice, slice], block: NDArray[np.float64]) -> None:
