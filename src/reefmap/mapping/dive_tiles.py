@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from reefmap.mapping.dive_map import DiveMap
+from reefmap.mapping.dive_map import DiveMap, box_grid
 from reefmap.mapping.elevation_map import RAW_LAYERS, ElevationMap, fuse_map
 from reefmap.mapping.fusion import fusion_reach_cells
 from reefmap.mapping.grid import GridMap
@@ -145,18 +145,17 @@ def fused_tiles(dive: DiveMap, window: ElevationMap | None = None) -> Iterator[F
     for key in keys:
         raw, scan = dive.block(key[0] * t - halo, key[1] * t - halo, t + 2 * halo, t + 2 * halo, window)
         fused = fuse_map(raw, scan, dive.config)
-        raw_tile = _crop(raw, inner, t)
-        if not raw_tile.valid_mask().any():
-            continue
-        yield FusedTile(key, raw_tile, scan[inner].copy(), _crop(fused, inner, t))
+        raw_tile, fused_tile = (_inner(dive, key, grid, inner) for grid in (raw, fused))
+        if raw_tile.valid_mask().any():
+            yield FusedTile(key, raw_tile, scan[inner].copy(), fused_tile)
 
 
-def _crop(grid: GridMap, inner: tuple[slice, slice], t: int) -> GridMap:
-    """The `inner` t x t cells of a start-index (0, 0) grid as a grid of their own."""
-    res = grid.resolution_m
-    corner = grid.position_m + 0.5 * np.asarray(grid.length_m)
-    centre = corner - (np.array([inner[0].start, inner[1].start]) + 0.5 * t) * res
-    out = GridMap((t * res, t * res), res, tuple(centre), grid.layers, grid.basic_layers)
+def _inner(dive: DiveMap, key: tuple[int, int], grid: GridMap, inner: tuple[slice, slice]) -> GridMap:
+    """Tile `key`'s cells, the `inner` part of a start-index (0, 0) grid around it, as a grid of their own."""
+    t = dive.tile_cells
+    out = box_grid(
+        dive.first_corner_m, dive.resolution_m, (key[0] * t, key[1] * t, t, t), grid.layers, grid.basic_layers
+    )
     for name in grid.layers:
         out[name][...] = grid[name][inner]
     return out
