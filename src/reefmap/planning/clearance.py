@@ -115,14 +115,9 @@ def path_clearance(
     if upper.shape != (len(x), len(y)):
         raise ValueError(f"upper bound: expected ({len(x)}, {len(y)}) cells to match the axes, got {upper.shape}")
     reach = _reach(radius_m, resolution_m)
-    path = np.asarray(path_map, dtype=np.float64)
-    if path.ndim != 2 or path.shape[1] != 3:
-        raise ValueError(f"path: expected (N, 3) waypoints (x, y, z), got shape {path.shape}")
-    if not np.isfinite(path).all():
-        raise ValueError("path: holds NaN or infinite coordinates")
+    path = _checked_path(path_map)
     if upper.size == 0:
-        nothing = np.full(len(path), np.nan)
-        return PathClearance(nothing, np.zeros(len(path), bool), np.zeros(len(path)), nothing.copy())
+        return _unknown(len(path))
     highest, fraction = _disc_highest(upper, x, y, resolution_m, path, reach)
     return PathClearance(path[:, 2] - highest, np.isfinite(highest), fraction, highest)
 
@@ -231,20 +226,30 @@ def blocked_path_clearance(
     Raises:
         ValueError: as `map_path_clearance`, or a chunk length that is not finite and > 0.
     """
-    path = np.asarray(path_map, dtype=np.float64)
-    if path.ndim != 2 or path.shape[1] != 3:
-        raise ValueError(f"path: expected (N, 3) waypoints (x, y, z), got shape {path.shape}")
+    path = _checked_path(path_map)
     if not (math.isfinite(chunk_m) and chunk_m > 0):
         raise ValueError(f"chunk_m: must be finite and > 0, got {chunk_m}")
-    _reach(radius_m, 1.0)
-    if not np.isfinite(path).all():
-        raise ValueError("path: holds NaN or infinite coordinates")
+    _reach(radius_m, 1.0)  # the radius checked before any part is read
     parts = [_unknown(0)]
     for run in _runs(path[:, :2], chunk_m):
         block = block_around(path[run, :2], float(radius_m))
         part = path[run]
         parts.append(_unknown(len(part)) if block is None else map_path_clearance(block, part, radius_m, layer))
     return PathClearance(*(np.concatenate([getattr(part, name) for part in parts]) for name in _FIELDS))
+
+
+def _checked_path(path_map: ArrayLike) -> NDArray[np.float64]:
+    """(N, 3) float64 waypoints.
+
+    Raises:
+        ValueError: a path that is not (N, 3) finite numbers.
+    """
+    path = np.asarray(path_map, dtype=np.float64)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path: expected (N, 3) waypoints (x, y, z), got shape {path.shape}")
+    if not np.isfinite(path).all():
+        raise ValueError("path: holds NaN or infinite coordinates")
+    return path
 
 
 def _unknown(n: int) -> PathClearance:
