@@ -107,7 +107,12 @@ def raster_from_grid(grid: GridMap, layer: str) -> NDArray[np.float64]:
     The grid's unwrapped index has row 0 at +x and column 0 at +y (grid_map), so the raster is its transpose
     with the columns reversed.
     """
-    return grid.unwrapped(layer).T[:, ::-1]
+    return _north_up(grid.unwrapped(layer))
+
+
+def _north_up(cells: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(rows, cols) cells in the lattice's order (row 0 at +x, column 0 at +y) as a north-up raster."""
+    return cells.T[:, ::-1]
 
 
 def write_geotiff(grid: GridMap, path: str | os.PathLike, origin: GeoOrigin | None = None) -> Path:
@@ -180,7 +185,7 @@ def _write_tiled_raster(tiles: MapTiles, path, origin, bands, tile_bands) -> Pat
             values = tile_bands(key)
             window = Window(r0 + rows - (key[0] + 1) * t, key[1] * t - c0, t, t)
             for band in range(len(bands)):
-                dst.write(values[band].T[:, ::-1].astype(np.float32), band + 1, window=window)
+                dst.write(_north_up(values[band]).astype(np.float32), band + 1, window=window)
     return Path(path)
 
 
