@@ -47,20 +47,34 @@ def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, tr
         ValueError: missing or corrupt inputs, a map without a fused upper bound, a bad path or radius.
     """
     check_separate(out_dir, map_dir, path_csv, truth_dir)
-    with ExitStack() as stack:
+    with ExitStack() as stack:  # a tiled dive's archive stays open for its keep-out
         map_path, fused, tiles, metadata = _open_map(map_dir, stack)
         if tiles is not None and truth_dir is not None:
             raise ValueError(f"--truth: {map_path} is a tiled dive too large to read as one grid (no true clearance)")
-        origin = _geodetic_origin(metadata, map_path)
-        path, geodetic = read_path_csv(path_csv, origin)
+        return _clearance(map_path, fused, tiles, metadata, path_csv, radius_m, Path(out_dir), truth_dir)
 
-        def clearance_of(radius: float, layer: str = "upper_bound") -> PathClearance:
-            if fused is not None:
-                return map_path_clearance(fused, path, radius, layer)
-            return blocked_path_clearance(path, radius, tiles.fused_around, layer)
 
-        result = clearance_of(radius_m)
-        section = {layer: clearance_of(0.0, layer).highest_m for layer in _SECTION_LAYERS}
+def _clearance(
+    map_path: Path,
+    fused: GridMap | None,
+    tiles: MapTiles | None,
+    metadata: dict,
+    path_csv: str,
+    radius_m: float,
+    out: Path,
+    truth_dir: str | None,
+) -> dict:
+    """`run_clearance` on an opened map: the fused map, or a tiled dive's tiles read part by part."""
+    origin = _geodetic_origin(metadata, map_path)
+    path, geodetic = read_path_csv(path_csv, origin)
+
+    def clearance_of(radius: float, layer: str = "upper_bound") -> PathClearance:
+        if fused is not None:
+            return map_path_clearance(fused, path, radius, layer)
+        return blocked_path_clearance(path, radius, tiles.fused_around, layer)
+
+    result = clearance_of(radius_m)
+    section = {layer: clearance_of(0.0, layer).highest_m for layer in _SECTION_LAYERS}
     metrics: dict = {
         "min_clearance_m": result.min_clearance_m,
         "unknown_fraction": result.unknown_fraction,
@@ -82,16 +96,14 @@ def run_clearance(map_dir: str, path_csv: str, radius_m: float, out_dir: str, tr
         keep = fused.empty_like(["keep_out"])
         keep["keep_out"][...] = map_keep_out(fused, radius_m)
     metrics["keep_out"] = "keep_out.npz" if fused is not None else "keep_out.tif"
-    out = Path(out_dir)
     with staged_output(out) as work:
         _write_csv(work / "clearance.csv", path, result, truth_clearance)
         write_json(work / "metrics.json", metrics)
         if keep is not None:
             save_map_npz({"keep_out": keep}, work / "keep_out.npz", {"radius_m": float(radius_m), "map": str(map_path)})
         else:
-            with MapTiles(map_path) as tiles:
-                geo = GeoOrigin.tangent_plane(*origin) if origin is not None else None
-                write_keep_out_tiles(tiles, radius_m, work / "keep_out.tif", geo)
+            geo = GeoOrigin.tangent_plane(*origin) if origin is not None else None
+            write_keep_out_tiles(tiles, radius_m, work / "keep_out.tif", geo)
         plot_clearance(
             path, section, result.highest_m, radius_m, work / "clearance.png", truth_m=truth_under, title=str(path_csv)
         )
